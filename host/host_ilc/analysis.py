@@ -1,0 +1,216 @@
+"""Convergence analysis of a learning law on a sampled plant.
+
+For a first-order law ``u_{k+1} = u_k + L e_k`` and the lifted plant ``G``
+(:mod:`host_ilc.lifted`), the error the inputs can influence evolves as
+``e_{k+1} = T e_k`` with the iteration matrix ``T = I − G L`` (and the input
+error as ``I − L G``, which has the same eigenvalues).  Three numbers tell a
+practitioner what to expect:
+
+* the **spectral radius** ρ(T): the error converges eventually iff ρ < 1.
+  For lower-triangular Toeplitz ``T`` it is ``|1 − l0·h1|``, read off the
+  diagonal.
+* the **induced 2-norm** ‖T‖₂: if it is below 1 the error's 2-norm shrinks
+  every trial (monotonic convergence); if not, it may grow, possibly by many
+  orders of magnitude, before it decays.
+* the **frequency-domain test**: ``max_ω |1 − G(e^{jω}) L(e^{jω})| < 1``
+  is sufficient for monotonic convergence on every trial length; the value
+  at a trajectory's frequencies tells how fast those are learned.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass
+
+import numpy as np
+
+from .errors import AnalysisError
+from .laws.base import LearningLaw
+from .lifted import ToeplitzOperator, lifted_column, ltt_product
+from .model import DiscreteModel
+
+#: Largest trial (samples) whose 2-norm is computed by a dense SVD.
+DENSE_LIMIT = 1500
+
+
+@dataclass(frozen=True)
+class ConvergenceReport:
+    """Result of :func:`analyze`; every figure is computed, none assumed.
+
+    Attributes
+    ----------
+    samples : int
+        Input samples per trial, n.
+    spectral_radius : float
+        ρ(T).
+    norm_2 : float
+        ‖T‖₂ for this trial length.
+    freq_max : float
+        max over ω of |T(e^{jω})|.
+    freq_max_hz : float
+        Frequency (Hz) where that maximum occurs.
+    fundamental_hz : float
+        1 / trial duration.
+    factor_at_fundamental : float
+        |T(e^{jω})| at the fundamental: how much the slowest part of the
+        error changes per trial.
+    verdict : str
+        ``"monotonic"``, ``"eventual"`` or ``"diverges"``.
+    explanation : str
+        The verdict in plain words.
+    """
+
+    law: str
+    gain: float
+    dt: float
+    samples: int
+    diagonal: float
+    spectral_radius: float
+    norm_2: float
+    freq_max: float
+    freq_max_hz: float
+    fundamental_hz: float
+    factor_at_fundamental: float
+    trials_to_halve_fundamental: float
+    verdict: str
+    explanation: str
+
+    def to_dict(self) -> dict:
+        out = asdict(self)
+        for key, value in out.items():
+            if isinstance(value, float) and not math.isfinite(value):
+                out[key] = None if math.isnan(value) else ("inf" if value > 0 else "-inf")
+        return out
+
+
+def iteration_column(law: LearningLaw, model: DiscreteModel, n: int) -> np.ndarray:
+    """First column of ``T = I − G L`` (lower-triangular Toeplitz, n × n)."""
+    g = lifted_column(model, n)
+    col = -ltt_product(g, law.learning_column(n))
+    col[0] += 1.0
+    return col
+
+
+def iteration_matrix(law: LearningLaw, model: DiscreteModel, n: int) -> np.ndarray:
+    """Dense iteration matrix ``T`` for small ``n``."""
+    return ToeplitzOperator(iteration_column(law, model, n)).dense()
+
+
+def induced_norm(column: np.ndarray, start_omega_dt: float | None = None, max_iter: int = 400) -> float:
+    """‖T‖₂ of the lower-triangular Toeplitz matrix with first column ``column``.
+
+    Up to :data:`DENSE_LIMIT` samples: a dense SVD (exact to rounding).
+    Beyond it: power iteration on ``TᵀT`` with FFT products, started from a
+    sinusoid at ``start_omega_dt`` (rad/sample; the frequency where the
+    symbol peaks) plus a little noise.  The Rayleigh quotient never exceeds
+    the true norm and converges quadratically in the vector's error; the
+    iteration stops when it changes by less than 1e-12 relative.
+    """
+    n = column.shape[0]
+    op = ToeplitzOperator(column)
+    if n <= DENSE_LIMIT:
+        return float(np.linalg.norm(op.dense(), 2))
+    rng = np.random.default_rng(0)
+    v = rng.standard_normal(n) * 1e-3
+    if start_omega_dt is not None:
+        v += np.cos(start_omega_dt * np.arange(n))
+    v /= np.linalg.norm(v)
+    estimate = 0.0
+    for _ in range(max_iter):
+        w = op.rmatvec(op.matvec(v))
+        new = math.sqrt(float(v @ w))
+        norm_w = float(np.linalg.norm(w))
+        if norm_w == 0:
+            return 0.0
+        v = w / norm_w
+        if abs(new - estimate) <= 1e-12 * max(new, 1e-300):
+            return new
+        estimate = new
+    return estimate
+
+
+def law_symbol(law: LearningLaw, omega_dt: np.ndarray, taps: int = 64) -> np.ndarray:
+    """Frequency response of the learning operator, from its (finite) column."""
+    col = law.learning_column(taps)
+    if np.any(col[taps // 2 :] != 0):
+        raise AnalysisError(f"law {law.name!r} has a long learning filter; its symbol needs more taps")
+    m = np.arange(taps)
+    return np.exp(-1j * np.outer(omega_dt, m)) @ col
+
+
+def iteration_symbol(law: LearningLaw, model: DiscreteModel, omega_dt: np.ndarray) -> np.ndarray:
+    """``T(e^{jω}) = 1 − z·G(z)·L(z)`` at ``z = e^{jω·dt}`` (``omega_dt`` = ω·dt in rad)."""
+    eye = np.eye(model.Ad.shape[0])
+    z = np.exp(1j * omega_dt)
+    g = np.array([model.C @ np.linalg.solve(zi * eye - model.Ad, model.Bd) for zi in z])
+    return 1.0 - z * g * law_symbol(law, omega_dt)
+
+
+def analyze(law: LearningLaw, model: DiscreteModel, samples: int) -> ConvergenceReport:
+    """Spectral radius, 2-norm and frequency test of ``law`` on ``model`` for an n-sample trial.
+
+    Parameters
+    ----------
+    law : LearningLaw
+        The law; its ``dt`` must equal the model's.
+    model : DiscreteModel
+        The sampled linear plant (virtual input → displacement).
+    samples : int
+        Input samples per trial, n (``duration / dt``).
+    """
+    if abs(law.dt - model.dt) > 1e-12 * model.dt:
+        raise AnalysisError(f"law dt = {law.dt} s differs from model dt = {model.dt} s")
+    if samples < 2:
+        raise AnalysisError("a trial needs at least two samples")
+    dt = model.dt
+    col = iteration_column(law, model, samples)
+    diagonal = float(col[0])
+    rho = abs(diagonal)
+    duration = samples * dt
+    f0 = 1.0 / duration
+    nyquist = 0.5 / dt
+    freqs = np.unique(np.concatenate((np.geomspace(f0 / 10, nyquist, 2000), np.linspace(0, nyquist, 2001)[1:])))
+    mags = np.abs(iteration_symbol(law, model, 2 * np.pi * freqs * dt))
+    i_max = int(np.argmax(mags))
+    norm = induced_norm(col, start_omega_dt=2 * np.pi * freqs[i_max] * dt)
+    at_f0 = float(np.abs(iteration_symbol(law, model, np.array([2 * np.pi * f0 * dt]))[0]))
+    halve = math.log(0.5) / math.log(at_f0) if 0 < at_f0 < 1 else math.inf
+    verdict, text = _verdict(rho, norm, float(mags[i_max]), float(freqs[i_max]), f0, at_f0, halve)
+    return ConvergenceReport(
+        law=law.name,
+        gain=law.gain,
+        dt=dt,
+        samples=samples,
+        diagonal=diagonal,
+        spectral_radius=rho,
+        norm_2=norm,
+        freq_max=float(mags[i_max]),
+        freq_max_hz=float(freqs[i_max]),
+        fundamental_hz=f0,
+        factor_at_fundamental=at_f0,
+        trials_to_halve_fundamental=halve,
+        verdict=verdict,
+        explanation=text,
+    )
+
+
+def _verdict(rho: float, norm: float, fmax: float, fmax_hz: float, f0: float, at_f0: float, halve: float):
+    slow = (
+        f"At the trajectory's fundamental ({f0:.4g} Hz) the error is multiplied by {at_f0:.9g} per trial"
+        + (f", so halving it takes about {halve:.3g} trials." if math.isfinite(halve) else ", so it is never reduced there.")
+    )
+    if rho >= 1:
+        return "diverges", (
+            f"The error will grow: the spectral radius is {rho:.4g} ≥ 1, so some error component is amplified "
+            f"every trial. Lower the gain. {slow}"
+        )
+    if norm < 1:
+        return "monotonic", (
+            f"The error will decrease monotonically: ‖T‖₂ = {norm:.6g} < 1, so its 2-norm shrinks by at least "
+            f"that factor every trial. {slow}"
+        )
+    return "eventual", (
+        f"The error will decrease only eventually: all eigenvalues have modulus {rho:.4g} < 1, but ‖T‖₂ = "
+        f"{norm:.6g} ≥ 1, so the error can grow, possibly by orders of magnitude, before it decays; the "
+        f"frequency test fails with |T| = {fmax:.6g} at {fmax_hz:.4g} Hz. {slow}"
+    )

@@ -1,0 +1,302 @@
+"""The ``host-ilc`` command line: a thin layer over the library."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+from pathlib import Path
+
+from . import __version__
+from .analysis import analyze
+from .atomic import write_csv, write_text
+from .errors import HostILCError
+from .laws import LAWS, make_law
+from .model import StateSpace
+from .params import PRESETS, DEAParams, preset_text
+from .progress import ProgressLine
+from .simulate import MODELS, simulate
+from .trajectory import load as load_trajectory
+
+TABLE2_ITERATIONS = (5, 10, 15, 20, 30, 50)
+
+EPILOG = """\
+units: time s, displacement cm, voltage kV, force N, mass kg (see host_ilc.units).
+docs: README.md, docs/model.md (the model and the default robot), docs/reproduction.md.
+"""
+
+
+def _positive_float(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+    if not (value > 0 and math.isfinite(value)):
+        raise argparse.ArgumentTypeError(f"{text!r} must be a positive number")
+    return value
+
+
+def _positive_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a whole number") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"{text!r} must be at least 1")
+    return value
+
+
+def _iteration_list(text: str) -> list[int]:
+    try:
+        values = [int(part) for part in text.split(",") if part.strip()]
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} must be comma-separated iteration numbers, e.g. 1,5,10,50") from None
+    if not values or min(values) < 0:
+        raise argparse.ArgumentTypeError(f"{text!r} must list iteration numbers ≥ 0")
+    return values
+
+
+def _add_common(p: argparse.ArgumentParser) -> None:
+    p.add_argument(
+        "--trajectory",
+        required=True,
+        metavar="{S,M,PATH.csv}",
+        help="reference: the paper's S (eq. 28, 20 s) or M (eq. 29, 40 s), or a CSV file with header 't,y' (s, cm)",
+    )
+    p.add_argument("--law", default="d2", choices=sorted(LAWS), help="learning law (default: d2, the paper's eq. 17)")
+    p.add_argument("--gain", type=_positive_float, default=0.05, help="learning gain γ (default: 0.05, the paper's)")
+    p.add_argument(
+        "--plant",
+        default="default",
+        metavar="{" + ",".join(PRESETS) + ",PATH.toml}",
+        help="plant parameters: a preset or a TOML file (default: default; 'host-ilc plant show' prints one)",
+    )
+    p.add_argument("--dt", type=_positive_float, default=0.01, help="sample time of the trial grid in s (default: 0.01)")
+    p.add_argument(
+        "--duration", type=_positive_float, default=None, help="trial length in s (default: 20 for S, 40 for M, the file's end for CSV)"
+    )
+    p.add_argument("--json", action="store_true", help="print one JSON object instead of text")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="host-ilc",
+        description="Iterative learning control for DEA soft crawling robots (Chi et al.), from model to hardware.",
+        epilog=EPILOG,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    parser.add_argument("--version", action="version", version=f"host-ilc {__version__}")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    sub.required = True
+
+    sim = sub.add_parser(
+        "simulate",
+        help="learn a trajectory trial by trial on the simulated robot",
+        description=(
+            "Run iterations 0..N of a learning law on the simulated robot and print a Table-2-style MAER row. "
+            "Iteration 0 plays u0 = 0 (the paper's zeroth iteration)."
+        ),
+        epilog=EPILOG,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    _add_common(sim)
+    sim.add_argument("--iterations", type=_positive_int, required=True, help="learning iterations N after the zeroth")
+    sim.add_argument(
+        "--model",
+        choices=MODELS,
+        default="linear",
+        help="linear: the paper's virtual-input model (eq. 13); voltage: the nonlinear voltage-driven plant "
+        "with eq. 16 (needs a plant that can be driven with voltage, e.g. the default preset). Default: linear",
+    )
+    sim.add_argument("--out", type=Path, default=None, help="write per-iteration CSV, summary.json and figures here")
+    sim.add_argument(
+        "--show", type=_iteration_list, default=None, help="iterations drawn in the tracking figure (default: 1,5,10,20,50 up to N)"
+    )
+    sim.add_argument("--no-plot", action="store_true", help="write no figures (they need matplotlib)")
+    sim.set_defaults(func=cmd_simulate)
+
+    ana = sub.add_parser(
+        "analyze",
+        help="predict whether a law converges on a plant: spectral radius, 2-norm, frequency test",
+        description=(
+            "Analyse the lifted iteration matrix T = I - G L of a law on the sampled linear plant for the "
+            "trajectory's trial length, and say in plain words whether the error will decrease monotonically, "
+            "only eventually, or grow."
+        ),
+        epilog=EPILOG,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    _add_common(ana)
+    ana.set_defaults(func=cmd_analyze)
+
+    plant = sub.add_parser("plant", help="print or check plant parameter files")
+    plant_sub = plant.add_subparsers(dest="plant_command", metavar="ACTION")
+    plant_sub.required = True
+    show = plant_sub.add_parser("show", help="print a preset or file as TOML (a starting point for your robot)")
+    show.add_argument("plant", metavar="{" + ",".join(PRESETS) + ",PATH.toml}")
+    show.set_defaults(func=cmd_plant_show)
+    check = plant_sub.add_parser("check", help="validate a plant file and report its time constants and voltage range")
+    check.add_argument("plant", metavar="{" + ",".join(PRESETS) + ",PATH.toml}")
+    check.add_argument("--json", action="store_true")
+    check.set_defaults(func=cmd_plant_check)
+    return parser
+
+
+def _grid(args):
+    traj = load_trajectory(args.trajectory, duration=args.duration)
+    t, y_d = traj.sample(args.dt)
+    return traj, t, y_d
+
+
+def default_shown(n: int) -> list[int]:
+    return [k for k in (1, 5, 10, 20, 50) if k <= n] or [n]
+
+
+def table_row(maer: list[float]) -> dict[str, float]:
+    """MAER (percent) at Table 2's iterations that were run."""
+    return {str(k): maer[k - 1] for k in TABLE2_ITERATIONS if k <= len(maer)}
+
+
+def cmd_simulate(args) -> int:
+    params = DEAParams.load(args.plant)
+    traj, t, y_d = _grid(args)
+    law = make_law(args.law, args.gain, args.dt)
+    if args.model == "voltage":
+        params.check_voltage_drive()
+    shown = args.show or default_shown(args.iterations)
+    keep = None if args.out is not None else (lambda k: k in shown)
+    progress = ProgressLine(args.iterations, enabled=None if not args.json else False)
+    result = simulate(params, law, t, y_d, args.iterations, model=args.model, keep=keep, progress=progress)
+    progress.close()
+    maer = result.maer
+    row = table_row(maer)
+    summary = {
+        "trajectory": traj.name,
+        "law": law.name,
+        "gain": law.gain,
+        "model": args.model,
+        "plant": params.label,
+        "dt": args.dt,
+        "duration": traj.duration,
+        "iterations": args.iterations,
+        "iterations_run": len(maer),
+        "maer_iteration0": result.iterations[0].maer,
+        "maer": maer,
+        "table2": row,
+        "out": str(args.out) if args.out is not None else None,
+    }
+    if len(maer) < args.iterations:
+        summary["stopped"] = f"the error became non-finite at iteration {len(maer)}; the law diverged"
+    if args.out is not None:
+        _write_simulation(args, result, summary, shown)
+    if args.json:
+        print(json.dumps(summary))
+    else:
+        print(f"{law.name} law, gain {law.gain:g}, trajectory {traj.name}, {args.model} model, plant {params.label}, dt {args.dt:g} s")
+        if row:
+            print("ITN    " + "".join(f"{k:>10}" for k in row))
+            print("MAER % " + "".join(f"{v:>10.2f}" for v in row.values()))
+        print(f"final MAER after {len(maer)} iterations: {maer[-1]:.3f} %")
+        if "stopped" in summary:
+            print(summary["stopped"])
+        if args.out is not None:
+            print(f"wrote {args.out}")
+    return 0
+
+
+def _write_simulation(args, result, summary, shown) -> None:
+    out: Path = args.out
+    out.mkdir(parents=True, exist_ok=True)
+    for it in result.iterations:
+        cols = {"t": result.t, "y_d": result.y_d, "u": it.u, "y": it.y, "e": it.e}
+        if it.volts is not None:
+            cols["volts"] = it.volts
+        write_csv(out / f"iteration_{it.index:03d}.csv", cols)
+    write_text(
+        out / "maer.csv",
+        "iteration,maer_percent\n" + "".join(f"{it.index},{it.maer:.10g}\n" for it in result.iterations),
+    )
+    if not args.no_plot:
+        from .plotting import plot_maer, plot_tracking
+
+        title = f"{summary['trajectory']}: {summary['law']} γ={summary['gain']:g}, {summary['model']} model"
+        plot_tracking(result, shown, out / "tracking.png", title)
+        plot_maer(result, out / "maer.png", title)
+        summary["figures"] = ["tracking.png", "maer.png"]
+    write_text(out / "summary.json", json.dumps(summary, indent=2) + "\n")
+
+
+def cmd_analyze(args) -> int:
+    params = DEAParams.load(args.plant)
+    traj, t, _ = _grid(args)
+    law = make_law(args.law, args.gain, args.dt)
+    model = StateSpace.from_params(params).discretize(args.dt)
+    report = analyze(law, model, samples=t.size - 1)
+    if args.json:
+        data = report.to_dict()
+        data.update(trajectory=traj.name, plant=params.label)
+        print(json.dumps(data))
+        return 0
+    print(f"{law.name} law, gain {law.gain:g} on plant {params.label}, dt {args.dt:g} s, trajectory {traj.name} ({report.samples} samples)")
+    print(f"  diagonal of T (1 - l0*h1):     {report.diagonal:.6g}")
+    print(f"  spectral radius rho(T):        {report.spectral_radius:.6g}")
+    print(f"  induced 2-norm ||T||_2:        {report.norm_2:.6g}")
+    print(f"  frequency test max|T(e^jw)|:   {report.freq_max:.6g} at {report.freq_max_hz:.4g} Hz")
+    print(f"  |T| at fundamental {report.fundamental_hz:.4g} Hz:    {report.factor_at_fundamental:.9g}")
+    print(f"verdict: {report.verdict}")
+    print(report.explanation)
+    return 0
+
+
+def cmd_plant_show(args) -> int:
+    if args.plant in PRESETS:
+        sys.stdout.write(preset_text(args.plant))
+    else:
+        sys.stdout.write(DEAParams.from_toml(args.plant).to_toml())
+    return 0
+
+
+def cmd_plant_check(args) -> int:
+    params = DEAParams.load(args.plant)
+    taus = params.time_constants()
+    try:
+        params.check_voltage_drive()
+        drive = None
+    except HostILCError as exc:
+        drive = str(exc)
+    ss = StateSpace.from_params(params)
+    info = {
+        "plant": params.label,
+        "time_constants_s": list(taus),
+        "static_gain_s2": ss.static_gain(),
+        "pull_in_kV": params.pull_in_voltage(),
+        "voltage_drive": "ok" if drive is None else drive,
+    }
+    if args.json:
+        print(json.dumps({k: (v if not (isinstance(v, float) and math.isinf(v)) else "inf") for k, v in info.items()}))
+        return 0
+    print(f"{params.label}: valid")
+    print("  creep time constants c_h/k_h: " + ", ".join(f"{tau:.4g} s" for tau in taus))
+    print(f"  static gain from u to x (m/k): {info['static_gain_s2']:.4g} s^2")
+    print(f"  voltage drive in [{params.v_min:g}, {params.v_max:g}] kV: " + ("ok" if drive is None else "NOT POSSIBLE"))
+    if drive is not None:
+        print("  " + drive)
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return args.func(args)
+    except HostILCError as exc:
+        print(f"host-ilc: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("host-ilc: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

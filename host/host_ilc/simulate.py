@@ -1,0 +1,136 @@
+"""Trial-by-trial learning in simulation (the paper's §5.2).
+
+Two plants:
+
+``linear``
+    The paper's simulation model: the learning law drives the linear
+    virtual-input system (eq. 13) directly.  Only ``m``, ``k``, ``k_h`` and
+    ``c_h`` enter; ``alpha``, ``beta`` and ``zeta`` do not.
+``voltage``
+    The nonlinear voltage-driven plant (:mod:`host_ilc.plant`).  The law
+    still learns the virtual input; each trial's voltage comes from eq. 16
+    using the previous trial's measured displacement and velocity, clamped to
+    ``[0, v_max]`` -- what ``learn`` does on hardware.
+
+Iteration numbering follows the paper: iteration 0 plays ``u_0 = 0`` (the
+"zeroth iteration"), iteration k plays ``u_k = u_{k−1} + L e_{k−1}``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Callable
+
+import numpy as np
+
+from .laws.base import LearningLaw
+from .metrics import maer
+from .model import StateSpace
+from .params import DEAParams
+from .plant import VoltagePlant, measured_velocity
+from .voltage import virtual_to_voltage
+
+MODELS = ("linear", "voltage")
+
+#: Called after each iteration with (iteration, maer_percent).
+Progress = Callable[[int, float], None]
+
+
+@dataclass
+class Iteration:
+    """One trial: the input it played and what was measured.
+
+    Units: ``u`` cm/s², ``volts`` kV (voltage model only), ``y`` and ``e`` cm.
+    """
+
+    index: int
+    u: np.ndarray
+    y: np.ndarray
+    e: np.ndarray
+    maer: float
+    volts: np.ndarray | None = None
+
+
+@dataclass
+class SimulationResult:
+    """All iterations of a simulated learning run."""
+
+    t: np.ndarray
+    y_d: np.ndarray
+    model: str
+    iterations: list[Iteration] = field(default_factory=list)
+    keep_signals: bool = True
+
+    @property
+    def maer(self) -> list[float]:
+        """MAER (percent) of iterations 1..N, iteration 1 first."""
+        return [it.maer for it in self.iterations if it.index >= 1]
+
+
+def simulate(
+    params: DEAParams,
+    law: LearningLaw,
+    t: np.ndarray,
+    y_d: np.ndarray,
+    iterations: int,
+    model: str = "linear",
+    keep: Callable[[int], bool] | None = None,
+    progress: Progress | None = None,
+) -> SimulationResult:
+    """Run iterations 0..``iterations`` of ILC on the chosen plant.
+
+    Parameters
+    ----------
+    params : DEAParams
+        Plant parameters.
+    law : LearningLaw
+        Learning law (its ``dt`` must match the grid).
+    t, y_d : ndarray
+        Trial grid (s) and desired displacement (cm).
+    iterations : int
+        Number of learning iterations N after the zeroth.
+    model : {"linear", "voltage"}
+        Which plant (see the module docstring).
+    keep : callable, optional
+        ``keep(k)`` says whether to keep iteration k's signals (all by
+        default); MAER is always kept.
+    progress : callable, optional
+        ``progress(k, maer)`` after each iteration.
+    """
+    if model not in MODELS:
+        raise ValueError(f"model must be one of {MODELS}, got {model!r}")
+    if iterations < 1:
+        raise ValueError(f"iterations must be at least 1, got {iterations}")
+    dt = float(t[1] - t[0])
+    result = SimulationResult(t=t, y_d=y_d, model=model)
+    u = np.zeros_like(y_d)
+    if model == "linear":
+        disc = StateSpace.from_params(params).discretize(dt)
+        step = lambda u_k, _state: (disc.simulate(u_k), None, None)  # noqa: E731
+    else:
+        plant = VoltagePlant(params, dt)
+
+        def step(u_k, state):
+            x_prev, xdot_prev = state
+            cmd = virtual_to_voltage(u_k, x_prev, xdot_prev, params)
+            run = plant.run(cmd.volts)
+            return run.x, cmd.volts, (run.x, measured_velocity(run.x, dt))
+
+    state = (np.zeros_like(y_d), np.zeros_like(y_d))
+    for k in range(iterations + 1):
+        y, volts, new_state = step(u, state)
+        if new_state is not None:
+            state = new_state
+        e = y_d - y
+        score = maer(y_d, y)
+        if keep is None or keep(k):
+            result.iterations.append(Iteration(k, u, y, e, score, volts))
+        else:
+            result.iterations.append(Iteration(k, np.empty(0), np.empty(0), np.empty(0), score, None))
+        if progress is not None:
+            progress(k, score)
+        if not np.isfinite(score):
+            break
+        if k < iterations:
+            u = law.update(u, e)
+    return result
