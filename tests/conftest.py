@@ -17,3 +17,15 @@ def default_robot() -> DEAParams:
 @pytest.fixture
 def rng() -> np.random.Generator:
     return np.random.default_rng(12345)
+
+
+def pytest_collection_modifyitems(config, items):
+    """Tests marked ``hardware`` need a real UNO: they run only when HOST_ILC_PORT names its port."""
+    import os
+
+    if os.environ.get("HOST_ILC_PORT"):
+        return
+    skip = pytest.mark.skip(reason="needs a real Arduino UNO: set HOST_ILC_PORT to its serial port")
+    for item in items:
+        if "hardware" in item.keywords:
+            item.add_marker(skip)

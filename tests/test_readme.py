@@ -1,0 +1,33 @@
+"""The README's two commands stay true: CI runs the second verbatim."""
+
+import re
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def readme_commands() -> list[str]:
+    text = (ROOT / "README.md").read_text(encoding="utf-8")
+    blocks = re.findall(r"```\n(.*?)\n```", text, flags=re.S)
+    return [b.strip() for b in blocks[:2]]
+
+
+def test_readme_starts_with_two_single_line_commands():
+    main_cmd, test_cmd = readme_commands()
+    assert "\n" not in main_cmd and "\n" not in test_cmd
+    assert "host-ilc" in main_cmd and "pytest" in test_cmd
+
+
+def test_ci_runs_the_readme_test_command_verbatim():
+    _, test_cmd = readme_commands()
+    ci = (ROOT / ".ci" / "run").read_text(encoding="utf-8")
+    assert test_cmd in [line.strip() for line in ci.splitlines()]
+
+
+def test_readme_main_command_is_a_valid_cli_call():
+    from host_ilc.cli import build_parser
+
+    main_cmd, _ = readme_commands()
+    argv = main_cmd.split("host-ilc ", 1)[1].split()
+    args = build_parser().parse_args(argv)
+    assert args.command == "simulate"
