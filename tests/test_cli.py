@@ -17,7 +17,9 @@ def run(capsys, *argv):
 
 
 def test_simulate_json_has_per_iteration_maer(capsys):
-    code, out, _ = run(capsys, "simulate", "--trajectory", "M", "--gain", "0.05", "--iterations", "6", "--dt", "0.1", "--json")
+    code, out, _ = run(
+        capsys, "simulate", "--trajectory", "M", "--gain", "0.05", "--iterations", "6", "--dt", "0.1", "--json"
+    )
     assert code == 0
     data = json.loads(out)
     assert len(data["maer"]) == 6
@@ -39,12 +41,32 @@ def test_simulate_text_prints_table2_row(capsys):
 def test_simulate_out_dir_writes_csv_json_and_figures(tmp_path, capsys):
     out = tmp_path / "run"
     code, _, _ = run(
-        capsys, "simulate", "--trajectory", "S", "--iterations", "3", "--dt", "0.1", "--out", str(out), "--model", "voltage"
+        capsys,
+        "simulate",
+        "--trajectory",
+        "S",
+        "--iterations",
+        "3",
+        "--dt",
+        "0.1",
+        "--out",
+        str(out),
+        "--model",
+        "voltage",
     )
     assert code == 0
     names = sorted(p.name for p in out.iterdir())
     assert names == sorted(
-        ["iteration_000.csv", "iteration_001.csv", "iteration_002.csv", "iteration_003.csv", "maer.csv", "summary.json", "tracking.png", "maer.png"]
+        [
+            "iteration_000.csv",
+            "iteration_001.csv",
+            "iteration_002.csv",
+            "iteration_003.csv",
+            "maer.csv",
+            "summary.json",
+            "tracking.png",
+            "maer.png",
+        ]
     )
     header = (out / "iteration_002.csv").read_text().splitlines()[0]
     assert header == "t,y_d,u,y,e,volts"
@@ -58,7 +80,9 @@ def test_simulate_out_dir_writes_csv_json_and_figures(tmp_path, capsys):
 
 
 def test_analyze_json(capsys):
-    code, out, _ = run(capsys, "analyze", "--law", "d2", "--gain", "0.05", "--trajectory", "M", "--dt", "0.05", "--json")
+    code, out, _ = run(
+        capsys, "analyze", "--law", "d2", "--gain", "0.05", "--trajectory", "M", "--dt", "0.05", "--json"
+    )
     assert code == 0
     data = json.loads(out)
     assert data["samples"] == 800
@@ -77,7 +101,10 @@ def test_analyze_text_says_it_in_words(capsys):
     "argv, fragment",
     [
         (["simulate", "--trajectory", "nope.csv", "--iterations", "2"], "neither S, M nor an existing CSV"),
-        (["simulate", "--trajectory", "S", "--iterations", "2", "--model", "voltage", "--plant", "paper-table1"], "no stable operating point"),
+        (
+            ["simulate", "--trajectory", "S", "--iterations", "2", "--model", "voltage", "--plant", "paper-table1"],
+            "no stable operating point",
+        ),
         (["simulate", "--trajectory", "S", "--iterations", "2", "--dt", "0.3"], "not a whole number of samples"),
         (["simulate", "--trajectory", "S", "--iterations", "2", "--plant", "missing.toml"], "does not exist"),
         (["analyze", "--trajectory", "M", "--plant", "marsrover"], "does not exist"),
@@ -90,7 +117,13 @@ def test_user_errors_exit_2_with_message(capsys, argv, fragment):
     assert "Traceback" not in err and out == ""
 
 
-@pytest.mark.parametrize("argv", [["simulate", "--trajectory", "S", "--iterations", "0"], ["simulate", "--trajectory", "S", "--iterations", "3", "--gain", "-1"]])
+@pytest.mark.parametrize(
+    "argv",
+    [
+        ["simulate", "--trajectory", "S", "--iterations", "0"],
+        ["simulate", "--trajectory", "S", "--iterations", "3", "--gain", "-1"],
+    ],
+)
 def test_argparse_rejects_bad_numbers(capsys, argv):
     with pytest.raises(SystemExit) as exc:
         main(argv)

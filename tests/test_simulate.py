@@ -48,7 +48,7 @@ def test_errors_evolve_by_the_iteration_matrix(table1):
     law = D2Law(1.0, dt)
     res = simulate(table1, law, t, y_d, iterations=3)
     T = iteration_matrix(law, StateSpace.from_params(table1).discretize(dt), t.size - 1)
-    for a, b in zip(res.iterations, res.iterations[1:]):
+    for a, b in zip(res.iterations, res.iterations[1:], strict=False):
         assert b.e[1:] == pytest.approx(T @ a.e[1:], rel=1e-8, abs=1e-12)
 
 
@@ -59,7 +59,7 @@ def test_voltage_model_uses_previous_trial_measurement(default_robot):
     res = simulate(default_robot, law, t, y_d, iterations=3, model="voltage")
     assert np.all(res.iterations[0].volts == 0)  # u0 = 0 at rest -> V = 0
     plant = VoltagePlant(default_robot, dt)
-    for prev, cur in zip(res.iterations, res.iterations[1:]):
+    for prev, cur in zip(res.iterations, res.iterations[1:], strict=False):
         expected = virtual_to_voltage(cur.u, prev.y, measured_velocity(prev.y, dt), default_robot).volts
         assert cur.volts == pytest.approx(expected)
         assert cur.y == pytest.approx(plant.run(cur.volts).x)

@@ -195,9 +195,10 @@ def analyze(law: LearningLaw, model: DiscreteModel, samples: int) -> Convergence
 
 
 def _verdict(rho: float, norm: float, fmax: float, fmax_hz: float, f0: float, at_f0: float, halve: float):
-    slow = (
-        f"At the trajectory's fundamental ({f0:.4g} Hz) the error is multiplied by {at_f0:.9g} per trial"
-        + (f", so halving it takes about {halve:.3g} trials." if math.isfinite(halve) else ", so it is never reduced there.")
+    slow = f"At the trajectory's fundamental ({f0:.4g} Hz) the error is multiplied by {at_f0:.9g} per trial" + (
+        f", so halving it takes about {halve:.3g} trials."
+        if math.isfinite(halve)
+        else ", so it is never reduced there."
     )
     if rho >= 1:
         return "diverges", (

@@ -51,7 +51,9 @@ def _iteration_list(text: str) -> list[int]:
     try:
         values = [int(part) for part in text.split(",") if part.strip()]
     except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} must be comma-separated iteration numbers, e.g. 1,5,10,50") from None
+        raise argparse.ArgumentTypeError(
+            f"{text!r} must be comma-separated iteration numbers, e.g. 1,5,10,50"
+        ) from None
     if not values or min(values) < 0:
         raise argparse.ArgumentTypeError(f"{text!r} must list iteration numbers ≥ 0")
     return values
@@ -72,9 +74,14 @@ def _add_common(p: argparse.ArgumentParser) -> None:
         metavar="{" + ",".join(PRESETS) + ",PATH.toml}",
         help="plant parameters: a preset or a TOML file (default: default; 'host-ilc plant show' prints one)",
     )
-    p.add_argument("--dt", type=_positive_float, default=0.01, help="sample time of the trial grid in s (default: 0.01)")
     p.add_argument(
-        "--duration", type=_positive_float, default=None, help="trial length in s (default: 20 for S, 40 for M, the file's end for CSV)"
+        "--dt", type=_positive_float, default=0.01, help="sample time of the trial grid in s (default: 0.01)"
+    )
+    p.add_argument(
+        "--duration",
+        type=_positive_float,
+        default=None,
+        help="trial length in s (default: 20 for S, 40 for M, the file's end for CSV)",
     )
     p.add_argument("--json", action="store_true", help="print one JSON object instead of text")
 
@@ -111,7 +118,10 @@ def build_parser() -> argparse.ArgumentParser:
     )
     sim.add_argument("--out", type=Path, default=None, help="write per-iteration CSV, summary.json and figures here")
     sim.add_argument(
-        "--show", type=_iteration_list, default=None, help="iterations drawn in the tracking figure (default: 1,5,10,20,50 up to N)"
+        "--show",
+        type=_iteration_list,
+        default=None,
+        help="iterations drawn in the tracking figure (default: 1,5,10,20,50 up to N)",
     )
     sim.add_argument("--no-plot", action="store_true", help="write no figures (they need matplotlib)")
     sim.set_defaults(func=cmd_simulate)
@@ -193,7 +203,9 @@ def cmd_simulate(args) -> int:
     if args.json:
         print(json.dumps(summary))
     else:
-        print(f"{law.name} law, gain {law.gain:g}, trajectory {traj.name}, {args.model} model, plant {params.label}, dt {args.dt:g} s")
+        print(
+            f"{law.name} law, gain {law.gain:g}, trajectory {traj.name}, {args.model} model, plant {params.label}, dt {args.dt:g} s"
+        )
         if row:
             print("ITN    " + "".join(f"{k:>10}" for k in row))
             print("MAER % " + "".join(f"{v:>10.2f}" for v in row.values()))
@@ -238,7 +250,9 @@ def cmd_analyze(args) -> int:
         data.update(trajectory=traj.name, plant=params.label)
         print(json.dumps(data))
         return 0
-    print(f"{law.name} law, gain {law.gain:g} on plant {params.label}, dt {args.dt:g} s, trajectory {traj.name} ({report.samples} samples)")
+    print(
+        f"{law.name} law, gain {law.gain:g} on plant {params.label}, dt {args.dt:g} s, trajectory {traj.name} ({report.samples} samples)"
+    )
     print(f"  diagonal of T (1 - l0*h1):     {report.diagonal:.6g}")
     print(f"  spectral radius rho(T):        {report.spectral_radius:.6g}")
     print(f"  induced 2-norm ||T||_2:        {report.norm_2:.6g}")

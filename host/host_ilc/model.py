@@ -41,7 +41,7 @@ class StateSpace:
     C: np.ndarray
 
     @classmethod
-    def from_params(cls, p: DEAParams) -> "StateSpace":
+    def from_params(cls, p: DEAParams) -> StateSpace:
         """Eq. 10–12 built from validated parameters."""
         m = p.mass_model
         A = np.array(
@@ -67,7 +67,7 @@ class StateSpace:
         eye = np.eye(self.A.shape[0])
         return np.array([self.C @ np.linalg.solve(1j * w * eye - self.A, self.B) for w in omega])
 
-    def discretize(self, dt: float) -> "DiscreteModel":
+    def discretize(self, dt: float) -> DiscreteModel:
         """Exact zero-order-hold discretisation with sample time ``dt`` (s)."""
         return DiscreteModel.zoh(self, dt)
 
@@ -87,7 +87,7 @@ class DiscreteModel:
     dt: float
 
     @classmethod
-    def zoh(cls, ss: StateSpace, dt: float) -> "DiscreteModel":
+    def zoh(cls, ss: StateSpace, dt: float) -> DiscreteModel:
         if not (dt > 0 and np.isfinite(dt)):
             raise ValueError(f"sample time dt = {dt!r} s must be a positive number")
         n = ss.A.shape[0]
@@ -133,7 +133,7 @@ class DiscreteModel:
             cvec = self.C @ vec
             steps = np.arange(u.shape[0])
             y += (cvec * z0 * lam_full[None, :] ** steps[:, None]).sum(axis=1)
-        for lam_i, g_i in zip(lam, gain):
+        for lam_i, g_i in zip(lam, gain, strict=True):
             # z[j+1] = lam z[j] + u[j]; y += g z  ->  transfer g z^-1 / (1 - lam z^-1)
             y += scipy.signal.lfilter([0.0, g_i], [1.0, -lam_i], u.astype(complex))
         return y.real

@@ -28,10 +28,11 @@ from __future__ import annotations
 
 import math
 import tomllib
+from collections.abc import Mapping
 from dataclasses import asdict, dataclass, fields
 from importlib import resources
 from pathlib import Path
-from typing import Any, Mapping
+from typing import Any
 
 from .errors import ParameterError, VoltageDriveError
 from .units import mass_kg_to_model, weight_n
@@ -93,7 +94,7 @@ class DEAParams:
 
     # ------------------------------------------------------------------ loading
     @classmethod
-    def from_mapping(cls, data: Mapping[str, Any], source: str = "<parameters>") -> "DEAParams":
+    def from_mapping(cls, data: Mapping[str, Any], source: str = "<parameters>") -> DEAParams:
         """Build from a mapping (e.g. a parsed TOML table), validating every key.
 
         Raises
@@ -128,7 +129,7 @@ class DEAParams:
         return cls(**values, source=source)
 
     @classmethod
-    def from_toml(cls, path: str | Path) -> "DEAParams":
+    def from_toml(cls, path: str | Path) -> DEAParams:
         """Load and validate a plant TOML file (see the module docstring)."""
         path = Path(path)
         try:
@@ -149,7 +150,7 @@ class DEAParams:
         return cls.from_mapping(data, source=str(path))
 
     @classmethod
-    def preset(cls, name: str) -> "DEAParams":
+    def preset(cls, name: str) -> DEAParams:
         """Load a shipped preset by name (``default`` or ``paper-table1``)."""
         if name not in PRESETS:
             raise ParameterError(f"unknown plant preset {name!r}; choose one of {', '.join(PRESETS)} or a TOML path.")
@@ -157,7 +158,7 @@ class DEAParams:
         return cls.from_mapping(tomllib.loads(text), source=f"preset {name!r}")
 
     @classmethod
-    def load(cls, spec: str | Path) -> "DEAParams":
+    def load(cls, spec: str | Path) -> DEAParams:
         """Load a preset name or a TOML path."""
         if isinstance(spec, str) and spec in PRESETS:
             return cls.preset(spec)
@@ -185,7 +186,7 @@ class DEAParams:
         """Creep (stress-relaxation) time constants c_h/k_h in s."""
         return (self.c1 / self.k1, self.c2 / self.k2, self.c3 / self.k3)
 
-    def replace(self, **changes: Any) -> "DEAParams":
+    def replace(self, **changes: Any) -> DEAParams:
         """A copy with some parameters changed (validated again)."""
         data = {f.name: getattr(self, f.name) for f in fields(self)}
         data.update(changes)

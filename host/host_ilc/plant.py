@@ -90,7 +90,9 @@ class VoltagePlant:
         disc = StateSpace.from_params(params).discretize(h)
         self._ad = tuple(tuple(float(v) for v in row) for row in disc.Ad)
         self._bd = tuple(float(v) for v in disc.Bd)
-        self._relax = tuple(math.exp(-kh * h / ch) for kh, ch in zip(params.spring_stiffness, params.dashpot_damping))
+        self._relax = tuple(
+            math.exp(-kh * h / ch) for kh, ch in zip(params.spring_stiffness, params.dashpot_damping, strict=True)
+        )
 
     def run(self, volts: np.ndarray) -> PlantRun:
         """Play a voltage sequence (kV, one value per sample) from rest."""
@@ -101,13 +103,19 @@ class VoltagePlant:
         out_v = np.empty(n)
         out_f = np.empty(n)
         out_s = np.empty(n, dtype=bool)
-        (a00, a01, a02, a03, a04), (a10, a11, a12, a13, a14), (a20, a21, a22, a23, a24), (
-            a30,
-            a31,
-            a32,
-            a33,
-            a34,
-        ), (a40, a41, a42, a43, a44) = self._ad
+        (
+            (a00, a01, a02, a03, a04),
+            (a10, a11, a12, a13, a14),
+            (a20, a21, a22, a23, a24),
+            (
+                a30,
+                a31,
+                a32,
+                a33,
+                a34,
+            ),
+            (a40, a41, a42, a43, a44),
+        ) = self._ad
         b0, b1, b2, b3, b4 = self._bd
         r1, r2, r3 = self._relax
         k, k1, k2, k3 = p.k, p.k1, p.k2, p.k3

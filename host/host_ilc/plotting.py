@@ -15,9 +15,7 @@ def _pyplot():
         matplotlib.use("Agg")
         import matplotlib.pyplot as plt
     except ImportError:
-        raise HostILCError(
-            "figures need matplotlib: pip install 'host-ilc[plot]' (or pass --no-plot)"
-        ) from None
+        raise HostILCError("figures need matplotlib: pip install 'host-ilc[plot]' (or pass --no-plot)") from None
     return plt
 
 

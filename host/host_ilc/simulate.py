@@ -18,8 +18,8 @@ Iteration numbering follows the paper: iteration 0 plays ``u_0 = 0`` (the
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Callable
 
 import numpy as np
 
