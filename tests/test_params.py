@@ -423,10 +423,6 @@ def test_to_toml_round_trip_with_quotes_and_backslashes(tmp_path):
     assert DEAParams.from_toml(path).to_dict() == p.to_dict()
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="BUG: to_toml() writes a newline inside a basic TOML string unescaped; the result is not valid TOML",
-)
 def test_to_toml_round_trip_with_newline_in_description(tmp_path):
     p = default().replace(description="first line\nsecond line")
     path = tmp_path / "out.toml"
@@ -500,11 +496,6 @@ def test_replace_revalidates(changes, key):
     assert "preset 'default'" in str(exc.value)
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="BUG: replace()/the constructor skip the finiteness check that from_mapping() does "
-    "(alpha, beta, zeta, v_min, v_max may become nan/inf)",
-)
 @pytest.mark.parametrize("changes", [{"alpha": math.nan}, {"beta": math.inf}, {"v_max": math.inf}, {"zeta": math.nan}])
 def test_replace_rejects_non_finite(changes):
     with pytest.raises(ParameterError):

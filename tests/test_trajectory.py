@@ -90,9 +90,7 @@ def test_hand_computed_values(func, t, value):
     assert float(func(t)) == pytest.approx(value, abs=1e-14)
 
 
-@pytest.mark.parametrize(
-    "func, knots", [(traj.y_s, S_KNOTS[1:]), (traj.y_m, M_KNOTS[1:])], ids=["S", "M"]
-)
+@pytest.mark.parametrize("func, knots", [(traj.y_s, S_KNOTS[1:]), (traj.y_m, M_KNOTS[1:])], ids=["S", "M"])
 def test_value_and_slope_continuous_at_knots(func, knots):
     h = 1e-6
     for k in knots:
@@ -185,11 +183,6 @@ def test_grid_non_positive_dt(dt):
         traj.trial_grid(20.0, dt)
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="BUG: builtin()/load() accept a non-positive duration; 0 is silently replaced by the default "
-    "(`duration or default_duration`) and a negative one is kept",
-)
 @pytest.mark.parametrize("duration", [0.0, -5.0])
 def test_builtin_rejects_non_positive_duration(duration):
     with pytest.raises(TrajectoryError):
@@ -244,6 +237,12 @@ def test_valid_csv_loads_and_reproduces_its_samples(tmp_path):
         assert float(ref(ti)) == yi
 
 
+def test_csv_reproduces_its_last_sample_exactly(tmp_path):
+    path = write_csv(tmp_path, ["t,y", "0.0,0.0", "0.1,0.0", "0.2,0.0", "0.3,0.003125"])
+    ref = traj.from_csv(path)
+    assert float(ref(0.3)) == 0.003125
+
+
 def test_csv_of_s_resamples_close_to_eq28(tmp_path):
     t = [j / 10 for j in range(201)]
     path = write_csv(tmp_path, ["t,y", *rows(t, [ys_paper(x) for x in t])])
@@ -284,7 +283,7 @@ def test_monotone_data_resamples_monotone(tmp_path, increments):
     fine = np.linspace(0, t[-1], 10 * (len(t) - 1) + 1)
     got = ref(fine)
     assert np.all(np.diff(got) >= -1e-12)
-    assert got[0] == 0.0 and got[-1] == y[-1]
+    assert got[0] == 0.0 and got[-1] == pytest.approx(y[-1], rel=1e-12)  # exact at its own last sample
     assert np.all(got <= y[-1] + 1e-12)
 
 
@@ -315,7 +314,7 @@ def test_wrong_header_after_blank_line_reports_its_line(tmp_path):
     assert_line(error_of(path), path, 2)
 
 
-@pytest.mark.parametrize("bad", ["0.3,0.1,5", "0.3", "0.3,0.1,"])
+@pytest.mark.parametrize("bad", ["0.3,0.1,5", "0.3", "0.3,0.1,", "0.3;0.1"])
 def test_wrong_column_count(tmp_path, bad):
     path = write_csv(tmp_path, ["t,y", "0,0", "0.1,0", "0.2,0", bad, "0.4,0"])
     msg = error_of(path)
@@ -323,10 +322,8 @@ def test_wrong_column_count(tmp_path, bad):
     assert "2 columns" in msg
 
 
-@pytest.mark.parametrize("bad", ["0.3,abc", "abc,0", "0.3,", ",0", "0.3,1,0e"])
+@pytest.mark.parametrize("bad", ["0.3,abc", "abc,0", "0.3,", ",0", "0.3,1.0e", "0.3,0x1", "0.3,1 cm"])
 def test_non_numeric_cell(tmp_path, bad):
-    if bad.count(",") != 1:
-        bad = "0.3,1.0e"
     path = write_csv(tmp_path, ["t,y", "0,0", "0.1,0", "0.2,0", bad, "0.4,0"])
     msg = error_of(path)
     assert_line(msg, path, 5)
@@ -342,11 +339,6 @@ def test_non_finite(tmp_path, bad):
     assert "non-finite" in msg
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="BUG: the non-finite message formats t with repr() of a numpy scalar, giving 't = np.float64(3.0)' "
-    "under NumPy 2 instead of 't = 3'",
-)
 def test_non_finite_message_names_the_time(tmp_path):
     path = write_csv(tmp_path, ["t,y", "0,0", "1,0", "2,0", "3,nan", "4,0"])
     assert_time(error_of(path), "3")
@@ -423,7 +415,7 @@ def test_custom_limit(tmp_path):
     assert_line(msg, path, 23)  # t = 10.5 s is sample 21
     assert_time(msg, "10.5")
     assert "0.5 cm" in msg
-    assert traj.from_csv(path, limit=3.0).duration == 25.0
+    assert traj.from_csv(path, limit=3.2).duration == 25.0  # max |y| = 625/200 = 3.125 cm
     with pytest.raises(TrajectoryError, match="10.5"):
         traj.load(str(path), limit=0.5)
 
@@ -494,7 +486,7 @@ def test_too_few_samples(tmp_path, data, found):
 def test_missing_file(tmp_path):
     path = tmp_path / "nope.csv"
     msg = error_of(path)
-    assert "S" in msg and "M" in msg
+    assert "S, M" in msg  # points to the built-ins
     with pytest.raises(TrajectoryError, match="nope.csv"):
         traj.load(str(path))
 

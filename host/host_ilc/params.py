@@ -211,6 +211,11 @@ class DEAParams:
     # -------------------------------------------------------------- validation
     def _validate_structure(self) -> None:
         where = self.source
+        for key in (*REQUIRED_KEYS, "v_min", "v_max"):
+            object.__setattr__(self, key, _number(getattr(self, key), key, where))
+        for key in ("name", "description"):
+            if not isinstance(getattr(self, key), str):
+                raise ParameterError(f"{where}: key {key!r} must be a string, got {getattr(self, key)!r}.")
         for key in ("m", "k", "k1", "k2", "k3", "c1", "c2", "c3"):
             value = getattr(self, key)
             if not value > 0:
@@ -339,4 +344,15 @@ def _number(raw: Any, key: str, source: str) -> float:
 
 
 def _toml_str(text: str) -> str:
-    return '"' + text.replace("\\", "\\\\").replace('"', '\\"') + '"'
+    """A TOML basic string: backslash, quote and every control character escaped."""
+    out = []
+    for ch in text:
+        if ch == "\\":
+            out.append("\\\\")
+        elif ch == '"':
+            out.append('\\"')
+        elif ord(ch) < 0x20 or ord(ch) == 0x7F:
+            out.append(f"\\u{ord(ch):04X}")
+        else:
+            out.append(ch)
+    return '"' + "".join(out) + '"'

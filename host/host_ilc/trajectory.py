@@ -93,9 +93,14 @@ class Trajectory:
         if self._func is not None:
             return self._func(t)
         assert self._knots_t is not None and self._knots_y is not None
-        if self._knots_t.size == 1:
-            return np.full_like(t, self._knots_y[0])
-        return PchipInterpolator(self._knots_t, self._knots_y, extrapolate=False)(np.clip(t, 0, self.duration))
+        tc = np.clip(t, 0.0, self.duration)
+        out = PchipInterpolator(self._knots_t, self._knots_y, extrapolate=False)(tc)
+        # at the file's own sample times return its values exactly (the cubic rounds at interval ends)
+        idx = np.searchsorted(self._knots_t, tc)
+        idx = np.minimum(idx, self._knots_t.size - 1)
+        hit = self._knots_t[idx] == tc
+        out[hit] = self._knots_y[idx[hit]]
+        return out
 
     def grid(self, dt: float) -> np.ndarray:
         """Trial sample times ``0, dt, …, T`` (s); ``T/dt`` must be (close to) an integer."""
@@ -126,7 +131,10 @@ def trial_grid(duration: float, dt: float) -> np.ndarray:
 def builtin(name: str, duration: float | None = None) -> Trajectory:
     """The paper's ``S`` (20 s) or ``M`` (40 s) trajectory."""
     func, default_duration = BUILTIN[name]
-    return Trajectory(name=name, duration=float(duration or default_duration), _func=func)
+    value = default_duration if duration is None else duration
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not (math.isfinite(value) and value > 0):
+        raise TrajectoryError(f"trial duration {duration!r} s must be a positive number, e.g. --duration 40")
+    return Trajectory(name=name, duration=float(value), _func=func)
 
 
 def load(spec: str, duration: float | None = None, **limits: float) -> Trajectory:
@@ -158,7 +166,7 @@ def from_csv(
     """
     path = Path(path)
     try:
-        handle = path.open(newline="", encoding="utf-8")
+        handle = path.open(newline="", encoding="utf-8-sig")  # -sig: spreadsheets write a BOM
     except FileNotFoundError:
         raise TrajectoryError(
             f"trajectory {str(path)!r} is neither S, M nor an existing CSV file; give S, M or a path to a 't,y' CSV."
