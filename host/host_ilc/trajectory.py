@@ -229,7 +229,7 @@ def validate(
         if not (math.isfinite(t[i]) and math.isfinite(y[i])):
             where = f"{source}:{lines[i]}" if lines else source
             raise TrajectoryError(
-                f"{where}: non-finite value (t = {t[i]!r}, y = {y[i]!r}); every t and y must be a number."
+                f"{where}: non-finite value at t = {float(t[i]):.6g} s (y = {float(y[i]):.6g}); every t and y must be a finite number."
             )
     if t[0] != 0.0:
         raise TrajectoryError(f"{at(0)}: the first time must be 0 s (trials start at t = 0); shift the times.")
