@@ -163,8 +163,12 @@ class VoltagePlant:
 
 
 def measured_velocity(x: np.ndarray, dt: float) -> np.ndarray:
-    """Velocity (cm/s) estimated from measured displacement (cm), as a lab would: central differences."""
+    """Velocity (cm/s) estimated from measured displacement (cm), as a lab would.
+
+    Central differences inside the trial, second-order one-sided differences
+    at its two ends (exact for a quadratic everywhere).
+    """
     x = np.asarray(x, dtype=float)
     if x.size < 2:
         return np.zeros_like(x)
-    return np.gradient(x, dt)
+    return np.gradient(x, dt, edge_order=2 if x.size >= 3 else 1)

@@ -30,8 +30,10 @@ class VoltageCommand:
     clamped_high : int
         Samples where eq. 16 asked for more than ``v_max``.
     no_force : int
-        Samples where eq. 16 asked for a non-positive force (numerator ≤ 0)
-        or where the actuator cannot push (α·x + β ≤ 0): V = 0 there.
+        Samples where eq. 16 asked for a negative force (numerator < 0) or
+        where the actuator cannot push (α·x + β ≤ 0) although a force was
+        asked for: V = 0 there.  A request for exactly zero force is met
+        exactly by V = 0 and not counted.
     """
 
     volts: np.ndarray
