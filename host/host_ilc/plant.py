@@ -77,10 +77,16 @@ class VoltagePlant:
         Sample time of the voltage input in s.
     max_step : float
         Longest internal integration step in s.
+    require_drivable : bool
+        Refuse parameters without a stable operating point up to ``v_max``
+        (default).  Simulations of a *true* plant drawn with a mismatch pass
+        False: such a robot exists, and driving it near its pull-in voltage
+        is exactly what a robust law must survive.
     """
 
-    def __init__(self, params: DEAParams, dt: float, max_step: float = MAX_INTERNAL_STEP):
-        params.check_voltage_drive()
+    def __init__(self, params: DEAParams, dt: float, max_step: float = MAX_INTERNAL_STEP, require_drivable: bool = True):
+        if require_drivable:
+            params.check_voltage_drive()
         if not (dt > 0 and math.isfinite(dt)):
             raise ValueError(f"sample time dt = {dt!r} s must be positive")
         self.params = params
