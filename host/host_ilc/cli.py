@@ -140,6 +140,42 @@ def build_parser() -> argparse.ArgumentParser:
     _add_common(ana)
     ana.set_defaults(func=cmd_analyze)
 
+    info = sub.add_parser(
+        "info",
+        help="handshake with a device and print what it reports (and its clock offset and drift)",
+        description="Open PORT (a device path such as /dev/ttyACM0, or a pyserial URL such as sim://), wait for the "
+        "device's HELLO and print it. With --sync-seconds, ping for that long and print the estimated clock offset "
+        "and drift.",
+        epilog=EPILOG,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    info.add_argument("--port", required=True, help="serial port or pyserial URL, e.g. /dev/ttyACM0 or 'sim://?clock_ppm=1300'")
+    info.add_argument("--baud", type=int, default=250_000, help="baud rate (default 250000, 0 %% divisor error at 16 MHz)")
+    info.add_argument("--sync-seconds", type=_positive_float, default=None, help="ping for this long and fit offset and drift")
+    info.add_argument("--json", action="store_true")
+    info.set_defaults(func=cmd_info)
+
+    simdev = sub.add_parser(
+        "sim-device",
+        help="serve the simulated UNO and robot on a pseudo-terminal",
+        description="Run the simulated device (same protocol and behaviour as the firmware, driving the simulated "
+        "robot) on a pseudo-terminal and print its path; any host-ilc command or serial terminal can then use it. "
+        "Stop with Ctrl-C.",
+        epilog=EPILOG,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    simdev.add_argument("--options", default="", help="sim:// options, e.g. 'clock_ppm=1300&latency_ms=4&speed=10'")
+    simdev.add_argument("--mocap-udp", default=None, metavar="HOST:PORT", help="send motion-capture frames as UDP lines 'frame,t,x'")
+    simdev.add_argument("--duration", type=_positive_float, default=None, help="stop after this many seconds (default: run until Ctrl-C)")
+    simdev.set_defaults(func=cmd_sim_device)
+
+    proto = sub.add_parser("protocol", help="the trial protocol: render its C header, print its hash")
+    proto_sub = proto.add_subparsers(dest="protocol_command", metavar="ACTION")
+    proto_sub.required = True
+    header = proto_sub.add_parser("header", help="render the firmware's protocol.h from the spec")
+    header.add_argument("--out", type=Path, default=None, help="write here (default: print)")
+    header.set_defaults(func=cmd_protocol_header)
+
     plant = sub.add_parser("plant", help="print or check plant parameter files")
     plant_sub = plant.add_subparsers(dest="plant_command", metavar="ACTION")
     plant_sub.required = True
@@ -296,6 +332,56 @@ def cmd_plant_check(args) -> int:
     print(f"  voltage drive in [{params.v_min:g}, {params.v_max:g}] kV: " + ("ok" if drive is None else "NOT POSSIBLE"))
     if drive is not None:
         print("  " + drive)
+    return 0
+
+
+def cmd_info(args) -> int:
+    from .link import Link
+
+    with Link.open(args.port, baud=args.baud) as dev:
+        info = dev.info.to_dict()
+        fit = dev.sync(args.sync_seconds) if args.sync_seconds else None
+    if fit is not None:
+        info.update(offset_s=fit.offset_s, drift_ppm=fit.drift_ppm, sync_samples=fit.samples_used, rtt_min_s=fit.rtt_min_s)
+    if args.json:
+        print(json.dumps(info))
+        return 0
+    width = max(len(k) for k in info)
+    for key, value in info.items():
+        print(f"{key:<{width}}  {value}")
+    return 0
+
+
+def cmd_sim_device(args) -> int:
+    from .simdevice.protocol_sim import parse_url
+    from .simdevice.pty import PtyServer
+    from .simdevice.transport import SimTransport
+
+    config, link = parse_url("sim://?" + args.options.lstrip("?"))
+    udp = None
+    if args.mocap_udp:
+        host, _, port = args.mocap_udp.rpartition(":")
+        if not host or not port.isdigit():
+            raise HostILCError(f"--mocap-udp {args.mocap_udp!r} must be HOST:PORT, e.g. 127.0.0.1:5005")
+        udp = (host, int(port))
+    server = PtyServer(SimTransport(config, **link), mocap_udp=udp)
+    print(server.path, flush=True)
+    try:
+        server.serve(args.duration)
+    except KeyboardInterrupt:
+        pass
+    return 0
+
+
+def cmd_protocol_header(args) -> int:
+    from .codegen import render_protocol_header
+
+    text = render_protocol_header()
+    if args.out is None:
+        sys.stdout.write(text)
+    else:
+        write_text(args.out, text)
+        print(f"wrote {args.out}")
     return 0
 
 

@@ -1,0 +1,80 @@
+"""Rendering templates into C sources: Jinja2 with ``StrictUndefined``, formatting in filters.
+
+Output is deterministic: no timestamps, sorted where order is not given, and
+every file starts with a do-not-edit banner naming the generator version and
+the inputs' hashes.
+"""
+
+from __future__ import annotations
+
+import re
+from importlib import resources
+
+import jinja2
+
+from . import __version__
+from .protocol.spec import DEVICE_HEADER, HOST_HEADER, MAX_PAYLOAD, SPEC, SPEC_HASH
+
+
+def c_hex(value: int, width: int = 2) -> str:
+    """Upper-case hexadecimal without prefix, zero-padded: ``c_hex(10, 4) == '000A'``."""
+    if value < 0:
+        raise ValueError(f"c_hex needs a non-negative number, got {value}")
+    return f"{value:0{width}X}"
+
+
+def c_comment(text: str) -> str:
+    """Text made safe for a ``//`` comment: one line, no comment terminators."""
+    return " ".join(str(text).replace("*/", "* /").split())
+
+
+def c_macro(name: str) -> str:
+    """``CamelCase`` to ``CAMEL_CASE`` for macro names: ``c_macro('ErrorCode') == 'ERROR_CODE'``."""
+    snake = re.sub(r"(?<=[a-z0-9])(?=[A-Z])", "_", name)
+    if not re.fullmatch(r"[A-Za-z_][A-Za-z0-9_]*", snake):
+        raise ValueError(f"{name!r} cannot be a C identifier")
+    return snake.upper()
+
+
+def environment() -> jinja2.Environment:
+    """The Jinja2 environment over the shipped ``templates/``."""
+    env = jinja2.Environment(
+        loader=jinja2.FunctionLoader(_load_template),
+        undefined=jinja2.StrictUndefined,
+        keep_trailing_newline=True,
+        autoescape=False,
+    )
+    env.filters.update(c_hex=c_hex, c_comment=c_comment, c_macro=c_macro)
+    return env
+
+
+def _load_template(name: str) -> str:
+    return resources.files("host_ilc.templates").joinpath(name).read_text(encoding="utf-8")
+
+
+def field_offsets() -> dict[str, dict[str, int]]:
+    """Byte offset of every fixed field inside its message payload."""
+    out = {}
+    for m in SPEC.messages:
+        pos = m.header_size
+        out[m.name] = {}
+        for f in m.fields:
+            out[m.name][f.name] = pos
+            pos += f.size
+    return out
+
+
+def render_protocol_header() -> str:
+    """The firmware's ``protocol.h`` rendered from :mod:`host_ilc.protocol.spec`."""
+    return environment().get_template("protocol.h.j2").render(
+        comment="//",
+        regenerate="host-ilc protocol header --out firmware/protocol.h",
+        version=__version__,
+        source=f"host_ilc/protocol/spec.py (spec hash {SPEC_HASH:08x})",
+        spec=SPEC,
+        spec_hash=SPEC_HASH,
+        max_payload=MAX_PAYLOAD,
+        host_header=HOST_HEADER,
+        device_header=DEVICE_HEADER,
+        offsets=field_offsets(),
+    )

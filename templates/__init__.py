@@ -1,0 +1,1 @@
+"""Firmware templates, shipped as package data (see README.md here)."""
