@@ -346,11 +346,20 @@ class Link:
 
     # ------------------------------------------------------------ operations
     def ping(self) -> PingSample:
-        """One PING/PONG round trip with host timestamps taken around it."""
+        """One PING/PONG round trip with host timestamps taken around it.
+
+        The device can stamp the ping only once its last byte has arrived, and
+        the reply's bytes take time on the line after the stamp.  Both
+        serialisation times (10 bits a byte at the port's baud) are removed
+        from ``t_send``/``t_recv`` so that the midpoint of the interval is
+        unbiased when the link latency is the same in both directions.
+        """
         token = int(np.random.default_rng().integers(1 << 32))
-        seq = self._next_seq()
-        data = encode("PING", seq, token=token)
+        byte_time = 10.0 / float(getattr(self.port, "baudrate", None) or DEFAULT_BAUD)
         for _attempt in range(self.retries + 1):
+            seq = self._next_seq()
+            data = encode("PING", seq, token=token)
+            self._replies.pop(seq, None)
             t_send = self.clock()
             self._write(data)
             deadline = t_send + self.reply_timeout
@@ -359,9 +368,8 @@ class Link:
                 reply = self._replies.pop(seq, None)
                 if reply is not None and reply.name == "PONG" and reply["token"] == token:
                     t_recv = self._last_rx_time or self.clock()
-                    return PingSample(t_send, reply.device_time_us, t_recv)
-            seq = self._next_seq()
-            data = encode("PING", seq, token=token)
+                    reply_len = len(encode("PONG", seq, reply.device_time_us, token=token))
+                    return PingSample(t_send + len(data) * byte_time, reply.device_time_us, t_recv - reply_len * byte_time)
         raise DeviceTimeout("no reply to PING; check the USB cable and the firmware")
 
     def sync(self, seconds: float = 1.0, rate_hz: float = 50.0, clock_sync=None):
