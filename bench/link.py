@@ -42,7 +42,9 @@ def main() -> None:
     args = parser.parse_args()
     wire = args.baud / 10  # bytes per second
     ideal = 2 * args.knots / wire
-    print(f"LUT upload of {args.knots} knots at {args.baud} baud: {2 * args.knots} code bytes, {ideal * 1e3:.1f} ms at wire rate")
+    print(
+        f"LUT upload of {args.knots} knots at {args.baud} baud: {2 * args.knots} code bytes, {ideal * 1e3:.1f} ms at wire rate"
+    )
     for label, url in (
         ("no added latency (line-limited)", "sim://"),
         ("USB-serial latency 4 ms + jitter 1 ms each way", "sim://?latency_ms=4&jitter_ms=1"),

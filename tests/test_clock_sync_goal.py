@@ -24,7 +24,9 @@ def test_offset_within_100us_and_drift_within_10ppm_after_10s(ppm, offset_us):
             truth_us = offset_us + (host_t - device.boot_host) * rate * 1e6
             err = (int(fit.host_to_device_us(host_t)) - truth_us + WRAP / 2) % WRAP - WRAP / 2
             errors.append(abs(err))
-    print(f"clock sync at {ppm:+.0f} ppm: offset errors {[round(e, 1) for e in errors]} us, drift error {fit.drift_ppm - ppm:+.2f} ppm, {fit.samples_used} pings used")
+    print(
+        f"clock sync at {ppm:+.0f} ppm: offset errors {[round(e, 1) for e in errors]} us, drift error {fit.drift_ppm - ppm:+.2f} ppm, {fit.samples_used} pings used"
+    )
     assert max(errors) <= 100.0
     assert abs(fit.drift_ppm - ppm) <= 10.0
     assert fit.samples_used >= 50

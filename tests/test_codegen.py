@@ -53,7 +53,9 @@ def test_header_lists_every_message_and_offset():
 
 def test_committed_header_is_up_to_date():
     committed = (ROOT / "firmware" / "protocol.h").read_text(encoding="utf-8")
-    assert committed == render_protocol_header(), "firmware/protocol.h is stale: run host-ilc protocol header --out firmware/protocol.h"
+    assert committed == render_protocol_header(), (
+        "firmware/protocol.h is stale: run host-ilc protocol header --out firmware/protocol.h"
+    )
 
 
 def _compile(tmp_path, extra_flags, compiler):

@@ -55,7 +55,10 @@ def test_sim_device_on_a_pty_works_from_another_process():
         assert path.startswith("/dev/pts/"), path
         assert os.path.exists(path)
         out = subprocess.run(
-            [sys.executable, "-m", "host_ilc", "info", "--port", path, "--json"], capture_output=True, text=True, timeout=20
+            [sys.executable, "-m", "host_ilc", "info", "--port", path, "--json"],
+            capture_output=True,
+            text=True,
+            timeout=20,
         )
         assert out.returncode == 0, out.stderr
         assert json.loads(out.stdout)["spec_hash"] == f"{SPEC_HASH:08x}"

@@ -149,9 +149,15 @@ def build_parser() -> argparse.ArgumentParser:
         epilog=EPILOG,
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    info.add_argument("--port", required=True, help="serial port or pyserial URL, e.g. /dev/ttyACM0 or 'sim://?clock_ppm=1300'")
-    info.add_argument("--baud", type=int, default=250_000, help="baud rate (default 250000, 0 %% divisor error at 16 MHz)")
-    info.add_argument("--sync-seconds", type=_positive_float, default=None, help="ping for this long and fit offset and drift")
+    info.add_argument(
+        "--port", required=True, help="serial port or pyserial URL, e.g. /dev/ttyACM0 or 'sim://?clock_ppm=1300'"
+    )
+    info.add_argument(
+        "--baud", type=int, default=250_000, help="baud rate (default 250000, 0 %% divisor error at 16 MHz)"
+    )
+    info.add_argument(
+        "--sync-seconds", type=_positive_float, default=None, help="ping for this long and fit offset and drift"
+    )
     info.add_argument("--json", action="store_true")
     info.set_defaults(func=cmd_info)
 
@@ -165,8 +171,15 @@ def build_parser() -> argparse.ArgumentParser:
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     simdev.add_argument("--options", default="", help="sim:// options, e.g. 'clock_ppm=1300&latency_ms=4&speed=10'")
-    simdev.add_argument("--mocap-udp", default=None, metavar="HOST:PORT", help="send motion-capture frames as UDP lines 'frame,t,x'")
-    simdev.add_argument("--duration", type=_positive_float, default=None, help="stop after this many seconds (default: run until Ctrl-C)")
+    simdev.add_argument(
+        "--mocap-udp", default=None, metavar="HOST:PORT", help="send motion-capture frames as UDP lines 'frame,t,x'"
+    )
+    simdev.add_argument(
+        "--duration",
+        type=_positive_float,
+        default=None,
+        help="stop after this many seconds (default: run until Ctrl-C)",
+    )
     simdev.set_defaults(func=cmd_sim_device)
 
     proto = sub.add_parser("protocol", help="the trial protocol: render its C header, print its hash")
@@ -342,7 +355,9 @@ def cmd_info(args) -> int:
         info = dev.info.to_dict()
         fit = dev.sync(args.sync_seconds) if args.sync_seconds else None
     if fit is not None:
-        info.update(offset_s=fit.offset_s, drift_ppm=fit.drift_ppm, sync_samples=fit.samples_used, rtt_min_s=fit.rtt_min_s)
+        info.update(
+            offset_s=fit.offset_s, drift_ppm=fit.drift_ppm, sync_samples=fit.samples_used, rtt_min_s=fit.rtt_min_s
+        )
     if args.json:
         print(json.dumps(info))
         return 0

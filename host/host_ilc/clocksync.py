@@ -31,31 +31,38 @@ Method
    midpoint carries the latency error, host midpoint is regressed on device
    time, then inverted to the form above (at 10 s windows and ms jitter the
    regression direction changes nothing measurable; this one is the
-   textbook-correct one).  Two estimators:
+   textbook-correct one).  Three choices of estimator:
 
-   ``"huber"`` (default)
+   ``"huber"``
        Weighted least squares with Huber weights, iterated (IRLS).  A ping's
        weight is ``1/σ²`` with ``σ = (RTT − RTT_min)/2 + sigma_floor_s``, the
        half-width of its uncertainty interval; Huber down-weights what still
        disagrees (a glitched stamp, a slow ping that passed the filter).  Its
        cost is linear in the number of pings, so it fits hour-long windows,
        where Theil–Sen and Siegel (quadratic in pings, all pair slopes in
-       memory) do not; and in simulations (10 s, 50 Hz, 4 ms + exponential
-       1 ms jitter per direction) weighting by RTT halved the drift error of
-       an unweighted robust fit (99th percentile ≈ 8 ppm against ≈ 15 ppm).
+       memory) do not.  Weighting by RTT roughly halves the drift error of
+       an unweighted robust fit, but a least-squares fit cannot exploit that
+       the errors are *bounded*: on 10 s at 50 Hz with 4 ms + exponential
+       (mean 1 ms) latency per direction its drift error has a 99th
+       percentile near 9 ppm.
    ``"bounds"``
        Interval (linear-programming) fit: the line through every ping's
        interval ``[t_send + L, t_recv − L]`` that maximises the common
        one-way base latency ``L``, as in TICSync (Harrison & Newman, 2011)
-       and the convex-hull skew estimators of network timing.  It exploits
-       the fact that delays only ever add, which makes it immune to slow
-       pings of any size and about 3× more precise than ``"huber"`` in the
-       simulation above, but a single ping that is *faster* than physically
-       possible (``t_send`` taken after the write returned, a corrupted
-       stamp) pulls it by up to that error.  It raises
-       :class:`ClockSyncError` when the intervals admit no line at all.
+       and the convex-hull skew estimators of network timing.  It uses the
+       fact that delays only ever add, which makes it immune to slow pings of
+       any size and 3–5× more precise than ``"huber"`` (99th percentile near
+       5 ppm and 30 µs on the link above); but one ping that is *faster* than
+       physically possible (``t_send`` read after the write returned, a
+       coarse host clock, a corrupted stamp) pulls it by up to that error.
+       It raises :class:`ClockSyncError` when the intervals admit no line.
+   ``"auto"`` (default)
+       Both: the interval fit is kept while, at both ends of the window, it
+       lies within :data:`AUTO_SIGMAS` standard errors of the Huber fit (on
+       clean data it almost always does); otherwise the Huber fit is
+       returned.  :attr:`ClockFit.method` says which.
 
-Both assume the base latency is the same in each direction; a constant
+All assume the base latency is the same in each direction; a constant
 asymmetry ``a`` shifts ``offset_s`` by ``a/2`` and is unobservable from
 round trips.  Take ``t_send`` immediately before writing the ping and
 ``t_recv`` as soon as its reply arrives.
@@ -82,7 +89,11 @@ TICK_US = 4
 #: Fewest pings a fit accepts.
 MIN_SAMPLES = 3
 
-METHODS = ("huber", "bounds")
+METHODS = ("auto", "huber", "bounds")
+
+#: ``method="auto"`` keeps the interval fit while it lies within this many
+#: standard errors of the Huber fit at both ends of the window.
+AUTO_SIGMAS = 5.0
 
 _HALF_WRAP = 1 << 31
 
@@ -205,8 +216,8 @@ class ClockFit:
         Reference host time, s: the midpoint ``(t_send + t_recv)/2`` of the
         earliest ping in the fitted window.
     offset_s : float
-        Device clock at the host epoch, s; equivalently device time minus
-        host time, both measured from that epoch.
+        Device clock (unwrapped, s) at the host epoch: device time minus
+        host time when host time is counted from ``host_epoch_s``.
     drift_ppm : float
         Device rate error, ppm: positive when the device clock runs fast.
     residual_rms_s : float
@@ -222,7 +233,9 @@ class ClockFit:
         Host time from the first to the last ping midpoint in the window, s.
         Conversions far outside it extrapolate the drift.
     method : str
-        ``"huber"`` or ``"bounds"`` (see :mod:`host_ilc.clocksync`).
+        The estimator that produced the fit, ``"huber"`` or ``"bounds"``
+        (see :mod:`host_ilc.clocksync`); with ``method="auto"``, ``"huber"``
+        means the interval fit disagreed and was set aside.
     """
 
     host_epoch_s: float
@@ -290,7 +303,11 @@ def _select(mid_rel: np.ndarray, rtt: np.ndarray, bin_s: float, quantile: float)
 
 
 def _fit_huber(u, w, sigma, c=1.345, max_iter=50):
-    """IRLS Huber fit of ``w ≈ α + γ·u`` with prior scales ``sigma``; returns (α, γ)."""
+    """IRLS Huber fit of ``w ≈ α + γ·u`` with prior scales ``sigma``.
+
+    Returns ``(params, cov)``: ``[α, γ]`` and their covariance, the weighted
+    least-squares one at the final weights scaled by the residual variance.
+    """
     base = 1.0 / sigma**2
     weights = base
     design = np.column_stack((np.ones_like(u), u))
@@ -307,7 +324,11 @@ def _fit_huber(u, w, sigma, c=1.345, max_iter=50):
         params = new
         if done:
             break
-    return params
+    residual = w - design @ params
+    dof = max(u.size - 2, 1)
+    weighted = design * np.sqrt(weights)[:, None]
+    cov = np.linalg.pinv(weighted.T @ weighted) * float(np.sum(weights * residual**2)) / dof
+    return params, cov
 
 
 def _fit_bounds(u, w, half):
@@ -332,7 +353,7 @@ class ClockSync:
         Fit only pings whose midpoint lies within ``window_s`` host seconds
         of the latest one (refresh the sync each trial with a short window);
         by default all pings since construction or :meth:`reset`.
-    method : {"huber", "bounds"}
+    method : {"auto", "huber", "bounds"}
         Estimator, see :mod:`host_ilc.clocksync`.
     quantile : float
         Fraction ``(0, 1]`` of the fastest pings kept in each bin.
@@ -353,7 +374,7 @@ class ClockSync:
         self,
         *,
         window_s: float | None = None,
-        method: str = "huber",
+        method: str = "auto",
         quantile: float = 0.25,
         bin_s: float = 1.0,
         sigma_floor_s: float = 30e-6,
@@ -412,7 +433,10 @@ class ClockSync:
         ts = np.asarray(t_send, dtype=float).ravel()
         tr = np.asarray(t_recv, dtype=float).ravel()
         raw = _as_counter(np.asarray(device_us).ravel(), "device_us")
-        where = (lambda i: "") if single else (lambda i: f"ping {i}: ")
+
+        def where(i: int) -> str:
+            return "" if single else f"ping {i}: "
+
         if not (ts.size == tr.size == raw.size):
             raise ClockSyncError(
                 f"t_send, device_us and t_recv must have the same length, got {ts.size}, {raw.size}, {tr.size}"
@@ -432,7 +456,8 @@ class ClockSync:
                 )
             raise ClockSyncError(
                 f"{where(i)}round trip t_recv − t_send = 0 s is not positive; read the host clock before sending "
-                "and after the reply (a clock with too coarse a resolution cannot time pings)"
+                "and after the reply, with a fine clock (time.monotonic ticks every 15.6 ms on Windows before "
+                "Python 3.13; time.perf_counter does not)"
             )
         if ts.size == 0:
             return np.zeros(0)
@@ -457,7 +482,7 @@ class ClockSync:
         window_s : float, optional
             Overrides the instance's ``window_s`` for this fit (``math.inf``:
             every ping).
-        method : {"huber", "bounds"}, optional
+        method : {"auto", "huber", "bounds"}, optional
             Overrides the instance's method for this fit.
 
         Raises
@@ -508,17 +533,7 @@ class ClockSync:
         scale = float(np.max(np.abs(d_us))) or 1.0
         u = d_us / scale
         w = (mid - mid0) * 1e6 - d_us
-        if method == "huber":
-            sigma = (rtt - rtt_min) * 0.5e6 + self.sigma_floor_s * 1e6
-            alpha, gamma = _fit_huber(u, w, sigma)
-        else:
-            alpha, gamma, latency = _fit_bounds(u, w, rtt * 0.5e6)
-            if latency < -TICK_US:
-                raise ClockSyncError(
-                    f"no straight line passes through every ping's interval [t_send, t_recv] (they miss by "
-                    f"{-latency:.0f} µs): a glitched stamp, or t_send read after writing the ping? "
-                    "Fix the timestamps or use method='huber'"
-                )
+        alpha, gamma, method = self._estimate(u, w, rtt * 1e6, rtt_min * 1e6, method)
         slope = 1.0 + gamma / scale  # host µs per device µs
         residual = w - alpha - gamma * u
         # host − mid0 = α + slope·(device − dev0)  ⇒  device at the epoch:
@@ -540,6 +555,30 @@ class ClockSync:
             span_s=span,
             method=method,
         )
+
+    def _estimate(self, u, w, rtt_us, rtt_min_us, method):
+        """(α, γ, method used) for ``w ≈ α + γ·u``, all in µs."""
+        if method != "bounds":
+            sigma = (rtt_us - rtt_min_us) * 0.5 + self.sigma_floor_s * 1e6
+            (alpha, gamma), cov = _fit_huber(u, w, sigma)
+            if method == "huber":
+                return alpha, gamma, "huber"
+        b_alpha, b_gamma, latency = _fit_bounds(u, w, rtt_us * 0.5)
+        if method == "bounds":
+            if latency < -TICK_US:
+                raise ClockSyncError(
+                    f"no straight line passes through every ping's interval [t_send, t_recv] (they miss by "
+                    f"{-latency:.0f} µs): a glitched stamp, or t_send read after writing the ping? "
+                    "Fix the timestamps or use method='huber'"
+                )
+            return b_alpha, b_gamma, "bounds"
+        # auto: keep the interval fit where it lies inside the Huber fit's confidence band at both ends
+        ends = np.array([[1.0, u.min()], [1.0, u.max()]])
+        gap = np.abs(ends @ np.array([b_alpha - alpha, b_gamma - gamma]))
+        band = AUTO_SIGMAS * np.sqrt(np.einsum("ij,jk,ik->i", ends, cov, ends)) + TICK_US
+        if latency >= -TICK_US and np.all(gap <= band):
+            return b_alpha, b_gamma, "bounds"
+        return alpha, gamma, "huber"
 
 
 def _is_number(value) -> bool:

@@ -66,15 +66,19 @@ def field_offsets() -> dict[str, dict[str, int]]:
 
 def render_protocol_header() -> str:
     """The firmware's ``protocol.h`` rendered from :mod:`host_ilc.protocol.spec`."""
-    return environment().get_template("protocol.h.j2").render(
-        comment="//",
-        regenerate="host-ilc protocol header --out firmware/protocol.h",
-        version=__version__,
-        source=f"host_ilc/protocol/spec.py (spec hash {SPEC_HASH:08x})",
-        spec=SPEC,
-        spec_hash=SPEC_HASH,
-        max_payload=MAX_PAYLOAD,
-        host_header=HOST_HEADER,
-        device_header=DEVICE_HEADER,
-        offsets=field_offsets(),
+    return (
+        environment()
+        .get_template("protocol.h.j2")
+        .render(
+            comment="//",
+            regenerate="host-ilc protocol header --out firmware/protocol.h",
+            version=__version__,
+            source=f"host_ilc/protocol/spec.py (spec hash {SPEC_HASH:08x})",
+            spec=SPEC,
+            spec_hash=SPEC_HASH,
+            max_payload=MAX_PAYLOAD,
+            host_header=HOST_HEADER,
+            device_header=DEVICE_HEADER,
+            offsets=field_offsets(),
+        )
     )

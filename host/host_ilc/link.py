@@ -369,7 +369,9 @@ class Link:
                 if reply is not None and reply.name == "PONG" and reply["token"] == token:
                     t_recv = self._last_rx_time or self.clock()
                     reply_len = len(encode("PONG", seq, reply.device_time_us, token=token))
-                    return PingSample(t_send + len(data) * byte_time, reply.device_time_us, t_recv - reply_len * byte_time)
+                    return PingSample(
+                        t_send + len(data) * byte_time, reply.device_time_us, t_recv - reply_len * byte_time
+                    )
         raise DeviceTimeout("no reply to PING; check the USB cable and the firmware")
 
     def sync(self, seconds: float = 1.0, rate_hz: float = 50.0, clock_sync=None):
@@ -419,7 +421,10 @@ class Link:
         table = codes.astype("<u2")
         per = SPEC.by_name("LUT_CHUNK").max_tail
         frames = [("LUT_BEGIN", {"length": table.size, "crc32": zlib.crc32(table.tobytes())}, ())]
-        frames += [("LUT_CHUNK", {"offset": off}, [int(v) for v in table[off : off + per]]) for off in range(0, table.size, per)]
+        frames += [
+            ("LUT_CHUNK", {"offset": off}, [int(v) for v in table[off : off + per]])
+            for off in range(0, table.size, per)
+        ]
         # BEGIN, chunks and COMMIT stream back to back; the device handles them in order, and each is
         # idempotent, so a lost acknowledgement only costs a resend
         restartable = (ErrorCode.OUT_OF_ORDER, ErrorCode.INCOMPLETE, ErrorCode.CRC_MISMATCH)
@@ -485,7 +490,9 @@ class Link:
                 if garbled_now or now >= entry[2]:
                     garbled_now = False
                     if entry[3] >= self.retries:
-                        raise DeviceTimeout(f"no acknowledgement for {entry[0]} after {self.retries + 1} attempts; check the USB cable")
+                        raise DeviceTimeout(
+                            f"no acknowledgement for {entry[0]} after {self.retries + 1} attempts; check the USB cable"
+                        )
                     entry[3] += 1
                     entry[4] *= self.backoff
                     entry[2] = now + entry[4]

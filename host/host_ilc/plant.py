@@ -84,7 +84,9 @@ class VoltagePlant:
         is exactly what a robust law must survive.
     """
 
-    def __init__(self, params: DEAParams, dt: float, max_step: float = MAX_INTERNAL_STEP, require_drivable: bool = True):
+    def __init__(
+        self, params: DEAParams, dt: float, max_step: float = MAX_INTERNAL_STEP, require_drivable: bool = True
+    ):
         if require_drivable:
             params.check_voltage_drive()
         if not (dt > 0 and math.isfinite(dt)):

@@ -80,7 +80,9 @@ def encode_body(msg: Message, seq: int, device_time_us: int | None, tail, values
         if not msg.tail:
             raise ProtocolError(f"{msg.name} takes no repeated records", ErrorCode.BAD_LENGTH)
         if len(tail) > msg.max_tail:
-            raise ProtocolError(f"{msg.name}: {len(tail)} records exceed the {msg.max_tail} that fit a frame", ErrorCode.BAD_LENGTH)
+            raise ProtocolError(
+                f"{msg.name}: {len(tail)} records exceed the {msg.max_tail} that fit a frame", ErrorCode.BAD_LENGTH
+            )
         rec = _layout(msg.tail)
         try:
             body += b"".join(rec.pack(*(r if isinstance(r, tuple) else (r,))) for r in tail)

@@ -164,13 +164,18 @@ def _f(name: str, type_: str, doc: str = "", unit: str = "") -> Field:
 MESSAGES: tuple[Message, ...] = (
     # ---- host → device requests
     Message("INFO_REQ", 0x01, "host", "Ask the device to send HELLO.", reply="HELLO"),
-    Message("PING", 0x02, "host", "Round-trip probe for clock sync.", (_f("token", "u32", "echoed in PONG"),), reply="PONG"),
+    Message(
+        "PING", 0x02, "host", "Round-trip probe for clock sync.", (_f("token", "u32", "echoed in PONG"),), reply="PONG"
+    ),
     Message(
         "LUT_BEGIN",
         0x10,
         "host",
         "Start a LUT upload; discards any previous table.",
-        (_f("length", "u16", "number of knots", "knots"), _f("crc32", "u32", "CRC-32 (IEEE) of the table as little-endian u16")),
+        (
+            _f("length", "u16", "number of knots", "knots"),
+            _f("crc32", "u32", "CRC-32 (IEEE) of the table as little-endian u16"),
+        ),
         reply="ACK",
     ),
     Message(
@@ -182,8 +187,21 @@ MESSAGES: tuple[Message, ...] = (
         (_f("code", "u16", "output code"),),
         reply="ACK",
     ),
-    Message("LUT_COMMIT", 0x12, "host", "Verify length and CRC-32 of the whole table; only a verified table can be armed.", reply="ACK"),
-    Message("FEET_BEGIN", 0x18, "host", "Start a foot-sequence upload.", (_f("count", "u16", "number of events"),), reply="ACK"),
+    Message(
+        "LUT_COMMIT",
+        0x12,
+        "host",
+        "Verify length and CRC-32 of the whole table; only a verified table can be armed.",
+        reply="ACK",
+    ),
+    Message(
+        "FEET_BEGIN",
+        0x18,
+        "host",
+        "Start a foot-sequence upload.",
+        (_f("count", "u16", "number of events"),),
+        reply="ACK",
+    ),
     Message(
         "FEET_CHUNK",
         0x19,
@@ -240,7 +258,11 @@ MESSAGES: tuple[Message, ...] = (
         0x83,
         "device",
         "Request refused; outputs unchanged.",
-        (_f("ref_type", "u8", "type of the request (0 if unreadable)"), _f("code", "u8", "ErrorCode"), _f("detail", "u16")),
+        (
+            _f("ref_type", "u8", "type of the request (0 if unreadable)"),
+            _f("code", "u8", "ErrorCode"),
+            _f("detail", "u16"),
+        ),
     ),
     Message(
         "STATUS",
@@ -257,8 +279,12 @@ MESSAGES: tuple[Message, ...] = (
             _f("rx_errors", "u16", "frames dropped for CRC/COBS/overflow since boot"),
         ),
     ),
-    Message("TRIAL_STARTED", 0x90, "device", "Knot 0 was written.", (_f("start_us", "u32", "device time of knot 0", "us"),)),
-    Message("FOOT", 0x91, "device", "Feet switched.", (_f("sample", "u16", "knot index"), _f("state", "u8", "feet bitmask"))),
+    Message(
+        "TRIAL_STARTED", 0x90, "device", "Knot 0 was written.", (_f("start_us", "u32", "device time of knot 0", "us"),)
+    ),
+    Message(
+        "FOOT", 0x91, "device", "Feet switched.", (_f("sample", "u16", "knot index"), _f("state", "u8", "feet bitmask"))
+    ),
     Message(
         "TRIAL_DONE",
         0x92,

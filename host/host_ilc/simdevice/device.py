@@ -400,7 +400,10 @@ class SimDevice:
         self.lut_received[offset : offset + len(codes)] = True
         nxt, crc = self._crc_run
         if offset == nxt:  # in order: the CRC is computed as the chunks arrive, so COMMIT costs nothing
-            self._crc_run = (nxt + len(codes), zlib.crc32(self.lut[offset : offset + len(codes)].astype("<u2").tobytes(), crc))
+            self._crc_run = (
+                nxt + len(codes),
+                zlib.crc32(self.lut[offset : offset + len(codes)].astype("<u2").tobytes(), crc),
+            )
         elif offset < nxt:
             self._crc_run = (-1, 0)  # a resent chunk: verify the whole table at COMMIT
         self._ack(frame, now, offset + len(codes))
