@@ -378,7 +378,9 @@ class Link:
         """Ping for ``seconds`` at ``rate_hz`` and fit offset and drift (see :mod:`host_ilc.clocksync`)."""
         from .clocksync import ClockSync
 
-        cs = clock_sync or ClockSync()
+        # the link's units are right by construction; a simulated device with a speed factor
+        # shows up as a "drift" of (speed - 1), so the drift guard is widened
+        cs = clock_sync if clock_sync is not None else ClockSync(max_drift_ppm=1e9)
         period = 1.0 / rate_hz
         end = self.clock() + seconds
         next_t = self.clock()

@@ -62,7 +62,7 @@ class SimConfig:
     vmax_kv: float = 3.4
     baud: int = 250_000
     config_hash: int = 0
-    host_silence_s: float = 2.0  # abort a trial after this long without a host frame (0: never)
+    host_silence_s: float = 2.0  # abort a trial after this many host seconds without a host frame (0: never)
     max_arm_ahead_s: float = 60.0
     commit_busy_s: float = 0.010  # CRC-32 over the table on a 16 MHz AVR
     rx_buffer: int = 64
@@ -260,8 +260,9 @@ class SimDevice:
             self._set_outputs(t_foot, self.output_code, state)
             self._event("FOOT", t_foot, sample=sample, state=state)
         silence = self.config.host_silence_s
-        if silence > 0 and now - self.last_host_frame > silence / self.config.speed:
-            self._finish(self.last_host_frame + silence / self.config.speed, DoneReason.HOST_SILENT)
+        # judged in host seconds: the host runs in real time whatever the speed factor
+        if silence > 0 and now - self.last_host_frame > silence:
+            self._finish(self.last_host_frame + silence, DoneReason.HOST_SILENT)
             return
         if now >= trial.end_host:
             self._finish(trial.end_host, DoneReason.COMPLETE)

@@ -16,6 +16,8 @@ other end is a :class:`~host_ilc.simdevice.device.SimDevice`.  Options:
 ``boot_ms``        bootloader delay before HELLO after a reset (default 0)
 ``host_silence_s`` abort a running trial after this much host silence (default 2)
 ``mocap_noise_cm`` motion-capture noise, standard deviation (default 0)
+``mocap_rate_hz``  motion-capture frame rate (default 120)
+``mocap_offset_s`` motion-capture clock minus host clock (default 0)
 ``seed``           random seed (default 0)
 ``plant``          robot preset or plant TOML path (default ``default``)
 ``lut_capacity``, ``knot_rate_hz``, ``output_rate_hz``, ``vmax_kv``, ``kv_full_scale``,
@@ -43,6 +45,8 @@ FLOAT_OPTIONS = {
     "mocap_noise_cm": "mocap_noise_cm",
     "vmax_kv": "vmax_kv",
     "kv_full_scale": "kv_full_scale",
+    "mocap_offset_s": "mocap_offset_s",
+    "mocap_rate_hz": "mocap_rate_hz",
 }
 INT_OPTIONS = {
     "clock_offset_us": "clock_offset_us",
