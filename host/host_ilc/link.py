@@ -322,12 +322,16 @@ class Link:
             No reply after every retry.
         """
         seq = self._next_seq()
+        self._replies.pop(seq, None)  # a stale duplicate reply from 255 requests ago
         frame_bytes = encode(name, seq, tail=tail, **values)
         wait = self.reply_timeout
+        attempts = 0
         for _attempt in range(self.retries + 1):
             self._write(frame_bytes)
+            attempts += 1
+            last_write = self.clock()
             garbled = self._garbled
-            deadline = self.clock() + wait
+            deadline = last_write + wait
             while self.clock() < deadline:
                 self._pump(min(0.01, max(deadline - self.clock(), 0)))
                 self._check_reset()
@@ -336,11 +340,16 @@ class Link:
                     if reply.name == "ERROR":
                         raise DeviceError(name, reply["code"], reply["detail"])
                     return reply
-                if self._garbled != garbled:
-                    break  # the device could not read it: resend now
+                # the device reported a frame it could not read: perhaps ours, so resend at once, but at most
+                # every 20 ms (a burst of such reports from earlier line garbage must not flood the line)
+                if self._garbled != garbled and self.clock() - last_write >= 0.02:
+                    self._write(frame_bytes)
+                    attempts += 1
+                    last_write = self.clock()
+                    garbled = self._garbled
             wait *= self.backoff
         raise DeviceTimeout(
-            f"no reply to {name} after {self.retries + 1} attempts. Check the USB cable and that the device runs the "
+            f"no reply to {name} after {attempts} attempts. Check the USB cable and that the device runs the "
             "host-ilc firmware (host-ilc info --port ...)."
         )
 
@@ -408,8 +417,13 @@ class Link:
         if codes.ndim != 1 or codes.size < 2:
             raise ValueError("a LUT needs at least two knots")
         if not np.issubdtype(codes.dtype, np.integer):
-            if not np.all(np.isfinite(codes)) or np.any(codes != np.round(codes)):
-                raise ValueError("LUT codes must be whole numbers (output codes, not kV)")
+            bad = np.flatnonzero(~np.isfinite(codes) | (codes != np.round(np.nan_to_num(codes))))
+            if bad.size:
+                i = int(bad[0])
+                raise ValueError(
+                    f"LUT knot {i} is {float(codes[i])!r}: codes must be whole numbers 0..{info.vmax_code} "
+                    "(output codes, not kV; convert with the device's kV per code and round)"
+                )
             codes = codes.astype(np.int64)
         bad = np.flatnonzero((codes < 0) | (codes > info.vmax_code))
         if bad.size:
@@ -468,6 +482,7 @@ class Link:
             while pending and len(outstanding) < window:
                 name, values, tail = pending.popleft()
                 seq = self._next_seq()
+                self._replies.pop(seq, None)
                 data = encode(name, seq, tail=tail, **values)
                 self._write(data)
                 outstanding[seq] = [name, data, self.clock() + self.reply_timeout, 0, self.reply_timeout]

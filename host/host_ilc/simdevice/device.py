@@ -187,6 +187,7 @@ class SimDevice:
         self.busy_until = now
         self.event_seq = 0
         self._last_request: tuple[int, int, bytes] | None = None
+        self._reply = bytearray()
         self._decoder = FrameDecoder()
         self._hello_due = now + self.config.boot_s
         self.output_log: list[tuple[float, int, int]] = [(now, 0, 0)]
@@ -210,11 +211,12 @@ class SimDevice:
     def _send(self, name: str, now: float, seq: int, **values) -> bytes:
         frame = encode(name, seq, self.device_us(now), **values)
         self._out += frame
+        self._reply += frame
         return frame
 
     def _event(self, name: str, now: float, **values) -> None:
         self.event_seq = (self.event_seq + 1) & 0xFF
-        self._send(name, now, self.event_seq, **values)
+        self._out += encode(name, self.event_seq, self.device_us(now), **values)
 
     def receive(self, data: bytes, now: float) -> None:
         """Bytes from the host arriving at host time ``now``."""
@@ -245,6 +247,17 @@ class SimDevice:
         trial = self.trial
         if trial is None:
             return
+        silence = self.config.host_silence_s
+        # judged in host seconds: the host runs in real time whatever the speed factor
+        silent_since = self.last_host_frame + silence if silence > 0 else None
+        if (
+            self.state == DeviceState.ARMED
+            and silent_since is not None
+            and now > silent_since
+            and silent_since < trial.start_host
+        ):
+            self._finish(silent_since, DoneReason.HOST_SILENT)  # never starts: the host is gone
+            return
         if self.state == DeviceState.ARMED and now >= trial.start_host:
             self.state = DeviceState.RUNNING
             trial.started_sent = True
@@ -259,10 +272,8 @@ class SimDevice:
             trial.next_foot += 1
             self._set_outputs(t_foot, self.output_code, state)
             self._event("FOOT", t_foot, sample=sample, state=state)
-        silence = self.config.host_silence_s
-        # judged in host seconds: the host runs in real time whatever the speed factor
-        if silence > 0 and now - self.last_host_frame > silence:
-            self._finish(self.last_host_frame + silence, DoneReason.HOST_SILENT)
+        if silent_since is not None and now > silent_since:
+            self._finish(max(silent_since, trial.start_host), DoneReason.HOST_SILENT)
             return
         if now >= trial.end_host:
             self._finish(trial.end_host, DoneReason.COMPLETE)
@@ -296,10 +307,10 @@ class SimDevice:
         if self._last_request is not None and self._last_request[:2] == key and frame.name not in ("PING",):
             self._out += self._last_request[2]  # a retry: same reply, not executed twice
             return
-        start = len(self._out)
+        self._reply = bytearray()
         handler = getattr(self, "_on_" + frame.name.lower())
         handler(frame, now)
-        self._last_request = (key[0], key[1], bytes(self._out[start:]))
+        self._last_request = (key[0], key[1], bytes(self._reply))  # the reply only, never events
 
     def _ack(self, frame: Frame, now: float, value: int = 0) -> None:
         self._send("ACK", now, frame.seq, ref_type=frame.message.id, value=value)
@@ -481,9 +492,11 @@ class SimDevice:
         per_host = 1.0 / c.rate  # host seconds per device second
         knots = self.lut.astype(float)
         n_knots = knots.size
-        steps = c.output_rate_hz // c.knot_rate_hz
         t_knot = np.arange(n_knots) / c.knot_rate_hz
-        t_out = np.arange((n_knots - 1) * steps + 1) / c.output_rate_hz
+        t_end = t_knot[-1]
+        t_out = np.arange(int(np.floor(t_end * c.output_rate_hz + 1e-9)) + 1) / c.output_rate_hz
+        if t_end - t_out[-1] > 1e-12:
+            t_out = np.append(t_out, t_end)  # the last knot is always played
         codes = np.minimum(np.round(np.interp(t_out, t_knot, knots)), c.vmax_code).astype(int)
         run = self._plant.run(codes * c.kv_per_code)
         frame_dt = 1.0 / c.mocap_rate_hz
