@@ -374,6 +374,7 @@ class Link:
             deadline = t_send + self.reply_timeout
             while self.clock() < deadline:
                 self._pump(0.002)
+                self._check_reset()
                 reply = self._replies.pop(seq, None)
                 if reply is not None and reply.name == "PONG" and reply["token"] == token:
                     t_recv = self._last_rx_time or self.clock()
@@ -424,14 +425,14 @@ class Link:
                     f"LUT knot {i} is {float(codes[i])!r}: codes must be whole numbers 0..{info.vmax_code} "
                     "(output codes, not kV; convert with the device's kV per code and round)"
                 )
-            codes = codes.astype(np.int64)
         bad = np.flatnonzero((codes < 0) | (codes > info.vmax_code))
         if bad.size:
             i = int(bad[0])
             raise ValueError(
-                f"LUT knot {i} has code {int(codes[i])}, outside 0..{info.vmax_code} (the device's Vmax code, "
+                f"LUT knot {i} has code {codes[i]:.10g}, outside 0..{info.vmax_code} (the device's Vmax code, "
                 f"{info.vmax_kv:.3f} kV); clamp the voltage before converting it to codes."
             )
+        codes = codes.astype(np.int64)
         if codes.size > info.lut_capacity:
             raise ValueError(f"the table has {codes.size} knots; the device holds {info.lut_capacity}")
         table = codes.astype("<u2")
@@ -478,6 +479,7 @@ class Link:
         pending = collections.deque(frames)
         outstanding: dict[int, list] = {}  # seq -> [name, frame, deadline, attempts, wait]
         last_seq = None
+        last_garbled_resend = -1.0
         while pending or outstanding:
             while pending and len(outstanding) < window:
                 name, values, tail = pending.popleft()
@@ -501,11 +503,15 @@ class Link:
                 if seq == last_seq:
                     outstanding.clear()
             now = self.clock()
-            garbled_now = self._garbled != garbled
+            if self._garbled != garbled and now - last_garbled_resend >= 0.02:
+                # the device could not read a frame: resend the oldest unacknowledged one at once (at most every
+                # 20 ms, so a burst of such reports cannot flood the line); this does not count as an attempt
+                oldest = min(outstanding.values(), key=lambda e: e[2], default=None)
+                if oldest is not None:
+                    self._write(oldest[1])
+                    last_garbled_resend = now
             for entry in sorted(outstanding.values(), key=lambda e: e[2]):
-                # a frame the device could not read: resend the oldest unacknowledged one at once
-                if garbled_now or now >= entry[2]:
-                    garbled_now = False
+                if now >= entry[2]:
                     if entry[3] >= self.retries:
                         raise DeviceTimeout(
                             f"no acknowledgement for {entry[0]} after {self.retries + 1} attempts; check the USB cable"

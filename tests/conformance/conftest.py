@@ -11,10 +11,17 @@ a target without a probe skips them.
 from __future__ import annotations
 
 import os
+import urllib.parse
+import zlib
+from collections.abc import Callable
 
+import numpy as np
 import pytest
 
 from host_ilc.link import Link
+from host_ilc.protocol.codec import Frame, decode, encode
+from host_ilc.protocol.framing import BadFrame
+from host_ilc.protocol.spec import ProtocolError
 
 SIM_URL = "sim://?latency_ms=1&jitter_ms=0.2&seed=7"
 
@@ -40,14 +47,27 @@ class SimProbe:
         return self.device.outputs()
 
     def output_log(self) -> list[tuple[float, int, int]]:
+        """(time, output code, feet) at every change; the time is the probe's own (here host seconds)."""
         return list(self.device.output_log)
+
+    def device_us(self, t: float) -> int:
+        """The device clock (µs) at probe time ``t`` (optional: lets the suite check *when* codes were written)."""
+        return self.device.device_us(t)
+
+
+def make_probe(link: Link):
+    """The output probe of ``link``'s target, or None if it has none."""
+    if hasattr(link.port, "sim"):
+        return SimProbe(link)
+    return None
 
 
 @pytest.fixture
 def probe(link):
-    if hasattr(link.port, "sim"):
-        return SimProbe(link)
-    pytest.skip("this target has no output probe")
+    p = make_probe(link)
+    if p is None:
+        pytest.skip("this target has no output probe")
+    return p
 
 
 def send_raw(link: Link, data: bytes) -> None:
@@ -74,3 +94,222 @@ def wait_garbled(link: Link, before: int, timeout: float = 1.0) -> bool:
         if link._garbled > before:
             return True
     return False
+
+
+# ---------------------------------------------------------------- more helpers
+WRAP = 1 << 32
+
+
+def is_sim(url: str) -> bool:
+    return url.startswith("sim://")
+
+
+def with_options(url: str, **options) -> str:
+    """``url`` with ``options`` appended to its query (later values win)."""
+    query = urllib.parse.urlencode(options)
+    return url + ("&" if "?" in url else "?") + query
+
+
+def wrap_diff(a: int, b: int) -> int:
+    """``a - b`` on the device's 32-bit µs clock, as a signed number."""
+    d = (a - b) % WRAP
+    return d - WRAP if d >= WRAP // 2 else d
+
+
+def raw_seq(link: Link) -> int:
+    """A fresh seq for a hand-built request (from the link's own counter, so it collides with nothing)."""
+    return link._next_seq()
+
+
+def raw_request(link: Link, name: str, seq: int | None = None, tail=(), **fields) -> int:
+    """Send request ``name`` as a raw frame (no retry, no host-side checks); returns its seq."""
+    seq = raw_seq(link) if seq is None else seq
+    send_raw(link, encode(name, seq, tail=tail, **fields))
+    return seq
+
+
+def pump(link: Link, seconds: float) -> None:
+    """Read and sort what arrives for ``seconds`` without sending anything."""
+    deadline = link.clock() + seconds
+    while link.clock() < deadline:
+        link._pump(0.01)
+
+
+def pump_until(link: Link, predicate: Callable[[], bool], timeout: float = 2.0) -> bool:
+    """Read (without sending) until ``predicate()`` holds; False on timeout."""
+    deadline = link.clock() + timeout
+    while not predicate():
+        if link.clock() >= deadline:
+            return False
+        link._pump(0.01)
+    return True
+
+
+def drain(link: Link, quiet: float = 0.05, timeout: float = 2.0) -> None:
+    """Read (without sending) until nothing has arrived for ``quiet`` seconds."""
+    deadline = link.clock() + timeout
+    while link.clock() < deadline:
+        before = (link.bad_frames, link._garbled, len(link._replies), len(link.events))
+        pump(link, quiet)
+        if (link.bad_frames, link._garbled, len(link._replies), len(link.events)) == before:
+            return
+
+
+class FrameRecorder:
+    """Records every frame the link receives (including the ERRORs with seq 0 that Link only counts)."""
+
+    def __init__(self, link: Link):
+        self.frames: list[Frame] = []
+        self.bad = 0
+        inner = link._dispatch
+
+        def dispatch(item):
+            if isinstance(item, BadFrame):
+                self.bad += 1
+            else:
+                try:
+                    self.frames.append(decode(item, direction="device"))
+                except ProtocolError:
+                    self.bad += 1
+            inner(item)
+
+        link._dispatch = dispatch
+
+    def named(self, name: str) -> list[Frame]:
+        return [f for f in self.frames if f.name == name]
+
+    def unreadable_errors(self) -> list[Frame]:
+        """ERROR replies for frames the device could not read (seq 0, ref_type 0)."""
+        return [f for f in self.named("ERROR") if f.seq == 0 and f["ref_type"] == 0]
+
+
+def events_until(link: Link, name: str, timeout: float = 5.0, heartbeat_s: float | None = 0.5) -> list[Frame]:
+    """Every event up to and including the first ``name``, in arrival order (taken off ``link.events``).
+
+    Sends heartbeats every ``heartbeat_s`` (None: stay silent).
+    """
+    deadline = link.clock() + timeout
+    next_beat = None if heartbeat_s is None else link.clock() + heartbeat_s
+    while True:
+        names = [f.name for f in link.events]
+        if name in names:
+            out = []
+            while True:
+                frame = link.events.popleft()
+                out.append(frame)
+                if frame.name == name:
+                    return out
+        link._check_reset()
+        now = link.clock()
+        if now >= deadline:
+            raise AssertionError(f"no {name} within {timeout} s; events so far: {names}")
+        if next_beat is not None and now >= next_beat:
+            link.heartbeat()
+            next_beat = link.clock() + heartbeat_s
+        link._pump(0.01)
+
+
+def knots(link: Link, seconds: float = 0.4) -> int:
+    """A short table length: ``seconds`` at the device's knot rate, 10..50 knots."""
+    return int(min(50, max(10, round(seconds * link.info.knot_rate_hz) + 1)))
+
+
+def trapezoid(link: Link, n: int, top: int | None = None) -> np.ndarray:
+    """A table rising from vmax/5 to a plateau at ``top`` (default vmax_code) and falling to vmax/3.
+
+    It ends above zero, so a zero output afterwards is the device's doing.
+    """
+    v = link.info.vmax_code if top is None else top
+    x = [0, 0.4 * (n - 1), 0.6 * (n - 1), n - 1]
+    y = [v / 5, v, v, v / 3]
+    return np.round(np.interp(np.arange(n), x, y)).astype(int)
+
+
+def lut_crc(codes) -> int:
+    return zlib.crc32(np.asarray(codes, dtype="<u2").tobytes())
+
+
+def arm_soon(link: Link, lead_us: int = 50_000) -> int:
+    """Arm for ``lead_us`` device µs from now; returns the requested start time."""
+    start = (link.device_now_us() + lead_us) % WRAP
+    link.arm(start)
+    return start
+
+
+def interpolated(link: Link, codes) -> np.ndarray:
+    """The output codes a device plays for ``codes``: linear interpolation at the output rate."""
+    info = link.info
+    codes = np.asarray(codes, dtype=float)
+    t_knot = np.arange(codes.size) / info.knot_rate_hz
+    t_out = np.arange(int(np.floor(t_knot[-1] * info.output_rate_hz + 1e-9)) + 1) / info.output_rate_hz
+    return np.interp(t_out, t_knot, codes)
+
+
+def first_mismatch(observed, expected, tol: float = 1.0) -> int | None:
+    """Index of the first observed code that does not follow ``expected``, or None if all do.
+
+    ``observed`` is the device's output sampled at increasing times (the
+    probe's log), so it must be an ordered selection of the expected slot
+    values (repeats allowed, within ``tol``), and every slot skipped between
+    two observations must lie between them (linear interpolation cannot jump
+    out and back unseen, except over a peak, which these tables' plateaus make
+    visible).
+    """
+    expected = np.asarray(expected, dtype=float)
+    j = None
+    prev = None
+    for k, value in enumerate(observed):
+        start = 0 if j is None else j
+        m = start
+        while m < expected.size and abs(expected[m] - value) > tol:
+            m += 1
+        if m == expected.size:
+            return k
+        if j is not None:
+            lo, hi = min(prev, value) - tol, max(prev, value) + tol
+            skipped = expected[j : m + 1]
+            if skipped.size and (skipped.min() < lo or skipped.max() > hi):
+                return k
+        j, prev = m, value
+    return None
+
+
+def output_mismatch(link: Link, probe, log, codes, start_us: int, tol: float = 1.0) -> str | None:
+    """Why the trial's slice of the probe log does not follow the interpolated ``codes``, or None.
+
+    With a probe that maps its times to the device clock (``device_us``), every
+    code change must equal the interpolated table at its output slot (± one
+    slot); otherwise the codes must follow the table in order (:func:`first_mismatch`).
+    """
+    expected = interpolated(link, codes)
+    if not hasattr(probe, "device_us"):
+        played = played_codes(log)
+        k = first_mismatch(played, expected, tol)
+        return None if k is None else f"output {played[k]} (change {k}) does not follow the interpolated table"
+    slot_us = 1e6 / link.info.output_rate_hz
+    prev = 0
+    for t, code, _feet in log[:-1]:
+        if code == prev:
+            continue  # a feet change
+        prev = code
+        slot = int(np.floor(wrap_diff(probe.device_us(t), start_us) / slot_us))
+        near = expected[max(slot - 1, 0) : max(slot + 2, 1)]
+        if slot < -1 or slot > expected.size or not np.any(np.abs(near - code) <= tol):
+            return f"output {code} at slot {slot} of the trial; the table gives {near.round(1).tolist()} there"
+    return None
+
+
+def played_codes(log) -> list[int]:
+    """Output codes of a trial's slice of the probe's log: the entries before the final (0, 0),
+    without leading zeros (the idle output, still there when the feet of knot 0 switch)."""
+    codes = [code for _t, code, _feet in log[:-1]]
+    while codes and codes[0] == 0:
+        codes.pop(0)
+    return codes
+
+
+def state_snapshot(link: Link, probe=None) -> tuple:
+    """What no refused request may change: device state and outputs (STATUS, and the probe's log if any)."""
+    st = link.status()
+    keys = ("state", "lut_state", "lut_length", "feet_count", "output_code", "feet")
+    return tuple(st[k] for k in keys), (None if probe is None else probe.output_log())

@@ -180,6 +180,7 @@ class SimDevice:
         self.feet_events: list[tuple[int, int]] = []
         self.feet_expected = 0
         self.feet_loaded = False
+        self._feet_begun = False
         self.trial: Trial | None = None
         self.output_code = 0
         self.feet = 0
@@ -381,8 +382,9 @@ class SimDevice:
         length = frame["length"]
         if length > self.config.lut_capacity or length < 2:
             return self._error(frame, now, ErrorCode.TOO_LARGE, self.config.lut_capacity)
-        if self.lut_state == LutState.LOADING and (length, frame["crc32"]) == (self.lut.size, self.lut_expected_crc):
-            return self._ack(frame, now, 0)  # a resent BEGIN for the table being loaded
+        if self.lut_state != LutState.EMPTY and (length, frame["crc32"]) == (self.lut.size, self.lut_expected_crc):
+            # the same table again (a resent BEGIN, or an identical upload): keep what is there
+            return self._ack(frame, now, 0)
         self._crc_run = (0, 0)  # (next index, CRC-32 so far) while chunks arrive in order
         self.lut = np.zeros(length, dtype=np.uint16)
         self.lut_received = np.zeros(length, dtype=bool)
@@ -394,7 +396,7 @@ class SimDevice:
     def _on_lut_chunk(self, frame: Frame, now: float) -> None:
         if self._busy():
             return self._error(frame, now, ErrorCode.BUSY)
-        if self.lut_state != LutState.LOADING:
+        if self.lut_state == LutState.EMPTY:
             return self._error(frame, now, ErrorCode.OUT_OF_ORDER)
         offset = frame["offset"]
         codes = [r[0] for r in frame.tail]
@@ -407,6 +409,8 @@ class SimDevice:
                 self.state = DeviceState.IDLE
                 return self._error(frame, now, ErrorCode.OVER_VMAX, offset + i)
         if self.lut_state == LutState.VERIFIED:
+            if np.array_equal(self.lut[offset : offset + len(codes)], codes):
+                return self._ack(frame, now, offset + len(codes))  # identical to the verified table: nothing to do
             return self._error(frame, now, ErrorCode.OUT_OF_ORDER)
         self.lut[offset : offset + len(codes)] = codes
         self.lut_received[offset : offset + len(codes)] = True
@@ -451,12 +455,13 @@ class SimDevice:
         self.feet_events = []
         self.feet_expected = count
         self.feet_loaded = count == 0
+        self._feet_begun = True
         self._ack(frame, now, 0)
 
     def _on_feet_chunk(self, frame: Frame, now: float) -> None:
         if self._busy():
             return self._error(frame, now, ErrorCode.BUSY)
-        if self.feet_loaded or frame["offset"] != len(self.feet_events):
+        if not self._feet_begun or self.feet_loaded or frame["offset"] != len(self.feet_events):
             return self._error(frame, now, ErrorCode.OUT_OF_ORDER, len(self.feet_events))
         events = [(int(s), int(st)) for s, st in frame.tail]
         if len(self.feet_events) + len(events) > self.feet_expected:
