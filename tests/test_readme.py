@@ -31,3 +31,21 @@ def test_readme_main_command_is_a_valid_cli_call():
     argv = main_cmd.split("host-ilc ", 1)[1].split()
     args = build_parser().parse_args(argv)
     assert args.command == "simulate"
+
+
+def test_every_subpackage_ships_in_the_wheel():
+    """pyproject lists packages explicitly (templates/ is mapped in); a new subpackage must be added there."""
+    import tomllib
+
+    listed = set(tomllib.loads((ROOT / "pyproject.toml").read_text())["tool"]["setuptools"]["packages"])
+    on_disk = {
+        "host_ilc"
+        + (
+            "." + ".".join(p.parent.relative_to(ROOT / "host" / "host_ilc").parts)
+            if p.parent != ROOT / "host" / "host_ilc"
+            else ""
+        )
+        for p in (ROOT / "host" / "host_ilc").rglob("__init__.py")
+    }
+    assert on_disk <= listed, f"add to [tool.setuptools] packages: {sorted(on_disk - listed)}"
+    assert "host_ilc.templates" in listed
