@@ -59,7 +59,6 @@ class SimulationResult:
     y_d: np.ndarray
     model: str
     iterations: list[Iteration] = field(default_factory=list)
-    keep_signals: bool = True
 
     @property
     def maer(self) -> list[float]:

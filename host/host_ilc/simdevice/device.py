@@ -30,7 +30,6 @@ from ..protocol.codec import Frame, decode, encode
 from ..protocol.framing import BadFrame, FrameDecoder
 from ..protocol.spec import (
     PROTOCOL_VERSION,
-    SPEC,
     SPEC_HASH,
     BootReason,
     DeviceState,
@@ -149,7 +148,6 @@ class SimDevice:
         self.boot_count = 0
         self.rx_errors = 0
         self._out = bytearray()
-        self._decoder = FrameDecoder()
         self.boot(0.0, BootReason.POWER_ON)
 
     # ------------------------------------------------------------ clock
@@ -190,6 +188,7 @@ class SimDevice:
         self._last_request: tuple[int, int, bytes] | None = None
         self._reply = bytearray()
         self._decoder = FrameDecoder()
+        self._pending = bytearray()  # bytes received while the main loop was busy
         self._hello_due = now + self.config.boot_s
         self.output_log: list[tuple[float, int, int]] = [(now, 0, 0)]
 
@@ -224,14 +223,13 @@ class SimDevice:
         self.poll(now)
         if now < self.busy_until:
             # the main loop is busy (e.g. verifying a table): bytes pile up in the 64-byte RX buffer
-            self._pending = getattr(self, "_pending", bytearray())
             room = self.config.rx_buffer - len(self._pending)
             if len(data) > room:
                 self.rx_errors += 1
             self._pending += data[: max(room, 0)]
             return
-        pending = bytes(getattr(self, "_pending", b""))
-        self._pending = bytearray()
+        pending = bytes(self._pending)
+        self._pending.clear()
         for item in self._decoder.feed(pending + data):
             self._handle(item, now)
 
@@ -240,9 +238,9 @@ class SimDevice:
         if self._hello_due is not None and now >= self._hello_due:
             self._hello_due = None
             self._send_hello(self.boot_host + self.config.boot_s, 0)
-        if now >= self.busy_until and getattr(self, "_pending", None):
+        if now >= self.busy_until and self._pending:
             pending = bytes(self._pending)
-            self._pending = bytearray()
+            self._pending.clear()
             for item in self._decoder.feed(pending):
                 self._handle(item, now)
         trial = self.trial
@@ -523,7 +521,3 @@ class SimDevice:
     def outputs(self) -> tuple[int, int]:
         """(output code, feet bitmask) being written now."""
         return self.output_code, self.feet
-
-
-def spec_messages() -> list[str]:
-    return [m.name for m in SPEC.messages]
