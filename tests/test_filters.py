@@ -71,3 +71,11 @@ def test_end_continues_value_and_slope():
 def test_bad_settings(cutoff, order, fragment):
     with pytest.raises(LawError, match=fragment):
         qfilter(np.zeros(100), cutoff, 0.01, order)
+
+
+def test_a_noisy_last_sample_is_not_passed_through():
+    dt, n = 0.01, 1001
+    x = np.zeros(n)
+    x[-1] = 1.0  # one noisy sample at the very end
+    y = qfilter(x, 1.0, dt)
+    assert abs(y[-1]) < 0.05

@@ -17,8 +17,10 @@ a law that accumulates the filtered signal trial after trial lets that bias
 grow, so the start of the trial drifts.  :func:`qfilter` therefore extends
 the signal **odd about zero** before the start (the rest state, ``x(−t) =
 −x(t)``, continuous in value and slope at t = 0 and anchored at 0), and
-**odd about the last value** after the end (value and slope continue; nothing
-is known beyond the trial).  The pads are ten time constants long (the
+**odd about a robust end value** after the end: value and slope continue,
+and the end value is that of a straight line fitted to the last ``1/f_c``
+seconds, not the last (noisy) sample, which would otherwise pass through
+unfiltered and be learned trial after trial.  The pads are ten time constants long (the
 start-up transient of the padded filter decays below 1e-4 before the trial).
 """
 
@@ -73,8 +75,11 @@ def qfilter(x: np.ndarray, cutoff_hz: float, dt: float, order: int = 2) -> np.nd
     b, a = scipy.signal.butter(order, cutoff_hz * 2 * dt)
     pad = min(n - 1, max(3 * order, int(math.ceil(10.0 / (2 * math.pi * cutoff_hz * dt)))))
     head = -x[1 : pad + 1][::-1]  # odd about zero: the rest state before t = 0
-    tail = 2 * x[-1] - x[-pad - 1 : -1][::-1]  # odd about the last value
-    ext = np.concatenate((head, x, tail))
+    fit = min(n - 1, max(2, int(math.ceil(1.0 / (cutoff_hz * dt)))))
+    slope, intercept = np.polyfit(np.arange(fit), x[-fit:], 1)
+    anchor = intercept + slope * (fit - 1)  # end value of a line fitted over the last 1/f_c seconds
+    tail = 2 * anchor - x[-pad - 1 : -1][::-1]  # odd about that end value
+    ext = np.concatenate((head, x[:-1], [anchor], tail))
     return scipy.signal.filtfilt(b, a, ext, padlen=0)[pad : pad + n]
 
 
