@@ -12,7 +12,7 @@ from . import __version__
 from .analysis import analyze
 from .atomic import write_csv, write_text
 from .errors import HostILCError
-from .laws import LAWS, make_law
+from .laws import LAW_NAMES, make_law
 from .model import StateSpace
 from .params import PRESETS, DEAParams, preset_text
 from .progress import ProgressLine
@@ -66,8 +66,32 @@ def _add_common(p: argparse.ArgumentParser) -> None:
         metavar="{S,M,PATH.csv}",
         help="reference: the paper's S (eq. 28, 20 s) or M (eq. 29, 40 s), or a CSV file with header 't,y' (s, cm)",
     )
-    p.add_argument("--law", default="d2", choices=sorted(LAWS), help="learning law (default: d2, the paper's eq. 17)")
-    p.add_argument("--gain", type=_positive_float, default=0.05, help="learning gain γ (default: 0.05, the paper's)")
+    p.add_argument(
+        "--law",
+        default="d2",
+        choices=LAW_NAMES,
+        help="learning law: d2 (the paper's eq. 17), p, pd, inverse, gradient, norm-optimal, adaptive (default: d2)",
+    )
+    p.add_argument(
+        "--gain",
+        type=_positive_float,
+        default=None,
+        help="learning gain (default per law: d2 0.05 as in the paper, adaptive 0.5, model-based 1)",
+    )
+    p.add_argument(
+        "--q-cutoff",
+        type=_positive_float,
+        default=None,
+        metavar="HZ",
+        help="zero-phase Q-filter cutoff for p, pd and model-based laws, Hz",
+    )
+    p.add_argument(
+        "--s-rel",
+        type=float,
+        default=1e-3,
+        help="norm-optimal/adaptive input-change weight relative to (m/k)² (default 1e-3)",
+    )
+    p.add_argument("--r-rel", type=float, default=0.0, help="norm-optimal input weight relative to (m/k)² (default 0)")
     p.add_argument(
         "--plant",
         default="default",
@@ -115,6 +139,20 @@ def build_parser() -> argparse.ArgumentParser:
         default="linear",
         help="linear: the paper's virtual-input model (eq. 13); voltage: the nonlinear voltage-driven plant "
         "with eq. 16 (needs a plant that can be driven with voltage, e.g. the default preset). Default: linear",
+    )
+    sim.add_argument(
+        "--mismatch",
+        type=float,
+        default=0.0,
+        metavar="F",
+        help="true robot: every parameter scaled by U[1-F, 1+F] (default 0)",
+    )
+    sim.add_argument(
+        "--noise", type=float, default=0.0, metavar="SIGMA", help="displacement measurement noise, cm (default 0)"
+    )
+    sim.add_argument("--seed", type=int, default=0, help="seed of the mismatch draw and the noise (default 0)")
+    sim.add_argument(
+        "--target-maer", type=_positive_float, default=None, metavar="P", help="stop once the MAER is below P percent"
     )
     sim.add_argument("--out", type=Path, default=None, help="write per-iteration CSV, summary.json and figures here")
     sim.add_argument(
@@ -217,16 +255,41 @@ def table_row(maer: list[float]) -> dict[str, float]:
     return {str(k): maer[k - 1] for k in TABLE2_ITERATIONS if k <= len(maer)}
 
 
+def _make_law(args, params):
+    return make_law(args.law, args.gain, args.dt, params, q_cutoff_hz=args.q_cutoff, s_rel=args.s_rel, r_rel=args.r_rel)
+
+
 def cmd_simulate(args) -> int:
+    import numpy as np
+
+    from .robustness import draw_mismatch
+
     params = DEAParams.load(args.plant)
     traj, t, y_d = _grid(args)
-    law = make_law(args.law, args.gain, args.dt)
+    law = _make_law(args, params)
     if args.model == "voltage":
         params.check_voltage_drive()
+    if args.noise < 0:
+        raise HostILCError(f"--noise {args.noise} must be ≥ 0 (cm)")
+    rng = np.random.default_rng(args.seed)
+    truth = draw_mismatch(params, args.mismatch, rng) if args.mismatch else None
     shown = args.show or default_shown(args.iterations)
     keep = None if args.out is not None else (lambda k: k in shown)
     progress = ProgressLine(args.iterations, enabled=None if not args.json else False)
-    result = simulate(params, law, t, y_d, args.iterations, model=args.model, keep=keep, progress=progress)
+    result = simulate(
+        params,
+        law,
+        t,
+        y_d,
+        args.iterations,
+        model=args.model,
+        keep=keep,
+        progress=progress,
+        true_params=truth,
+        noise_cm=args.noise,
+        rng=rng,
+        target_maer=args.target_maer,
+    )
     progress.close()
     maer = result.maer
     row = table_row(maer)
@@ -242,10 +305,16 @@ def cmd_simulate(args) -> int:
         "iterations_run": len(maer),
         "maer_iteration0": result.iterations[0].maer,
         "maer": maer,
+        "maer_measured": [it.maer_measured for it in result.iterations if it.index >= 1],
+        "mismatch": args.mismatch,
+        "noise_cm": args.noise,
+        "seed": args.seed,
         "table2": row,
         "out": str(args.out) if args.out is not None else None,
     }
-    if len(maer) < args.iterations:
+    if args.target_maer is not None:
+        summary["trials_to_target"] = result.trials_to_target
+    if len(maer) < args.iterations and result.trials_to_target is None:
         summary["stopped"] = f"the error became non-finite at iteration {len(maer)}; the law diverged"
     if args.out is not None:
         _write_simulation(args, result, summary, shown)
@@ -291,7 +360,7 @@ def _write_simulation(args, result, summary, shown) -> None:
 def cmd_analyze(args) -> int:
     params = DEAParams.load(args.plant)
     traj, t, _ = _grid(args)
-    law = make_law(args.law, args.gain, args.dt)
+    law = _make_law(args, params)
     model = StateSpace.from_params(params).discretize(args.dt)
     report = analyze(law, model, samples=t.size - 1)
     if args.json:

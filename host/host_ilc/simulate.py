@@ -49,6 +49,7 @@ class Iteration:
     e: np.ndarray
     maer: float
     volts: np.ndarray | None = None
+    maer_measured: float | None = None
 
 
 @dataclass
@@ -59,6 +60,7 @@ class SimulationResult:
     y_d: np.ndarray
     model: str
     iterations: list[Iteration] = field(default_factory=list)
+    trials_to_target: int | None = None
 
     @property
     def maer(self) -> list[float]:
@@ -75,15 +77,21 @@ def simulate(
     model: str = "linear",
     keep: Callable[[int], bool] | None = None,
     progress: Progress | None = None,
+    true_params: DEAParams | None = None,
+    noise_cm: float = 0.0,
+    rng: np.random.Generator | None = None,
+    target_maer: float | None = None,
 ) -> SimulationResult:
     """Run iterations 0..``iterations`` of ILC on the chosen plant.
 
     Parameters
     ----------
     params : DEAParams
-        Plant parameters.
+        The nominal plant: what the host believes (used for eq. 16).
     law : LearningLaw
-        Learning law (its ``dt`` must match the grid).
+        Learning law (its ``dt`` must match the grid).  If it has
+        ``initial_input(y_d)``, iteration 0 plays that (a model-based
+        feedforward); otherwise ``u_0 = 0`` as in the paper.
     t, y_d : ndarray
         Trial grid (s) and desired displacement (cm).
     iterations : int
@@ -95,40 +103,65 @@ def simulate(
         default); MAER is always kept.
     progress : callable, optional
         ``progress(k, maer)`` after each iteration.
+    true_params : DEAParams, optional
+        The robot actually simulated (e.g. a mismatched draw); ``params`` by default.
+    noise_cm : float
+        Standard deviation of the displacement measurement noise, cm.
+    rng : numpy.random.Generator, optional
+        Source of the noise.
+    target_maer : float, optional
+        Stop after the first iteration whose (true) MAER in percent is below this.
+
+    Notes
+    -----
+    ``Iteration.maer`` is computed from the robot's true displacement, which
+    a simulation knows; ``maer_measured`` from the noisy measurement the law
+    sees (with noise, its maximum is dominated by the noise itself).
     """
     if model not in MODELS:
         raise ValueError(f"model must be one of {MODELS}, got {model!r}")
     if iterations < 1:
         raise ValueError(f"iterations must be at least 1, got {iterations}")
+    if not (noise_cm >= 0 and np.isfinite(noise_cm)):
+        raise ValueError(f"noise {noise_cm!r} cm must be ≥ 0")
+    rng = rng if rng is not None else np.random.default_rng(0)
+    truth = true_params if true_params is not None else params
     dt = float(t[1] - t[0])
     result = SimulationResult(t=t, y_d=y_d, model=model)
-    u = np.zeros_like(y_d)
+    init = getattr(law, "initial_input", None)
+    u = init(y_d) if init is not None else np.zeros_like(y_d)
     if model == "linear":
-        disc = StateSpace.from_params(params).discretize(dt)
+        disc = StateSpace.from_params(truth).discretize(dt)
         step = lambda u_k, _state: (disc.simulate(u_k), None, None)  # noqa: E731
     else:
-        plant = VoltagePlant(params, dt)
+        plant = VoltagePlant(truth, dt, require_drivable=true_params is None)
 
         def step(u_k, state):
             x_prev, xdot_prev = state
             cmd = virtual_to_voltage(u_k, x_prev, xdot_prev, params)
             run = plant.run(cmd.volts)
-            return run.x, cmd.volts, (run.x, measured_velocity(run.x, dt))
+            return run.x, cmd.volts, run.x
 
-    state = (np.zeros_like(y_d), np.zeros_like(y_d))
+    # before the first trial the host "measured" nothing: the robot at rest, or the reference for a feedforward
+    state = (np.zeros_like(y_d), np.zeros_like(y_d)) if init is None else (y_d, measured_velocity(y_d, dt))
     for k in range(iterations + 1):
-        y, volts, new_state = step(u, state)
-        if new_state is not None:
-            state = new_state
+        x, volts, _ = step(u, state)
+        y = x + noise_cm * rng.standard_normal(x.size) if noise_cm > 0 else x
+        if model == "voltage":
+            state = (y, measured_velocity(y, dt))
         e = y_d - y
-        score = maer(y_d, y)
+        score = maer(y_d, x)
+        measured = maer(y_d, y)
         if keep is None or keep(k):
-            result.iterations.append(Iteration(k, u, y, e, score, volts))
+            result.iterations.append(Iteration(k, u, y, e, score, volts, measured))
         else:
-            result.iterations.append(Iteration(k, np.empty(0), np.empty(0), np.empty(0), score, None))
+            result.iterations.append(Iteration(k, np.empty(0), np.empty(0), np.empty(0), score, None, measured))
         if progress is not None:
             progress(k, score)
         if not np.isfinite(score):
+            break
+        if target_maer is not None and score < target_maer:
+            result.trials_to_target = k + 1
             break
         if k < iterations:
             u = law.update(u, e)
