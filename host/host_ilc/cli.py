@@ -11,6 +11,7 @@ from pathlib import Path
 from . import __version__
 from .analysis import analyze
 from .atomic import write_csv, write_text
+from .constraints import VoltageLimits
 from .errors import HostILCError
 from .laws import LAW_NAMES, make_law
 from .model import StateSpace
@@ -154,6 +155,18 @@ def build_parser() -> argparse.ArgumentParser:
     sim.add_argument(
         "--target-maer", type=_positive_float, default=None, metavar="P", help="stop once the MAER is below P percent"
     )
+    sim.add_argument(
+        "--slew",
+        type=_positive_float,
+        default=None,
+        metavar="KV_PER_S",
+        help="voltage slew-rate limit, kV/s (voltage model)",
+    )
+    sim.add_argument(
+        "--dead-band",
+        action="store_true",
+        help="project voltages between 0 and v_min onto the nearer of the two (voltage model)",
+    )
     sim.add_argument("--out", type=Path, default=None, help="write per-iteration CSV, summary.json and figures here")
     sim.add_argument(
         "--show",
@@ -289,6 +302,11 @@ def cmd_simulate(args) -> int:
         noise_cm=args.noise,
         rng=rng,
         target_maer=args.target_maer,
+        limits=(
+            VoltageLimits(params.v_max, params.v_min if args.dead_band else 0.0, args.slew)
+            if (args.slew or args.dead_band)
+            else None
+        ),
     )
     progress.close()
     maer = result.maer

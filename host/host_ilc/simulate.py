@@ -23,6 +23,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from .constraints import VoltageLimits
 from .laws.base import LearningLaw
 from .metrics import maer
 from .model import StateSpace
@@ -81,6 +82,7 @@ def simulate(
     noise_cm: float = 0.0,
     rng: np.random.Generator | None = None,
     target_maer: float | None = None,
+    limits: VoltageLimits | None = None,
 ) -> SimulationResult:
     """Run iterations 0..``iterations`` of ILC on the chosen plant.
 
@@ -111,6 +113,9 @@ def simulate(
         Source of the noise.
     target_maer : float, optional
         Stop after the first iteration whose (true) MAER in percent is below this.
+    limits : VoltageLimits, optional
+        Voltage constraints (dead band, slew rate) every voltage is projected
+        onto before it is played; eq. 16's clamp to ``[0, v_max]`` always applies.
 
     Notes
     -----
@@ -139,8 +144,9 @@ def simulate(
         def step(u_k, state):
             x_prev, xdot_prev = state
             cmd = virtual_to_voltage(u_k, x_prev, xdot_prev, params)
-            run = plant.run(cmd.volts)
-            return run.x, cmd.volts, run.x
+            volts = cmd.volts if limits is None else limits.project(cmd.volts, dt)
+            run = plant.run(volts)
+            return run.x, volts, run.x
 
     # before the first trial the host "measured" nothing: the robot at rest, or the reference for a feedforward
     state = (np.zeros_like(y_d), np.zeros_like(y_d)) if init is None else (y_d, measured_velocity(y_d, dt))
