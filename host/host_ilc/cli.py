@@ -94,6 +94,13 @@ def _add_common(p: argparse.ArgumentParser) -> None:
     )
     p.add_argument("--r-rel", type=float, default=0.0, help="norm-optimal input weight relative to (m/k)² (default 0)")
     p.add_argument(
+        "--domain",
+        choices=("u", "v2", "v"),
+        default="u",
+        help="what the law learns: u, the virtual acceleration (voltage by eq. 16); v2, the squared voltage; v, the "
+        "voltage (v2 and v need --model voltage). Default: u",
+    )
+    p.add_argument(
         "--plant",
         default="default",
         metavar="{" + ",".join(PRESETS) + ",PATH.toml}",
@@ -269,7 +276,16 @@ def table_row(maer: list[float]) -> dict[str, float]:
 
 
 def _make_law(args, params):
-    return make_law(args.law, args.gain, args.dt, params, q_cutoff_hz=args.q_cutoff, s_rel=args.s_rel, r_rel=args.r_rel)
+    return make_law(
+        args.law,
+        args.gain,
+        args.dt,
+        params,
+        q_cutoff_hz=args.q_cutoff,
+        s_rel=args.s_rel,
+        r_rel=args.r_rel,
+        domain=args.domain,
+    )
 
 
 def cmd_simulate(args) -> int:
@@ -282,6 +298,10 @@ def cmd_simulate(args) -> int:
     law = _make_law(args, params)
     if args.model == "voltage":
         params.check_voltage_drive()
+    elif args.domain != "u":
+        raise HostILCError(
+            f"--domain {args.domain} needs --model voltage (the linear model's input is the virtual acceleration u)"
+        )
     if args.noise < 0:
         raise HostILCError(f"--noise {args.noise} must be ≥ 0 (cm)")
     rng = np.random.default_rng(args.seed)

@@ -7,10 +7,12 @@ Two plants:
     virtual-input system (eq. 13) directly.  Only ``m``, ``k``, ``k_h`` and
     ``c_h`` enter; ``alpha``, ``beta`` and ``zeta`` do not.
 ``voltage``
-    The nonlinear voltage-driven plant (:mod:`host_ilc.plant`).  The law
-    still learns the virtual input; each trial's voltage comes from eq. 16
-    using the previous trial's measured displacement and velocity, clamped to
-    ``[0, v_max]`` -- what ``learn`` does on hardware.
+    The nonlinear voltage-driven plant (:mod:`host_ilc.plant`).  A law in the
+    ``u`` domain learns the virtual input and each trial's voltage comes from
+    eq. 16 using the previous trial's measured displacement and velocity,
+    clamped to ``[0, v_max]`` -- what ``learn`` does on hardware; a law in
+    the ``v2`` or ``v`` domain learns the squared voltage or the voltage
+    directly (:func:`host_ilc.laws.make_law`).
 
 Iteration numbering follows the paper: iteration 0 plays ``u_0 = 0`` (the
 "zeroth iteration"), iteration k plays ``u_k = u_{k−1} + L e_{k−1}``.
@@ -135,6 +137,9 @@ def simulate(
     result = SimulationResult(t=t, y_d=y_d, model=model)
     init = getattr(law, "initial_input", None)
     u = init(y_d) if init is not None else np.zeros_like(y_d)
+    domain = getattr(law, "domain", "u")
+    if model == "linear" and domain != "u":
+        raise ValueError(f"the {domain} domain needs the voltage model: the linear model's input is u")
     if model == "linear":
         disc = StateSpace.from_params(truth).discretize(dt)
         step = lambda u_k, _state: (disc.simulate(u_k), None, None)  # noqa: E731
@@ -143,8 +148,13 @@ def simulate(
 
         def step(u_k, state):
             x_prev, xdot_prev = state
-            cmd = virtual_to_voltage(u_k, x_prev, xdot_prev, params)
-            volts = cmd.volts if limits is None else limits.project(cmd.volts, dt)
+            if domain == "u":
+                raw = virtual_to_voltage(u_k, x_prev, xdot_prev, params).volts
+            elif domain == "v2":
+                raw = np.sqrt(np.clip(u_k, 0.0, params.v_max**2))
+            else:
+                raw = np.clip(u_k, 0.0, params.v_max)
+            volts = raw if limits is None else limits.project(raw, dt)
             run = plant.run(volts)
             return run.x, volts, run.x
 

@@ -18,7 +18,7 @@ trial k+1.  Laws with a Toeplitz lifted form also expose it, so that
 from __future__ import annotations
 
 from ..errors import LawError
-from ..model import StateSpace
+from ..model import DiscreteModel, StateSpace
 from ..params import DEAParams
 from .adaptive import AdaptiveNormOptimalLaw
 from .base import LearningLaw
@@ -26,6 +26,9 @@ from .d2 import D2Law, second_difference
 from .model_based import GradientLaw, InverseLaw, NormOptimalLaw, PDLaw, PLaw
 
 LAW_NAMES = ("d2", "p", "pd", "inverse", "gradient", "norm-optimal", "adaptive")
+DOMAINS = ("u", "v2", "v")
+#: Operating point (cm) about which the V² and V domains are linearised.
+DOMAIN_X_REF = 0.1
 DEFAULT_GAINS = {
     "d2": 0.05,
     "p": 1000.0,
@@ -48,6 +51,7 @@ __all__ = [
     "NormOptimalLaw",
     "PDLaw",
     "PLaw",
+    "domain_gain",
     "make_law",
     "second_difference",
 ]
@@ -62,14 +66,48 @@ def make_law(
     s_rel: float = 1e-3,
     r_rel: float = 0.0,
     derivative_time: float = 0.1,
+    domain: str = "u",
 ) -> LearningLaw:
     """Build a law by its CLI name; model-based laws use ``params`` as the nominal model.
 
-    ``gain=None`` takes the law's default (:data:`DEFAULT_GAINS`).
+    ``gain=None`` takes the law's default (:data:`DEFAULT_GAINS`, stated for
+    the u domain and rescaled for the others).  ``domain`` is what the law
+    learns (see :func:`domain_gain`): ``u``, the paper's virtual acceleration
+    (voltage from eq. 16); ``v2``, the squared voltage (kV², proportional to
+    the Maxwell force); ``v``, the voltage itself (kV).
     """
     if name not in LAW_NAMES:
         raise LawError(f"unknown law {name!r}; choose one of: {', '.join(LAW_NAMES)}.")
-    gain = DEFAULT_GAINS[name] if gain is None else gain
+    if domain not in DOMAINS:
+        raise LawError(f"unknown learning domain {domain!r}; choose u, v2 or v")
+    if domain != "u" and params is None:
+        raise LawError(f"the {domain} domain needs the nominal plant to linearise about")
+    scale = 1.0 if domain == "u" else domain_gain(params, domain)
+    if gain is None:
+        gain = DEFAULT_GAINS[name] / (scale if name in ("d2", "p", "pd") else 1.0)
+    law = _make(name, gain, dt, params, q_cutoff_hz, s_rel, r_rel, derivative_time, scale)
+    law.domain = domain
+    return law
+
+
+def domain_gain(params: DEAParams, domain: str, x_ref: float = DOMAIN_X_REF) -> float:
+    """Virtual acceleration (cm/s²) per unit of the domain's input, linearised at ``x_ref`` cm.
+
+    ``v2``: ``(α·x_ref + β)/m̃`` per kV²; ``v``: that times ``2·V_ref`` per kV,
+    with ``V_ref`` the static voltage that holds ``x_ref`` against the spring and friction.
+    """
+    per_v2 = (params.alpha * x_ref + params.beta) / params.mass_model
+    if per_v2 <= 0:
+        raise LawError(
+            f"{params.label}: the actuator cannot push at x = {x_ref} cm, so the {domain} domain has no linearisation"
+        )
+    if domain == "v2":
+        return per_v2
+    v_ref = ((params.k * x_ref + params.zeta) / (params.alpha * x_ref + params.beta)) ** 0.5
+    return per_v2 * 2.0 * v_ref
+
+
+def _make(name, gain, dt, params, q_cutoff_hz, s_rel, r_rel, derivative_time, scale):
     if name == "d2":
         if q_cutoff_hz is not None:
             raise LawError("the paper's d2 law has no Q-filter here; use p, pd or a model-based law with --q-cutoff")
@@ -81,7 +119,9 @@ def make_law(
     if params is None:
         raise LawError(f"law {name!r} is model-based and needs the nominal plant")
     model = StateSpace.from_params(params).discretize(dt)
-    static_gain = params.mass_model / params.k
+    if scale != 1.0:  # the linear model seen from the domain's input
+        model = DiscreteModel(model.Ad, model.Bd * scale, model.C, model.dt)
+    static_gain = params.mass_model / params.k * scale
     if name == "inverse":
         return InverseLaw(model, gain, q_cutoff_hz)
     if name == "gradient":
