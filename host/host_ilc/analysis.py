@@ -215,3 +215,119 @@ def _verdict(rho: float, norm: float, fmax: float, fmax_hz: float, f0: float, at
         f"{norm:.6g} ≥ 1, so the error can grow, possibly by orders of magnitude, before it decays; the "
         f"frequency test fails with |T| = {fmax:.6g} at {fmax_hz:.4g} Hz. {slow}"
     )
+
+
+# ---------------------------------------------------------------------------- robustness
+#: Parameter groups whose joint scaling the robustness analysis varies.
+MISMATCH_GROUPS = {
+    "stiffness": ("k",),
+    "creep springs": ("k1", "k2", "k3"),
+    "damping": ("c1", "c2", "c3"),
+    "mass": ("m",),
+}
+#: Largest trial (samples) of the dense robustness analysis; longer trials are analysed on a coarser grid.
+ROBUST_SAMPLES = 500
+
+
+def lifted_learning_operator(law, n: int) -> np.ndarray:
+    """The n × n matrix ``L`` with ``Δu[0..n−1] = L e[1..n]`` of a law that is linear in the error.
+
+    Built by probing: column i is the update for a unit error at sample i+1
+    from ``u = 0``.  Q-filters are linear, so they are included exactly.
+    """
+    cols = np.empty((n, n))
+    zero = np.zeros(n + 1)
+    update = getattr(law, "linear_step", law.update)  # stateful laws expose their stateless step
+    for i in range(n):
+        e = np.zeros(n + 1)
+        e[i + 1] = 1.0
+        cols[:, i] = (update(zero, e) - zero)[:n]
+    return cols
+
+
+def robustness(make_law, params, duration: float, dt: float, max_mismatch: float = 0.9) -> dict:
+    """Monotonic convergence margin and tolerated mismatch of a law, computed on the lifted model.
+
+    Caveat (open): a law with a Q-filter leaves the error above the cutoff
+    unlearned, so ``‖I − G L‖₂ ≥ 1`` for it by construction and this
+    strict criterion reports no margin; its convergence must be judged in the
+    filter's pass band, which this function does not do yet.
+
+    Parameters
+    ----------
+    make_law : callable
+        ``make_law(dt) -> law`` for the nominal plant (called with the analysis grid's dt).
+    params : DEAParams
+        Nominal plant.
+    duration, dt : float
+        Trial length and the requested sample time, s; the analysis uses
+        ``dt`` or a coarser grid of at most :data:`ROBUST_SAMPLES` samples.
+    max_mismatch : float
+        Largest relative change searched.
+
+    Returns
+    -------
+    dict
+        ``dt`` used, ``samples``, ``norm_2`` (‖I − G L‖₂ on the nominal model),
+        ``monotonic_margin`` (1 − norm_2; positive means monotonic), and
+        ``tolerated_mismatch``: for each group of :data:`MISMATCH_GROUPS`, the
+        largest decrease and increase (fractions) of all its parameters
+        together for which the error still decreases monotonically
+        (‖I − G_true L‖₂ < 1), found by bisection to 1 %.
+    """
+    n = int(round(duration / dt))
+    if n > ROBUST_SAMPLES:
+        n = ROBUST_SAMPLES
+        dt = duration / n
+    law = make_law(dt)
+    L = lifted_learning_operator(law, n)
+    adaptive = getattr(law, "name", "") == "adaptive"
+
+    def norm_for(p) -> float:
+        G = _dense_lifted(p, dt, n)
+        if adaptive:  # the law divides its step by the measured gain ratio of its feedforward trial
+            G_nom = _dense_lifted(params, dt, n)
+            u_ff = law.initial_input(np.concatenate(([0.0], np.ones(n))))[:n]
+            r = float((G @ u_ff) @ (G_nom @ u_ff) / ((G_nom @ u_ff) @ (G_nom @ u_ff)))
+            G = G / r
+        return float(np.linalg.norm(np.eye(n) - G @ L, 2))
+
+    nominal = norm_for(params)
+    tolerated = {}
+    for group, keys in MISMATCH_GROUPS.items():
+        limits = []
+        for sign in (-1.0, 1.0):
+            if nominal >= 1:
+                limits.append(0.0)
+                continue
+            lo, hi = 0.0, max_mismatch
+            scaled = _scaled(params, keys, 1 + sign * hi)
+            if scaled is not None and norm_for(scaled) < 1:
+                limits.append(hi)
+                continue
+            while hi - lo > 0.01:
+                mid = 0.5 * (lo + hi)
+                scaled = _scaled(params, keys, 1 + sign * mid)
+                if scaled is not None and norm_for(scaled) < 1:
+                    lo = mid
+                else:
+                    hi = mid
+            limits.append(lo)
+        tolerated[group] = {"decrease": limits[0], "increase": limits[1]}
+    return {"dt": dt, "samples": n, "norm_2": nominal, "monotonic_margin": 1 - nominal, "tolerated_mismatch": tolerated}
+
+
+def _dense_lifted(params, dt: float, n: int) -> np.ndarray:
+    from .lifted import lifted_matrix
+    from .model import StateSpace
+
+    return lifted_matrix(StateSpace.from_params(params).discretize(dt), n)
+
+
+def _scaled(params, keys, factor: float):
+    from .errors import ParameterError
+
+    try:
+        return params.replace(**{k: getattr(params, k) * factor for k in keys})
+    except ParameterError:
+        return None  # e.g. the creep ordering breaks: not a valid robot

@@ -101,4 +101,9 @@ class AdaptiveNormOptimalLaw:
             self.ratio = self._num / self._den
         step = 1.0 if self._steps < self.full_steps else self.gain
         self._steps += 1
-        return u + step * self.solver(qfilter(e, self.q_cutoff_hz, self.dt), u) / self.ratio
+        return self.linear_step(u, e, self.ratio, step)
+
+    def linear_step(self, u: np.ndarray, e: np.ndarray, ratio: float = 1.0, step: float | None = None) -> np.ndarray:
+        """The update for a given gain ratio and step gain, without touching the law's state (for analysis)."""
+        step = self.gain if step is None else step
+        return u + step * self.solver(qfilter(e, self.q_cutoff_hz, self.dt), u) / ratio
