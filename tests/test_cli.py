@@ -147,3 +147,26 @@ def test_plant_show_roundtrips_and_check_reports(tmp_path, capsys):
 def test_console_entry_point_runs():
     proc = subprocess.run([sys.executable, "-m", "host_ilc", "--help"], capture_output=True, text=True, check=True)
     assert "simulate" in proc.stdout and "analyze" in proc.stdout
+
+
+def test_analyze_reports_robustness_for_every_law(capsys):
+    code, out, _ = run(capsys, "analyze", "--law", "adaptive", "--trajectory", "S", "--dt", "0.05", "--json")
+    assert code == 0
+    rob = json.loads(out)["robustness"]
+    assert rob["band_hz"] == 1.0 and rob["monotonic_margin"] > 0
+    assert set(rob["tolerated_mismatch"]) == {"stiffness", "creep springs", "damping", "mass"}
+    code, out, _ = run(capsys, "analyze", "--law", "d2", "--gain", "0.05", "--trajectory", "S", "--dt", "0.05")
+    assert "not monotonic even on the nominal model" in out
+
+
+def test_simulate_target_maer_and_mismatch(capsys):
+    code, out, _ = run(
+        capsys,
+        "simulate", "--trajectory", "M", "--law", "adaptive", "--iterations", "10", "--dt", "0.05",
+        "--mismatch", "0.3", "--noise", "0.005", "--seed", "4", "--target-maer", "2", "--json",
+    )  # fmt: skip
+    assert code == 0
+    data = json.loads(out)
+    assert data["trials_to_target"] is not None and data["trials_to_target"] <= 5
+    assert data["maer"][-1] < 2.0 <= max([data["maer_iteration0"], *data["maer"][:-1]])
+    assert len(data["maer_measured"]) == len(data["maer"])

@@ -248,10 +248,11 @@ def lifted_learning_operator(law, n: int) -> np.ndarray:
 def robustness(make_law, params, duration: float, dt: float, max_mismatch: float = 0.9) -> dict:
     """Monotonic convergence margin and tolerated mismatch of a law, computed on the lifted model.
 
-    Caveat (open): a law with a Q-filter leaves the error above the cutoff
-    unlearned, so ``‖I − G L‖₂ ≥ 1`` for it by construction and this
-    strict criterion reports no margin; its convergence must be judged in the
-    filter's pass band, which this function does not do yet.
+    A law with a Q-filter leaves the error above its cutoff unlearned on
+    purpose, so ``‖I − G L‖₂ ≥ 1`` for it by construction.  For such a law
+    the criterion is taken in the filter's pass band: ``‖Bᵀ (I − G L) B‖₂``
+    with ``B`` the orthonormal sine basis (zero at the trial start, like the
+    error) of frequencies below the cutoff; ``band_hz`` says which was used.
 
     Parameters
     ----------
@@ -282,6 +283,13 @@ def robustness(make_law, params, duration: float, dt: float, max_mismatch: float
     law = make_law(dt)
     L = lifted_learning_operator(law, n)
     adaptive = getattr(law, "name", "") == "adaptive"
+    band_hz = getattr(law, "q_cutoff_hz", None)
+    basis = None
+    if band_hz is not None:
+        k = np.arange(1, n + 1)
+        keep = k / (2 * (n + 1) * dt) < band_hz
+        j = np.arange(1, n + 1)[:, None]
+        basis = np.sqrt(2.0 / (n + 1)) * np.sin(np.pi * j * k[keep][None, :] / (n + 1))
 
     def norm_for(p) -> float:
         G = _dense_lifted(p, dt, n)
@@ -290,7 +298,10 @@ def robustness(make_law, params, duration: float, dt: float, max_mismatch: float
             u_ff = law.initial_input(np.concatenate(([0.0], np.ones(n))))[:n]
             r = float((G @ u_ff) @ (G_nom @ u_ff) / ((G_nom @ u_ff) @ (G_nom @ u_ff)))
             G = G / r
-        return float(np.linalg.norm(np.eye(n) - G @ L, 2))
+        T = np.eye(n) - G @ L
+        if basis is not None:
+            T = basis.T @ T @ basis
+        return float(np.linalg.norm(T, 2))
 
     nominal = norm_for(params)
     tolerated = {}
@@ -314,7 +325,14 @@ def robustness(make_law, params, duration: float, dt: float, max_mismatch: float
                     hi = mid
             limits.append(lo)
         tolerated[group] = {"decrease": limits[0], "increase": limits[1]}
-    return {"dt": dt, "samples": n, "norm_2": nominal, "monotonic_margin": 1 - nominal, "tolerated_mismatch": tolerated}
+    return {
+        "dt": dt,
+        "samples": n,
+        "band_hz": band_hz,
+        "norm_2": nominal,
+        "monotonic_margin": 1 - nominal,
+        "tolerated_mismatch": tolerated,
+    }
 
 
 def _dense_lifted(params, dt: float, n: int) -> np.ndarray:

@@ -396,27 +396,50 @@ def _write_simulation(args, result, summary, shown) -> None:
 
 
 def cmd_analyze(args) -> int:
+    from .analysis import robustness
+
     params = DEAParams.load(args.plant)
     traj, t, _ = _grid(args)
     law = _make_law(args, params)
     model = StateSpace.from_params(params).discretize(args.dt)
-    report = analyze(law, model, samples=t.size - 1)
+    toeplitz = hasattr(law, "learning_column") and getattr(law, "q_cutoff_hz", None) is None
+    report = analyze(law, model, samples=t.size - 1) if toeplitz else None
+    robust = robustness(lambda dt: _make_law(_with_dt(args, dt), params), params, traj.duration, args.dt)
     if args.json:
-        data = report.to_dict()
-        data.update(trajectory=traj.name, plant=params.label)
+        data = report.to_dict() if report is not None else {"law": law.name, "gain": law.gain, "dt": args.dt}
+        data.update(trajectory=traj.name, plant=params.label, robustness=robust)
         print(json.dumps(data))
         return 0
+    print(f"{law.name} law, gain {law.gain:g} on plant {params.label}, dt {args.dt:g} s, trajectory {traj.name}")
+    if report is not None:
+        print(f"  samples per trial:             {report.samples}")
+        print(f"  diagonal of T (1 - l0*h1):     {report.diagonal:.6g}")
+        print(f"  spectral radius rho(T):        {report.spectral_radius:.6g}")
+        print(f"  induced 2-norm ||T||_2:        {report.norm_2:.6g}")
+        print(f"  frequency test max|T(e^jw)|:   {report.freq_max:.6g} at {report.freq_max_hz:.4g} Hz")
+        print(f"  |T| at fundamental {report.fundamental_hz:.4g} Hz:    {report.factor_at_fundamental:.9g}")
+        print(f"verdict: {report.verdict}")
+        print(report.explanation)
+    band = f" in the Q-filter's pass band (< {robust['band_hz']:g} Hz)" if robust["band_hz"] else ""
     print(
-        f"{law.name} law, gain {law.gain:g} on plant {params.label}, dt {args.dt:g} s, trajectory {traj.name} ({report.samples} samples)"
+        f"robustness (lifted, {robust['samples']} samples at dt {robust['dt']:.4g} s){band}: ||I - G L||_2 = "
+        f"{robust['norm_2']:.4g}, monotonic margin {robust['monotonic_margin']:+.4g}"
     )
-    print(f"  diagonal of T (1 - l0*h1):     {report.diagonal:.6g}")
-    print(f"  spectral radius rho(T):        {report.spectral_radius:.6g}")
-    print(f"  induced 2-norm ||T||_2:        {report.norm_2:.6g}")
-    print(f"  frequency test max|T(e^jw)|:   {report.freq_max:.6g} at {report.freq_max_hz:.4g} Hz")
-    print(f"  |T| at fundamental {report.fundamental_hz:.4g} Hz:    {report.factor_at_fundamental:.9g}")
-    print(f"verdict: {report.verdict}")
-    print(report.explanation)
+    if robust["monotonic_margin"] <= 0:
+        print("  not monotonic even on the nominal model: no mismatch is tolerated in the monotonic sense")
+    else:
+        print("  the error still decreases monotonically when every parameter of a group changes together by:")
+        for group, lim in robust["tolerated_mismatch"].items():
+            print(
+                f"    {group:<14} -{100 * lim['decrease']:.0f} % .. +{100 * lim['increase']:.0f} %  (search limit 90 %)"
+            )
     return 0
+
+
+def _with_dt(args, dt):
+    copy = argparse.Namespace(**vars(args))
+    copy.dt = dt
+    return copy
 
 
 def cmd_plant_show(args) -> int:
