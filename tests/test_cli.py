@@ -18,7 +18,19 @@ def run(capsys, *argv):
 
 def test_simulate_json_has_per_iteration_maer(capsys):
     code, out, _ = run(
-        capsys, "simulate", "--trajectory", "M", "--gain", "0.05", "--iterations", "6", "--dt", "0.1", "--json"
+        capsys,
+        "simulate",
+        "--trajectory",
+        "M",
+        "--law",
+        "d2",
+        "--gain",
+        "0.05",
+        "--iterations",
+        "6",
+        "--dt",
+        "0.1",
+        "--json",
     )
     assert code == 0
     data = json.loads(out)
@@ -30,7 +42,7 @@ def test_simulate_json_has_per_iteration_maer(capsys):
 
 
 def test_simulate_text_prints_table2_row(capsys):
-    code, out, _ = run(capsys, "simulate", "--trajectory", "S", "--iterations", "10", "--dt", "0.1")
+    code, out, _ = run(capsys, "simulate", "--trajectory", "S", "--law", "d2", "--iterations", "10", "--dt", "0.1")
     assert code == 0
     lines = out.splitlines()
     itn = next(line for line in lines if line.startswith("ITN"))
@@ -91,7 +103,7 @@ def test_analyze_json(capsys):
 
 
 def test_analyze_text_says_it_in_words(capsys):
-    code, out, _ = run(capsys, "analyze", "--trajectory", "S", "--dt", "0.05")
+    code, out, _ = run(capsys, "analyze", "--law", "d2", "--trajectory", "S", "--dt", "0.05")
     assert code == 0
     assert "verdict: eventual" in out
     assert "only eventually" in out

@@ -68,3 +68,17 @@ def test_make_law_unknown_name():
     with pytest.raises(LawError, match="unknown law 'pid'"):
         make_law("pid", 0.1, 0.01)
     assert isinstance(make_law("d2", 0.1, 0.01), LearningLaw)
+
+
+def test_d2_with_q_filter_filters_the_change(rng):
+    from host_ilc.filters import qfilter
+
+    e = np.concatenate(([0.0], rng.standard_normal(300)))
+    u = rng.standard_normal(301)
+    plain = D2Law(0.05, 0.01).update(np.zeros(301), e)
+    filtered = D2Law(0.05, 0.01, q_cutoff_hz=2.0).update(u, e)
+    assert filtered == pytest.approx(u + qfilter(plain, 2.0, 0.01))
+    with pytest.raises(LawError, match="Toeplitz"):
+        D2Law(0.05, 0.01, q_cutoff_hz=2.0).learning_column(10)
+    with pytest.raises(LawError, match="Nyquist"):
+        D2Law(0.05, 0.01, q_cutoff_hz=80.0)

@@ -69,9 +69,10 @@ def _add_common(p: argparse.ArgumentParser) -> None:
     )
     p.add_argument(
         "--law",
-        default="d2",
+        default="adaptive",
         choices=LAW_NAMES,
-        help="learning law: d2 (the paper's eq. 17), p, pd, inverse, gradient, norm-optimal, adaptive (default: d2)",
+        help="learning law: adaptive (default: norm-optimal with the nominal gain corrected every trial; the most "
+        "robust in bench/learning.py), d2 (the paper's eq. 17), p, pd, inverse, gradient, norm-optimal",
     )
     p.add_argument(
         "--gain",
@@ -359,9 +360,15 @@ def cmd_simulate(args) -> int:
     if args.json:
         print(json.dumps(summary))
     else:
-        print(
-            f"{law.name} law, gain {law.gain:g}, trajectory {traj.name}, {args.model} model, plant {params.label}, dt {args.dt:g} s"
+        robot = f"plant {params.label}" + (
+            f" (true robot: ±{args.mismatch:g} draw, seed {args.seed})" if args.mismatch else ""
         )
+        noise = f", noise {args.noise:g} cm" if args.noise else ""
+        print(
+            f"{law.name} law, gain {law.gain:g}, trajectory {traj.name}, {args.model} model, {robot}{noise}, dt {args.dt:g} s"
+        )
+        if len(maer) <= 20:
+            print("MAER % by trial: " + "  ".join(f"{it.maer:.2f}" for it in result.iterations))
         if row:
             print("ITN    " + "".join(f"{k:>10}" for k in row))
             print("MAER % " + "".join(f"{v:>10.2f}" for v in row.values()))

@@ -109,9 +109,7 @@ def domain_gain(params: DEAParams, domain: str, x_ref: float = DOMAIN_X_REF) -> 
 
 def _make(name, gain, dt, params, q_cutoff_hz, s_rel, r_rel, derivative_time, scale):
     if name == "d2":
-        if q_cutoff_hz is not None:
-            raise LawError("the paper's d2 law has no Q-filter here; use p, pd or a model-based law with --q-cutoff")
-        return D2Law(gain=gain, dt=dt)
+        return D2Law(gain=gain, dt=dt, q_cutoff_hz=q_cutoff_hz)
     if name == "p":
         return PLaw(gain, dt, q_cutoff_hz)
     if name == "pd":

@@ -58,11 +58,13 @@ class D2Law:
         Learning gain γ (dimensionless: ë is in cm/s² like u).
     dt : float
         Sample time of the trial grid in s.
+    q_cutoff_hz : float, optional
+        Zero-phase Q-filter on the input change (not in the paper), Hz.
     """
 
     name = "d2"
 
-    def __init__(self, gain: float, dt: float):
+    def __init__(self, gain: float, dt: float, q_cutoff_hz: float | None = None, q_order: int = 2):
         if isinstance(gain, bool) or not isinstance(gain, (int, float)) or not math.isfinite(gain):
             raise LawError(f"learning gain {gain!r} must be a finite number, e.g. --gain 0.05")
         if gain <= 0:
@@ -74,15 +76,28 @@ class D2Law:
             raise LawError(f"sample time dt = {dt!r} s must be positive")
         self.gain = float(gain)
         self.dt = float(dt)
+        if q_cutoff_hz is not None:
+            from ..filters import check_cutoff
+
+            check_cutoff(q_cutoff_hz, dt, q_order)
+        self.q_cutoff_hz = q_cutoff_hz
+        self.q_order = q_order
 
     def update(self, u: np.ndarray, e: np.ndarray) -> np.ndarray:
         u = np.asarray(u, dtype=float)
         e = np.asarray(e, dtype=float)
         if u.shape != e.shape:
             raise LawError(f"input and error lengths differ ({u.shape[0]} vs {e.shape[0]} samples)")
-        return u + self.gain * second_difference(e, self.dt)
+        du = self.gain * second_difference(e, self.dt)
+        if self.q_cutoff_hz is not None:
+            from ..filters import qfilter
+
+            du = qfilter(du, self.q_cutoff_hz, self.dt, self.q_order)
+        return u + du
 
     def learning_column(self, n: int) -> np.ndarray:
+        if self.q_cutoff_hz is not None:
+            raise LawError("a Q-filtered law has no Toeplitz learning column; analyse it with its dense operator")
         col = np.zeros(n)
         stencil = np.array([1.0, -2.0, 1.0])[:n]
         col[: stencil.size] = self.gain * stencil / self.dt**2
