@@ -62,13 +62,13 @@ def main() -> None:
             t_lift, m_lift = measure(lambda e=e, u=u: solve_lifted(model, e, u, 1.0, s), 1)
             results[("lifted", n)] = t_lift
             print(f"{n:>8} {'lifted':<10} {'':>9} {t_lift:>10.4f} {m_lift / 1e6:>9.1f}")
-    for n in (2_000, 4_000):
+    for n in (2_000, 4_000, 10_000):
         e = np.concatenate(([0.0], 0.05 * rng.standard_normal(n)))
         u = np.zeros(n + 1)
         t_lift, m_lift = measure(lambda e=e, u=u: solve_lifted(model, e, u, 1.0, s), 1)
         results[("lifted", n)] = t_lift
         print(f"{n:>8} {'lifted':<10} {'':>9} {t_lift:>10.4f} {m_lift / 1e6:>9.1f}")
-    growth = np.log(results[("lifted", 4_000)] / results[("lifted", 1_000)]) / np.log(4)
+    growth = np.log(results[("lifted", 10_000)] / results[("lifted", 1_000)]) / np.log(10)
     print(
         f"lifted time grows as n^{growth:.2f} (1e3 -> 4e3); extrapolated to 1e5: {results[('lifted', 4_000)] * 25**growth:.0f} s"
     )
