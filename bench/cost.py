@@ -3,8 +3,8 @@
 Update time (median of repeats, setup excluded and reported separately) and
 peak memory (tracemalloc) at n = 10³, 10⁴, 10⁵ samples for the O(n)
 two-point-boundary solver, and for the dense lifted solver as far as this
-machine can go (its memory is 3 n² doubles: 10⁴ needs 2.4 GB, 10⁵ would
-need 240 GB).  Model: the default robot at dt = 1 ms.  Goal: O(n) at 10⁵
+machine can go (its memory is 3 n² doubles: 10⁴ needs 2.4 GB and about a minute,
+10⁵ would need 240 GB).  Model: the default robot at dt = 1 ms.  Goal: O(n) at 10⁵
 under 0.2 s.
 
 Run:  python bench/cost.py
@@ -70,7 +70,8 @@ def main() -> None:
         print(f"{n:>8} {'lifted':<10} {'':>9} {t_lift:>10.4f} {m_lift / 1e6:>9.1f}")
     growth = np.log(results[("lifted", 10_000)] / results[("lifted", 1_000)]) / np.log(10)
     print(
-        f"lifted time grows as n^{growth:.2f} (1e3 -> 4e3); extrapolated to 1e5: {results[('lifted', 4_000)] * 25**growth:.0f} s"
+        f"lifted time grows as n^{growth:.2f} (1e3 -> 1e4); at 1e5 it would take about "
+        f"{results[('lifted', 10_000)] * 10**growth:.0f} s and 240 GB"
     )
     print(
         f"O(n) at 1e5: {results[('O(n)', 100_000)]:.4f} s (goal 0.2 s, ratio {results[('O(n)', 100_000)] / 0.2:.2f}); "
