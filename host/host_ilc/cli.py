@@ -407,6 +407,11 @@ def cmd_analyze(args) -> int:
 
     params = DEAParams.load(args.plant)
     traj, t, _ = _grid(args)
+    if args.domain != "u":
+        raise HostILCError(
+            f"analyze works on the linear model, whose input is the virtual acceleration u; --domain {args.domain} "
+            "laws are linearised differently for the voltage plant and cannot be analysed here yet"
+        )
     law = _make_law(args, params)
     model = StateSpace.from_params(params).discretize(args.dt)
     toeplitz = hasattr(law, "learning_column") and getattr(law, "q_cutoff_hz", None) is None

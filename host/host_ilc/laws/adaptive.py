@@ -26,7 +26,7 @@ import numpy as np
 from ..errors import LawError
 from ..filters import check_cutoff, qfilter
 from ..model import DiscreteModel
-from .model_based import _gain
+from .base import check_gain
 from .norm_optimal import RiccatiSolver
 
 
@@ -60,7 +60,7 @@ class AdaptiveNormOptimalLaw:
         s_rel: float = 1e-3,
         q_cutoff_hz: float = 1.0,
     ):
-        self.gain = _gain(gain)
+        self.gain = check_gain(gain)
         if gain > 1:
             raise LawError(f"adaptive law gain {gain} must be at most 1 (1 = the full norm-optimal step)")
         if not isinstance(full_steps, int) or full_steps < 0:

@@ -2,11 +2,10 @@
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 
 from ..errors import LawError
+from .base import FilteredLaw
 
 
 def second_difference(e: np.ndarray, dt: float) -> np.ndarray:
@@ -44,7 +43,7 @@ def second_difference(e: np.ndarray, dt: float) -> np.ndarray:
     return out
 
 
-class D2Law:
+class D2Law(FilteredLaw):
     """D²-type ILC in the virtual input (paper eq. 17).
 
     ``u_{k+1}(t) = u_k(t) + γ ë_k(t)``, with ë from :func:`second_difference`.
@@ -64,44 +63,12 @@ class D2Law:
 
     name = "d2"
 
-    def __init__(self, gain: float, dt: float, q_cutoff_hz: float | None = None, q_order: int = 2):
-        if isinstance(gain, bool) or not isinstance(gain, (int, float)) or not math.isfinite(gain):
-            raise LawError(f"learning gain {gain!r} must be a finite number, e.g. --gain 0.05")
-        if gain <= 0:
-            raise LawError(
-                f"learning gain {gain!r} must be positive (the paper uses 0.05 in simulation and 1 in the "
-                "experiment); a zero gain never learns and a negative one unlearns."
-            )
-        if not (dt > 0 and math.isfinite(dt)):
-            raise LawError(f"sample time dt = {dt!r} s must be positive")
-        self.gain = float(gain)
-        self.dt = float(dt)
-        if q_cutoff_hz is not None:
-            from ..filters import check_cutoff
-
-            check_cutoff(q_cutoff_hz, dt, q_order)
-        self.q_cutoff_hz = q_cutoff_hz
-        self.q_order = q_order
-
-    def update(self, u: np.ndarray, e: np.ndarray) -> np.ndarray:
-        u = np.asarray(u, dtype=float)
-        e = np.asarray(e, dtype=float)
-        if u.shape != e.shape:
-            raise LawError(f"input and error lengths differ ({u.shape[0]} vs {e.shape[0]} samples)")
-        du = self.gain * second_difference(e, self.dt)
-        if self.q_cutoff_hz is not None:
-            from ..filters import qfilter
-
-            du = qfilter(du, self.q_cutoff_hz, self.dt, self.q_order)
-        return u + du
+    def delta(self, u: np.ndarray, e: np.ndarray) -> np.ndarray:
+        return self.gain * second_difference(e, self.dt)
 
     def learning_column(self, n: int) -> np.ndarray:
-        if self.q_cutoff_hz is not None:
-            raise LawError("a Q-filtered law has no Toeplitz learning column; analyse it with its dense operator")
+        self._no_column_if_filtered()
         col = np.zeros(n)
         stencil = np.array([1.0, -2.0, 1.0])[:n]
         col[: stencil.size] = self.gain * stencil / self.dt**2
         return col
-
-    def __repr__(self) -> str:
-        return f"D2Law(gain={self.gain!r}, dt={self.dt!r})"

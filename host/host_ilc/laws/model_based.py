@@ -30,57 +30,15 @@ import numpy as np
 import scipy.linalg
 
 from ..errors import LawError
-from ..filters import check_cutoff, qfilter
 from ..lifted import ToeplitzOperator, lifted_column
 from ..model import DiscreteModel
+from .base import FilteredLaw
 from .norm_optimal import RiccatiSolver
 
 MAX_DENSE_INVERSE = 6000
 
 
-def _gain(gain: float) -> float:
-    if isinstance(gain, bool) or not isinstance(gain, (int, float)) or not math.isfinite(gain) or gain <= 0:
-        raise LawError(f"learning gain {gain!r} must be a positive number")
-    return float(gain)
-
-
-class _Filtered:
-    """Shared Q-filter handling: ``u_{k+1} = u_k + Q(Δu)``."""
-
-    name = "base"
-
-    def __init__(self, gain: float, dt: float, q_cutoff_hz: float | None = None, q_order: int = 2):
-        self.gain = _gain(gain)
-        if not (dt > 0 and math.isfinite(dt)):
-            raise LawError(f"sample time dt = {dt!r} s must be positive")
-        self.dt = float(dt)
-        if q_cutoff_hz is not None:
-            check_cutoff(q_cutoff_hz, dt, q_order)
-        self.q_cutoff_hz = q_cutoff_hz
-        self.q_order = q_order
-
-    def _finish(self, u: np.ndarray, du: np.ndarray) -> np.ndarray:
-        if self.q_cutoff_hz is not None:
-            du = qfilter(du, self.q_cutoff_hz, self.dt, self.q_order)
-        return u + du
-
-    def _check(self, u, e):
-        u = np.asarray(u, dtype=float)
-        e = np.asarray(e, dtype=float)
-        if u.shape != e.shape or u.ndim != 1 or u.size < 2:
-            raise LawError(f"input and error must be equal-length trial signals (got {u.shape} and {e.shape})")
-        return u, e
-
-    def update(self, u, e):
-        u, e = self._check(u, e)
-        du = self.delta(u, e)
-        return self._finish(u, du)
-
-    def __repr__(self) -> str:
-        return f"{type(self).__name__}(gain={self.gain!r}, dt={self.dt!r}, q_cutoff_hz={self.q_cutoff_hz!r})"
-
-
-class PLaw(_Filtered):
+class PLaw(FilteredLaw):
     name = "p"
 
     def delta(self, u, e):
@@ -90,14 +48,13 @@ class PLaw(_Filtered):
         return du
 
     def learning_column(self, n: int) -> np.ndarray:
-        if self.q_cutoff_hz is not None:
-            raise LawError("a Q-filtered law has no Toeplitz learning column; analyse it with its dense operator")
+        self._no_column_if_filtered()
         col = np.zeros(n)
         col[0] = self.gain
         return col
 
 
-class PDLaw(_Filtered):
+class PDLaw(FilteredLaw):
     name = "pd"
 
     def __init__(
@@ -116,8 +73,7 @@ class PDLaw(_Filtered):
         return du
 
     def learning_column(self, n: int) -> np.ndarray:
-        if self.q_cutoff_hz is not None:
-            raise LawError("a Q-filtered law has no Toeplitz learning column; analyse it with its dense operator")
+        self._no_column_if_filtered()
         col = np.zeros(n)
         k = self.derivative_time / self.dt
         col[0] = self.gain * (1 + k)
@@ -126,7 +82,7 @@ class PDLaw(_Filtered):
         return col
 
 
-class InverseLaw(_Filtered):
+class InverseLaw(FilteredLaw):
     """``Δu = γ·G⁻¹ e`` on the nominal model (exact inverse of the lifted plant)."""
 
     name = "inverse"
@@ -153,7 +109,7 @@ class InverseLaw(_Filtered):
         return du
 
 
-class GradientLaw(_Filtered):
+class GradientLaw(FilteredLaw):
     """Steepest descent on the nominal model: ``Δu = γ Gᵀ e / ‖G‖₂²`` (monotonic on the model for 0 < γ < 2)."""
 
     name = "gradient"
@@ -188,7 +144,7 @@ class GradientLaw(_Filtered):
         return du
 
 
-class NormOptimalLaw(_Filtered):
+class NormOptimalLaw(FilteredLaw):
     """Norm-optimal ILC with weights relative to the model's static gain g0 = m/k.
 
     ``s = s_rel·g0²`` and ``r = r_rel·g0²`` (so ``s_rel = 1e-3`` weighs an
