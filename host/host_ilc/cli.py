@@ -241,6 +241,19 @@ def build_parser() -> argparse.ArgumentParser:
     )
     simdev.set_defaults(func=cmd_sim_device)
 
+    fw = sub.add_parser("firmware", help="generate the UNO firmware from a robot configuration")
+    fw_sub = fw.add_subparsers(dest="firmware_command", metavar="ACTION")
+    fw_sub.required = True
+    gen = fw_sub.add_parser(
+        "generate",
+        help="render templates/ into firmware/ for a robot configuration (deterministic, with hashes)",
+        description="Validate the robot configuration (see examples/robot.toml) and render the firmware's generated "
+        "headers (config.h, protocol.h) into DIR.",
+    )
+    gen.add_argument("--config", required=True, type=Path, help="robot configuration TOML, e.g. examples/robot.toml")
+    gen.add_argument("--out", type=Path, default=Path("firmware"), help="output directory (default: firmware)")
+    gen.set_defaults(func=cmd_firmware_generate)
+
     proto = sub.add_parser("protocol", help="the trial protocol: render its C header, print its hash")
     proto_sub = proto.add_subparsers(dest="protocol_command", metavar="ACTION")
     proto_sub.required = True
@@ -527,6 +540,19 @@ def cmd_sim_device(args) -> int:
         server.serve(args.duration)
     except KeyboardInterrupt:
         pass
+    return 0
+
+
+def cmd_firmware_generate(args) -> int:
+    from .codegen import generate_firmware
+    from .robotconfig import RobotConfig
+
+    config = RobotConfig.from_toml(args.config)
+    paths = generate_firmware(config, args.out)
+    budget = config.ram_budget()
+    print(f"config hash {config.config_hash:08x}; SRAM estimate {budget['total']} of 2048 B (table {budget['lut']} B)")
+    for path in paths:
+        print(f"wrote {path}")
     return 0
 
 

@@ -82,3 +82,40 @@ def render_protocol_header() -> str:
             offsets=field_offsets(),
         )
     )
+
+
+def render_config_header(config) -> str:
+    """The firmware's ``config.h`` for a validated :class:`~host_ilc.robotconfig.RobotConfig`."""
+    ubrr, err = config.ubrr
+    return (
+        environment()
+        .get_template("config.h.j2")
+        .render(
+            comment="//",
+            regenerate="host-ilc firmware generate --config <robot.toml>",
+            version=__version__,
+            source=f"{config.source} (config hash {config.config_hash:08x})",
+            config=config,
+            config_hash=config.config_hash,
+            ubrr=ubrr,
+            baud_error=err,
+            uv_per_code=round(config.kv_per_code * 1e9),
+            timer2=config.timer2,
+            budget=config.ram_budget(),
+        )
+    )
+
+
+def generate_firmware(config, out_dir) -> list:
+    """Write the generated headers into ``out_dir`` (atomically, deterministically); returns the paths."""
+    from pathlib import Path
+
+    from .atomic import write_text
+
+    out = Path(out_dir)
+    files = {"config.h": render_config_header(config), "protocol.h": render_protocol_header()}
+    paths = []
+    for name, text in files.items():
+        write_text(out / name, text)
+        paths.append(out / name)
+    return paths

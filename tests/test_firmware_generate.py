@@ -1,0 +1,67 @@
+"""`host-ilc firmware generate`: deterministic headers that compile for the UNO."""
+
+import shutil
+import subprocess
+from pathlib import Path
+
+import pytest
+
+from host_ilc.cli import main
+from host_ilc.codegen import render_config_header
+from host_ilc.robotconfig import RobotConfig
+
+ROOT = Path(__file__).resolve().parents[1]
+EXAMPLE = ROOT / "examples" / "robot.toml"
+
+
+def test_generate_is_deterministic(tmp_path, capsys):
+    a, b = tmp_path / "a", tmp_path / "b"
+    assert main(["firmware", "generate", "--config", str(EXAMPLE), "--out", str(a)]) == 0
+    assert main(["firmware", "generate", "--config", str(EXAMPLE), "--out", str(b)]) == 0
+    for name in ("config.h", "protocol.h"):
+        assert (a / name).read_bytes() == (b / name).read_bytes()
+    out = capsys.readouterr().out
+    assert "SRAM estimate 2034 of 2048 B" in out
+
+
+def test_config_header_carries_the_checked_values():
+    cfg = RobotConfig.from_toml(EXAMPLE)
+    text = render_config_header(cfg)
+    assert f"#define HILC_CONFIG_HASH 0x{cfg.config_hash:08X}UL" in text
+    assert f"#define HILC_VMAX_CODE {cfg.vmax_code}u" in text
+    assert "#define HILC_TIMER2_OCR 249u" in text
+    assert "DO NOT EDIT" in text.splitlines()[0]
+
+
+def test_bad_config_exits_2_with_the_key(tmp_path, capsys):
+    bad = tmp_path / "robot.toml"
+    bad.write_text(EXAMPLE.read_text().replace("pins = [2, 3, 4, 5]", "pins = [2, 3, 4, 10]"))
+    assert main(["firmware", "generate", "--config", str(bad), "--out", str(tmp_path / "fw")]) == 2
+    assert "Timer1 PWM pin" in capsys.readouterr().err
+
+
+def _compile(tmp_path, compiler, flags):
+    main(["firmware", "generate", "--config", str(EXAMPLE), "--out", str(tmp_path)])
+    (tmp_path / "t.c").write_text(
+        '#include "config.h"\n#include "protocol.h"\n'
+        "static const unsigned gait[][2] = HILC_GAIT_INIT;\n"
+        "int main(void) { return (int)(HILC_VMAX_CODE + HILC_LUT_BYTES + HILC_MSG_PING + gait[0][0]); }\n"
+    )
+    return subprocess.run(
+        [compiler, "-std=gnu99", "-Wall", "-Wextra", "-Werror", *flags, "-c", "t.c", "-o", "t.o"],
+        cwd=tmp_path,
+        capture_output=True,
+        text=True,
+    )
+
+
+@pytest.mark.skipif(shutil.which("avr-gcc") is None, reason="needs Debian's gcc-avr")
+def test_headers_compile_for_the_atmega328p(tmp_path):
+    proc = _compile(tmp_path, "avr-gcc", ["-mmcu=atmega328p", "-DF_CPU=16000000L", "-Os"])
+    assert proc.returncode == 0, proc.stderr
+
+
+@pytest.mark.skipif(shutil.which("cc") is None, reason="needs a C compiler")
+def test_config_skew_is_a_compile_error(tmp_path):
+    proc = _compile(tmp_path, "cc", ["-DHILC_EXPECT_CONFIG_HASH=0x1UL"])
+    assert proc.returncode != 0 and "host-ilc firmware generate" in proc.stderr
