@@ -114,8 +114,27 @@ def generate_firmware(config, out_dir) -> list:
 
     out = Path(out_dir)
     files = {"config.h": render_config_header(config), "protocol.h": render_protocol_header()}
+    files.update(render_sources())
     paths = []
     for name, text in files.items():
         write_text(out / name, text)
         paths.append(out / name)
     return paths
+
+
+#: Firmware sources rendered from templates/ as they are (banner only), by output name.
+SOURCE_TEMPLATES = {"hilc_frame.h": "hilc_frame.h.j2", "hilc_frame.c": "hilc_frame.c.j2"}
+
+
+def render_sources() -> dict:
+    """The firmware's fixed sources (banner added), by file name."""
+    env = environment()
+    return {
+        name: env.get_template(template).render(
+            comment="//",
+            regenerate="host-ilc firmware generate --config <robot.toml>",
+            version=__version__,
+            source=f"templates/{template}",
+        )
+        for name, template in SOURCE_TEMPLATES.items()
+    }
