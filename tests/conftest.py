@@ -1,7 +1,14 @@
+import sys
+
 import numpy as np
 import pytest
 
-from host_ilc.params import DEAParams
+# The simulated device runs in a thread beside the host link. With the default 5 ms GIL switch
+# interval, a busy thread can hold back the device's timestamp by milliseconds, which is link
+# behaviour no real UNO has; 0.1 ms keeps the simulated timing faithful for the real-time tests.
+sys.setswitchinterval(1e-4)
+
+from host_ilc.params import DEAParams  # noqa: E402  (after the switch interval is set)
 
 
 @pytest.fixture

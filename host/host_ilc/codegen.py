@@ -102,6 +102,7 @@ def render_config_header(config) -> str:
             uv_per_code=round(config.kv_per_code * 1e9),
             timer2=config.timer2,
             budget=config.ram_budget(),
+            fw=[int(part) for part in (__version__.split(".") + ["0", "0"])[:3]],
         )
     )
 
@@ -123,7 +124,12 @@ def generate_firmware(config, out_dir) -> list:
 
 
 #: Firmware sources rendered from templates/ as they are (banner only), by output name.
-SOURCE_TEMPLATES = {"hilc_frame.h": "hilc_frame.h.j2", "hilc_frame.c": "hilc_frame.c.j2"}
+SOURCE_TEMPLATES = {
+    "hilc_frame.h": "hilc_frame.h.j2",
+    "hilc_frame.c": "hilc_frame.c.j2",
+    "hilc_device.h": "hilc_device.h.j2",
+    "hilc_device.c": "hilc_device.c.j2",
+}
 
 
 def render_sources() -> dict:

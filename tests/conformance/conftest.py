@@ -11,9 +11,11 @@ a target without a probe skips them.
 from __future__ import annotations
 
 import os
+import shutil
 import urllib.parse
 import zlib
 from collections.abc import Callable
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -24,11 +26,19 @@ from host_ilc.protocol.framing import BadFrame
 from host_ilc.protocol.spec import ProtocolError
 
 SIM_URL = "sim://?latency_ms=1&jitter_ms=0.2&seed=7"
+_ROBOT = Path(__file__).resolve().parents[2] / "examples" / "robot.toml"
+#: The generated firmware core compiled for the host (host_ilc.native), behind the same simulated link.
+NATIVE_URL = f"native://?config={_ROBOT}&latency_ms=1&jitter_ms=0.2&seed=7"
+_TARGETS = (
+    [os.environ["HOST_ILC_CONFORMANCE_URL"]]
+    if os.environ.get("HOST_ILC_CONFORMANCE_URL")
+    else [SIM_URL] + ([NATIVE_URL] if shutil.which("cc") or shutil.which("gcc") else [])
+)
 
 
-@pytest.fixture
-def device_url() -> str:
-    return os.environ.get("HOST_ILC_CONFORMANCE_URL", SIM_URL)
+@pytest.fixture(params=_TARGETS, ids=lambda url: url.split(":", 1)[0])
+def device_url(request) -> str:
+    return request.param
 
 
 @pytest.fixture

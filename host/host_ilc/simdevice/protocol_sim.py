@@ -163,6 +163,6 @@ class Serial(SerialBase):
 
 
 def register() -> None:
-    """Make ``serial.serial_for_url`` know ``sim://``."""
+    """Make ``serial.serial_for_url`` know ``sim://`` and ``native://``."""
     if "host_ilc.simdevice" not in serial.protocol_handler_packages:
         serial.protocol_handler_packages.append("host_ilc.simdevice")

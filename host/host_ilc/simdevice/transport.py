@@ -78,6 +78,7 @@ class SimTransport:
         drop: float = 0.0,
         reset_on_open: bool = True,
         clock=time.monotonic,
+        device=None,
     ):
         self.config = config or SimConfig()
         self.clock = clock
@@ -85,7 +86,7 @@ class SimTransport:
         baud = self.config.baud
         self.to_device = Wire(baud, latency_s, jitter_s, corrupt, drop, rng)
         self.to_host = Wire(baud, latency_s, jitter_s, corrupt, drop, rng)
-        self.device = SimDevice(self.config)
+        self.device = device if device is not None else SimDevice(self.config)
         self._cond = threading.Condition()
         self._closed = False
         self._unplugged = False
@@ -95,6 +96,7 @@ class SimTransport:
         else:
             self.device.boot(now, BootReason.POWER_ON)
             self.device._hello_due = None  # already running: no HELLO until asked
+            self.device.take_output()
         self._thread = threading.Thread(target=self._run, name="sim-device", daemon=True)
         self._thread.start()
 
