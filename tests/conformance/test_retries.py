@@ -126,3 +126,17 @@ def test_a_duplicate_reply_does_not_answer_a_later_request(link):
         link.heartbeat()
     status = link.status()  # sent with the same seq as the old HEARTBEAT
     assert "state" in status, f"STATUS_REQ was answered by a stale reply: {status}"
+
+
+def test_a_retry_after_unreadable_frames_still_gets_its_own_reply(link):
+    """Error replies to garbage must not replace the reply a retry is owed."""
+    seq = raw_seq(link)
+    frame = encode("HEARTBEAT", seq)
+    send_raw(link, frame)
+    first = wait_reply(link, seq)
+    send_raw(link, b"\x05\x01\x02\x00")  # an unreadable frame: ERROR seq 0
+    send_raw(link, encode("HEARTBEAT", 0)[:-1][:3] + b"\x00")  # a truncated one
+    send_raw(link, frame)  # the retry
+    second = wait_reply(link, seq)
+    assert first is not None and second is not None
+    assert second.name == "ACK" and same_reply(first, second)
