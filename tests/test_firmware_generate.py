@@ -65,3 +65,17 @@ def test_headers_compile_for_the_atmega328p(tmp_path):
 def test_config_skew_is_a_compile_error(tmp_path):
     proc = _compile(tmp_path, "cc", ["-DHILC_EXPECT_CONFIG_HASH=0x1UL"])
     assert proc.returncode != 0 and "host-ilc firmware generate" in proc.stderr
+
+
+@pytest.mark.skipif(
+    shutil.which("avr-gcc") is None or not Path("/usr/share/arduino/hardware/arduino/avr/cores/arduino").is_dir(),
+    reason="needs Debian's gcc-avr, avr-libc and arduino-core-avr",
+)
+def test_firmware_builds_and_fits_the_uno(tmp_path, capsys):
+    assert main(["firmware", "build", "--config", str(EXAMPLE), "--out", str(tmp_path)]) == 0
+    out = capsys.readouterr().out
+    flash, sram = (int(v) for v in __import__("re").findall(r"(\d+) of", out)[:2])
+    assert 0 < flash <= 32_256 and 0 < sram <= 2048 - 256
+    assert (tmp_path / "firmware.hex").read_text().startswith(":")
+    nm = subprocess.run(["avr-nm", str(tmp_path / "firmware.elf")], capture_output=True, text=True, check=True).stdout
+    assert "__vector_7" in nm  # Timer2 compare match: the output-rate interrupt

@@ -253,6 +253,15 @@ def build_parser() -> argparse.ArgumentParser:
     gen.add_argument("--config", required=True, type=Path, help="robot configuration TOML, e.g. examples/robot.toml")
     gen.add_argument("--out", type=Path, default=Path("firmware"), help="output directory (default: firmware)")
     gen.set_defaults(func=cmd_firmware_generate)
+    bld = fw_sub.add_parser(
+        "build",
+        help="generate and compile the firmware with Debian's AVR toolchain and Arduino core (no PlatformIO)",
+        description="Generate into DIR and compile with avr-gcc using the Arduino core's flags for the uno; checks "
+        "flash and SRAM with avr-size and writes DIR/firmware.elf and DIR/firmware.hex.",
+    )
+    bld.add_argument("--config", required=True, type=Path, help="robot configuration TOML")
+    bld.add_argument("--out", type=Path, default=Path("firmware"), help="output directory (default: firmware)")
+    bld.set_defaults(func=cmd_firmware_build)
 
     proto = sub.add_parser("protocol", help="the trial protocol: render its C header, print its hash")
     proto_sub = proto.add_subparsers(dest="protocol_command", metavar="ACTION")
@@ -553,6 +562,16 @@ def cmd_firmware_generate(args) -> int:
     print(f"config hash {config.config_hash:08x}; SRAM estimate {budget['total']} of 2048 B (table {budget['lut']} B)")
     for path in paths:
         print(f"wrote {path}")
+    return 0
+
+
+def cmd_firmware_build(args) -> int:
+    from .firmware_build import FLASH_BYTES, build
+    from .robotconfig import SRAM_BYTES, RobotConfig
+
+    result = build(RobotConfig.from_toml(args.config), args.out)
+    print(f"flash {result.flash_bytes} of {FLASH_BYTES} B, static RAM {result.sram_bytes} of {SRAM_BYTES} B")
+    print(f"wrote {result.elf} and {result.hex}")
     return 0
 
 

@@ -42,6 +42,8 @@ def environment() -> jinja2.Environment:
         loader=jinja2.FunctionLoader(_load_template),
         undefined=jinja2.StrictUndefined,
         keep_trailing_newline=True,
+        trim_blocks=True,
+        lstrip_blocks=True,
         autoescape=False,
     )
     env.filters.update(c_hex=c_hex, c_comment=c_comment, c_macro=c_macro)
@@ -116,6 +118,7 @@ def generate_firmware(config, out_dir) -> list:
     out = Path(out_dir)
     files = {"config.h": render_config_header(config), "protocol.h": render_protocol_header()}
     files.update(render_sources())
+    files["hilc_main.cpp"] = render_main(config)
     paths = []
     for name, text in files.items():
         write_text(out / name, text)
@@ -144,3 +147,45 @@ def render_sources() -> dict:
         )
         for name, template in SOURCE_TEMPLATES.items()
     }
+
+
+WDT_CONSTANTS = {15: "WDTO_15MS", 30: "WDTO_30MS", 60: "WDTO_60MS", 120: "WDTO_120MS", 250: "WDTO_250MS",
+                 500: "WDTO_500MS", 1000: "WDTO_1S", 2000: "WDTO_2S", 4000: "WDTO_4S", 8000: "WDTO_8S"}  # fmt: skip
+TIMER2_CS = {1: "(1 << CS20)", 8: "(1 << CS21)", 32: "(1 << CS21) | (1 << CS20)", 64: "(1 << CS22)",
+             128: "(1 << CS22) | (1 << CS20)", 256: "(1 << CS22) | (1 << CS21)",
+             1024: "(1 << CS22) | (1 << CS21) | (1 << CS20)"}  # fmt: skip
+
+
+def uno_port(pin: int) -> tuple[str, int]:
+    """(port letter, bit) of an UNO digital pin: 0–7 PORTD, 8–13 PORTB, 14–19 (A0–A5) PORTC."""
+    if 0 <= pin <= 7:
+        return "D", pin
+    if 8 <= pin <= 13:
+        return "B", pin - 8
+    if 14 <= pin <= 19:
+        return "C", pin - 14
+    raise ValueError(f"pin {pin} is not an UNO digital pin")
+
+
+def render_main(config) -> str:
+    """The Arduino glue ``hilc_main.cpp`` for a configuration."""
+    ports: dict[str, list] = {}
+    for foot, pin in enumerate(config.foot_pins):
+        port, bit = uno_port(pin)
+        ports.setdefault(port, []).append((foot, bit))
+    masks = {port: sum(1 << bit for _f, bit in bits) for port, bits in ports.items()}
+    return (
+        environment()
+        .get_template("hilc_main.cpp.j2")
+        .render(
+            comment="//",
+            regenerate="host-ilc firmware generate --config <robot.toml>",
+            version=__version__,
+            source=f"templates/hilc_main.cpp.j2 for {config.source}",
+            config=config,
+            feet_ports=dict(sorted(ports.items())),
+            port_masks=masks,
+            timer2_cs=TIMER2_CS[config.timer2[0]],
+            wdt_const=WDT_CONSTANTS[config.watchdog_ms],
+        )
+    )
