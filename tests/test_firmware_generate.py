@@ -79,3 +79,18 @@ def test_firmware_builds_and_fits_the_uno(tmp_path, capsys):
     assert (tmp_path / "firmware.hex").read_text().startswith(":")
     nm = subprocess.run(["avr-nm", str(tmp_path / "firmware.elf")], capture_output=True, text=True, check=True).stdout
     assert "__vector_7" in nm  # Timer2 compare match: the output-rate interrupt
+
+
+def test_flash_without_platformio_says_what_to_do(monkeypatch, capsys):
+    monkeypatch.setattr(shutil, "which", lambda name: None)
+    assert main(["firmware", "flash", "--port", "/dev/ttyACM0"]) == 2
+    err = capsys.readouterr().err
+    assert "needs PlatformIO" in err and "avrdude" in err
+
+
+def test_platformio_ini_runs_the_generator_before_building():
+    ini = (ROOT / "platformio.ini").read_text()
+    assert "[env:uno]" in ini and "platform = atmelavr" in ini and "framework = arduino" in ini
+    assert "extra_scripts = pre:tools/pio_generate.py" in ini
+    script = (ROOT / "tools" / "pio_generate.py").read_text()
+    assert '"firmware", "generate"' in script

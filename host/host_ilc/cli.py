@@ -262,6 +262,15 @@ def build_parser() -> argparse.ArgumentParser:
     bld.add_argument("--config", required=True, type=Path, help="robot configuration TOML")
     bld.add_argument("--out", type=Path, default=Path("firmware"), help="output directory (default: firmware)")
     bld.set_defaults(func=cmd_firmware_build)
+    fl = fw_sub.add_parser(
+        "flash",
+        help="build and upload with PlatformIO (pio run -t upload) for users whose PlatformIO has its packages",
+        description="Run 'pio run -e uno -t upload --upload-port PORT' in the project directory; platformio.ini "
+        "regenerates the firmware from its custom_robot_config first.",
+    )
+    fl.add_argument("--port", required=True, help="the UNO's serial port, e.g. /dev/ttyACM0")
+    fl.add_argument("--project", type=Path, default=Path("."), help="directory with platformio.ini (default: .)")
+    fl.set_defaults(func=cmd_firmware_flash)
 
     proto = sub.add_parser("protocol", help="the trial protocol: render its C header, print its hash")
     proto_sub = proto.add_subparsers(dest="protocol_command", metavar="ACTION")
@@ -573,6 +582,23 @@ def cmd_firmware_build(args) -> int:
     print(f"flash {result.flash_bytes} of {FLASH_BYTES} B, static RAM {result.sram_bytes} of {SRAM_BYTES} B")
     print(f"wrote {result.elf} and {result.hex}")
     return 0
+
+
+def cmd_firmware_flash(args) -> int:
+    import shutil
+    import subprocess
+
+    pio = shutil.which("pio") or shutil.which("platformio")
+    if pio is None:
+        raise HostILCError(
+            "flashing needs PlatformIO (pip install platformio; its atmelavr platform is downloaded on first use). "
+            "Without it: host-ilc firmware build, then avrdude -p m328p -c arduino -P PORT -b 115200 -U flash:w:firmware/firmware.hex"
+        )
+    if not (args.project / "platformio.ini").exists():
+        raise HostILCError(f"{args.project}/platformio.ini not found; run from the host-ilc checkout or pass --project")
+    return subprocess.call(
+        [pio, "run", "-d", str(args.project), "-e", "uno", "-t", "upload", "--upload-port", args.port]
+    )
 
 
 def cmd_protocol_header(args) -> int:
