@@ -93,4 +93,4 @@ def test_platformio_ini_runs_the_generator_before_building():
     assert "[env:uno]" in ini and "platform = atmelavr" in ini and "framework = arduino" in ini
     assert "extra_scripts = pre:tools/pio_generate.py" in ini
     script = (ROOT / "tools" / "pio_generate.py").read_text()
-    assert '"firmware", "generate"' in script
+    assert '"firmware",' in script and '"generate",' in script
