@@ -94,3 +94,14 @@ def test_platformio_ini_runs_the_generator_before_building():
     assert "extra_scripts = pre:tools/pio_generate.py" in ini
     script = (ROOT / "tools" / "pio_generate.py").read_text()
     assert '"firmware",' in script and '"generate",' in script
+
+
+def test_dac_output_is_refused_until_generated(tmp_path, capsys):
+    cfg = tmp_path / "robot.toml"
+    text = EXAMPLE.read_text().replace('output = "pwm"', 'output = "mcp4725"').replace("pin = 9 ", "# pin = 9 ")
+    text = text.replace("resolution_bits = 10", "resolution_bits = 12").replace(
+        "lut_capacity = 1024", "lut_capacity = 800"
+    )
+    cfg.write_text(text)
+    assert main(["firmware", "generate", "--config", str(cfg), "--out", str(tmp_path / "fw")]) == 2
+    assert "not generated yet" in capsys.readouterr().err
