@@ -9,3 +9,9 @@ units are converted), :mod:`~host_ilc.params` (plant parameters),
 """
 
 __version__ = "0.1.0"
+
+
+def version_info() -> tuple[int, int, int]:
+    """(major, minor, patch) of this host-ilc, as the firmware reports it in HELLO."""
+    parts = (__version__.split(".") + ["0", "0"])[:3]
+    return tuple(int(part) for part in parts)  # type: ignore[return-value]

@@ -247,8 +247,8 @@ def build_parser() -> argparse.ArgumentParser:
     gen = fw_sub.add_parser(
         "generate",
         help="render templates/ into firmware/ for a robot configuration (deterministic, with hashes)",
-        description="Validate the robot configuration (see examples/robot.toml) and render the firmware's generated "
-        "headers (config.h, protocol.h) into DIR.",
+        description="Validate the robot configuration (see examples/robot.toml) and render the firmware into DIR: "
+        "config.h, protocol.h, the portable core (hilc_frame, hilc_device) and the Arduino glue (hilc_main.cpp).",
     )
     gen.add_argument("--config", required=True, type=Path, help="robot configuration TOML, e.g. examples/robot.toml")
     gen.add_argument("--out", type=Path, default=Path("firmware"), help="output directory (default: firmware)")

@@ -12,7 +12,7 @@ from importlib import resources
 
 import jinja2
 
-from . import __version__
+from . import __version__, version_info
 from .protocol.spec import DEVICE_HEADER, HOST_HEADER, MAX_PAYLOAD, SPEC, SPEC_HASH
 
 
@@ -66,51 +66,53 @@ def field_offsets() -> dict[str, dict[str, int]]:
     return out
 
 
-def render_protocol_header() -> str:
-    """The firmware's ``protocol.h`` rendered from :mod:`host_ilc.protocol.spec`."""
+#: How users regenerate the firmware's files (printed in each banner).
+FIRMWARE_REGENERATE = "host-ilc firmware generate --config <robot.toml>"
+
+
+def render(template: str, source: str, regenerate: str = FIRMWARE_REGENERATE, **context) -> str:
+    """Render ``template`` with the banner's context (C comments, generator version, source, how to regenerate)."""
     return (
         environment()
-        .get_template("protocol.h.j2")
-        .render(
-            comment="//",
-            regenerate="host-ilc protocol header --out firmware/protocol.h",
-            version=__version__,
-            source=f"host_ilc/protocol/spec.py (spec hash {SPEC_HASH:08x})",
-            spec=SPEC,
-            spec_hash=SPEC_HASH,
-            max_payload=MAX_PAYLOAD,
-            host_header=HOST_HEADER,
-            device_header=DEVICE_HEADER,
-            offsets=field_offsets(),
-        )
+        .get_template(template)
+        .render(comment="//", regenerate=regenerate, version=__version__, source=source, **context)
+    )
+
+
+def render_protocol_header() -> str:
+    """The firmware's ``protocol.h`` rendered from :mod:`host_ilc.protocol.spec`."""
+    return render(
+        "protocol.h.j2",
+        f"host_ilc/protocol/spec.py (spec hash {SPEC_HASH:08x})",
+        regenerate="host-ilc protocol header --out firmware/protocol.h",
+        spec=SPEC,
+        spec_hash=SPEC_HASH,
+        max_payload=MAX_PAYLOAD,
+        host_header=HOST_HEADER,
+        device_header=DEVICE_HEADER,
+        offsets=field_offsets(),
     )
 
 
 def render_config_header(config) -> str:
     """The firmware's ``config.h`` for a validated :class:`~host_ilc.robotconfig.RobotConfig`."""
     ubrr, err = config.ubrr
-    return (
-        environment()
-        .get_template("config.h.j2")
-        .render(
-            comment="//",
-            regenerate="host-ilc firmware generate --config <robot.toml>",
-            version=__version__,
-            source=f"{config.source} (config hash {config.config_hash:08x})",
-            config=config,
-            config_hash=config.config_hash,
-            ubrr=ubrr,
-            baud_error=err,
-            uv_per_code=round(config.kv_per_code * 1e9),
-            timer2=config.timer2,
-            budget=config.ram_budget(),
-            fw=[int(part) for part in (__version__.split(".") + ["0", "0"])[:3]],
-        )
+    return render(
+        "config.h.j2",
+        f"{config.source} (config hash {config.config_hash:08x})",
+        config=config,
+        config_hash=config.config_hash,
+        ubrr=ubrr,
+        baud_error=err,
+        uv_per_code=round(config.kv_per_code * 1e9),
+        timer2=config.timer2,
+        budget=config.ram_budget(),
+        fw=version_info(),
     )
 
 
 def generate_firmware(config, out_dir) -> list:
-    """Write the generated headers into ``out_dir`` (atomically, deterministically); returns the paths."""
+    """Write the generated firmware (headers, core, Arduino glue) into ``out_dir`` atomically; returns the paths."""
     from pathlib import Path
 
     from .atomic import write_text
@@ -137,16 +139,7 @@ SOURCE_TEMPLATES = {
 
 def render_sources() -> dict:
     """The firmware's fixed sources (banner added), by file name."""
-    env = environment()
-    return {
-        name: env.get_template(template).render(
-            comment="//",
-            regenerate="host-ilc firmware generate --config <robot.toml>",
-            version=__version__,
-            source=f"templates/{template}",
-        )
-        for name, template in SOURCE_TEMPLATES.items()
-    }
+    return {name: render(template, f"templates/{template}") for name, template in SOURCE_TEMPLATES.items()}
 
 
 WDT_CONSTANTS = {15: "WDTO_15MS", 30: "WDTO_30MS", 60: "WDTO_60MS", 120: "WDTO_120MS", 250: "WDTO_250MS",
@@ -181,18 +174,12 @@ def render_main(config) -> str:
         port, bit = uno_port(pin)
         ports.setdefault(port, []).append((foot, bit))
     masks = {port: sum(1 << bit for _f, bit in bits) for port, bits in ports.items()}
-    return (
-        environment()
-        .get_template("hilc_main.cpp.j2")
-        .render(
-            comment="//",
-            regenerate="host-ilc firmware generate --config <robot.toml>",
-            version=__version__,
-            source=f"templates/hilc_main.cpp.j2 for {config.source}",
-            config=config,
-            feet_ports=dict(sorted(ports.items())),
-            port_masks=masks,
-            timer2_cs=TIMER2_CS[config.timer2[0]],
-            wdt_const=WDT_CONSTANTS[config.watchdog_ms],
-        )
+    return render(
+        "hilc_main.cpp.j2",
+        f"templates/hilc_main.cpp.j2 for {config.source}",
+        config=config,
+        feet_ports=dict(sorted(ports.items())),
+        port_masks=masks,
+        timer2_cs=TIMER2_CS[config.timer2[0]],
+        wdt_const=WDT_CONSTANTS[config.watchdog_ms],
     )

@@ -21,7 +21,7 @@ import subprocess
 import tempfile
 from pathlib import Path
 
-from .codegen import generate_firmware, render_sources
+from .codegen import generate_firmware, render, render_sources
 from .errors import HostILCError
 from .protocol.spec import BootReason
 from .robotconfig import RobotConfig
@@ -38,14 +38,8 @@ def build(config: RobotConfig, cache_dir: Path | None = None) -> Path:
     cc = shutil.which("cc") or shutil.which("gcc")
     if cc is None:
         raise NativeBuildError("native:// needs a C compiler (cc or gcc) on the host")
-    from .codegen import environment
-
     sources = render_sources()
-    shim = (
-        environment()
-        .get_template("hilc_host_shim.c.j2")
-        .render(comment="//", regenerate="-", version="-", source="shim")
-    )
+    shim = render("hilc_host_shim.c.j2", "templates/hilc_host_shim.c.j2 (host tests only, not firmware)")
     key = hashlib.sha256((config.canonical_json() + "".join(sources.values()) + shim).encode()).hexdigest()[:16]
     out = (cache_dir or Path(tempfile.gettempdir()) / "host-ilc-native") / key
     lib = out / "libhilc_native.so"

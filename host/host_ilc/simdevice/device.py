@@ -23,7 +23,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .. import __version__
+from .. import version_info
 from ..params import DEAParams
 from ..plant import VoltagePlant
 from ..protocol.codec import Frame, decode, encode
@@ -321,7 +321,7 @@ class SimDevice:
         return self.state in (DeviceState.ARMED, DeviceState.RUNNING)
 
     def _send_hello(self, now: float, seq: int) -> None:
-        major, minor, patch = (int(p) for p in (__version__.split(".") + ["0", "0"])[:3])
+        major, minor, patch = version_info()
         c = self.config
         self._send(
             "HELLO",
