@@ -106,6 +106,7 @@ def render_config_header(config) -> str:
         baud_error=err,
         uv_per_code=round(config.kv_per_code * 1e9),
         timer2=config.timer2,
+        timer2_lead=config.timer2_lead,
         budget=config.ram_budget(),
         fw=version_info(),
     )
@@ -174,6 +175,7 @@ def render_main(config) -> str:
         port, bit = uno_port(pin)
         ports.setdefault(port, []).append((foot, bit))
     masks = {port: sum(1 << bit for _f, bit in bits) for port, bits in ports.items()}
+    sync_port, sync_bit = uno_port(config.sync_pin)
     return render(
         "hilc_main.cpp.j2",
         f"templates/hilc_main.cpp.j2 for {config.source}",
@@ -182,4 +184,6 @@ def render_main(config) -> str:
         port_masks=masks,
         timer2_cs=TIMER2_CS[config.timer2[0]],
         wdt_const=WDT_CONSTANTS[config.watchdog_ms],
+        sync_port=sync_port,
+        sync_bit=sync_bit,
     )

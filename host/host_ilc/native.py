@@ -108,6 +108,7 @@ class NativeDevice:
             if delta >= WRAP // 2:
                 delta -= WRAP
             self._next_tick = now + (delta + 0.5) / 1e6  # half a µs late: never a hair before the start
+            self.lib.hilc_device_go()
         while self._next_tick <= now:
             self._set(self._next_tick)
             self.lib.hilc_device_tick()

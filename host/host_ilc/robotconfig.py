@@ -41,6 +41,9 @@ FEET_CAPACITY = 32
 #: Stack reserve, bytes.
 STACK_RESERVE_BYTES = 256
 TIMER2_PRESCALERS = (1, 8, 32, 64, 128, 256, 1024)
+#: The output-rate interrupt fires this many cycles (or more) before each output slot and waits for
+#: it, so that no other interrupt shorter than this delays the output write (hilc_main.cpp).
+OUTPUT_LEAD_CYCLES = 320
 WATCHDOG_MS = (15, 30, 60, 120, 250, 500, 1000, 2000, 4000, 8000)
 ANALOG_PINS = range(14, 20)  # A0..A5 as digital pins
 
@@ -97,6 +100,11 @@ class RobotConfig:
     def ubrr(self) -> tuple[int, float]:
         """(UBRR0 with U2X0 = 1, baud error in percent)."""
         return baud_setting(self.baud)
+
+    @property
+    def timer2_lead(self) -> int:
+        """Timer2 counts between the compare-B interrupt and the output slot it plays (see hilc_main.cpp)."""
+        return timer2_lead(self.timer2[0])
 
     def ram_budget(self) -> dict[str, int]:
         """Static RAM estimate in bytes, as the generator checks it (avr-size checks the build).
@@ -193,6 +201,12 @@ class RobotConfig:
                 f"{source}: playback.output_rate_hz = {out_rate} cannot be made exactly by Timer2 from 16 MHz; "
                 f"nearby exact rates: {', '.join(str(f) for f in nearby_timer2_rates(out_rate))} Hz"
             )
+        pre, ocr = timer2_setting(out_rate)
+        if ocr < timer2_lead(pre) + 2:
+            raise ConfigError(
+                f"{source}: playback.output_rate_hz = {out_rate} leaves Timer2 {ocr + 1} counts a period, too few for the "
+                f"output interrupt's lead of {timer2_lead(pre)} counts; choose a lower output rate"
+            )
         if out_rate % knot:
             raise ConfigError(
                 f"{source}: playback.output_rate_hz = {out_rate} is not a multiple of knot_rate_hz = {knot}; the firmware "
@@ -231,6 +245,11 @@ def timer2_setting(rate_hz: int) -> tuple[int, int] | None:
         if rem == 0 and 1 <= ticks <= 256:
             return pre, ticks - 1
     return None
+
+
+def timer2_lead(prescaler: int) -> int:
+    """Counts of Timer2 that cover :data:`OUTPUT_LEAD_CYCLES` at ``prescaler``."""
+    return max(1, math.ceil(OUTPUT_LEAD_CYCLES / prescaler))
 
 
 def nearby_timer2_rates(rate_hz: int, count: int = 4) -> list[int]:

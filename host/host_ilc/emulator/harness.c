@@ -1,0 +1,440 @@
+/*
+ * host-ilc emulator harness: runs the generated UNO firmware (the exact ELF a user flashes) in simavr.
+ *
+ * - loads the ELF as an atmega328p at 16 MHz;
+ * - paces it to the wall clock, or to `--speed` times it (0: as fast as the host can), with an
+ *   optional clock error in ppm (`--clock-ppm`: the AVR's clock runs 1 + ppm * 1e-6 times the host's);
+ * - bridges UART0 to a pseudo-terminal whose path it prints on stdout ("pty /dev/pts/N"); opening
+ *   the terminal resets the AVR, as DTR does on an UNO (`--no-reset-on-open` to turn it off);
+ * - records, with cycle timestamps, every write of the amplifier output register (OCR1A or OCR1B),
+ *   every change of PORTB/C/D (feet and sync pins), the start of Timer0 (the origin of micros()),
+ *   resets, and the pending/enter/exit cycles of the output-rate interrupt (`--log FILE`);
+ * - takes commands, one per line, from `--control-fd N`: "reset" (external reset), "hang" (the CPU
+ *   spins with interrupts off), "spin" (the main program spins, interrupts stay as they are),
+ *   "quit". End of file on the control fd quits too (the parent is gone).
+ *
+ * Build: gcc -O2 harness.c $(pkg-config --cflags --libs simavrparts simavr) -lelf -lpthread -lutil
+ *
+ * Log format (text, one record per line, cycles are the AVR's 16 MHz cycles since power-on):
+ *   # comment
+ *   B <cycle> <power|external|watchdog>   reset (the firmware starts again)
+ *   T <cycle>                             Timer0 started: micros() = floor((cycle - T) / 64) * 4
+ *   O <cycle> <code>                      the output register was written with <code>
+ *   P <cycle> <B|C|D> <value>             the port's output register changed to <value>
+ *   I <vector> <pending> <enter> <exit>   one run of the output-rate interrupt
+ *   H <cycle> <hang|spin>                 a hang was injected
+ *   S <cycle> <wall_s> <speed>            a status line every second of AVR time
+ */
+#define _GNU_SOURCE
+#include <errno.h>
+#include <fcntl.h>
+#include <math.h>
+#include <poll.h>
+#include <pty.h>
+#include <signal.h>
+#include <stdarg.h>
+#include <stdint.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+#include <sys/inotify.h>
+#include <termios.h>
+#include <time.h>
+#include <unistd.h>
+
+#include "avr_extint.h"
+#include "avr_ioport.h"
+#include "avr_uart.h"
+#include "sim_avr.h"
+#include "sim_elf.h"
+#include "sim_interrupts.h"
+#include "sim_io.h"
+#include "sim_irq.h"
+
+#define F_CPU_HZ 16000000.0
+#define SERVICE_CYCLES 4000u /* 250 µs of AVR time between pacing and I/O checks */
+#define TIMER2_COMPA_VECT 7
+#define TIMER2_COMPB_VECT 8
+#define ADDR_TCCR0B 0x45
+#define ADDR_PORTB 0x25
+#define ADDR_PORTC 0x28
+#define ADDR_PORTD 0x2B
+#define ADDR_OCR1AL 0x88
+#define ADDR_OCR1BL 0x8A
+
+static avr_t *avr;
+static FILE *rec;
+static volatile sig_atomic_t stop_requested;
+
+/* ---------------------------------------------------------------- options */
+static const char *elf_path, *log_path;
+static double speed = 1.0, clock_ppm = 0.0;
+static int reset_on_open = 1, control_fd = -1, pwm_pin = 9;
+static double max_seconds = 0.0;
+
+/* ---------------------------------------------------------------- log */
+static void logline(const char *fmt, ...) __attribute__((format(printf, 1, 2)));
+static void logline(const char *fmt, ...) {
+    if (!rec) return;
+    va_list ap;
+    va_start(ap, fmt);
+    vfprintf(rec, fmt, ap);
+    va_end(ap);
+}
+
+/* Our write hooks run after the register's own handler (timer, port), which they chain to: simavr's
+ * shared-register muxer has too few slots for all of them. */
+struct chained { avr_io_write_t c; void *param; void *ours; };
+static struct chained chain[0x100];
+
+static void chained_write(struct avr_t *a, avr_io_addr_t addr, uint8_t v, void *param) {
+    struct chained *ch = param;
+    if (ch->c) ch->c(a, addr, v, ch->param);
+    else a->data[addr] = v;
+    ((avr_io_write_t)ch->ours)(a, addr, v, NULL);
+}
+
+static void hook_write(avr_io_addr_t addr, avr_io_write_t ours) {
+    avr_io_addr_t io = AVR_DATA_TO_IO(addr);
+    struct chained *ch = &chain[addr & 0xFF];
+    ch->c = avr->io[io].w.c;
+    ch->param = avr->io[io].w.param;
+    ch->ours = (void *)ours;
+    avr->io[io].w.c = chained_write;
+    avr->io[io].w.param = ch;
+}
+
+static void on_output_write(struct avr_t *a, avr_io_addr_t addr, uint8_t v, void *param) {
+    (void)param;
+    uint16_t code = (uint16_t)(v | ((uint16_t)a->data[addr + 1] << 8)); /* high byte is written first */
+    logline("O %llu %u\n", (unsigned long long)a->cycle, code);
+}
+
+static uint8_t port_last[3];
+static void on_port_write(struct avr_t *a, avr_io_addr_t addr, uint8_t v, void *param) {
+    (void)param;
+    int i = addr == ADDR_PORTB ? 0 : addr == ADDR_PORTC ? 1 : 2;
+    if (v == port_last[i]) return;
+    port_last[i] = v;
+    logline("P %llu %c %u\n", (unsigned long long)a->cycle, "BCD"[i], v);
+    (void)addr;
+}
+
+static void on_tccr0b_write(struct avr_t *a, avr_io_addr_t addr, uint8_t v, void *param) {
+    (void)addr; (void)param;
+    static uint8_t last;
+    if ((v & 7u) && !(last & 7u)) logline("T %llu\n", (unsigned long long)a->cycle);
+    last = v;
+}
+
+/* the output-rate interrupt: pending -> enter -> exit */
+struct vec_trace { int vector; avr_cycle_count_t pending, enter; };
+static struct vec_trace traces[2] = {{TIMER2_COMPA_VECT, 0, 0}, {TIMER2_COMPB_VECT, 0, 0}};
+
+static void on_vec_pending(struct avr_irq_t *irq, uint32_t value, void *param) {
+    (void)irq;
+    struct vec_trace *t = param;
+    if (value) t->pending = avr->cycle;
+}
+
+static void on_vec_running(struct avr_irq_t *irq, uint32_t value, void *param) {
+    (void)irq;
+    struct vec_trace *t = param;
+    if (value) {
+        t->enter = avr->cycle;
+    } else if (t->enter) {
+        logline("I %d %llu %llu %llu\n", t->vector, (unsigned long long)t->pending,
+                (unsigned long long)t->enter, (unsigned long long)avr->cycle);
+        t->enter = 0;
+    }
+}
+
+/* resets: chained behind the core's own reset hook */
+static void (*core_reset)(struct avr_t *);
+static const char *next_reset_reason = "watchdog"; /* the only other source of a reset here */
+static int extint_fix_due;
+/* simavr polls INT0/INT1 every cycle while their pins (2 and 3, feet here) are low, to emulate a
+ * low-level interrupt; the firmware never enables them, and the poll would slow the run tenfold */
+static void extint_fix(void) {
+    avr_extint_set_strict_lvl_trig(avr, 0, 0);
+    avr_extint_set_strict_lvl_trig(avr, 1, 0);
+    extint_fix_due = 0;
+}
+static void on_reset(struct avr_t *a) {
+    if (core_reset) core_reset(a);
+    extint_fix_due = 1; /* after the IO modules' own reset, which turns the poll back on */
+    memset(port_last, 0, sizeof port_last);
+    logline("B %llu %s\n", (unsigned long long)a->cycle, next_reset_reason);
+    next_reset_reason = "watchdog";
+}
+
+/* ---------------------------------------------------------------- UART <-> pty */
+static int pty_master = -1, pty_slave = -1, inotify_fd = -1;
+static char pty_name[128];
+static int uart_xon = 1;
+static uint8_t rx_buf[512];
+static size_t rx_len, rx_done;
+static uint8_t tx_buf[4096];
+static size_t tx_len;
+static unsigned long long tx_dropped;
+static avr_irq_t *uart_in;
+
+static void on_uart_out(struct avr_irq_t *irq, uint32_t value, void *param) {
+    (void)irq; (void)param;
+    if (tx_len < sizeof tx_buf) tx_buf[tx_len++] = (uint8_t)value;
+    else tx_dropped++;
+}
+static void on_uart_xon(struct avr_irq_t *irq, uint32_t value, void *param) { (void)irq; (void)value; (void)param; uart_xon = 1; }
+static void on_uart_xoff(struct avr_irq_t *irq, uint32_t value, void *param) { (void)irq; (void)value; (void)param; uart_xon = 0; }
+
+static void flush_pty(void) {
+    tcflush(pty_slave, TCIOFLUSH);
+    tcflush(pty_master, TCIOFLUSH);
+    uint8_t junk[256];
+    while (read(pty_master, junk, sizeof junk) > 0) {}
+    rx_len = rx_done = 0;
+    tx_len = 0;
+}
+
+static void external_reset(void) {
+    next_reset_reason = "external";
+    avr_reset(avr);
+}
+
+static void service_pty(void) {
+    /* host opened the terminal: like DTR on an UNO */
+    if (inotify_fd >= 0) {
+        char ev[1024];
+        ssize_t n;
+        int opened = 0;
+        while ((n = read(inotify_fd, ev, sizeof ev)) > 0) {
+            for (char *p = ev; p < ev + n;) {
+                struct inotify_event *e = (struct inotify_event *)p;
+                if (e->mask & IN_OPEN) opened = 1;
+                p += sizeof *e + e->len;
+            }
+        }
+        if (opened) {
+            flush_pty();
+            if (reset_on_open) external_reset();
+        }
+    }
+    /* host -> AVR, while the UART's input FIFO has room */
+    if (rx_done == rx_len) {
+        ssize_t n = read(pty_master, rx_buf, sizeof rx_buf);
+        if (n > 0) { rx_len = (size_t)n; rx_done = 0; }
+    }
+    while (uart_xon && rx_done < rx_len) avr_raise_irq(uart_in, rx_buf[rx_done++]);
+    /* AVR -> host; dropped when nobody reads (the pty buffer is full) */
+    if (tx_len) {
+        ssize_t n = write(pty_master, tx_buf, tx_len);
+        if (n > 0) {
+            memmove(tx_buf, tx_buf + n, tx_len - (size_t)n);
+            tx_len -= (size_t)n;
+        } else if (n < 0 && errno == EAGAIN && tx_len > sizeof tx_buf / 2) {
+            tx_dropped += tx_len;
+            tx_len = 0;
+        }
+    }
+}
+
+/* ---------------------------------------------------------------- hangs */
+static avr_flashaddr_t find_spin(void) {
+    /* avr-libc's _exit: cli; __stop_program: rjmp __stop_program */
+    for (uint32_t a = 0; a + 3 < avr->flashend; a += 2) {
+        uint16_t w0 = (uint16_t)(avr->flash[a] | (avr->flash[a + 1] << 8));
+        uint16_t w1 = (uint16_t)(avr->flash[a + 2] | (avr->flash[a + 3] << 8));
+        if (w0 == 0x94F8 && w1 == 0xCFFF) return a;
+    }
+    return 0;
+}
+
+static void inject_hang(int interrupts_off) {
+    avr_flashaddr_t spin = find_spin();
+    if (!spin) {
+        fprintf(stderr, "hilc-emu: the firmware has no 'cli; rjmp .' (_exit) to hang in; hang ignored\n");
+        return;
+    }
+    avr->pc = interrupts_off ? spin : spin + 2;
+    logline("H %llu %s\n", (unsigned long long)avr->cycle, interrupts_off ? "hang" : "spin");
+}
+
+static char ctl_buf[256];
+static size_t ctl_len;
+static void service_control(void) {
+    if (control_fd < 0) return;
+    ssize_t n = read(control_fd, ctl_buf + ctl_len, sizeof ctl_buf - 1 - ctl_len);
+    if (n == 0) { stop_requested = 1; return; }
+    if (n < 0) return;
+    ctl_len += (size_t)n;
+    char *nl;
+    while ((nl = memchr(ctl_buf, '\n', ctl_len)) != NULL) {
+        *nl = 0;
+        if (!strcmp(ctl_buf, "reset")) external_reset();
+        else if (!strcmp(ctl_buf, "hang")) inject_hang(1);
+        else if (!strcmp(ctl_buf, "spin")) inject_hang(0);
+        else if (!strcmp(ctl_buf, "quit")) stop_requested = 1;
+        else if (ctl_buf[0]) fprintf(stderr, "hilc-emu: unknown command '%s' (reset, hang, spin, quit)\n", ctl_buf);
+        size_t used = (size_t)(nl - ctl_buf) + 1;
+        memmove(ctl_buf, ctl_buf + used, ctl_len - used);
+        ctl_len -= used;
+    }
+    if (ctl_len == sizeof ctl_buf - 1) ctl_len = 0;
+}
+
+/* ---------------------------------------------------------------- pacing */
+static double now_s(void) {
+    struct timespec ts;
+    clock_gettime(CLOCK_MONOTONIC, &ts);
+    return ts.tv_sec + ts.tv_nsec * 1e-9;
+}
+
+/* simavr's own sleep callback sleeps on the wall clock; the run loop paces instead */
+static void no_sleep(struct avr_t *a, avr_cycle_count_t how_long) { (void)a; (void)how_long; }
+
+static void on_signal(int sig) { (void)sig; stop_requested = 1; }
+
+static void usage(void) {
+    fprintf(stderr,
+            "usage: hilc-emu FIRMWARE.elf [--speed X] [--clock-ppm P] [--log FILE] [--pwm-pin 9|10]\n"
+            "                [--no-reset-on-open] [--control-fd N] [--max-seconds S]\n"
+            "  --speed X        run X times the wall clock (default 1; 0: as fast as the host can)\n"
+            "  --clock-ppm P    the AVR's clock runs 1 + P*1e-6 times the host's (default 0)\n"
+            "  --log FILE       record outputs, pins, resets and interrupt timing (see the source's header)\n"
+            "  --pwm-pin 9|10   the amplifier output: OCR1A (pin 9) or OCR1B (pin 10)\n"
+            "  --max-seconds S  stop after S seconds of AVR time\n");
+    exit(2);
+}
+
+int main(int argc, char **argv) {
+    for (int i = 1; i < argc; i++) {
+        const char *a = argv[i];
+        const char *v = (i + 1 < argc) ? argv[i + 1] : NULL;
+        if (!strcmp(a, "--speed") && v) { speed = atof(v); i++; }
+        else if (!strcmp(a, "--clock-ppm") && v) { clock_ppm = atof(v); i++; }
+        else if (!strcmp(a, "--log") && v) { log_path = v; i++; }
+        else if (!strcmp(a, "--pwm-pin") && v) { pwm_pin = atoi(v); i++; }
+        else if (!strcmp(a, "--control-fd") && v) { control_fd = atoi(v); i++; }
+        else if (!strcmp(a, "--max-seconds") && v) { max_seconds = atof(v); i++; }
+        else if (!strcmp(a, "--no-reset-on-open")) reset_on_open = 0;
+        else if (a[0] == '-' ) usage();
+        else if (!elf_path) elf_path = a;
+        else usage();
+    }
+    if (!elf_path || speed < 0 || (pwm_pin != 9 && pwm_pin != 10) || !(fabs(clock_ppm) < 1e5)) usage();
+
+    elf_firmware_t fw;
+    memset(&fw, 0, sizeof fw);
+    if (elf_read_firmware(elf_path, &fw) != 0) {
+        fprintf(stderr, "hilc-emu: cannot read %s as an AVR ELF file (build it with host-ilc firmware build)\n", elf_path);
+        return 1;
+    }
+    avr = avr_make_mcu_by_name("atmega328p");
+    if (!avr) { fprintf(stderr, "hilc-emu: this simavr has no atmega328p\n"); return 1; }
+    avr_init(avr);
+    avr->log = LOG_ERROR;
+    fw.frequency = (uint32_t)F_CPU_HZ;
+    avr_load_firmware(avr, &fw);
+    avr->frequency = (uint32_t)F_CPU_HZ;
+
+    if (log_path) {
+        rec = fopen(log_path, "w");
+        if (!rec) { fprintf(stderr, "hilc-emu: cannot write %s: %s\n", log_path, strerror(errno)); return 1; }
+        setvbuf(rec, NULL, _IOFBF, 1 << 16);
+        logline("# host-ilc emulator log v1: %s at 16 MHz, speed %g, clock %+g ppm\n", elf_path, speed, clock_ppm);
+        logline("B 0 power\n");
+    }
+    hook_write(pwm_pin == 9 ? ADDR_OCR1AL : ADDR_OCR1BL, on_output_write);
+    hook_write(ADDR_PORTB, on_port_write);
+    hook_write(ADDR_PORTC, on_port_write);
+    hook_write(ADDR_PORTD, on_port_write);
+    hook_write(ADDR_TCCR0B, on_tccr0b_write);
+    for (int i = 0; i < 2; i++) {
+        avr_irq_t *irq = avr_get_interrupt_irq(avr, (uint8_t)traces[i].vector);
+        if (irq) {
+            avr_irq_register_notify(irq + AVR_INT_IRQ_PENDING, on_vec_pending, &traces[i]);
+            avr_irq_register_notify(irq + AVR_INT_IRQ_RUNNING, on_vec_running, &traces[i]);
+        }
+    }
+    avr->sleep = no_sleep;
+    extint_fix();
+    core_reset = avr->reset;
+    avr->reset = on_reset;
+
+    /* UART0 <-> pty */
+    uint32_t flags = 0;
+    avr_ioctl(avr, AVR_IOCTL_UART_GET_FLAGS('0'), &flags);
+    flags &= ~AVR_UART_FLAG_STDIO;
+    avr_ioctl(avr, AVR_IOCTL_UART_SET_FLAGS('0'), &flags);
+    avr_irq_register_notify(avr_io_getirq(avr, AVR_IOCTL_UART_GETIRQ('0'), UART_IRQ_OUTPUT), on_uart_out, NULL);
+    avr_irq_register_notify(avr_io_getirq(avr, AVR_IOCTL_UART_GETIRQ('0'), UART_IRQ_OUT_XON), on_uart_xon, NULL);
+    avr_irq_register_notify(avr_io_getirq(avr, AVR_IOCTL_UART_GETIRQ('0'), UART_IRQ_OUT_XOFF), on_uart_xoff, NULL);
+    uart_in = avr_io_getirq(avr, AVR_IOCTL_UART_GETIRQ('0'), UART_IRQ_INPUT);
+    if (openpty(&pty_master, &pty_slave, pty_name, NULL, NULL) < 0) {
+        fprintf(stderr, "hilc-emu: cannot create a pseudo-terminal: %s\n", strerror(errno));
+        return 1;
+    }
+    struct termios tio;
+    tcgetattr(pty_slave, &tio);
+    cfmakeraw(&tio);
+    tcsetattr(pty_slave, TCSANOW, &tio);
+    fcntl(pty_master, F_SETFL, fcntl(pty_master, F_GETFL) | O_NONBLOCK);
+    /* the slave stays open here too, so the master never sees a hang-up when the host closes it */
+    inotify_fd = inotify_init1(IN_NONBLOCK | IN_CLOEXEC);
+    if (inotify_fd >= 0 && inotify_add_watch(inotify_fd, pty_name, IN_OPEN) < 0) {
+        close(inotify_fd);
+        inotify_fd = -1;
+    }
+    if (reset_on_open && inotify_fd < 0) fprintf(stderr, "hilc-emu: cannot watch %s; no reset on open\n", pty_name);
+    if (control_fd >= 0) fcntl(control_fd, F_SETFL, fcntl(control_fd, F_GETFL) | O_NONBLOCK);
+
+    signal(SIGINT, on_signal);
+    signal(SIGTERM, on_signal);
+    signal(SIGPIPE, SIG_IGN);
+    printf("pty %s\n", pty_name);
+    fflush(stdout);
+
+    const double rate = F_CPU_HZ * (1.0 + clock_ppm * 1e-6) * speed; /* cycles per wall second */
+    const double wall0 = now_s();
+    const avr_cycle_count_t cycle0 = avr->cycle;
+    avr_cycle_count_t next_service = cycle0 + SERVICE_CYCLES, next_status = cycle0 + (avr_cycle_count_t)F_CPU_HZ;
+    const avr_cycle_count_t stop_at = max_seconds > 0 ? cycle0 + (avr_cycle_count_t)(max_seconds * F_CPU_HZ) : 0;
+    double max_lag = 0.0;
+    int state = cpu_Running;
+    while (!stop_requested) {
+        state = avr_run(avr);
+        if (extint_fix_due) extint_fix();
+        if (state == cpu_Done || state == cpu_Crashed) break;
+        if (avr->cycle < next_service) continue;
+        next_service = avr->cycle + SERVICE_CYCLES;
+        service_control();
+        service_pty();
+        double wall = now_s() - wall0;
+        if (rate > 0) {
+            double target = (double)(avr->cycle - cycle0) / rate;
+            if (target > wall + 2e-4) {
+                double d = target - wall;
+                struct timespec ts = {(time_t)d, (long)((d - floor(d)) * 1e9)};
+                nanosleep(&ts, NULL);
+            } else if (wall - target > max_lag) {
+                max_lag = wall - target;
+            }
+        }
+        if (avr->cycle >= next_status) {
+            next_status += (avr_cycle_count_t)F_CPU_HZ;
+            logline("S %llu %.6f %.4f\n", (unsigned long long)avr->cycle, wall,
+                    wall > 0 ? (double)(avr->cycle - cycle0) / F_CPU_HZ / wall : 0.0);
+            if (rec) fflush(rec);
+        } else if (rec) {
+            fflush(rec);
+        }
+        if (stop_at && avr->cycle >= stop_at) break;
+    }
+    double wall = now_s() - wall0;
+    if (rec) fclose(rec);
+    fprintf(stderr, "hilc-emu: %.3f s of AVR time in %.3f s (%.2fx), largest lag behind the pace %.1f ms, %llu bytes "
+                    "to the host dropped, state %d\n",
+            (double)(avr->cycle - cycle0) / F_CPU_HZ, wall, wall > 0 ? (avr->cycle - cycle0) / F_CPU_HZ / wall : 0.0,
+            max_lag * 1e3, tx_dropped, state);
+    return state == cpu_Crashed ? 3 : 0;
+}
