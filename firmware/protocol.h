@@ -11,6 +11,7 @@
 #define HILC_SPEC_HASH 0x6535A60AUL
 #define HILC_MAX_FRAME 64u        // bytes on the wire, delimiter included
 #define HILC_MAX_PAYLOAD 62u      // before COBS; includes the CRC-16
+#define HILC_MAX_DEVICE_FRAME 37u  // the longest frame the device sends
 #define HILC_HOST_HEADER 2u      // type, seq
 #define HILC_DEVICE_HEADER 6u    // type, seq, device_time_us
 #define HILC_CRC16_INIT 0xFFFFu     // CRC-16/CCITT-FALSE: _crc_xmodem_update from 0xFFFF

@@ -91,7 +91,14 @@ def render_protocol_header() -> str:
         host_header=HOST_HEADER,
         device_header=DEVICE_HEADER,
         offsets=field_offsets(),
+        max_device_frame=max_device_frame(),
     )
+
+
+def max_device_frame() -> int:
+    """Longest device-to-host frame on the wire: payload, one COBS code byte per 254 and the delimiter."""
+    sizes = [m.fixed_size + m.max_tail * m.tail_record_size for m in SPEC.messages if m.direction == "device"]
+    return max(n + 1 + n // 254 + 1 for n in sizes)
 
 
 def render_config_header(config) -> str:

@@ -68,6 +68,7 @@ class NativeDevice:
         lib.shim_take.argtypes = [ctypes.c_char_p, ctypes.c_size_t]
         lib.hilc_device_rx.argtypes = [ctypes.c_uint8]
         lib.hilc_device_boot.argtypes = [ctypes.c_uint8]
+        lib.hilc_device_go.argtypes = [ctypes.c_uint32]
         lib.shim_code.restype = ctypes.c_uint16
         lib.shim_feet.restype = ctypes.c_uint8
         lib.hilc_device_state.restype = ctypes.c_uint8
@@ -108,7 +109,7 @@ class NativeDevice:
             if delta >= WRAP // 2:
                 delta -= WRAP
             self._next_tick = now + (delta + 0.5) / 1e6  # half a µs late: never a hair before the start
-            self.lib.hilc_device_go()
+            self.lib.hilc_device_go(start.value)
         while self._next_tick <= now:
             self._set(self._next_tick)
             self.lib.hilc_device_tick()

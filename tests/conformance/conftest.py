@@ -29,15 +29,47 @@ SIM_URL = "sim://?latency_ms=1&jitter_ms=0.2&seed=7"
 _ROBOT = Path(__file__).resolve().parents[2] / "examples" / "robot.toml"
 #: The generated firmware core compiled for the host (host_ilc.native), behind the same simulated link.
 NATIVE_URL = f"native://?config={_ROBOT}&latency_ms=1&jitter_ms=0.2&seed=7"
+#: The generated firmware's ELF running in simavr (host_ilc.emulator), on a pseudo-terminal.
+EMU = "emu"
+
+
+def _emulator_wanted() -> bool:
+    """Run the suite on the emulated firmware where the toolchain is installed, and always in CI."""
+    from host_ilc.emulator import missing_tools
+
+    return not missing_tools() or bool(os.environ.get("CI"))
+
+
 _TARGETS = (
     [os.environ["HOST_ILC_CONFORMANCE_URL"]]
     if os.environ.get("HOST_ILC_CONFORMANCE_URL")
-    else [SIM_URL] + ([NATIVE_URL] if shutil.which("cc") or shutil.which("gcc") else [])
+    else [SIM_URL]
+    + ([NATIVE_URL] if shutil.which("cc") or shutil.which("gcc") else [])
+    + ([pytest.param(EMU, marks=pytest.mark.emulator)] if _emulator_wanted() else [])
 )
+_EMULATOR_PROBES: dict[str, object] = {}
 
 
-@pytest.fixture(params=_TARGETS, ids=lambda url: url.split(":", 1)[0])
+@pytest.fixture(scope="session")
+def emulator():
+    """One emulated UNO for the session (every Link.open resets it, as on a real board)."""
+    from host_ilc.emulator import Emulator, EmulatorProbe
+    from host_ilc.robotconfig import RobotConfig
+
+    with Emulator(RobotConfig.from_toml(_ROBOT)) as emu:
+        _EMULATOR_PROBES[emu.port] = EmulatorProbe(emu)
+        yield emu
+        _EMULATOR_PROBES.pop(emu.port, None)
+
+
+def _target_id(param) -> str:
+    return param.split(":", 1)[0]
+
+
+@pytest.fixture(params=_TARGETS, ids=_target_id)
 def device_url(request) -> str:
+    if request.param == EMU:
+        return request.getfixturevalue("emulator").port
     return request.param
 
 
@@ -69,7 +101,7 @@ def make_probe(link: Link):
     """The output probe of ``link``'s target, or None if it has none."""
     if hasattr(link.port, "sim"):
         return SimProbe(link)
-    return None
+    return _EMULATOR_PROBES.get(getattr(link.port, "port", None))
 
 
 @pytest.fixture

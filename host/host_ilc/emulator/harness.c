@@ -120,11 +120,11 @@ static void on_port_write(struct avr_t *a, avr_io_addr_t addr, uint8_t v, void *
     (void)addr;
 }
 
+static uint8_t tccr0b_last;
 static void on_tccr0b_write(struct avr_t *a, avr_io_addr_t addr, uint8_t v, void *param) {
     (void)addr; (void)param;
-    static uint8_t last;
-    if ((v & 7u) && !(last & 7u)) logline("T %llu\n", (unsigned long long)a->cycle);
-    last = v;
+    if ((v & 7u) && !(tccr0b_last & 7u)) logline("T %llu\n", (unsigned long long)a->cycle);
+    tccr0b_last = v;
 }
 
 /* the output-rate interrupt: pending -> enter -> exit */
@@ -164,6 +164,7 @@ static void on_reset(struct avr_t *a) {
     if (core_reset) core_reset(a);
     extint_fix_due = 1; /* after the IO modules' own reset, which turns the poll back on */
     memset(port_last, 0, sizeof port_last);
+    tccr0b_last = 0;
     logline("B %llu %s\n", (unsigned long long)a->cycle, next_reset_reason);
     next_reset_reason = "watchdog";
 }

@@ -1,0 +1,375 @@
+"""The generated UNO firmware, run cycle-accurately in simavr behind a pseudo-terminal.
+
+:class:`Emulator` builds the firmware for a robot configuration (the exact
+ELF ``host-ilc firmware build`` makes and a user flashes), builds the small
+C harness ``harness.c`` on libsimavr, and starts it.  The harness runs the
+ELF as an ATmega328P at 16 MHz, paced to the wall clock (or ``speed`` times
+it, with an optional clock error in ppm), bridges UART0 to a pseudo-terminal
+(:attr:`Emulator.port`; opening it resets the AVR as DTR does on an UNO) and
+records the amplifier output register, the port pins, resets and the
+output interrupt's timing with cycle timestamps (:class:`EmulatorLog`).
+Every host command works against :attr:`Emulator.port` unchanged.
+
+Times in the log are AVR cycles since power-on (16 per µs).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import os
+import shutil
+import subprocess
+import tempfile
+import threading
+import time
+from dataclasses import dataclass, field
+from importlib import resources
+from pathlib import Path
+
+from ..errors import HostILCError
+from ..robotconfig import RobotConfig
+
+F_CPU = 16_000_000
+CYCLES_PER_US = F_CPU // 1_000_000
+
+
+class EmulatorError(HostILCError, RuntimeError):
+    """The emulator cannot be built or started."""
+
+
+def _cache_root() -> Path:
+    return Path(os.environ.get("HOST_ILC_CACHE", Path(tempfile.gettempdir()) / "host-ilc-cache"))
+
+
+def harness_source() -> str:
+    return resources.files(__package__).joinpath("harness.c").read_text(encoding="utf-8")
+
+
+def missing_tools() -> list[str]:
+    """What building and running the emulator needs but this machine lacks (Debian package names)."""
+    missing = []
+    if not (shutil.which("cc") or shutil.which("gcc")):
+        missing.append("gcc")
+    if not shutil.which("pkg-config"):
+        missing.append("pkg-config")
+    elif subprocess.run(["pkg-config", "--exists", "simavr", "simavrparts"], capture_output=True).returncode != 0:
+        missing.append("libsimavr-dev (and libelf-dev)")
+    if not shutil.which("avr-gcc"):
+        missing += ["gcc-avr", "avr-libc"]
+    from ..firmware_build import ARDUINO
+
+    if not (ARDUINO / "cores" / "arduino").is_dir():
+        missing.append("arduino-core-avr")
+    return missing
+
+
+def build_harness(cache_dir: Path | None = None) -> Path:
+    """Compile ``harness.c`` against libsimavr (cached by content); returns the executable's path."""
+    src = harness_source()
+    cc = shutil.which("cc") or shutil.which("gcc")
+    if cc is None or not shutil.which("pkg-config"):
+        raise EmulatorError("the emulator needs gcc and pkg-config: apt-get install gcc pkg-config libsimavr-dev libelf-dev")
+    flags = subprocess.run(
+        ["pkg-config", "--cflags", "--libs", "simavrparts", "simavr"], capture_output=True, text=True
+    )
+    if flags.returncode != 0:
+        raise EmulatorError(
+            "the emulator needs simavr's library and headers: apt-get install simavr libsimavr-dev libelf-dev "
+            f"(pkg-config said: {flags.stderr.strip()})"
+        )
+    key = hashlib.sha256((src + flags.stdout).encode()).hexdigest()[:16]
+    out = (cache_dir or _cache_root()) / "harness" / key
+    exe = out / "hilc-emu"
+    if exe.exists():
+        return exe
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "harness.c").write_text(src)
+    tmp = out / f"hilc-emu.{os.getpid()}.tmp"
+    cmd = [cc, "-O2", "-Wall", "-Wextra", "-Werror", "harness.c", "-o", tmp.name, *flags.stdout.split(),
+           "-lelf", "-lpthread", "-lutil", "-lm"]  # fmt: skip
+    proc = subprocess.run(cmd, cwd=out, capture_output=True, text=True)
+    if proc.returncode != 0:
+        raise EmulatorError(f"compiling the emulator harness failed:\n{proc.stderr}")
+    os.replace(tmp, exe)
+    return exe
+
+
+def build_firmware(config: RobotConfig, cache_dir: Path | None = None) -> Path:
+    """Build the firmware for ``config`` with Debian's AVR toolchain (cached by config and sources); the ELF."""
+    from ..codegen import render_main, render_sources
+    from ..firmware_build import build
+
+    sources = render_sources()
+    key = hashlib.sha256(
+        (config.canonical_json() + "".join(sources.values()) + render_main(config)).encode()
+    ).hexdigest()[:16]
+    out = (cache_dir or _cache_root()) / "firmware" / key
+    elf = out / "firmware.elf"
+    if elf.exists():
+        return elf
+    tmp = out.with_name(f"{key}.{os.getpid()}.tmp")
+    shutil.rmtree(tmp, ignore_errors=True)
+    build(config, tmp)
+    shutil.rmtree(out, ignore_errors=True)
+    os.replace(tmp, out)
+    return elf
+
+
+# ---------------------------------------------------------------- log
+@dataclass
+class Interrupt:
+    vector: int
+    pending: int
+    enter: int
+    exit: int
+
+
+@dataclass
+class EmulatorLog:
+    """Records of a harness log (see ``harness.c``), read incrementally with :meth:`update`."""
+
+    path: Path
+    boots: list[tuple[int, str]] = field(default_factory=list)  # (cycle, reason)
+    timer0: list[int] = field(default_factory=list)  # cycles at which micros() started counting
+    outputs: list[tuple[int, int]] = field(default_factory=list)  # (cycle, code) at every write
+    ports: list[tuple[int, str, int]] = field(default_factory=list)  # (cycle, port, value) at every change
+    interrupts: list[Interrupt] = field(default_factory=list)
+    hangs: list[tuple[int, str]] = field(default_factory=list)
+    status: list[tuple[int, float, float]] = field(default_factory=list)  # (cycle, wall s, speed)
+    _offset: int = 0
+    _partial: str = ""
+
+    def update(self) -> EmulatorLog:
+        try:
+            with open(self.path, encoding="ascii") as f:
+                f.seek(self._offset)
+                chunk = f.read()
+                self._offset = f.tell()
+        except FileNotFoundError:
+            return self
+        text = self._partial + chunk
+        lines = text.split("\n")
+        self._partial = lines.pop()  # an unfinished last line waits for the next update
+        for line in lines:
+            self._parse(line)
+        return self
+
+    def _parse(self, line: str) -> None:
+        if not line or line.startswith("#"):
+            return
+        kind, *f = line.split()
+        if kind == "O":
+            self.outputs.append((int(f[0]), int(f[1])))
+        elif kind == "P":
+            self.ports.append((int(f[0]), f[1], int(f[2])))
+        elif kind == "I":
+            self.interrupts.append(Interrupt(int(f[0]), int(f[1]), int(f[2]), int(f[3])))
+        elif kind == "T":
+            self.timer0.append(int(f[0]))
+        elif kind == "B":
+            self.boots.append((int(f[0]), f[1]))
+        elif kind == "H":
+            self.hangs.append((int(f[0]), f[1]))
+        elif kind == "S":
+            self.status.append((int(f[0]), float(f[1]), float(f[2])))
+        else:
+            raise EmulatorError(f"{self.path}: unknown record {line!r}")
+
+    def micros_origin(self, cycle: int) -> int:
+        """The cycle at which the firmware's micros() started counting, for a time ``cycle`` after it."""
+        starts = [c for c in self.timer0 if c <= cycle]
+        if not starts:
+            raise EmulatorError(f"{self.path}: no Timer0 start before cycle {cycle}")
+        return starts[-1]
+
+    def device_us(self, cycle: int) -> int:
+        """The firmware's micros() at ``cycle`` (Timer0 counts 4 µs steps from its start)."""
+        return ((cycle - self.micros_origin(cycle)) // 64 * 4) % (1 << 32)
+
+
+class Emulator:
+    """The firmware for ``config`` running in simavr (see the module docstring); a context manager.
+
+    Parameters
+    ----------
+    config : RobotConfig
+    speed : float
+        AVR time per wall time (1: real time; 0: as fast as the host can).
+    clock_ppm : float
+        The AVR's clock error: it runs ``1 + clock_ppm·1e-6`` times the host's clock.
+    reset_on_open : bool
+        Opening the port resets the AVR, as DTR does on an UNO.
+    log : path, optional
+        Where the harness records (default: a temporary file).
+    """
+
+    def __init__(self, config: RobotConfig, speed: float = 1.0, clock_ppm: float = 0.0, reset_on_open: bool = True,
+                 log: Path | None = None, elf: Path | None = None):  # fmt: skip
+        missing = missing_tools()
+        if missing:
+            raise EmulatorError(
+                f"the emulator needs {', '.join(missing)}: apt-get install gcc-avr avr-libc arduino-core-avr simavr "
+                "libsimavr-dev libelf-dev pkg-config"
+            )
+        self.config = config
+        self.elf = Path(elf) if elf else build_firmware(config)
+        self.exe = build_harness()
+        self._tmp = None
+        if log is None:
+            self._tmp = tempfile.TemporaryDirectory(prefix="host-ilc-emu-")
+            log = Path(self._tmp.name) / "emulator.log"
+        self.log_path = Path(log)
+        self.log = EmulatorLog(self.log_path)
+        read_fd, self._control = os.pipe()
+        cmd = [str(self.exe), str(self.elf), "--speed", repr(float(speed)), "--clock-ppm", repr(float(clock_ppm)),
+               "--log", str(self.log_path), "--pwm-pin", str(config.pwm_pin or 9), "--control-fd", str(read_fd)]  # fmt: skip
+        if not reset_on_open:
+            cmd.append("--no-reset-on-open")
+        self.proc = subprocess.Popen(
+            cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, pass_fds=(read_fd,)
+        )
+        os.close(read_fd)
+        self.port = None
+        deadline = time.monotonic() + 10.0
+        while time.monotonic() < deadline:
+            line = self.proc.stdout.readline()
+            if not line:
+                break
+            if line.startswith("pty "):
+                self.port = line.split(None, 1)[1].strip()
+                break
+        if self.port is None:
+            self.proc.kill()
+            err = self.proc.stderr.read()
+            raise EmulatorError(f"the emulator did not start: {err.strip() or 'no pty reported'}")
+        self._stderr: list[str] = []
+        threading.Thread(target=self._drain, daemon=True).start()
+
+    def _drain(self) -> None:
+        for stream in (self.proc.stderr,):
+            for line in stream:
+                self._stderr.append(line.rstrip())
+
+    # ---- control
+    def command(self, cmd: str) -> None:
+        """Send the harness a command: ``reset``, ``hang`` (spin with interrupts off), ``spin``, ``quit``."""
+        os.write(self._control, (cmd + "\n").encode())
+
+    def reset(self) -> None:
+        self.command("reset")
+
+    def hang(self, interrupts_off: bool = True) -> None:
+        self.command("hang" if interrupts_off else "spin")
+
+    @property
+    def running(self) -> bool:
+        return self.proc.poll() is None
+
+    def stop(self) -> str:
+        """Stop the harness; returns its summary line."""
+        if self.proc.poll() is None:
+            try:
+                self.command("quit")
+            except OSError:
+                pass
+            try:
+                self.proc.wait(5)
+            except subprocess.TimeoutExpired:
+                self.proc.kill()
+                self.proc.wait()
+        try:
+            os.close(self._control)
+        except OSError:
+            pass
+        time.sleep(0.05)
+        self.log.update()
+        if self._tmp is not None:
+            self._tmp.cleanup()
+            self._tmp = None
+        return "\n".join(self._stderr)
+
+    def __enter__(self) -> Emulator:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.stop()
+
+    # ---- outputs
+    def feet_of(self, ports: dict[str, int]) -> int:
+        """Feet bitmask (bit i = foot i+1 on) from the port output registers."""
+        from ..codegen import uno_port
+
+        mask = 0
+        for i, pin in enumerate(self.config.foot_pins):
+            port, bit = uno_port(pin)
+            level = (ports.get(port, 0) >> bit) & 1
+            if level == (1 if self.config.feet_active_high else 0):
+                mask |= 1 << i
+        return mask
+
+    def sync_level(self, ports: dict[str, int]) -> int:
+        from ..codegen import uno_port
+
+        port, bit = uno_port(self.config.sync_pin)
+        return (ports.get(port, 0) >> bit) & 1
+
+    def timeline(self) -> list[tuple[int, int, int, int]]:
+        """(cycle, output code, feet, sync) at every change of any of them, from the log so far."""
+        self.log.update()
+        events = [(c, 0, code) for c, code in self.log.outputs] + [(c, 1, (p, v)) for c, p, v in self.log.ports]
+        events += [(c, 2, None) for c, _r in self.log.boots]
+        events.sort(key=lambda e: (e[0], e[1]))
+        ports: dict[str, int] = {}
+        code = 0
+        out = [(0, 0, self.feet_of(ports), 0)]
+        for cycle, kind, value in events:
+            if kind == 0:
+                code = value
+            elif kind == 1:
+                ports[value[0]] = value[1]
+            else:
+                ports, code = {}, 0  # a reset: every pin an input, the timer stopped
+            state = (code, self.feet_of(ports), self.sync_level(ports))
+            if state != out[-1][1:]:
+                out.append((cycle, *state))
+        return out
+
+
+class EmulatorProbe:
+    """The conformance suite's output probe for an emulated device (times in seconds of AVR time)."""
+
+    def __init__(self, emulator: Emulator):
+        self.emulator = emulator
+
+    #: Writes this close together are one change: the firmware writes the output, then the feet
+    #: (18 cycles later for feet on one port).
+    BURST_CYCLES = 64
+
+    def output_log(self) -> list[tuple[float, int, int]]:
+        """(AVR seconds, output code, feet) at every change, as the simulated device's probe gives it."""
+        log: list[tuple[int, int, int]] = []
+        burst_start = None
+        timeline = self.emulator.timeline()
+        boot = self.emulator.log.boots[-1][0] if self.emulator.log.boots else 0
+        for cycle, code, feet, _sync in timeline:
+            if cycle < boot:
+                continue  # the log of this session: since the last reset, as a freshly opened device
+            if not log:
+                log.append((boot, 0, 0))
+            if log and log[-1][1:] == (code, feet):
+                continue
+            if burst_start is not None and cycle - burst_start <= self.BURST_CYCLES and len(log) > 1:
+                log[-1] = (log[-1][0], code, feet)
+                if log[-2][1:] == (code, feet):
+                    log.pop()
+                continue
+            log.append((cycle, code, feet))
+            burst_start = cycle
+        return [(c / F_CPU, code, feet) for c, code, feet in log]
+
+    def outputs(self) -> tuple[int, int]:
+        time.sleep(0.002)  # the harness writes its log every 250 µs of AVR time
+        return self.output_log()[-1][1:]
+
+    def device_us(self, t: float) -> int:
+        return self.emulator.log.device_us(round(t * F_CPU))
