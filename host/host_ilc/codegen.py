@@ -145,9 +145,23 @@ SOURCE_TEMPLATES = {
 }
 
 
+def crc32_nibble_table() -> list[int]:
+    """CRC-32 (reflected polynomial 0xEDB88320) of each 4-bit value: the firmware's table-driven CRC."""
+    table = []
+    for i in range(16):
+        crc = i
+        for _ in range(4):
+            crc = (crc >> 1) ^ 0xEDB88320 if crc & 1 else crc >> 1
+        table.append(crc)
+    return table
+
+
 def render_sources() -> dict:
     """The firmware's fixed sources (banner added), by file name."""
-    return {name: render(template, f"templates/{template}") for name, template in SOURCE_TEMPLATES.items()}
+    return {
+        name: render(template, f"templates/{template}", crc32_nibbles=crc32_nibble_table())
+        for name, template in SOURCE_TEMPLATES.items()
+    }
 
 
 WDT_CONSTANTS = {15: "WDTO_15MS", 30: "WDTO_30MS", 60: "WDTO_60MS", 120: "WDTO_120MS", 250: "WDTO_250MS",

@@ -29,7 +29,7 @@ import serial
 from .errors import HostILCError
 from .protocol.codec import Frame, decode, encode
 from .protocol.framing import BadFrame, FrameDecoder
-from .protocol.spec import PROTOCOL_VERSION, SPEC, SPEC_HASH, ErrorCode, ProtocolError
+from .protocol.spec import PROTOCOL_VERSION, SPEC, SPEC_HASH, BootReason, ErrorCode, ProtocolError
 from .simdevice.protocol_sim import register as _register_sim
 
 _register_sim()
@@ -77,7 +77,14 @@ class DeviceTimeout(LinkError, TimeoutError):
 
 
 class DeviceReset(LinkError):
-    """The device reset during the session (its outputs are safe; state is lost)."""
+    """The device reset during the session (its outputs are safe; state is lost).
+
+    :attr:`boot_reason` is the reason its HELLO gave (a :class:`BootReason` where known).
+    """
+
+    def __init__(self, message: str, boot_reason=None):
+        super().__init__(message)
+        self.boot_reason = boot_reason
 
 
 class DeviceError(LinkError):
@@ -306,9 +313,14 @@ class Link:
             if frame.name == "HELLO":
                 self.events.remove(frame)
                 self.resets += 1
+                code = frame["boot_reason"]
+                reason = BootReason(code) if code in BootReason._value2member_map_ else code
+                what = reason.name.lower().replace("_", " ") if isinstance(reason, BootReason) else f"code {code}"
                 raise DeviceReset(
-                    "the device reset during the session (power, watchdog or a port re-open); its outputs are off "
-                    "and its table is gone. Check the power supply and the USB cable; the trial must be repeated."
+                    f"the device reset during the session (boot reason: {what}); its outputs are off and its table "
+                    "is gone. A watchdog reset means the firmware stalled; otherwise check the power supply and the "
+                    "USB cable. The trial must be repeated.",
+                    boot_reason=reason,
                 )
 
     def request(self, name: str, tail=(), **values) -> Frame:
@@ -379,9 +391,13 @@ class Link:
                 if reply is not None and reply.name == "PONG" and reply["token"] == token:
                     t_recv = self._last_rx_time or self.clock()
                     reply_len = len(encode("PONG", seq, reply.device_time_us, token=token))
-                    return PingSample(
-                        t_send + len(data) * byte_time, reply.device_time_us, t_recv - reply_len * byte_time
-                    )
+                    out_s, back_s = len(data) * byte_time, reply_len * byte_time
+                    rtt = t_recv - t_send
+                    if out_s + back_s >= rtt:
+                        # faster than the nominal baud allows (a pseudo-terminal, an emulator catching up):
+                        # keep the causal interval, which holds the device's stamp whatever the line did
+                        out_s = back_s = 0.0
+                    return PingSample(t_send + out_s, reply.device_time_us, t_recv - back_s)
         raise DeviceTimeout("no reply to PING; check the USB cable and the firmware")
 
     def sync(self, seconds: float = 1.0, rate_hz: float = 50.0, clock_sync=None):
@@ -540,10 +556,11 @@ class Link:
         s = self.ping()
         return s.device_us
 
-    def wait_event(self, name: str, timeout: float, heartbeat_s: float = 0.5) -> Frame:
-        """Wait for an event, sending heartbeats meanwhile; earlier events stay queued in :attr:`events`."""
+    def wait_event(self, name: str, timeout: float, heartbeat_s: float | None = 0.5) -> Frame:
+        """Wait for an event, sending heartbeats meanwhile (none with ``heartbeat_s=None``); earlier events
+        stay queued in :attr:`events`."""
         deadline = self.clock() + timeout
-        next_beat = self.clock() + heartbeat_s
+        next_beat = float("inf") if heartbeat_s is None else self.clock() + heartbeat_s
         while True:
             for frame in self.events:
                 if frame.name == name:

@@ -38,6 +38,7 @@
 #include <stdlib.h>
 #include <string.h>
 #include <sys/inotify.h>
+#include <sys/prctl.h>
 #include <termios.h>
 #include <time.h>
 #include <unistd.h>
@@ -46,13 +47,14 @@
 #include "avr_ioport.h"
 #include "avr_uart.h"
 #include "sim_avr.h"
+#include "sim_core.h"
 #include "sim_elf.h"
 #include "sim_interrupts.h"
 #include "sim_io.h"
 #include "sim_irq.h"
 
 #define F_CPU_HZ 16000000.0
-#define SERVICE_CYCLES 4000u /* 250 µs of AVR time between pacing and I/O checks */
+#define SERVICE_CYCLES 1000u /* 62.5 µs of AVR time between pacing and I/O checks */
 #define TIMER2_COMPA_VECT 7
 #define TIMER2_COMPB_VECT 8
 #define ADDR_TCCR0B 0x45
@@ -176,14 +178,31 @@ static int uart_xon = 1;
 static uint8_t rx_buf[512];
 static size_t rx_len, rx_done;
 static uint8_t tx_buf[4096];
+static avr_cycle_count_t tx_due[4096]; /* a byte reaches the host once its stop bit is on the line */
 static size_t tx_len;
 static unsigned long long tx_dropped;
 static avr_irq_t *uart_in;
 
+#define ADDR_UCSR0A 0xC0
+#define ADDR_UBRR0L 0xC4
+#define ADDR_UBRR0H 0xC5
+static avr_cycle_count_t uart_byte_cycles(void) {
+    unsigned ubrr = avr->data[ADDR_UBRR0L] | ((unsigned)(avr->data[ADDR_UBRR0H] & 0x0F) << 8);
+    unsigned per_bit = (ubrr + 1) * ((avr->data[ADDR_UCSR0A] & 2u) ? 8u : 16u);
+    return 10u * per_bit; /* start, 8 data, stop */
+}
+
 static void on_uart_out(struct avr_irq_t *irq, uint32_t value, void *param) {
     (void)irq; (void)param;
-    if (tx_len < sizeof tx_buf) tx_buf[tx_len++] = (uint8_t)value;
-    else tx_dropped++;
+    if (tx_len < sizeof tx_buf) {
+        /* simavr hands the byte over when UDR0 is written; it is on the wire one byte time later */
+        avr_cycle_count_t due = avr->cycle + uart_byte_cycles();
+        if (tx_len && due < tx_due[tx_len - 1] + uart_byte_cycles()) due = tx_due[tx_len - 1] + uart_byte_cycles();
+        tx_due[tx_len] = due;
+        tx_buf[tx_len++] = (uint8_t)value;
+    } else {
+        tx_dropped++;
+    }
 }
 static void on_uart_xon(struct avr_irq_t *irq, uint32_t value, void *param) { (void)irq; (void)value; (void)param; uart_xon = 1; }
 static void on_uart_xoff(struct avr_irq_t *irq, uint32_t value, void *param) { (void)irq; (void)value; (void)param; uart_xon = 0; }
@@ -197,9 +216,11 @@ static void flush_pty(void) {
     tx_len = 0;
 }
 
+#define ADDR_MCUSR 0x54
 static void external_reset(void) {
     next_reset_reason = "external";
     avr_reset(avr);
+    avr->data[ADDR_MCUSR] |= 1u << 1; /* EXTRF, as the reset pin sets it (no bootloader here to clear it) */
 }
 
 static void service_pty(void) {
@@ -226,11 +247,14 @@ static void service_pty(void) {
         if (n > 0) { rx_len = (size_t)n; rx_done = 0; }
     }
     while (uart_xon && rx_done < rx_len) avr_raise_irq(uart_in, rx_buf[rx_done++]);
-    /* AVR -> host; dropped when nobody reads (the pty buffer is full) */
-    if (tx_len) {
-        ssize_t n = write(pty_master, tx_buf, tx_len);
+    /* AVR -> host, each byte once it has been sent; dropped when nobody reads (the pty buffer is full) */
+    size_t ready = 0;
+    while (ready < tx_len && tx_due[ready] <= avr->cycle) ready++;
+    if (ready) {
+        ssize_t n = write(pty_master, tx_buf, ready);
         if (n > 0) {
             memmove(tx_buf, tx_buf + n, tx_len - (size_t)n);
+            memmove(tx_due, tx_due + n, (tx_len - (size_t)n) * sizeof tx_due[0]);
             tx_len -= (size_t)n;
         } else if (n < 0 && errno == EAGAIN && tx_len > sizeof tx_buf / 2) {
             tx_dropped += tx_len;
@@ -257,6 +281,7 @@ static void inject_hang(int interrupts_off) {
         return;
     }
     avr->pc = interrupts_off ? spin : spin + 2;
+    if (!interrupts_off) avr_sreg_set(avr, S_I, 1); /* a main loop stuck with interrupts enabled */
     logline("H %llu %s\n", (unsigned long long)avr->cycle, interrupts_off ? "hang" : "spin");
 }
 
@@ -337,6 +362,7 @@ int main(int argc, char **argv) {
     fw.frequency = (uint32_t)F_CPU_HZ;
     avr_load_firmware(avr, &fw);
     avr->frequency = (uint32_t)F_CPU_HZ;
+    avr->data[ADDR_MCUSR] |= 1u << 0; /* PORF */
 
     if (log_path) {
         rec = fopen(log_path, "w");
@@ -389,6 +415,7 @@ int main(int argc, char **argv) {
     if (reset_on_open && inotify_fd < 0) fprintf(stderr, "hilc-emu: cannot watch %s; no reset on open\n", pty_name);
     if (control_fd >= 0) fcntl(control_fd, F_SETFL, fcntl(control_fd, F_GETFL) | O_NONBLOCK);
 
+    prctl(PR_SET_TIMERSLACK, 1UL, 0, 0, 0); /* sleeps end on time, not up to 50 µs late */
     signal(SIGINT, on_signal);
     signal(SIGTERM, on_signal);
     signal(SIGPIPE, SIG_IGN);
@@ -401,6 +428,7 @@ int main(int argc, char **argv) {
     avr_cycle_count_t next_service = cycle0 + SERVICE_CYCLES, next_status = cycle0 + (avr_cycle_count_t)F_CPU_HZ;
     const avr_cycle_count_t stop_at = max_seconds > 0 ? cycle0 + (avr_cycle_count_t)(max_seconds * F_CPU_HZ) : 0;
     double max_lag = 0.0;
+    unsigned flushes = 0;
     int state = cpu_Running;
     while (!stop_requested) {
         state = avr_run(avr);
@@ -413,7 +441,7 @@ int main(int argc, char **argv) {
         double wall = now_s() - wall0;
         if (rate > 0) {
             double target = (double)(avr->cycle - cycle0) / rate;
-            if (target > wall + 2e-4) {
+            if (target > wall + 2e-5) {
                 double d = target - wall;
                 struct timespec ts = {(time_t)d, (long)((d - floor(d)) * 1e9)};
                 nanosleep(&ts, NULL);
@@ -426,7 +454,7 @@ int main(int argc, char **argv) {
             logline("S %llu %.6f %.4f\n", (unsigned long long)avr->cycle, wall,
                     wall > 0 ? (double)(avr->cycle - cycle0) / F_CPU_HZ / wall : 0.0);
             if (rec) fflush(rec);
-        } else if (rec) {
+        } else if (rec && ++flushes % 4 == 0) {
             fflush(rec);
         }
         if (stop_at && avr->cycle >= stop_at) break;

@@ -1,0 +1,308 @@
+"""The generated firmware's ELF in simavr: outputs, timing, feet, watchdog, host silence, clock error.
+
+Everything here is measured on the harness's record (AVR cycles, 16 per µs), not on wall-clock time.
+"""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from host_ilc.codegen import uno_port
+from host_ilc.emulator import F_CPU, EmulatorError, EmulatorLog, missing_tools
+from host_ilc.link import DeviceReset, Link
+from host_ilc.protocol.spec import BootReason, DoneReason
+from host_ilc.robotconfig import RobotConfig
+
+ROBOT = Path(__file__).resolve().parents[1] / "examples" / "robot.toml"
+WRAP = 1 << 32
+
+pytestmark = pytest.mark.emulator
+
+
+def _require_tools():
+    missing = missing_tools()
+    if missing:
+        if os.environ.get("CI"):
+            pytest.fail(f"CI must run the emulator tests; missing {', '.join(missing)} (.ci/run installs them)")
+        pytest.skip(f"the emulator needs {', '.join(missing)}")
+
+
+@pytest.fixture(scope="module")
+def config():
+    return RobotConfig.from_toml(ROBOT)
+
+
+@pytest.fixture(scope="module")
+def emu(config):
+    _require_tools()
+    from host_ilc.emulator import Emulator
+
+    with Emulator(config) as e:
+        yield e
+
+
+def firmware_interpolation(codes, steps: int) -> list[int]:
+    """The documented playback: a + round((b - a)·s / steps), halves away from zero, then the last knot."""
+    out = []
+    for a, b in zip(codes[:-1], codes[1:]):
+        for s in range(steps):
+            num = (int(b) - int(a)) * s
+            q = (abs(num) + steps // 2) // steps
+            out.append(int(a) + (q if num >= 0 else -q))
+    out.append(int(codes[-1]))
+    return out
+
+
+def _trial(emu, link, codes, feet, load=False):
+    """Play ``codes`` with ``feet``; returns (start_us, done event, output writes, port changes) of the trial."""
+    link.upload_lut(codes)
+    link.upload_feet(feet)
+    emu.log.update()
+    n_out, n_port = len(emu.log.outputs), len(emu.log.ports)
+    start = (link.device_now_us() + 150_000) % WRAP
+    link.arm(start)
+    deadline = time.monotonic() + len(codes) / link.info.knot_rate_hz + 5
+    done = None
+    while done is None and time.monotonic() < deadline:
+        if load:  # keep the UART and its interrupts busy while the table plays
+            link.status()
+            link.ping()
+        else:
+            link.heartbeat()
+            link._pump(0.05)
+        for i, ev in enumerate(link.events):
+            if ev.name == "TRIAL_DONE":
+                done = ev
+                del link.events[i]
+                break
+    assert done is not None, "no TRIAL_DONE"
+    time.sleep(0.05)
+    emu.log.update()
+    return start, done, emu.log.outputs[n_out:], emu.log.ports[n_port:]
+
+
+def test_recorded_output_equals_the_table_sample_for_sample_at_its_times(emu, config):
+    rng = np.random.default_rng(5)
+    vmax = None
+    with Link.open(emu.port) as link:
+        vmax = link.info.vmax_code
+        # steep and flat, rising and falling, the extremes included
+        codes = np.concatenate([[0, vmax, vmax, 0], rng.integers(0, vmax + 1, 40), [1, 2, vmax - 1, 3]])
+        feet = [(0, 0x1), (5, 0x3), (17, 0xC), (30, 0x0), (47, 0xF)]
+        start, done, writes, ports = _trial(emu, link, codes, feet)
+    steps = config.output_rate_hz // config.knot_rate_hz
+    expected = firmware_interpolation(codes, steps)
+    # the rounding is the nearest code to the straight line between knots
+    exact = np.interp(np.arange(len(expected)) / steps, np.arange(codes.size), codes)
+    assert np.max(np.abs(np.array(expected) - exact)) <= 0.5 + 1e-9
+    assert done["reason"] == DoneReason.COMPLETE and done["samples"] == codes.size
+    played = [code for _c, code in writes]
+    assert played[:-1] == expected, "the output register was not written with the interpolated table"
+    assert played[-1] == 0  # and zero at the end
+    cycles = np.array([c for c, _code in writes])
+    period = F_CPU // config.output_rate_hz
+    # slot k at slot 0 + k periods (the interrupt timing test bounds the jitter)
+    residual = cycles[:-1] - cycles[0] - period * np.arange(len(expected))
+    assert np.all(np.abs(residual) <= 64), residual
+    # slot 0 at the armed device time: within micros()' 4 µs plus the interrupt's fixed entry
+    slot0_us = emu.log.device_us(int(cycles[0]))
+    assert 0 <= (slot0_us - start) % WRAP <= 12, (slot0_us, start)
+    # the feet switched in one port write each, in the slot of their knot, right after the output
+    port, _bit = uno_port(config.foot_pins[0])
+    assert all(uno_port(p)[0] == port for p in config.foot_pins)
+    feet_changes = []
+    last = None
+    for cycle, p, value in ports:
+        if p != port:
+            continue
+        state = emu.feet_of({port: value})
+        if state != last:
+            feet_changes.append((cycle, state))
+            last = state
+    expected_feet = [(k, s) for k, s in feet] + [(codes.size - 1, 0)]
+    assert [s for _c, s in feet_changes] == [s for _k, s in expected_feet]
+    for (cycle, _s), (knot, _state) in zip(feet_changes[:-1], expected_feet[:-1]):
+        offset = cycle - cycles[knot * steps]
+        assert 0 < offset <= 64, f"feet of knot {knot} {offset} cycles after its output write"
+    # the trial end: output zero, then the feet off, within a few µs
+    assert 0 < feet_changes[-1][0] - cycles[-1] <= 64
+    # the sync pin: high with slot 0, low after the configured pulse
+    sport, sbit = uno_port(config.sync_pin)
+    sync = [(c, (v >> sbit) & 1) for c, p, v in ports if p == sport]
+    edges = [(c, level) for i, (c, level) in enumerate(sync) if i == 0 or level != sync[i - 1][1]]
+    rise = next(c for c, level in edges if level == 1)
+    fall = next(c for c, level in edges if level == 0 and c > rise)
+    assert 0 < rise - cycles[0] <= 200
+    pulse_ms = (fall - rise) / F_CPU * 1e3
+    assert config.sync_pulse_ms <= pulse_ms <= config.sync_pulse_ms + 1.1  # ended by the main loop (≤ 1 ms sleeps)
+
+
+def test_interrupt_jitter_and_output_rate_under_serial_load(emu, config):
+    with Link.open(emu.port) as link:
+        n = 3 * config.knot_rate_hz + 1  # 3 s
+        codes = np.round(np.linspace(50, link.info.vmax_code, n)).astype(int)
+        _start, done, writes, _ports = _trial(emu, link, codes, [(0, 0xF), (n // 2, 0x5)], load=True)
+    assert done["reason"] == DoneReason.COMPLETE
+    cycles = np.array([c for c, _code in writes[:-1]])
+    period = F_CPU // config.output_rate_hz
+    assert cycles.size == (n - 1) * (config.output_rate_hz // config.knot_rate_hz) + 1
+    # from slot 1 on (slot 0 follows the timer restart that phases the trial)
+    residual = cycles[1:] - cycles[1] - period * np.arange(cycles.size - 1)
+    jitter = int(residual.max() - residual.min())
+    assert jitter <= 64, f"output write jitter {jitter} cycles (goal 64)"
+    rate = (cycles.size - 2) * F_CPU / (cycles[-1] - cycles[1])
+    assert abs(rate - config.output_rate_hz) <= config.output_rate_hz * 64 / (cycles[-1] - cycles[1])
+    # the serial load was real: the interrupt was entered late, and the lead absorbed it
+    ints = [i for i in emu.log.interrupts if cycles[0] <= i.enter <= cycles[-1]]
+    latency = [i.enter - i.pending for i in ints]
+    assert max(latency) > 64
+    assert max(latency) < config.timer2_lead * config.timer2[0]
+
+
+def test_watchdog_resets_a_hung_firmware_to_safe_outputs(emu, config):
+    with Link.open(emu.port) as link:
+        n = 4 * config.knot_rate_hz
+        link.upload_lut(np.full(n, link.info.vmax_code // 2))
+        link.upload_feet([(0, 0xF)])
+        link.arm((link.device_now_us() + 100_000) % WRAP)
+        link.wait_event("TRIAL_STARTED", timeout=2)
+        link.wait_event("FOOT", timeout=2)
+        emu.hang(interrupts_off=True)
+        time.sleep(config.watchdog_ms / 1e3 * 2 + 0.3)
+        with pytest.raises(DeviceReset) as exc:
+            link.status()
+        assert exc.value.boot_reason == BootReason.WATCHDOG
+        assert "watchdog" in str(exc.value)
+    emu.log.update()
+    hang = emu.log.hangs[-1][0]
+    boot = next(c for c, reason in emu.log.boots if c > hang)
+    assert [r for c, r in emu.log.boots if c == boot] == ["watchdog"]
+    assert (boot - hang) / F_CPU <= config.watchdog_ms / 1e3 * 1.05
+    # frozen while hung (never more than before), safe from the reset on
+    timeline = emu.timeline()
+    before = [s for s in timeline if s[0] <= hang][-1]
+    assert before[1] == link.info.vmax_code // 2 and before[2] == 0xF
+    assert all(s[1:3] == before[1:3] for s in timeline if hang < s[0] < boot)
+    after = [s for s in timeline if s[0] >= boot]
+    assert all(code == 0 and feet == 0 for _c, code, feet, _sync in after)
+
+
+def test_watchdog_also_catches_a_stuck_main_loop(emu, config):
+    """Interrupts still run (the table keeps playing), but the main loop no longer resets the watchdog."""
+    with Link.open(emu.port) as link:
+        link.upload_lut(np.full(5 * config.knot_rate_hz, 100))
+        link.upload_feet([])
+        link.arm((link.device_now_us() + 100_000) % WRAP)
+        link.wait_event("TRIAL_STARTED", timeout=2)
+        emu.hang(interrupts_off=False)
+        time.sleep(config.watchdog_ms / 1e3 * 2 + 0.3)
+        with pytest.raises(DeviceReset) as exc:
+            link.status()
+        assert exc.value.boot_reason == BootReason.WATCHDOG
+    emu.log.update()
+    hang = emu.log.hangs[-1][0]
+    boot = next(c for c, _r in emu.log.boots if c > hang)
+    assert any(hang < c < boot for c, _code in emu.log.outputs)  # the interrupt went on playing
+    assert (boot - hang) / F_CPU <= config.watchdog_ms / 1e3 * 1.05
+    assert all(code == 0 and feet == 0 for c, code, feet, _s in emu.timeline() if c >= boot)
+
+
+def test_host_silence_ends_the_trial_safely(emu, config):
+    with Link.open(emu.port) as link:
+        n = int((config.host_silence_s + 3) * config.knot_rate_hz)
+        link.upload_lut(np.full(n, 300))
+        link.upload_feet([(0, 0x5)])
+        link.arm((link.device_now_us() + 100_000) % WRAP)
+        t0 = time.monotonic()
+        done = link.wait_event("TRIAL_DONE", timeout=config.host_silence_s + 2, heartbeat_s=None)
+        silent_for = time.monotonic() - t0
+        assert done["reason"] == DoneReason.HOST_SILENT
+        assert done["samples"] < n
+        assert silent_for >= config.host_silence_s
+        st = link.status()
+        assert (st["output_code"], st["feet"]) == (0, 0)
+    assert emu.timeline()[-1][1:3] == (0, 0)
+
+
+def test_opening_the_port_resets_like_dtr(emu):
+    with Link.open(emu.port) as link:
+        assert link.info.boot_reason == BootReason.EXTERNAL
+    emu.log.update()
+    boots = len(emu.log.boots)
+    with Link.open(emu.port):
+        pass
+    emu.log.update()
+    assert len(emu.log.boots) == boots + 1 and emu.log.boots[-1][1] == "external"
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("ppm", [1500, -2021])
+def test_clock_error_is_measured_by_clock_sync(config, ppm):
+    """The harness's clock error shows up as the link's fitted drift.
+
+    The tolerance is wider than the clock-sync goal (10 ppm, met against the simulated device) because
+    the emulator keeps AVR time to the wall clock only to tens of µs, and to milliseconds when the host
+    is busy: 8 s of pings on this 2-core machine gave errors of 2 to 12 ppm.
+    """
+    _require_tools()
+    from host_ilc.emulator import Emulator
+
+    with Emulator(config, clock_ppm=ppm) as emu, Link.open(emu.port) as link:
+        fit = link.sync(8.0)
+    assert abs(fit.drift_ppm - ppm) <= 25, fit.drift_ppm
+
+
+def test_harness_refuses_a_file_that_is_not_an_elf(tmp_path, config):
+    _require_tools()
+    from host_ilc.emulator import Emulator
+
+    bad = tmp_path / "not.elf"
+    bad.write_text("hello")
+    with pytest.raises(EmulatorError, match="cannot read"):
+        Emulator(config, elf=bad)
+
+
+def test_log_parser_reads_partial_lines_and_names_bad_records(tmp_path):
+    path = tmp_path / "emu.log"
+    path.write_text("# header\nB 0 power\nT 100\nO 200 5\nO 3")
+    log = EmulatorLog(path).update()
+    assert log.outputs == [(200, 5)] and log.timer0 == [100]
+    with open(path, "a") as f:
+        f.write("00 7\nP 400 D 12\n")
+    log.update()
+    assert log.outputs == [(200, 5), (300, 7)] and log.ports == [(400, "D", 12)]
+    assert log.device_us(100 + 64 * 10 + 3) == 40
+    with open(path, "a") as f:
+        f.write("Z 1\n")
+    with pytest.raises(EmulatorError, match="unknown record"):
+        log.update()
+
+
+def test_emulate_command_prints_a_port_that_host_commands_use(tmp_path):
+    _require_tools()
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "host_ilc", "emulate", "--config", str(ROBOT), "--duration", "20",
+         "--log", str(tmp_path / "emu.log")],  # fmt: skip
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    try:
+        port = proc.stdout.readline().strip()
+        assert port.startswith("/dev/")
+        info = subprocess.run(
+            [sys.executable, "-m", "host_ilc", "info", "--port", port, "--json"], capture_output=True, text=True
+        )
+        assert info.returncode == 0, info.stderr
+        assert '"lut_capacity": 1024' in info.stdout
+    finally:
+        proc.terminate()
+        proc.wait(10)
+    assert (tmp_path / "emu.log").read_text().startswith("# host-ilc emulator log")
