@@ -50,9 +50,10 @@ _TARGETS = (
 _EMULATOR_PROBES: dict[str, object] = {}
 
 
-@pytest.fixture(scope="session")
+@pytest.fixture(scope="module")
 def emulator():
-    """One emulated UNO for the session (every Link.open resets it, as on a real board)."""
+    """One emulated UNO per test module (every Link.open resets it, as on a real board); it is gone before
+    the timing-sensitive tests elsewhere run."""
     from host_ilc.emulator import Emulator, EmulatorProbe
     from host_ilc.robotconfig import RobotConfig
 
