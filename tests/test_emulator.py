@@ -51,7 +51,7 @@ def emu(config):
 def firmware_interpolation(codes, steps: int) -> list[int]:
     """The documented playback: a + round((b - a)·s / steps), halves away from zero, then the last knot."""
     out = []
-    for a, b in zip(codes[:-1], codes[1:]):
+    for a, b in zip(codes[:-1], codes[1:], strict=True):
         for s in range(steps):
             num = (int(b) - int(a)) * s
             q = (abs(num) + steps // 2) // steps
@@ -128,7 +128,7 @@ def test_recorded_output_equals_the_table_sample_for_sample_at_its_times(emu, co
             last = state
     expected_feet = [(k, s) for k, s in feet] + [(codes.size - 1, 0)]
     assert [s for _c, s in feet_changes] == [s for _k, s in expected_feet]
-    for (cycle, _s), (knot, _state) in zip(feet_changes[:-1], expected_feet[:-1]):
+    for (cycle, _s), (knot, _state) in zip(feet_changes[:-1], expected_feet[:-1], strict=True):
         offset = cycle - cycles[knot * steps]
         assert 0 < offset <= 64, f"feet of knot {knot} {offset} cycles after its output write"
     # the trial end: output zero, then the feet off, within a few µs
@@ -288,8 +288,18 @@ def test_log_parser_reads_partial_lines_and_names_bad_records(tmp_path):
 def test_emulate_command_prints_a_port_that_host_commands_use(tmp_path):
     _require_tools()
     proc = subprocess.Popen(
-        [sys.executable, "-m", "host_ilc", "emulate", "--config", str(ROBOT), "--duration", "20",
-         "--log", str(tmp_path / "emu.log")],  # fmt: skip
+        [
+            sys.executable,
+            "-m",
+            "host_ilc",
+            "emulate",
+            "--config",
+            str(ROBOT),
+            "--duration",
+            "20",
+            "--log",
+            str(tmp_path / "emu.log"),
+        ],  # fmt: skip
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,

@@ -50,6 +50,8 @@ def test_hash_is_deterministic_and_sensitive():
         (lambda d: d["sync"].update(pin=1), "pin 1, which Serial"),
         (lambda d: d["feet"].update(pins=[2, 3, 4, 10]), "Timer1 PWM pin"),
         (lambda d: d["feet"].update(pins=[2, 3, 4, 7]), "pin 7 is used twice"),
+        (lambda d: d["feet"].update(pins=[2, 3, 4, 8]), "span ports B, D"),
+        (lambda d: d["feet"].update(pins=[14, 15, 16, 12]), "span ports B, C"),
         (lambda d: d["amplifier"].update(pin=9) or d["sync"].update(pin=9), "pin 9 is used twice"),
         (lambda d: d["playback"].update(output_rate_hz=999), "cannot be made exactly by Timer2"),
         (lambda d: d["playback"].update(knot_rate_hz=30), "not a multiple of knot_rate_hz"),

@@ -196,6 +196,13 @@ class RobotConfig:
                         f"{source}: feet.pins includes pin {pin}, a Timer1 PWM pin, while Timer1 makes the amplifier's "
                         "PWM; move that foot to another pin"
                     )
+        feet_ports = sorted({_port_letter(p) for p in pins})
+        if len(feet_ports) > 1:
+            raise ConfigError(
+                f"{source}: feet.pins {list(pins)} span ports {', '.join(feet_ports)}; the feet must switch together in "
+                "one port write, so put all four on one port: pins 2–7 (PORTD), 8–13 (PORTB; not 9/10 with the PWM "
+                "output) or A0–A5 = 14–19 (PORTC)"
+            )
         if timer2_setting(out_rate) is None:
             raise ConfigError(
                 f"{source}: playback.output_rate_hz = {out_rate} cannot be made exactly by Timer2 from 16 MHz; "
@@ -236,6 +243,10 @@ class RobotConfig:
                     f"{source}: gait.default has an event at knot {sample}, beyond lut_capacity {capacity}"
                 )
         return cfg
+
+
+def _port_letter(pin: int) -> str:
+    return "D" if pin <= 7 else "B" if pin <= 13 else "C"
 
 
 def timer2_setting(rate_hz: int) -> tuple[int, int] | None:

@@ -68,7 +68,9 @@ def build_harness(cache_dir: Path | None = None) -> Path:
     src = harness_source()
     cc = shutil.which("cc") or shutil.which("gcc")
     if cc is None or not shutil.which("pkg-config"):
-        raise EmulatorError("the emulator needs gcc and pkg-config: apt-get install gcc pkg-config libsimavr-dev libelf-dev")
+        raise EmulatorError(
+            "the emulator needs gcc and pkg-config: apt-get install gcc pkg-config libsimavr-dev libelf-dev"
+        )
     flags = subprocess.run(
         ["pkg-config", "--cflags", "--libs", "simavrparts", "simavr"], capture_output=True, text=True
     )
