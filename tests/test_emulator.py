@@ -64,8 +64,7 @@ def _trial(emu, link, codes, feet, load=False):
     """Play ``codes`` with ``feet``; returns (start_us, done event, output writes, port changes) of the trial."""
     link.upload_lut(codes)
     link.upload_feet(feet)
-    emu.log.update()
-    n_out, n_port = len(emu.log.outputs), len(emu.log.ports)
+    n_out, n_port = len(emu.output_writes()), len(emu.log.ports)
     start = (link.device_now_us() + 150_000) % WRAP
     link.arm(start)
     deadline = time.monotonic() + len(codes) / link.info.knot_rate_hz + 5
@@ -84,8 +83,7 @@ def _trial(emu, link, codes, feet, load=False):
                 break
     assert done is not None, "no TRIAL_DONE"
     time.sleep(0.05)
-    emu.log.update()
-    return start, done, emu.log.outputs[n_out:], emu.log.ports[n_port:]
+    return start, done, emu.output_writes()[n_out:], emu.log.ports[n_port:]
 
 
 def test_recorded_output_equals_the_table_sample_for_sample_at_its_times(emu, config):
@@ -267,6 +265,95 @@ def test_harness_refuses_a_file_that_is_not_an_elf(tmp_path, config):
     bad.write_text("hello")
     with pytest.raises(EmulatorError, match="cannot read"):
         Emulator(config, elf=bad)
+
+
+# ---------------------------------------------------------------- the MCP4725 output
+ROBOT_DAC = ROBOT.with_name("robot-mcp4725.toml")
+
+
+@pytest.fixture(scope="module")
+def dac_config():
+    return RobotConfig.from_toml(ROBOT_DAC)
+
+
+@pytest.fixture(scope="module")
+def emu_dac(dac_config):
+    _require_tools()
+    from host_ilc.emulator import Emulator
+
+    with Emulator(dac_config) as e:
+        yield e
+
+
+def test_dac_powers_up_zeroed_and_its_eeprom_is_zeroed_once(emu_dac):
+    with Link.open(emu_dac.port):
+        pass
+    log = emu_dac.log.update()
+    assert log.dac[0] == (0, 0x800, 0)  # a fresh MCP4725: mid-scale from its EEPROM
+    first_zero = next(c for c, code, _pd in log.dac if code == 0)
+    assert first_zero / F_CPU < 0.002  # zeroed within 2 ms of power-on, before Serial is even up
+    assert [code for _c, code in log.dac_eeprom] == [0]  # the power-up code made zero, once
+    n_boots = len(log.boots)
+    with Link.open(emu_dac.port):
+        pass
+    log.update()
+    assert len(log.boots) == n_boots + 1 and [code for _c, code in log.dac_eeprom] == [0]
+
+
+def test_dac_plays_every_slot_of_the_table_in_order(emu_dac, dac_config):
+    rng = np.random.default_rng(9)
+    with Link.open(emu_dac.port) as link:
+        vmax = link.info.vmax_code
+        codes = np.concatenate([[0, vmax, 0], rng.integers(0, vmax + 1, 30), [5]])
+        start, done, trial, _p = _trial(emu_dac, link, codes, [(0, 0x5), (20, 0xA)])
+    assert done["reason"] == DoneReason.COMPLETE
+    steps = dac_config.output_rate_hz // dac_config.knot_rate_hz
+    expected = firmware_interpolation(codes, steps)
+    slot0 = start  # device µs of slot 0 (the trial starts at the armed time, see the PWM test)
+    played = [code for _c, code in trial]
+    # the last knot marks the end of the trial: its slot's code and the final zero come in one
+    # interrupt, and the main loop writes the newer (zero); on the PWM it lasts ~140 cycles
+    assert played[: len(expected) - 1] == expected[:-1] and played[len(expected) - 1] == 0
+    # each DAC write lands within its own output slot: the main loop keeps up
+    period_us = 1e6 / dac_config.output_rate_hz
+    late = [
+        (emu_dac.log.device_us(c) - slot0) % WRAP - k * period_us for k, (c, _code) in enumerate(trial[: len(expected)])
+    ]
+    print(f"DAC write after its slot: {min(late):.0f} to {max(late):.0f} us")
+    assert 0 <= min(late) and max(late) < period_us, (min(late), max(late))
+
+
+def test_dac_holds_through_a_reset_until_the_firmware_zeroes_it(emu_dac):
+    with Link.open(emu_dac.port) as link:
+        link.upload_lut(np.full(100, 1000))
+        link.upload_feet([])
+        link.arm((link.device_now_us() + 50_000) % WRAP)
+        link.wait_event("TRIAL_STARTED", timeout=2)
+        time.sleep(0.1)
+        emu_dac.reset()
+        time.sleep(0.2)
+    log = emu_dac.log.update()
+    boot = [c for c, reason in log.boots if reason == "external"][-1]
+    before = [code for c, code, _pd in log.dac if c < boot][-1]
+    zero = next(c for c, code, _pd in log.dac if c > boot and code == 0)
+    assert before == 1000  # a separate chip: the AVR's reset does not touch it
+    assert (zero - boot) / F_CPU < 0.002  # the firmware's first act
+
+
+def test_a_dac_that_does_not_answer_ends_the_trial_with_a_fault(dac_config):
+    _require_tools()
+    from host_ilc.emulator import Emulator
+
+    with Emulator(dac_config, dac_address=dac_config.i2c_address + 1) as emu, Link.open(emu.port) as link:
+        link.upload_lut(np.full(50, 500))
+        link.upload_feet([(0, 0xF)])
+        link.arm((link.device_now_us() + 50_000) % WRAP)
+        done = link.wait_event("TRIAL_DONE", timeout=2)
+        assert done["reason"] == DoneReason.FAULT
+        st = link.status()
+        assert (st["output_code"], st["feet"]) == (0, 0)
+    assert emu.timeline()[-1][2] == 0  # the feet are off
+    assert not emu.log.dac[1:]  # nothing ever reached the (missing) DAC
 
 
 def test_log_parser_reads_partial_lines_and_names_bad_records(tmp_path):

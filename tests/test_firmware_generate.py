@@ -96,12 +96,12 @@ def test_platformio_ini_runs_the_generator_before_building():
     assert '"firmware",' in script and '"generate",' in script
 
 
-def test_dac_output_is_refused_until_generated(tmp_path, capsys):
-    cfg = tmp_path / "robot.toml"
-    text = EXAMPLE.read_text().replace('output = "pwm"', 'output = "mcp4725"').replace("pin = 9 ", "# pin = 9 ")
-    text = text.replace("resolution_bits = 10", "resolution_bits = 12").replace(
-        "lut_capacity = 1024", "lut_capacity = 800"
-    )
-    cfg.write_text(text)
-    assert main(["firmware", "generate", "--config", str(cfg), "--out", str(tmp_path / "fw")]) == 2
-    assert "not generated yet" in capsys.readouterr().err
+def test_dac_firmware_generates_and_fits_the_uno(tmp_path, capsys):
+    dac = ROOT / "examples" / "robot-mcp4725.toml"
+    assert main(["firmware", "generate", "--config", str(dac), "--out", str(tmp_path / "gen")]) == 0
+    text = (tmp_path / "gen" / "hilc_main.cpp").read_text()
+    assert "OCR1A" not in text and "dac_service" in text and "Wire." not in text  # polled TWI, no Wire library
+    if not shutil.which("avr-gcc"):
+        pytest.skip("needs gcc-avr")
+    assert main(["firmware", "build", "--config", str(dac), "--out", str(tmp_path / "fw")]) == 0
+    assert "static RAM" in capsys.readouterr().out

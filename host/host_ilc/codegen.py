@@ -184,13 +184,6 @@ def uno_port(pin: int) -> tuple[str, int]:
 
 def render_main(config) -> str:
     """The Arduino glue ``hilc_main.cpp`` for a configuration."""
-    if config.output != "pwm":
-        from .robotconfig import ConfigError
-
-        raise ConfigError(
-            f"{config.source}: amplifier.output = {config.output!r} is validated but its firmware is not generated yet "
-            '(the DAC must be written from the main loop, never from the interrupt); use output = "pwm" for now'
-        )
     ports: dict[str, list] = {}
     for foot, pin in enumerate(config.foot_pins):
         port, bit = uno_port(pin)

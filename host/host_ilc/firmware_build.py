@@ -69,7 +69,8 @@ def build(config: RobotConfig, out_dir: Path, arduino: Path = ARDUINO) -> BuildR
 
     # the core goes into an archive, as the Arduino builder does, so that unused parts (Tone's Timer2
     # interrupt among them) are not linked
-    core_objs = [compile_one(src, ["-w"]) for src in sorted(core.glob("*.c")) + sorted(core.glob("*.cpp"))]
+    core_srcs = sorted(core.glob("*.c")) + sorted(core.glob("*.cpp"))
+    core_objs = [compile_one(src, ["-w"]) for src in core_srcs]
     archive = objs / "core.a"
     archive.unlink(missing_ok=True)
     ar = shutil.which("avr-gcc-ar") or "avr-ar"

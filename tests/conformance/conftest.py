@@ -29,8 +29,11 @@ SIM_URL = "sim://?latency_ms=1&jitter_ms=0.2&seed=7"
 _ROBOT = Path(__file__).resolve().parents[2] / "examples" / "robot.toml"
 #: The generated firmware core compiled for the host (host_ilc.native), behind the same simulated link.
 NATIVE_URL = f"native://?config={_ROBOT}&latency_ms=1&jitter_ms=0.2&seed=7"
-#: The generated firmware's ELF running in simavr (host_ilc.emulator), on a pseudo-terminal.
+#: The generated firmware's ELF running in simavr (host_ilc.emulator), on a pseudo-terminal: with the
+#: Timer1 PWM output, and with the MCP4725 DAC (modelled on the I2C bus).
 EMU = "emu"
+EMU_DAC = "emu-dac"
+_ROBOT_DAC = _ROBOT.with_name("robot-mcp4725.toml")
 
 
 def _emulator_wanted() -> bool:
@@ -45,22 +48,36 @@ _TARGETS = (
     if os.environ.get("HOST_ILC_CONFORMANCE_URL")
     else [SIM_URL]
     + ([NATIVE_URL] if shutil.which("cc") or shutil.which("gcc") else [])
-    + ([pytest.param(EMU, marks=pytest.mark.emulator)] if _emulator_wanted() else [])
+    + (
+        [pytest.param(EMU, marks=pytest.mark.emulator), pytest.param(EMU_DAC, marks=pytest.mark.emulator)]
+        if _emulator_wanted()
+        else []
+    )
 )
 _EMULATOR_PROBES: dict[str, object] = {}
+
+
+def _emulate(robot: Path):
+    from host_ilc.emulator import Emulator, EmulatorProbe
+    from host_ilc.robotconfig import RobotConfig
+
+    with Emulator(RobotConfig.from_toml(robot)) as emu:
+        _EMULATOR_PROBES[emu.port] = EmulatorProbe(emu)
+        yield emu
+        _EMULATOR_PROBES.pop(emu.port, None)
 
 
 @pytest.fixture(scope="module")
 def emulator():
     """One emulated UNO per test module (every Link.open resets it, as on a real board); it is gone before
     the timing-sensitive tests elsewhere run."""
-    from host_ilc.emulator import Emulator, EmulatorProbe
-    from host_ilc.robotconfig import RobotConfig
+    yield from _emulate(_ROBOT)
 
-    with Emulator(RobotConfig.from_toml(_ROBOT)) as emu:
-        _EMULATOR_PROBES[emu.port] = EmulatorProbe(emu)
-        yield emu
-        _EMULATOR_PROBES.pop(emu.port, None)
+
+@pytest.fixture(scope="module")
+def emulator_dac():
+    """The same with the MCP4725 output."""
+    yield from _emulate(_ROBOT_DAC)
 
 
 def _target_id(param) -> str:
@@ -71,6 +88,8 @@ def _target_id(param) -> str:
 def device_url(request) -> str:
     if request.param == EMU:
         return request.getfixturevalue("emulator").port
+    if request.param == EMU_DAC:
+        return request.getfixturevalue("emulator_dac").port
     return request.param
 
 

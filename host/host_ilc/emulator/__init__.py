@@ -134,6 +134,8 @@ class EmulatorLog:
     boots: list[tuple[int, str]] = field(default_factory=list)  # (cycle, reason)
     timer0: list[int] = field(default_factory=list)  # cycles at which micros() started counting
     outputs: list[tuple[int, int]] = field(default_factory=list)  # (cycle, code) at every write
+    dac: list[tuple[int, int, int]] = field(default_factory=list)  # (cycle, code, power-down bits), MCP4725
+    dac_eeprom: list[tuple[int, int]] = field(default_factory=list)  # (cycle, code) EEPROM writes
     ports: list[tuple[int, str, int]] = field(default_factory=list)  # (cycle, port, value) at every change
     interrupts: list[Interrupt] = field(default_factory=list)
     hangs: list[tuple[int, str]] = field(default_factory=list)
@@ -162,6 +164,10 @@ class EmulatorLog:
         kind, *f = line.split()
         if kind == "O":
             self.outputs.append((int(f[0]), int(f[1])))
+        elif kind == "D":
+            self.dac.append((int(f[0]), int(f[1]), int(f[2])))
+        elif kind == "E":
+            self.dac_eeprom.append((int(f[0]), int(f[1])))
         elif kind == "P":
             self.ports.append((int(f[0]), f[1], int(f[2])))
         elif kind == "I":
@@ -203,10 +209,14 @@ class Emulator:
         Opening the port resets the AVR, as DTR does on an UNO.
     log : path, optional
         Where the harness records (default: a temporary file).
+    elf : path, optional
+        Run this ELF instead of building one for ``config``.
+    dac_address : int, optional
+        With an MCP4725 output: the 7-bit address the modelled DAC answers at (default the configured one).
     """
 
     def __init__(self, config: RobotConfig, speed: float = 1.0, clock_ppm: float = 0.0, reset_on_open: bool = True,
-                 log: Path | None = None, elf: Path | None = None):  # fmt: skip
+                 log: Path | None = None, elf: Path | None = None, dac_address: int | None = None):  # fmt: skip
         missing = missing_tools()
         if missing:
             raise EmulatorError(
@@ -223,8 +233,12 @@ class Emulator:
         self.log_path = Path(log)
         self.log = EmulatorLog(self.log_path)
         read_fd, self._control = os.pipe()
+        if config.output == "pwm":
+            output = ["--pwm-pin", str(config.pwm_pin)]
+        else:  # the modelled MCP4725 answers at the configured address (another one: a DAC that is not there)
+            output = ["--dac-address", str(config.i2c_address if dac_address is None else dac_address)]
         cmd = [str(self.exe), str(self.elf), "--speed", repr(float(speed)), "--clock-ppm", repr(float(clock_ppm)),
-               "--log", str(self.log_path), "--pwm-pin", str(config.pwm_pin or 9), "--control-fd", str(read_fd)]  # fmt: skip
+               "--log", str(self.log_path), *output, "--control-fd", str(read_fd)]  # fmt: skip
         if not reset_on_open:
             cmd.append("--no-reset-on-open")
         self.proc = subprocess.Popen(
@@ -315,10 +329,25 @@ class Emulator:
         port, bit = uno_port(self.config.sync_pin)
         return (ports.get(port, 0) >> bit) & 1
 
-    def timeline(self) -> list[tuple[int, int, int, int]]:
-        """(cycle, output code, feet, sync) at every change of any of them, from the log so far."""
+    @property
+    def dac_output(self) -> bool:
+        return self.config.output == "mcp4725"
+
+    def output_writes(self) -> list[tuple[int, int]]:
+        """(cycle, code) at every write of the amplifier output: OCR1x, or the DAC's register (0 when powered
+        down)."""
         self.log.update()
-        events = [(c, 0, code) for c, code in self.log.outputs] + [(c, 1, (p, v)) for c, p, v in self.log.ports]
+        if self.dac_output:
+            return [(c, 0 if pd else code) for c, code, pd in self.log.dac]
+        return list(self.log.outputs)
+
+    def timeline(self) -> list[tuple[int, int, int, int]]:
+        """(cycle, output code, feet, sync) at every change of any of them, from the log so far.
+
+        A reset makes every pin an input and stops Timer1 (PWM output 0); an MCP4725 keeps its code.
+        """
+        writes = self.output_writes()
+        events = [(c, 0, code) for c, code in writes] + [(c, 1, (p, v)) for c, p, v in self.log.ports]
         events += [(c, 2, None) for c, _r in self.log.boots]
         events.sort(key=lambda e: (e[0], e[1]))
         ports: dict[str, int] = {}
@@ -330,7 +359,9 @@ class Emulator:
             elif kind == 1:
                 ports[value[0]] = value[1]
             else:
-                ports, code = {}, 0  # a reset: every pin an input, the timer stopped
+                ports = {}
+                if not self.dac_output:
+                    code = 0
             state = (code, self.feet_of(ports), self.sync_level(ports))
             if state != out[-1][1:]:
                 out.append((cycle, *state))
@@ -353,12 +384,11 @@ class EmulatorProbe:
         burst_start = None
         timeline = self.emulator.timeline()
         boot = self.emulator.log.boots[-1][0] if self.emulator.log.boots else 0
+        # this session's log starts at the last reset, as a freshly opened device's does
+        at_boot = [s for s in timeline if s[0] <= boot][-1]
+        log.append((boot, at_boot[1], at_boot[2]))
         for cycle, code, feet, _sync in timeline:
-            if cycle < boot:
-                continue  # the log of this session: since the last reset, as a freshly opened device
-            if not log:
-                log.append((boot, 0, 0))
-            if log and log[-1][1:] == (code, feet):
+            if cycle <= boot or log[-1][1:] == (code, feet):
                 continue
             if burst_start is not None and cycle - burst_start <= self.BURST_CYCLES and len(log) > 1:
                 log[-1] = (log[-1][0], code, feet)
@@ -370,7 +400,7 @@ class EmulatorProbe:
         return [(c / F_CPU, code, feet) for c, code, feet in log]
 
     def outputs(self) -> tuple[int, int]:
-        time.sleep(0.002)  # the harness writes its log every 250 µs of AVR time
+        time.sleep(0.002)  # the harness flushes its log every 250 µs of AVR time
         return self.output_log()[-1][1:]
 
     def device_us(self, t: float) -> int:

@@ -6,7 +6,8 @@
  *   optional clock error in ppm (`--clock-ppm`: the AVR's clock runs 1 + ppm * 1e-6 times the host's);
  * - bridges UART0 to a pseudo-terminal whose path it prints on stdout ("pty /dev/pts/N"); opening
  *   the terminal resets the AVR, as DTR does on an UNO (`--no-reset-on-open` to turn it off);
- * - records, with cycle timestamps, every write of the amplifier output register (OCR1A or OCR1B),
+ * - records, with cycle timestamps, every write of the amplifier output register (OCR1A or OCR1B, or
+ *   the DAC register of an MCP4725 modelled on the I2C bus),
  *   every change of PORTB/C/D (feet and sync pins), the start of Timer0 (the origin of micros()),
  *   resets, and the pending/enter/exit cycles of the output-rate interrupt (`--log FILE`);
  * - takes commands, one per line, from `--control-fd N`: "reset" (external reset), "hang" (the CPU
@@ -20,6 +21,8 @@
  *   B <cycle> <power|external|watchdog>   reset (the firmware starts again)
  *   T <cycle>                             Timer0 started: micros() = floor((cycle - T) / 64) * 4
  *   O <cycle> <code>                      the output register was written with <code>
+ *   D <cycle> <code> <pd>                 the MCP4725's output register was set (--dac-address)
+ *   E <cycle> <code>                      the MCP4725's EEPROM (power-up code) was written
  *   P <cycle> <B|C|D> <value>             the port's output register changed to <value>
  *   I <vector> <pending> <enter> <exit>   one run of the output-rate interrupt
  *   H <cycle> <hang|spin>                 a hang was injected
@@ -45,6 +48,7 @@
 
 #include "avr_extint.h"
 #include "avr_ioport.h"
+#include "avr_twi.h"
 #include "avr_uart.h"
 #include "sim_avr.h"
 #include "sim_core.h"
@@ -169,6 +173,86 @@ static void on_reset(struct avr_t *a) {
     tccr0b_last = 0;
     logline("B %llu %s\n", (unsigned long long)a->cycle, next_reset_reason);
     next_reset_reason = "watchdog";
+}
+
+/* ---------------------------------------------------------------- MCP4725 DAC on the TWI bus */
+/* A separate chip: it keeps its code through the AVR's resets and powers up with its EEPROM's code
+ * (mid-scale from the factory). Fast write (2 bytes), write DAC register (3 bytes, C = 010), write
+ * DAC register and EEPROM (C = 011), and the 5-byte read are modelled. */
+static int dac_address = -1; /* 7-bit; -1: no DAC */
+static avr_irq_t *dac_irq;
+static struct {
+    int selected, reading, index;
+    uint8_t cmd[3];
+    uint16_t code, eeprom;
+    uint8_t pd, eeprom_pd;
+} dac;
+
+static void dac_set(uint16_t code, uint8_t pd) {
+    dac.code = code & 0x0FFFu;
+    dac.pd = pd;
+    logline("D %llu %u %u\n", (unsigned long long)avr->cycle, dac.code, dac.pd);
+}
+
+static void dac_in(struct avr_irq_t *irq, uint32_t value, void *param) {
+    (void)irq; (void)param;
+    avr_twi_msg_irq_t v;
+    v.u.v = value;
+    if (v.u.twi.msg & TWI_COND_STOP) {
+        if (dac.selected && !dac.reading) {
+            uint8_t c0 = dac.cmd[0];
+            if (dac.index >= 2 && (c0 & 0xC0u) == 0) {
+                dac_set((uint16_t)(((c0 & 0x0Fu) << 8) | dac.cmd[1]), (uint8_t)((c0 >> 4) & 3u));
+            } else if (dac.index >= 3 && ((c0 >> 5) == 2u || (c0 >> 5) == 3u)) {
+                uint16_t code = (uint16_t)((dac.cmd[1] << 4) | (dac.cmd[2] >> 4));
+                dac_set(code, (uint8_t)((c0 >> 1) & 3u));
+                if ((c0 >> 5) == 3u) {
+                    dac.eeprom = code;
+                    dac.eeprom_pd = (uint8_t)((c0 >> 1) & 3u);
+                    logline("E %llu %u\n", (unsigned long long)avr->cycle, code);
+                }
+            }
+        }
+        dac.selected = 0;
+    }
+    if (v.u.twi.msg & TWI_COND_START) {
+        dac.selected = (v.u.twi.addr >> 1) == dac_address;
+        dac.reading = v.u.twi.addr & 1;
+        dac.index = 0;
+        if (dac.selected) avr_raise_irq(dac_irq + TWI_IRQ_INPUT, avr_twi_irq_msg(TWI_COND_ACK, v.u.twi.addr, 1));
+    }
+    if (!dac.selected) return;
+    if (v.u.twi.msg & TWI_COND_WRITE) {
+        avr_raise_irq(dac_irq + TWI_IRQ_INPUT, avr_twi_irq_msg(TWI_COND_ACK, v.u.twi.addr, 1));
+        if (dac.index < 3) dac.cmd[dac.index] = v.u.twi.data;
+        dac.index++;
+    }
+    if (v.u.twi.msg & TWI_COND_READ) {
+        uint8_t out[5] = {(uint8_t)(0x80u | (dac.pd << 1)), (uint8_t)(dac.code >> 4), (uint8_t)((dac.code & 15u) << 4),
+                          (uint8_t)((dac.eeprom_pd << 5) | (dac.eeprom >> 8)), (uint8_t)(dac.eeprom & 0xFFu)};
+        uint8_t b = dac.index < 5 ? out[dac.index] : 0xFF;
+        dac.index++;
+        avr_raise_irq(dac_irq + TWI_IRQ_INPUT, avr_twi_irq_msg(TWI_COND_READ, v.u.twi.addr, b));
+    }
+}
+
+/* simavr 1.6 marks TWINT "sticky" and never clears it when the program writes it 1, as the hardware
+ * does; a polled TWI driver would then see every step complete at once. Clear it after the write
+ * (simavr's own handler has run and scheduled the next status, which sets TWINT again). */
+#define ADDR_TWCR 0xBC
+static void on_twcr_write(struct avr_t *a, avr_io_addr_t addr, uint8_t v, void *param) {
+    (void)param;
+    if (v & 0x80u) a->data[addr] &= (uint8_t)~0x80u;
+}
+
+static void dac_attach(void) {
+    static const char *names[2] = {[TWI_IRQ_INPUT] = "8>mcp4725.out", [TWI_IRQ_OUTPUT] = "32<mcp4725.in"};
+    dac_irq = avr_alloc_irq(&avr->irq_pool, 0, 2, names);
+    avr_irq_register_notify(dac_irq + TWI_IRQ_OUTPUT, dac_in, NULL);
+    avr_connect_irq(dac_irq + TWI_IRQ_INPUT, avr_io_getirq(avr, AVR_IOCTL_TWI_GETIRQ(0), TWI_IRQ_INPUT));
+    avr_connect_irq(avr_io_getirq(avr, AVR_IOCTL_TWI_GETIRQ(0), TWI_IRQ_OUTPUT), dac_irq + TWI_IRQ_OUTPUT);
+    dac.eeprom = 0x800; /* factory default: mid-scale */
+    dac_set(dac.eeprom, 0);
 }
 
 /* ---------------------------------------------------------------- UART <-> pty */
@@ -322,12 +406,13 @@ static void on_signal(int sig) { (void)sig; stop_requested = 1; }
 
 static void usage(void) {
     fprintf(stderr,
-            "usage: hilc-emu FIRMWARE.elf [--speed X] [--clock-ppm P] [--log FILE] [--pwm-pin 9|10]\n"
+            "usage: hilc-emu FIRMWARE.elf [--speed X] [--clock-ppm P] [--log FILE] [--pwm-pin 9|10 | --dac-address A]\n"
             "                [--no-reset-on-open] [--control-fd N] [--max-seconds S]\n"
             "  --speed X        run X times the wall clock (default 1; 0: as fast as the host can)\n"
             "  --clock-ppm P    the AVR's clock runs 1 + P*1e-6 times the host's (default 0)\n"
             "  --log FILE       record outputs, pins, resets and interrupt timing (see the source's header)\n"
             "  --pwm-pin 9|10   the amplifier output: OCR1A (pin 9) or OCR1B (pin 10)\n"
+            "  --dac-address A  the amplifier output: an MCP4725 DAC at 7-bit I2C address A\n"
             "  --max-seconds S  stop after S seconds of AVR time\n");
     exit(2);
 }
@@ -340,6 +425,7 @@ int main(int argc, char **argv) {
         else if (!strcmp(a, "--clock-ppm") && v) { clock_ppm = atof(v); i++; }
         else if (!strcmp(a, "--log") && v) { log_path = v; i++; }
         else if (!strcmp(a, "--pwm-pin") && v) { pwm_pin = atoi(v); i++; }
+        else if (!strcmp(a, "--dac-address") && v) { dac_address = (int)strtol(v, NULL, 0); i++; }
         else if (!strcmp(a, "--control-fd") && v) { control_fd = atoi(v); i++; }
         else if (!strcmp(a, "--max-seconds") && v) { max_seconds = atof(v); i++; }
         else if (!strcmp(a, "--no-reset-on-open")) reset_on_open = 0;
@@ -371,7 +457,11 @@ int main(int argc, char **argv) {
         logline("# host-ilc emulator log v1: %s at 16 MHz, speed %g, clock %+g ppm\n", elf_path, speed, clock_ppm);
         logline("B 0 power\n");
     }
-    hook_write(pwm_pin == 9 ? ADDR_OCR1AL : ADDR_OCR1BL, on_output_write);
+    if (dac_address >= 0) {
+        dac_attach();
+        hook_write(ADDR_TWCR, on_twcr_write);
+    }
+    else hook_write(pwm_pin == 9 ? ADDR_OCR1AL : ADDR_OCR1BL, on_output_write);
     hook_write(ADDR_PORTB, on_port_write);
     hook_write(ADDR_PORTC, on_port_write);
     hook_write(ADDR_PORTD, on_port_write);
