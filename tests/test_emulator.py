@@ -243,18 +243,18 @@ def test_opening_the_port_resets_like_dtr(emu):
 @pytest.mark.slow
 @pytest.mark.parametrize("ppm", [1500, -2021])
 def test_clock_error_is_measured_by_clock_sync(config, ppm):
-    """The harness's clock error shows up as the link's fitted drift.
+    """The harness's clock error shows up as the link's fitted drift, within the clock-sync goal (10 ppm).
 
-    The tolerance is wider than the clock-sync goal (10 ppm, met against the simulated device) because
-    the emulator keeps AVR time to the wall clock only to tens of µs, and to milliseconds when the host
-    is busy: 8 s of pings on this 2-core machine gave errors of 2 to 12 ppm.
+    The harness falls behind the wall clock by a few ms now and then on a busy host; bytes from the host
+    reach the UART at the AVR time of their arrival, so the firmware's stamps stay true (8 s of pings on
+    this 2-core machine: errors of 0.5 to 1.9 ppm, residuals 22 µs rms).
     """
     _require_tools()
     from host_ilc.emulator import Emulator
 
     with Emulator(config, clock_ppm=ppm) as emu, Link.open(emu.port) as link:
         fit = link.sync(8.0)
-    assert abs(fit.drift_ppm - ppm) <= 25, fit.drift_ppm
+    assert abs(fit.drift_ppm - ppm) <= 10, fit.drift_ppm
 
 
 def test_harness_refuses_a_file_that_is_not_an_elf(tmp_path, config):

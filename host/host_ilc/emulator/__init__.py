@@ -140,6 +140,7 @@ class EmulatorLog:
     interrupts: list[Interrupt] = field(default_factory=list)
     hangs: list[tuple[int, str]] = field(default_factory=list)
     status: list[tuple[int, float, float]] = field(default_factory=list)  # (cycle, wall s, speed)
+    lags: list[tuple[int, float]] = field(default_factory=list)  # (cycle, ms behind the pace)
     _offset: int = 0
     _partial: str = ""
 
@@ -178,6 +179,8 @@ class EmulatorLog:
             self.boots.append((int(f[0]), f[1]))
         elif kind == "H":
             self.hangs.append((int(f[0]), f[1]))
+        elif kind == "L":
+            self.lags.append((int(f[0]), float(f[1])))
         elif kind == "S":
             self.status.append((int(f[0]), float(f[1]), float(f[2])))
         else:

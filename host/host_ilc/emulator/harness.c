@@ -27,6 +27,7 @@
  *   I <vector> <pending> <enter> <exit>   one run of the output-rate interrupt
  *   H <cycle> <hang|spin>                 a hang was injected
  *   S <cycle> <wall_s> <speed>            a status line every second of AVR time
+ *   L <cycle> <lag_ms>                    the run fell more than 1 ms behind the pace here (host too busy)
  */
 #define _GNU_SOURCE
 #include <errno.h>
@@ -261,6 +262,7 @@ static char pty_name[128];
 static int uart_xon = 1;
 static uint8_t rx_buf[512];
 static size_t rx_len, rx_done;
+static avr_cycle_count_t rx_due; /* the AVR cycle at which these bytes arrived (see service_pty) */
 static uint8_t tx_buf[4096];
 static avr_cycle_count_t tx_due[4096]; /* a byte reaches the host once its stop bit is on the line */
 static size_t tx_len;
@@ -307,6 +309,9 @@ static void external_reset(void) {
     avr->data[ADDR_MCUSR] |= 1u << 1; /* EXTRF, as the reset pin sets it (no bootloader here to clear it) */
 }
 
+/* The AVR cycle that corresponds to the wall clock now (set by the run loop before each service). */
+static avr_cycle_count_t wall_cycle;
+
 static void service_pty(void) {
     /* host opened the terminal: like DTR on an UNO */
     if (inotify_fd >= 0) {
@@ -326,11 +331,14 @@ static void service_pty(void) {
         }
     }
     /* host -> AVR, while the UART's input FIFO has room */
+    /* bytes that arrive while the run is behind the pace reach the UART at the AVR time of their arrival,
+       not earlier: the firmware's timestamps then stay true to the wall clock */
     if (rx_done == rx_len) {
         ssize_t n = read(pty_master, rx_buf, sizeof rx_buf);
-        if (n > 0) { rx_len = (size_t)n; rx_done = 0; }
+        if (n > 0) { rx_len = (size_t)n; rx_done = 0; rx_due = wall_cycle; }
     }
-    while (uart_xon && rx_done < rx_len) avr_raise_irq(uart_in, rx_buf[rx_done++]);
+    if (avr->cycle >= rx_due)
+        while (uart_xon && rx_done < rx_len) avr_raise_irq(uart_in, rx_buf[rx_done++]);
     /* AVR -> host, each byte once it has been sent; dropped when nobody reads (the pty buffer is full) */
     size_t ready = 0;
     while (ready < tx_len && tx_due[ready] <= avr->cycle) ready++;
@@ -519,6 +527,7 @@ int main(int argc, char **argv) {
     const avr_cycle_count_t stop_at = max_seconds > 0 ? cycle0 + (avr_cycle_count_t)(max_seconds * F_CPU_HZ) : 0;
     double max_lag = 0.0;
     unsigned flushes = 0;
+    int lagging = 0;
     int state = cpu_Running;
     while (!stop_requested) {
         state = avr_run(avr);
@@ -527,8 +536,9 @@ int main(int argc, char **argv) {
         if (avr->cycle < next_service) continue;
         next_service = avr->cycle + SERVICE_CYCLES;
         service_control();
-        service_pty();
         double wall = now_s() - wall0;
+        wall_cycle = rate > 0 ? cycle0 + (avr_cycle_count_t)(wall * rate) : avr->cycle;
+        service_pty();
         if (rate > 0) {
             double target = (double)(avr->cycle - cycle0) / rate;
             if (target > wall + 2e-5) {
@@ -537,6 +547,12 @@ int main(int argc, char **argv) {
                 nanosleep(&ts, NULL);
             } else if (wall - target > max_lag) {
                 max_lag = wall - target;
+            }
+            if (wall - target > 1e-3 && !lagging) {
+                lagging = 1; /* record where the pace was lost (the host did not run us in time) */
+                logline("L %llu %.3f\n", (unsigned long long)avr->cycle, (wall - target) * 1e3);
+            } else if (wall - target < 1e-4) {
+                lagging = 0;
             }
         }
         if (avr->cycle >= next_status) {
