@@ -92,6 +92,11 @@ def test_platformio_ini_runs_the_generator_before_building():
     ini = (ROOT / "platformio.ini").read_text()
     assert "[env:uno]" in ini and "platform = atmelavr" in ini and "framework = arduino" in ini
     assert "extra_scripts = pre:tools/pio_generate.py" in ini
+    # every env's robot configuration exists and is valid
+    import re
+
+    for path in re.findall(r"custom_robot_config = (\S+)", ini):
+        RobotConfig.from_toml(ROOT / path)
     script = (ROOT / "tools" / "pio_generate.py").read_text()
     assert '"firmware",' in script and '"generate",' in script
 

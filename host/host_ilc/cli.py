@@ -269,7 +269,9 @@ def build_parser() -> argparse.ArgumentParser:
         "--speed",
         type=_nonnegative_float,
         default=1.0,
-        help="AVR time per wall time (default 1: real time; 0: as fast as this machine can)",
+        help="AVR time per wall time (default 1: real time; 0: as fast as this machine can). The firmware's "
+        "timeouts run in AVR time: at speed X its host-silence abort comes X times sooner, and host-ilc's "
+        "heartbeats (every 0.5 s) keep a trial alive up to X = 3 with the example's 2 s",
     )
     emu.add_argument(
         "--clock-ppm",
@@ -312,10 +314,15 @@ def build_parser() -> argparse.ArgumentParser:
     fl = fw_sub.add_parser(
         "flash",
         help="build and upload with PlatformIO (pio run -t upload) for users whose PlatformIO has its packages",
-        description="Run 'pio run -e uno -t upload --upload-port PORT' in the project directory; platformio.ini "
-        "regenerates the firmware from its custom_robot_config first.",
+        description="Run 'pio run -e ENV -t upload --upload-port PORT' in the project directory; platformio.ini "
+        "regenerates the firmware from the env's custom_robot_config first.",
     )
     fl.add_argument("--port", required=True, help="the UNO's serial port, e.g. /dev/ttyACM0")
+    fl.add_argument(
+        "--env",
+        default="uno",
+        help="PlatformIO environment in platformio.ini (default uno: examples/robot.toml; uno-mcp4725: the DAC example)",
+    )
     fl.add_argument("--project", type=Path, default=Path("."), help="directory with platformio.ini (default: .)")
     fl.set_defaults(func=cmd_firmware_flash)
 
@@ -686,7 +693,7 @@ def cmd_firmware_flash(args) -> int:
     if not (args.project / "platformio.ini").exists():
         raise HostILCError(f"{args.project}/platformio.ini not found; run from the host-ilc checkout or pass --project")
     return subprocess.call(
-        [pio, "run", "-d", str(args.project), "-e", "uno", "-t", "upload", "--upload-port", args.port]
+        [pio, "run", "-d", str(args.project), "-e", args.env, "-t", "upload", "--upload-port", args.port]
     )
 
 

@@ -21,7 +21,7 @@ import subprocess
 import tempfile
 from pathlib import Path
 
-from .codegen import generate_firmware, render, render_sources
+from .codegen import generate_firmware, render, render_config_header, render_protocol_header, render_sources
 from .errors import HostILCError
 from .protocol.spec import BootReason
 from .robotconfig import RobotConfig
@@ -40,7 +40,10 @@ def build(config: RobotConfig, cache_dir: Path | None = None) -> Path:
         raise NativeBuildError("native:// needs a C compiler (cc or gcc) on the host")
     sources = render_sources()
     shim = render("hilc_host_shim.c.j2", "templates/hilc_host_shim.c.j2 (host tests only, not firmware)")
-    key = hashlib.sha256((config.canonical_json() + "".join(sources.values()) + shim).encode()).hexdigest()[:16]
+    headers = render_config_header(config) + render_protocol_header()
+    key = hashlib.sha256((config.canonical_json() + headers + "".join(sources.values()) + shim).encode()).hexdigest()[
+        :16
+    ]
     out = (cache_dir or Path(tempfile.gettempdir()) / "host-ilc-native") / key
     lib = out / "libhilc_native.so"
     if lib.exists():

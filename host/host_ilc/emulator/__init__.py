@@ -98,13 +98,12 @@ def build_harness(cache_dir: Path | None = None) -> Path:
 
 def build_firmware(config: RobotConfig, cache_dir: Path | None = None) -> Path:
     """Build the firmware for ``config`` with Debian's AVR toolchain (cached by config and sources); the ELF."""
-    from ..codegen import render_main, render_sources
+    from ..codegen import render_config_header, render_main, render_protocol_header, render_sources
     from ..firmware_build import build
 
-    sources = render_sources()
-    key = hashlib.sha256(
-        (config.canonical_json() + "".join(sources.values()) + render_main(config)).encode()
-    ).hexdigest()[:16]
+    generated = [render_config_header(config), render_protocol_header(), render_main(config)]
+    generated += render_sources().values()
+    key = hashlib.sha256((config.canonical_json() + "".join(generated)).encode()).hexdigest()[:16]
     out = (cache_dir or _cache_root()) / "firmware" / key
     elf = out / "firmware.elf"
     if elf.exists():

@@ -373,6 +373,7 @@ static void inject_hang(int interrupts_off) {
         return;
     }
     avr->pc = interrupts_off ? spin : spin + 2;
+    avr->state = cpu_Running; /* also out of an idle sleep */
     if (!interrupts_off) avr_sreg_set(avr, S_I, 1); /* a main loop stuck with interrupts enabled */
     logline("H %llu %s\n", (unsigned long long)avr->cycle, interrupts_off ? "hang" : "spin");
 }
