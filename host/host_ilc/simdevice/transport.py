@@ -59,6 +59,22 @@ class Wire:
             out.append(self.queue.popleft()[1])
         return bytes(out)
 
+    def take_frames(self, now: float) -> list[tuple[float, bytes]]:
+        """The bytes delivered by ``now``, cut after each frame delimiter, each piece with the delivery time
+        of its last byte (the device handles a frame when its delimiter arrives, not when its thread wakes)."""
+        pieces: list[tuple[float, bytes]] = []
+        chunk = bytearray()
+        t_last = now
+        while self.queue and self.queue[0][0] <= now:
+            t_last, byte = self.queue.popleft()
+            chunk.append(byte)
+            if byte == 0:
+                pieces.append((t_last, bytes(chunk)))
+                chunk = bytearray()
+        if chunk:
+            pieces.append((t_last, bytes(chunk)))
+        return pieces
+
     def next_time(self) -> float | None:
         return self.queue[0][0] if self.queue else None
 
@@ -169,9 +185,14 @@ class SimTransport:
             while not self._closed:
                 now = self.clock()
                 if not self._unplugged:
-                    data = self.to_device.take(now)
-                    if data:
-                        self.device.receive(data, now)
+                    # each frame at the time its last byte arrived: a late thread must not shift the device's
+                    # timestamps (they would then carry the host's scheduling jitter into clock sync)
+                    for t, chunk in self.to_device.take_frames(now):
+                        self.device.receive(chunk, t)
+                        out = self.device.take_output()
+                        if out:
+                            self.to_host.send(out, t)
+                            self._cond.notify_all()
                 self.device.poll(now)
                 out = self.device.take_output()
                 if out and not self._unplugged:
