@@ -190,6 +190,7 @@ def render_main(config) -> str:
         ports.setdefault(port, []).append((foot, bit))
     masks = {port: sum(1 << bit for _f, bit in bits) for port, bits in ports.items()}
     sync_port, sync_bit = uno_port(config.sync_pin)
+    enable_port, enable_bit = uno_port(config.enable_pin) if config.enable_pin is not None else (None, None)
     return render(
         "hilc_main.cpp.j2",
         f"templates/hilc_main.cpp.j2 for {config.source}",
@@ -200,4 +201,6 @@ def render_main(config) -> str:
         wdt_const=WDT_CONSTANTS[config.watchdog_ms],
         sync_port=sync_port,
         sync_bit=sync_bit,
+        enable_port=enable_port,
+        enable_bit=enable_bit,
     )

@@ -5,7 +5,8 @@ the file, the key and what to change.  Tables and keys (units in the names)::
 
     [board]      name = "uno", baud = 250000
     [amplifier]  output = "pwm" | "mcp4725", pin = 9 | 10 (pwm), resolution_bits,
-                 kv_full_scale (kV at the largest code), v_max, v_min (kV), i2c_address (mcp4725)
+                 kv_full_scale (kV at the largest code), v_max, v_min (kV), i2c_address (mcp4725),
+                 enable_pin (the amplifier enable, high only during a trial; required with the mcp4725)
     [playback]   knot_rate_hz, output_rate_hz, lut_capacity
     [feet]       pins = [four pins], active_high
     [sync]       pin, pulse_ms
@@ -76,6 +77,7 @@ class RobotConfig:
     host_silence_s: float
     gait: tuple[tuple[int, int], ...]
     source: str = "<config>"
+    enable_pin: int | None = None
 
     # ------------------------------------------------------------ derived
     @property
@@ -143,10 +145,20 @@ class RobotConfig:
     def from_mapping(cls, data: dict, source: str = "<config>") -> RobotConfig:
         r = _Reader(data, source)
         board = r.choice("board.name", ("uno",), "uno")
-        baud = r.integer("board.baud", 250_000, 1200, 2_000_000)
+        # the output interrupt keeps interrupts off for up to ~1000 cycles: above 250000 baud the UART's
+        # 2-byte receive buffer could overrun meanwhile
+        baud = r.integer("board.baud", 250_000, 1200, 250_000)
         output = r.choice("amplifier.output", ("pwm", "mcp4725"), "pwm")
         pwm_pin = r.choice("amplifier.pin", (9, 10), 9) if output == "pwm" else None
-        i2c = r.integer("amplifier.i2c_address", 0x60, 0x08, 0x77) if output == "mcp4725" else None
+        # an MCP4725 answers at 0x60-0x67 (A2 A1 fixed by the part, A0 by its pin)
+        i2c = r.integer("amplifier.i2c_address", 0x60, 0x60, 0x67) if output == "mcp4725" else None
+        enable_pin = r.optional_integer("amplifier.enable_pin", 2, 19)
+        if output == "mcp4725" and enable_pin is None:
+            raise ConfigError(
+                f"{source}: amplifier.enable_pin is required with the MCP4725: the DAC keeps its last code through "
+                "resets and the bootloader, so the amplifier's enable input (with a pull-down) must be driven by a "
+                "pin that the firmware raises only during a trial; see examples/robot-mcp4725.toml"
+            )
         if output == "pwm":
             bits = r.integer("amplifier.resolution_bits", 10, 8, 16)
         else:
@@ -155,7 +167,9 @@ class RobotConfig:
         v_max = r.number("amplifier.v_max", None, positive=True)
         v_min = r.number("amplifier.v_min", 1.8, positive=False)
         knot = r.integer("playback.knot_rate_hz", 25, 1, 1000)
-        out_rate = r.integer("playback.output_rate_hz", 1000, 1, 20_000)
+        # the interrupt takes up to ~1000 cycles (a quarter of a period at 4 kHz); the DAC is written
+        # from the main loop, ~75 µs a write
+        out_rate = r.integer("playback.output_rate_hz", 1000, 1, 4000 if output == "pwm" else 2000)
         capacity = r.integer("playback.lut_capacity", 1024, 2, 4096)
         pins = r.pins("feet.pins")
         active_high = r.boolean("feet.active_high", True)
@@ -163,6 +177,10 @@ class RobotConfig:
         pulse = r.integer("sync.pulse_ms", 10, 1, 1000)
         wdt = r.choice("safety.watchdog_ms", WATCHDOG_MS, 250)
         silence = r.number("safety.host_silence_s", 2.0, positive=False)
+        if silence != 0 and not 0.05 <= silence <= 3600:
+            raise ConfigError(
+                f"{source}: safety.host_silence_s = {silence} must be 0 (never abort) or 0.05 to 3600 s; 2 is typical"
+            )
         gait = r.gait("gait.default")
         r.no_unknown_keys()
 
@@ -173,6 +191,14 @@ class RobotConfig:
         if not 0 <= v_min < v_max:
             raise ConfigError(f"{source}: amplifier.v_min = {v_min} kV must lie in [0, v_max = {v_max} kV)")
         used = {"feet.pins": list(pins), "sync.pin": [sync_pin]}
+        if enable_pin is not None:
+            used["amplifier.enable_pin"] = [enable_pin]
+        for key, plist in used.items():
+            if 13 in plist:
+                raise ConfigError(
+                    f"{source}: {key} uses pin 13, which the UNO's bootloader flashes (LED) at every reset; choose "
+                    "another pin"
+                )
         if output == "pwm":
             used["amplifier.pin"] = [pwm_pin]
         else:
@@ -227,7 +253,7 @@ class RobotConfig:
             )
         cfg = cls(
             board, baud, output, pwm_pin, i2c, bits, kv_full, v_max, v_min, knot, out_rate, capacity, pins,
-            active_high, sync_pin, pulse, wdt, silence, gait, source,
+            active_high, sync_pin, pulse, wdt, silence, gait, source, enable_pin,
         )  # fmt: skip
         budget = cfg.ram_budget()
         if budget["total"] > SRAM_BYTES:
@@ -304,6 +330,12 @@ class _Reader:
         if not lo <= value <= hi:
             raise ConfigError(f"{self.source}: {key} = {value} must lie in {lo}..{hi}")
         return value
+
+    def optional_integer(self, key: str, lo: int, hi: int) -> int | None:
+        marker = object()
+        if self._get(key, marker) is marker:
+            return None
+        return self.integer(key, None, lo, hi)
 
     def number(self, key: str, default, positive: bool) -> float:
         value = self._get(key, default)

@@ -136,6 +136,8 @@ class EmulatorLog:
     dac: list[tuple[int, int, int]] = field(default_factory=list)  # (cycle, code, power-down bits), MCP4725
     dac_eeprom: list[tuple[int, int]] = field(default_factory=list)  # (cycle, code) EEPROM writes
     ports: list[tuple[int, str, int]] = field(default_factory=list)  # (cycle, port, value) at every change
+    ddrs: list[tuple[int, str, int]] = field(default_factory=list)  # (cycle, port, data direction) at every change
+    timer1: list[tuple[int, str, int]] = field(default_factory=list)  # (cycle, TCCR1A|TCCR1B|ICR1, value)
     interrupts: list[Interrupt] = field(default_factory=list)
     hangs: list[tuple[int, str]] = field(default_factory=list)
     status: list[tuple[int, float, float]] = field(default_factory=list)  # (cycle, wall s, speed)
@@ -170,6 +172,10 @@ class EmulatorLog:
             self.dac_eeprom.append((int(f[0]), int(f[1])))
         elif kind == "P":
             self.ports.append((int(f[0]), f[1], int(f[2])))
+        elif kind == "R":
+            self.ddrs.append((int(f[0]), f[1], int(f[2])))
+        elif kind == "C":
+            self.timer1.append((int(f[0]), f[1], int(f[2])))
         elif kind == "I":
             self.interrupts.append(Interrupt(int(f[0]), int(f[1]), int(f[2]), int(f[3])))
         elif kind == "T":
@@ -313,58 +319,100 @@ class Emulator:
         self.stop()
 
     # ---- outputs
-    def feet_of(self, ports: dict[str, int]) -> int:
-        """Feet bitmask (bit i = foot i+1 on) from the port output registers."""
+    def _level(self, pin: int, ports: dict[str, int], ddrs: dict[str, int]) -> int | None:
+        """The level a pin drives (1/0), or None while it is an input (floating: the pull resistor decides)."""
         from ..codegen import uno_port
 
+        port, bit = uno_port(pin)
+        if not (ddrs.get(port, 0) >> bit) & 1:
+            return None
+        return (ports.get(port, 0) >> bit) & 1
+
+    def feet_of(self, ports: dict[str, int], ddrs: dict[str, int] | None = None) -> int:
+        """Feet bitmask (bit i = foot i+1 on) from the port registers; a pin that is not an output is off
+        (the driver enables' pull-down, or pull-up with active-low feet). Without ``ddrs``: every pin an output."""
         mask = 0
+        active = 1 if self.config.feet_active_high else 0
         for i, pin in enumerate(self.config.foot_pins):
-            port, bit = uno_port(pin)
-            level = (ports.get(port, 0) >> bit) & 1
-            if level == (1 if self.config.feet_active_high else 0):
+            if ddrs is None:
+                from ..codegen import uno_port
+
+                port, bit = uno_port(pin)
+                level = (ports.get(port, 0) >> bit) & 1
+            else:
+                level = self._level(pin, ports, ddrs)
+            if level == active:
                 mask |= 1 << i
         return mask
 
-    def sync_level(self, ports: dict[str, int]) -> int:
-        from ..codegen import uno_port
-
-        port, bit = uno_port(self.config.sync_pin)
-        return (ports.get(port, 0) >> bit) & 1
+    def sync_level(self, ports: dict[str, int], ddrs: dict[str, int] | None = None) -> int:
+        level = self._level(self.config.sync_pin, ports, ddrs if ddrs is not None else {"B": 255, "C": 255, "D": 255})
+        return level or 0
 
     @property
     def dac_output(self) -> bool:
         return self.config.output == "mcp4725"
 
     def output_writes(self) -> list[tuple[int, int]]:
-        """(cycle, code) at every write of the amplifier output: OCR1x, or the DAC's register (0 when powered
-        down)."""
+        """(cycle, code) at every write of the amplifier output: the DAC's register (0 when powered down), or
+        OCR1x decoded as the firmware's PWM writes it (code c > 0 is OCR1x = c - 1 with the pin connected)."""
         self.log.update()
         if self.dac_output:
             return [(c, 0 if pd else code) for c, code, pd in self.log.dac]
-        return list(self.log.outputs)
+        com_bit = 7 if self.config.pwm_pin == 9 else 5  # COM1A1 / COM1B1 in TCCR1A
+        events = sorted(
+            [(c, 0, v) for c, name, v in self.log.timer1 if name == "TCCR1A"] + [(c, 1, v) for c, v in self.log.outputs]
+        )
+        tccr1a = 0
+        out = []
+        for cycle, kind, value in events:
+            if kind == 0:
+                tccr1a = value
+            else:
+                out.append((cycle, value + 1 if (tccr1a >> com_bit) & 1 else 0))
+        return out
 
     def timeline(self) -> list[tuple[int, int, int, int]]:
-        """(cycle, output code, feet, sync) at every change of any of them, from the log so far.
+        """(cycle, output, feet, sync) at every change of any of them, from the log so far.
 
-        A reset makes every pin an input and stops Timer1 (PWM output 0); an MCP4725 keeps its code.
+        The output is what the amplifier gets: the PWM code while Timer1 drives the pin (0 when the pin
+        is disconnected or not an output), or the MCP4725's code (held through resets); either only while
+        the enable pin, if one is configured, drives high (it floats to its pull-down during a reset).
         """
         writes = self.output_writes()
+
+        com_bit = 7 if self.config.pwm_pin == 9 else 5
         events = [(c, 0, code) for c, code in writes] + [(c, 1, (p, v)) for c, p, v in self.log.ports]
+        events += [(c, 3, (p, v)) for c, p, v in self.log.ddrs]
+        events += [(c, 4, (name, v)) for c, name, v in self.log.timer1]
         events += [(c, 2, None) for c, _r in self.log.boots]
         events.sort(key=lambda e: (e[0], e[1]))
         ports: dict[str, int] = {}
+        ddrs: dict[str, int] = {}
+        tccr1a = 0
         code = 0
-        out = [(0, 0, self.feet_of(ports), 0)]
+        out = [(0, 0, 0, 0)]
         for cycle, kind, value in events:
             if kind == 0:
                 code = value
             elif kind == 1:
                 ports[value[0]] = value[1]
-            else:
-                ports = {}
+            elif kind == 3:
+                ddrs[value[0]] = value[1]
+            elif kind == 4:
+                if value[0] == "TCCR1A":
+                    tccr1a = value[1]
+            else:  # a reset: every pin an input, Timer1 stopped; the DAC keeps its code
+                ports, ddrs, tccr1a = {}, {}, 0
                 if not self.dac_output:
                     code = 0
-            state = (code, self.feet_of(ports), self.sync_level(ports))
+            output = code
+            if not self.dac_output:
+                driving = (tccr1a >> com_bit) & 1 and self._level(self.config.pwm_pin, {"B": 0}, ddrs) is not None
+                output = code if driving else 0
+            if self.config.enable_pin is not None and self._level(self.config.enable_pin, ports, ddrs) != 1:
+                output = 0
+            state = (output, self.feet_of(ports, ddrs), self.sync_level(ports, ddrs))
             if state != out[-1][1:]:
                 out.append((cycle, *state))
         return out

@@ -24,6 +24,8 @@
  *   D <cycle> <code> <pd>                 the MCP4725's output register was set (--dac-address)
  *   E <cycle> <code>                      the MCP4725's EEPROM (power-up code) was written
  *   P <cycle> <B|C|D> <value>             the port's output register changed to <value>
+ *   R <cycle> <B|C|D> <value>             the port's data-direction register changed to <value>
+ *   C <cycle> <TCCR1A|TCCR1B|ICR1> <value>  Timer1 (the PWM) was configured
  *   I <vector> <pending> <enter> <exit>   one run of the output-rate interrupt
  *   H <cycle> <hang|spin>                 a hang was injected
  *   S <cycle> <wall_s> <speed>            a status line every second of AVR time
@@ -127,6 +129,34 @@ static void on_port_write(struct avr_t *a, avr_io_addr_t addr, uint8_t v, void *
     (void)addr;
 }
 
+/* Timer1's configuration (the PWM's mode, TOP and pin connection) and the data-direction registers */
+#define ADDR_TCCR1A 0x80
+#define ADDR_TCCR1B 0x81
+#define ADDR_ICR1L 0x86
+#define ADDR_DDRB 0x24
+#define ADDR_DDRC 0x27
+#define ADDR_DDRD 0x2A
+static unsigned config_last[3] = {~0u, ~0u, ~0u};
+static void on_config_write(struct avr_t *a, avr_io_addr_t addr, uint8_t v, void *param) {
+    (void)param;
+    int i = addr == ADDR_TCCR1A ? 0 : addr == ADDR_TCCR1B ? 1 : 2;
+    unsigned now = addr == ADDR_ICR1L ? (unsigned)(v | (a->data[addr + 1] << 8)) : v;
+    if (now == config_last[i]) return; /* the output writes TCCR1A often; only changes are recorded */
+    config_last[i] = now;
+    const char *name = addr == ADDR_TCCR1A ? "TCCR1A" : addr == ADDR_TCCR1B ? "TCCR1B" : "ICR1";
+    unsigned value = addr == ADDR_ICR1L ? (unsigned)(v | (a->data[addr + 1] << 8)) : v;
+    logline("C %llu %s %u\n", (unsigned long long)a->cycle, name, value);
+}
+
+static uint8_t ddr_last[3];
+static void on_ddr_write(struct avr_t *a, avr_io_addr_t addr, uint8_t v, void *param) {
+    (void)param;
+    int i = addr == ADDR_DDRB ? 0 : addr == ADDR_DDRC ? 1 : 2;
+    if (v == ddr_last[i]) return;
+    ddr_last[i] = v;
+    logline("R %llu %c %u\n", (unsigned long long)a->cycle, "BCD"[i], v);
+}
+
 static uint8_t tccr0b_last;
 static void on_tccr0b_write(struct avr_t *a, avr_io_addr_t addr, uint8_t v, void *param) {
     (void)addr; (void)param;
@@ -171,6 +201,8 @@ static void on_reset(struct avr_t *a) {
     if (core_reset) core_reset(a);
     extint_fix_due = 1; /* after the IO modules' own reset, which turns the poll back on */
     memset(port_last, 0, sizeof port_last);
+    memset(ddr_last, 0, sizeof ddr_last);
+    config_last[0] = config_last[1] = config_last[2] = ~0u;
     tccr0b_last = 0;
     logline("B %llu %s\n", (unsigned long long)a->cycle, next_reset_reason);
     next_reset_reason = "watchdog";
@@ -471,6 +503,12 @@ int main(int argc, char **argv) {
         hook_write(ADDR_TWCR, on_twcr_write);
     }
     else hook_write(pwm_pin == 9 ? ADDR_OCR1AL : ADDR_OCR1BL, on_output_write);
+    hook_write(ADDR_TCCR1A, on_config_write);
+    hook_write(ADDR_TCCR1B, on_config_write);
+    hook_write(ADDR_ICR1L, on_config_write);
+    hook_write(ADDR_DDRB, on_ddr_write);
+    hook_write(ADDR_DDRC, on_ddr_write);
+    hook_write(ADDR_DDRD, on_ddr_write);
     hook_write(ADDR_PORTB, on_port_write);
     hook_write(ADDR_PORTC, on_port_write);
     hook_write(ADDR_PORTD, on_port_write);
