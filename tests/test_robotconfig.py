@@ -80,14 +80,36 @@ def test_every_bad_config_names_the_key_and_the_fix(mutate, fragment):
 
 def test_mcp4725_uses_the_i2c_pins_and_12_bits():
     def to_dac(d):
-        d["amplifier"].update(output="mcp4725", resolution_bits=12)
+        d["amplifier"].update(output="mcp4725", resolution_bits=12, enable_pin=8)
         d["amplifier"].pop("pin")
         d["playback"].update(lut_capacity=800)
 
     cfg = load(to_dac)
-    assert cfg.pwm_pin is None and cfg.i2c_address == 0x60 and cfg.max_code == 4095
+    assert cfg.pwm_pin is None and cfg.i2c_address == 0x60 and cfg.max_code == 4095 and cfg.enable_pin == 8
     with pytest.raises(ConfigError, match="pin 18 is used twice"):
         load(lambda d: (to_dac(d), d["sync"].update(pin=18)))
+    with pytest.raises(ConfigError, match="enable_pin is required with the MCP4725"):
+        load(lambda d: (to_dac(d), d["amplifier"].pop("enable_pin")))
+    with pytest.raises(ConfigError, match=r"i2c_address = 16 must lie in 96\.\.103"):
+        load(lambda d: (to_dac(d), d["amplifier"].update(i2c_address=0x10)))
+    with pytest.raises(ConfigError, match="pin 8 is used twice"):
+        load(lambda d: (to_dac(d), d["sync"].update(pin=8)))
+
+
+@pytest.mark.parametrize(
+    "change, message",
+    [
+        (lambda d: d["feet"].update(pins=[8, 11, 12, 13]), "feet.pins uses pin 13"),
+        (lambda d: d["sync"].update(pin=13), "sync.pin uses pin 13"),
+        (lambda d: d["board"].update(baud=500000), "board.baud = 500000 must lie in 1200..250000"),
+        (lambda d: d["playback"].update(output_rate_hz=5000), "output_rate_hz = 5000 must lie in 1..4000"),
+        (lambda d: d["safety"].update(host_silence_s=0.0001), "host_silence_s = 0.0001 must be 0"),
+        (lambda d: d["safety"].update(host_silence_s=7200), "host_silence_s = 7200"),
+    ],
+)
+def test_limits_the_firmware_needs(change, message):
+    with pytest.raises(ConfigError, match=message):
+        load(change)
 
 
 def test_timer_and_baud_helpers_by_hand():
