@@ -90,6 +90,7 @@ def test_recorded_output_equals_the_table_sample_for_sample_at_its_times(emu, co
     rng = np.random.default_rng(5)
     vmax = None
     with Link.open(emu.port) as link:
+        _hello_matches(link.info, config)
         vmax = link.info.vmax_code
         # steep and flat, rising and falling, the extremes included
         codes = np.concatenate([[0, vmax, vmax, 0], rng.integers(0, vmax + 1, 40), [1, 2, vmax - 1, 3]])
@@ -129,8 +130,8 @@ def test_recorded_output_equals_the_table_sample_for_sample_at_its_times(emu, co
     for (cycle, _s), (knot, _state) in zip(feet_changes[:-1], expected_feet[:-1], strict=True):
         offset = cycle - cycles[knot * steps]
         assert 0 < offset <= 64, f"feet of knot {knot} {offset} cycles after its output write"
-    # the trial end: output zero, then the feet off, within a few µs
-    assert 0 < feet_changes[-1][0] - cycles[-1] <= 64
+    # the trial end: the feet off and the output zero together, within a few µs
+    assert abs(feet_changes[-1][0] - cycles[-1]) <= 64
     # the sync pin: high with slot 0, low after the configured pulse
     sport, sbit = uno_port(config.sync_pin)
     sync = [(c, (v >> sbit) & 1) for c, p, v in ports if p == sport]
@@ -140,6 +141,35 @@ def test_recorded_output_equals_the_table_sample_for_sample_at_its_times(emu, co
     assert 0 < rise - cycles[0] <= 200
     pulse_ms = (fall - rise) / F_CPU * 1e3
     assert config.sync_pulse_ms <= pulse_ms <= config.sync_pulse_ms + 1.1  # ended by the main loop (≤ 1 ms sleeps)
+
+
+def _hello_matches(info, config):
+    """The ELF's HELLO carries the configuration it was generated from (item 2 of the firmware issue)."""
+    from host_ilc.protocol.spec import SPEC_HASH
+
+    assert info.config_hash == config.config_hash and info.spec_hash == SPEC_HASH
+    assert (info.vmax_code, info.resolution_bits, info.lut_capacity) == (
+        config.vmax_code,
+        config.resolution_bits,
+        config.lut_capacity,
+    )
+    assert (info.knot_rate_hz, info.output_rate_hz) == (config.knot_rate_hz, config.output_rate_hz)
+    assert abs(info.kv_per_code - config.kv_per_code) < 1e-9
+    assert info.vmax_code * config.kv_per_code <= config.v_max  # never above Vmax
+
+
+def test_pwm_runs_in_mode_14_with_an_exact_duty(emu, config):
+    """Timer1: fast PWM with TOP = ICR1 = max code - 1, the pin an output: code c is c / max of full scale."""
+    with Link.open(emu.port):
+        pass
+    log = emu.log.update()
+    boot = log.boots[-1][0]
+    t1 = {name: value for c, name, value in log.timer1 if c >= boot}
+    assert t1["ICR1"] == config.max_code - 1
+    assert t1["TCCR1B"] == 0b0001_1001  # WGM13 WGM12, no prescaler
+    assert t1["TCCR1A"] & 0b11 == 0b10  # WGM11 (with WGM13:12: mode 14)
+    port, bit = uno_port(config.pwm_pin)
+    assert any(p == port and (v >> bit) & 1 for c, p, v in log.ddrs if c >= boot)
 
 
 def test_interrupt_jitter_and_output_rate_under_serial_load(emu, config):
@@ -162,6 +192,10 @@ def test_interrupt_jitter_and_output_rate_under_serial_load(emu, config):
     latency = [i.enter - i.pending for i in ints]
     assert max(latency) > 64
     assert max(latency) < config.timer2_lead * config.timer2[0]
+    # the firmware measured the same: no overrun, its worst entry latency within one Timer2 count (4 µs)
+    assert done["overruns"] == 0
+    count_us = config.timer2[0] / 16
+    assert abs(done["worst_latency_us"] - max(latency) / 16) <= count_us + 1, (done["worst_latency_us"], max(latency))
 
 
 def test_watchdog_resets_a_hung_firmware_to_safe_outputs(emu, config):
@@ -267,6 +301,61 @@ def test_harness_refuses_a_file_that_is_not_an_elf(tmp_path, config):
         Emulator(config, elf=bad)
 
 
+def test_variant_pin_10_active_low_feet_on_portc_with_an_enable_pin(tmp_path):
+    """The other template branches: OC1B, feet on PORTC driven low to switch on, an enable pin."""
+    _require_tools()
+    from host_ilc.emulator import Emulator
+
+    text = ROBOT.read_text().replace("pin = 9 ", "pin = 10 ").replace("# enable_pin = 8", "enable_pin = 8")
+    text = text.replace("pins = [2, 3, 4, 5]", "pins = [14, 15, 16, 17]").replace(
+        "active_high = true", "active_high = false"
+    )
+    text = text.replace("pin = 7 ", "pin = 12 ")
+    robot = tmp_path / "variant.toml"
+    robot.write_text(text)
+    config = RobotConfig.from_toml(robot)
+    assert (config.pwm_pin, config.enable_pin, config.feet_active_high, config.sync_pin) == (10, 8, False, 12)
+    with Emulator(config) as emu, Link.open(emu.port) as link:
+        codes = np.array([0, 300, 600, 200, 50, 400])
+        feet = [(0, 0x1), (2, 0xC), (4, 0x0), (5, 0xF)]
+        start, done, writes, _ports = _trial(emu, link, codes, feet)
+        assert done["reason"] == DoneReason.COMPLETE
+        steps = config.output_rate_hz // config.knot_rate_hz
+        assert [code for _c, code in writes][:-1] == firmware_interpolation(codes, steps)
+        timeline = emu.timeline()
+    t0, t_end = writes[0][0], writes[-1][0]
+    # outside the trial (boot included) the amplifier sees 0 and every foot is off; during it, the table
+    assert all(code == 0 and f == 0 for c, code, f, _s in timeline if c < t0 - 64 or c > t_end + 64)
+    during = [f for c, _code, f, _s in timeline if t0 - 64 <= c <= t_end + 64]
+    dedup = [f for i, f in enumerate(during) if i == 0 or f != during[i - 1]]
+    assert dedup == [0x1, 0xC, 0x0, 0xF, 0x0] or dedup == [0x0, 0x1, 0xC, 0x0, 0xF, 0x0]
+    # the feet pins really drive low to switch on
+    on = [v for c, p, v in emu.log.ports if p == "C" and t0 <= c <= t_end]
+    assert any((v & 0x0F) == 0x0E for v in on)  # foot 1 on = PC0 low, the others high
+
+
+@pytest.mark.slow
+def test_the_whole_m_table_plays_sample_for_sample(config):
+    """1 001 knots (the M trajectory's 40 s at 25 Hz), at 4x real time: every slot, in order, on time."""
+    _require_tools()
+    from host_ilc.emulator import Emulator
+    from host_ilc.trajectory import y_m
+
+    y = y_m(np.arange(1001) / config.knot_rate_hz)  # the shape of M as a voltage table, 0..vmax
+    with Emulator(config, speed=4.0) as emu, Link.open(emu.port) as link:
+        vmax = link.info.vmax_code
+        codes = np.round(vmax * y / y.max()).astype(int)
+        assert codes.size == 1001
+        start, done, writes, _ports = _trial(emu, link, codes, [(0, 0x5), (500, 0xA)])
+    assert done["reason"] == DoneReason.COMPLETE and done["samples"] == codes.size and done["overruns"] == 0
+    steps = config.output_rate_hz // config.knot_rate_hz
+    expected = firmware_interpolation(codes, steps)
+    assert [code for _c, code in writes][:-1] == expected
+    cycles = np.array([c for c, _code in writes[:-1]])
+    residual = cycles - cycles[0] - (F_CPU // config.output_rate_hz) * np.arange(cycles.size)
+    assert np.all(np.abs(residual) <= 64)
+
+
 # ---------------------------------------------------------------- the MCP4725 output
 ROBOT_DAC = ROBOT.with_name("robot-mcp4725.toml")
 
@@ -338,6 +427,24 @@ def test_dac_holds_through_a_reset_until_the_firmware_zeroes_it(emu_dac):
     zero = next(c for c, code, _pd in log.dac if c > boot and code == 0)
     assert before == 1000  # a separate chip: the AVR's reset does not touch it
     assert (zero - boot) / F_CPU < 0.002  # the firmware's first act
+    # but the amplifier never saw it: its enable pin floated to its pull-down at the reset
+    timeline = emu_dac.timeline()
+    assert [s for s in timeline if s[0] <= boot][-1][1] == 0
+    assert all(code == 0 for c, code, _f, _s in timeline if boot <= c <= zero)
+
+
+def test_dac_amplifier_is_enabled_only_during_a_trial(emu_dac, dac_config):
+    with Link.open(emu_dac.port) as link:
+        emu_dac.log.update()
+        n_port = len(emu_dac.log.ports)
+        start, done, _w, ports = _trial(emu_dac, link, np.full(20, 700), [])
+    port, bit = uno_port(dac_config.enable_pin)
+    levels = [(c, (v >> bit) & 1) for c, p, v in ports if p == port]
+    edges = [(c, lv) for i, (c, lv) in enumerate(levels) if i == 0 or lv != levels[i - 1][1]]
+    assert [lv for _c, lv in edges] == [1, 0]  # on at the start, off at the end, nothing else
+    rise_us = emu_dac.log.device_us(edges[0][0])
+    assert 0 <= (rise_us - start) % WRAP <= 12
+    assert n_port >= 0 and done["reason"] == DoneReason.COMPLETE
 
 
 def test_a_dac_that_does_not_answer_ends_the_trial_with_a_fault(dac_config):
@@ -399,6 +506,20 @@ def test_emulate_command_prints_a_port_that_host_commands_use(tmp_path):
         )
         assert info.returncode == 0, info.stderr
         assert '"lut_capacity": 1024' in info.stdout
+        # the firmware was generated from this configuration, not from the DAC example
+        ok = subprocess.run(
+            [sys.executable, "-m", "host_ilc", "info", "--port", port, "--config", str(ROBOT)],
+            capture_output=True,
+            text=True,
+        )
+        assert ok.returncode == 0, ok.stderr
+        other = subprocess.run(
+            [sys.executable, "-m", "host_ilc", "info", "--port", port, "--config", str(ROBOT_DAC)],
+            capture_output=True,
+            text=True,
+        )
+        assert other.returncode == 2 and "another robot configuration" in other.stderr
+        assert "firmware flash --config" in other.stderr
     finally:
         proc.terminate()
         proc.wait(10)

@@ -1,5 +1,6 @@
 """`host-ilc firmware generate`: deterministic headers that compile for the UNO."""
 
+import os
 import shutil
 import subprocess
 from pathlib import Path
@@ -86,6 +87,24 @@ def test_flash_without_platformio_says_what_to_do(monkeypatch, capsys):
     assert main(["firmware", "flash", "--port", "/dev/ttyACM0"]) == 2
     err = capsys.readouterr().err
     assert "needs PlatformIO" in err and "avrdude" in err
+
+
+def test_flash_passes_the_robot_config_to_platformio(tmp_path, monkeypatch, capsys):
+    fake = tmp_path / "pio"
+    record = tmp_path / "pio.txt"
+    fake.write_text(f'#!/bin/sh\necho "$@" "|$HOST_ILC_ROBOT_CONFIG" > {record}\n')
+    fake.chmod(0o755)
+    monkeypatch.setenv("PATH", f"{tmp_path}:{os.environ['PATH']}")
+    dac = ROOT / "examples" / "robot-mcp4725.toml"
+    assert main(["firmware", "flash", "--port", "/dev/ttyACM0", "--config", str(dac), "--env", "uno-mcp4725",
+                 "--project", str(ROOT)]) == 0  # fmt: skip
+    args, config = record.read_text().strip().split("|")
+    assert "-e uno-mcp4725 -t upload --upload-port /dev/ttyACM0" in args and config == str(dac.resolve())
+    assert "config hash" in capsys.readouterr().out
+    bad = tmp_path / "bad.toml"
+    bad.write_text(EXAMPLE.read_text().replace("v_max = 3.4", "v_max = 9"))
+    assert main(["firmware", "flash", "--port", "/dev/ttyACM0", "--config", str(bad), "--project", str(ROOT)]) == 2
+    assert "v_max" in capsys.readouterr().err
 
 
 def test_platformio_ini_runs_the_generator_before_building():

@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import os
 import sys
 from pathlib import Path
 
@@ -222,6 +223,12 @@ def build_parser() -> argparse.ArgumentParser:
         "--port", required=True, help="serial port or pyserial URL, e.g. /dev/ttyACM0 or 'sim://?clock_ppm=1300'"
     )
     info.add_argument(
+        "--config",
+        type=Path,
+        default=None,
+        help="robot configuration TOML the firmware must have been generated from (checks its hash and Vmax)",
+    )
+    info.add_argument(
         "--baud", type=int, default=250_000, help="baud rate (default 250000, 0 %% divisor error at 16 MHz)"
     )
     info.add_argument(
@@ -318,6 +325,12 @@ def build_parser() -> argparse.ArgumentParser:
         "regenerates the firmware from the env's custom_robot_config first.",
     )
     fl.add_argument("--port", required=True, help="the UNO's serial port, e.g. /dev/ttyACM0")
+    fl.add_argument(
+        "--config",
+        type=Path,
+        default=None,
+        help="robot configuration TOML to generate the firmware from (default: the env's custom_robot_config)",
+    )
     fl.add_argument(
         "--env",
         default="uno",
@@ -579,6 +592,10 @@ def cmd_info(args) -> int:
     from .link import Link
 
     with Link.open(args.port, baud=args.baud) as dev:
+        if args.config is not None:
+            from .robotconfig import RobotConfig
+
+            dev.check_config(RobotConfig.from_toml(args.config))
         info = dev.info.to_dict()
         fit = dev.sync(args.sync_seconds) if args.sync_seconds else None
     if fit is not None:
@@ -692,8 +709,15 @@ def cmd_firmware_flash(args) -> int:
         )
     if not (args.project / "platformio.ini").exists():
         raise HostILCError(f"{args.project}/platformio.ini not found; run from the host-ilc checkout or pass --project")
+    env = dict(os.environ)
+    if args.config is not None:
+        from .robotconfig import RobotConfig
+
+        config = RobotConfig.from_toml(args.config)  # checked here first: a clear error before PlatformIO runs
+        env["HOST_ILC_ROBOT_CONFIG"] = str(Path(args.config).resolve())
+        print(f"flashing firmware for {args.config} (config hash {config.config_hash:08x}, Vmax {config.v_max} kV)")
     return subprocess.call(
-        [pio, "run", "-d", str(args.project), "-e", args.env, "-t", "upload", "--upload-port", args.port]
+        [pio, "run", "-d", str(args.project), "-e", args.env, "-t", "upload", "--upload-port", args.port], env=env
     )
 
 

@@ -76,6 +76,10 @@ class DeviceTimeout(LinkError, TimeoutError):
     """No reply after every retry."""
 
 
+class ConfigMismatch(HandshakeError):
+    """The device's firmware was generated from another robot configuration."""
+
+
 class DeviceReset(LinkError):
     """The device reset during the session (its outputs are safe; state is lost).
 
@@ -235,6 +239,22 @@ class Link:
             f"no HELLO from {getattr(self.port, 'port', self.port)!r} within {timeout:g} s. Check that the host-ilc "
             f"firmware is flashed (host-ilc firmware flash), that the baud rate is {getattr(self.port, 'baudrate', '?')}, "
             "and that the board powers up (LED)."
+        )
+
+    def check_config(self, config) -> None:
+        """Refuse a device whose firmware was generated from another robot configuration.
+
+        Raises :class:`ConfigMismatch` naming what differs (the config hash, and the Vmax code the
+        firmware clamps to) and how to fix it.
+        """
+        info = self._require_info()
+        if info.config_hash == config.config_hash and info.vmax_code == config.vmax_code:
+            return
+        raise ConfigMismatch(
+            f"the device's firmware was generated from another robot configuration (config hash "
+            f"{info.config_hash:08x}, Vmax code {info.vmax_code}) than {config.source} (config hash "
+            f"{config.config_hash:08x}, Vmax code {config.vmax_code}). Flash the firmware for this configuration: "
+            f"host-ilc firmware flash --config {config.source} --port ..."
         )
 
     def _take_hello(self) -> Frame | None:

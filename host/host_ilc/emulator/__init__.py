@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import hashlib
 import os
+import select
 import shutil
 import subprocess
 import tempfile
@@ -249,30 +250,33 @@ class Emulator:
                "--log", str(self.log_path), *output, "--control-fd", str(read_fd)]  # fmt: skip
         if not reset_on_open:
             cmd.append("--no-reset-on-open")
-        self.proc = subprocess.Popen(
-            cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, pass_fds=(read_fd,)
-        )
+        self.proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, pass_fds=(read_fd,))
         os.close(read_fd)
         self.port = None
         deadline = time.monotonic() + 10.0
-        while time.monotonic() < deadline:
-            line = self.proc.stdout.readline()
-            if not line:
+        out = b""
+        fd = self.proc.stdout.fileno()
+        while self.port is None and time.monotonic() < deadline:
+            ready, _, _ = select.select([fd], [], [], max(deadline - time.monotonic(), 0.0))
+            if not ready:
+                break  # the harness printed nothing for 10 s
+            data = os.read(fd, 4096)
+            if not data:
                 break
-            if line.startswith("pty "):
-                self.port = line.split(None, 1)[1].strip()
-                break
+            out += data
+            for line in out.decode(errors="replace").split("\n")[:-1]:  # complete lines only
+                if line.startswith("pty "):
+                    self.port = line.split(None, 1)[1].strip()
         if self.port is None:
             self.proc.kill()
-            err = self.proc.stderr.read()
+            err = self.proc.stderr.read().decode(errors="replace")
             raise EmulatorError(f"the emulator did not start: {err.strip() or 'no pty reported'}")
         self._stderr: list[str] = []
         threading.Thread(target=self._drain, daemon=True).start()
 
     def _drain(self) -> None:
-        for stream in (self.proc.stderr,):
-            for line in stream:
-                self._stderr.append(line.rstrip())
+        for line in self.proc.stderr:
+            self._stderr.append(line.decode(errors="replace").rstrip())
 
     # ---- control
     def command(self, cmd: str) -> None:
