@@ -8,6 +8,7 @@ Prints
   back): jitter of the output writes against their slots in cycles (goal <= 64), the interrupt's entry
   latency (absorbed by the compare-B lead) and duration, and the achieved output rate;
 - uploading the 1 001-knot table of the M trajectory at 25 Hz: time and fraction of the wire rate;
+- the stack's deepest use (the firmware paints its free RAM at boot);
 - the emulator's speed: AVR seconds per wall second, idle and unpaced (--speed 0).
 All times in the timing block come from the harness's cycle counts, not from the wall clock.
 """
@@ -60,6 +61,7 @@ def main() -> None:
             time.sleep(0.05)
             emu.log.update()
             writes = emu.log.outputs[n_out:-1]  # the trial's slots, without the zero that ends it
+            stack_free, stack_used = emu.stack_use()
             ints_all = list(emu.log.interrupts)
             # the 1 001 knots of M at 25 Hz
             m = np.round(np.linspace(0, link.info.vmax_code, 1001)).astype(int)
@@ -86,6 +88,7 @@ def main() -> None:
             f"({duration.max() / 16:.1f} us with interrupts off)\n"
             f"  achieved output rate {rate:.6f} Hz (configured {config.output_rate_hz})"
         )
+        print(f"stack after the loaded trial: deepest use {stack_used} B, {stack_free} B of free RAM never reached")
         wire = 2 * m.size * 10 / config.baud
         t = float(np.median(times))
         print(

@@ -263,6 +263,20 @@ def test_host_silence_ends_the_trial_safely(emu, config):
     assert emu.timeline()[-1][1:3] == (0, 0)
 
 
+def test_stack_stays_clear_of_the_static_data_under_load(emu, config):
+    """The free RAM the firmware paints at boot: after uploads, garbage, refused requests and a trial with
+    the serial line busy, part of it was never reached by the stack (interrupts included)."""
+    with Link.open(emu.port) as link:
+        link.upload_lut(np.arange(200) % link.info.vmax_code)
+        link.port.write(bytes(range(1, 256)) + b"\x00" + b"\x01\x00" * 50)  # unreadable frames, each an ERROR
+        link.heartbeat()
+        _trial(emu, link, np.full(2 * config.knot_rate_hz, 300), [(0, 0x3)], load=True)
+        free, used = emu.stack_use()
+    print(f"stack: deepest use {used} B, {free} B of the painted RAM never reached")
+    assert free >= 32, (free, used)
+    assert used > 40  # the measurement is live (a broken paint would read 0)
+
+
 def test_opening_the_port_resets_like_dtr(emu):
     with Link.open(emu.port) as link:
         assert link.info.boot_reason == BootReason.EXTERNAL

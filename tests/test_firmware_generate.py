@@ -1,6 +1,7 @@
 """`host-ilc firmware generate`: deterministic headers that compile for the UNO."""
 
 import os
+import re
 import shutil
 import subprocess
 from pathlib import Path
@@ -19,8 +20,14 @@ def test_generate_is_deterministic(tmp_path, capsys):
     a, b = tmp_path / "a", tmp_path / "b"
     assert main(["firmware", "generate", "--config", str(EXAMPLE), "--out", str(a)]) == 0
     assert main(["firmware", "generate", "--config", str(EXAMPLE), "--out", str(b)]) == 0
-    for name in ("config.h", "protocol.h"):
-        assert (a / name).read_bytes() == (b / name).read_bytes()
+    names = sorted(p.name for p in a.iterdir())
+    assert names == sorted(p.name for p in b.iterdir())
+    assert {"config.h", "protocol.h", "hilc_frame.c", "hilc_device.c", "hilc_main.cpp"} <= set(names)
+    for name in names:  # every generated file, byte for byte, with a do-not-edit banner and no timestamp
+        text = (a / name).read_text()
+        assert (a / name).read_bytes() == (b / name).read_bytes(), name
+        assert "DO NOT EDIT" in text.splitlines()[0] or "DO NOT EDIT" in text[:400], name
+        assert not re.search(r"20\d\d-\d\d-\d\d|\d\d:\d\d:\d\d", text), name
     out = capsys.readouterr().out
     assert "SRAM estimate 2034 of 2048 B" in out
 

@@ -97,6 +97,19 @@ def build_harness(cache_dir: Path | None = None) -> Path:
     return exe
 
 
+def static_data_end(elf: Path) -> int | None:
+    """SRAM address of ``_end`` (the end of the static data, where the firmware's stack paint begins)."""
+    nm = shutil.which("avr-nm")
+    if nm is None:
+        return None
+    out = subprocess.run([nm, str(elf)], capture_output=True, text=True).stdout
+    for line in out.splitlines():
+        parts = line.split()
+        if len(parts) == 3 and parts[2] == "_end":
+            return int(parts[0], 16) - 0x800000  # the AVR toolchain's data-space offset
+    return None
+
+
 def build_firmware(config: RobotConfig, cache_dir: Path | None = None) -> Path:
     """Build the firmware for ``config`` with Debian's AVR toolchain (cached by config and sources); the ELF."""
     from ..codegen import render_config_header, render_main, render_protocol_header, render_sources
@@ -143,6 +156,7 @@ class EmulatorLog:
     hangs: list[tuple[int, str]] = field(default_factory=list)
     status: list[tuple[int, float, float]] = field(default_factory=list)  # (cycle, wall s, speed)
     lags: list[tuple[int, float]] = field(default_factory=list)  # (cycle, ms behind the pace)
+    stack: list[tuple[int, int, int]] = field(default_factory=list)  # (cycle, bytes never reached, deepest use)
     _offset: int = 0
     _partial: str = ""
 
@@ -185,6 +199,8 @@ class EmulatorLog:
             self.boots.append((int(f[0]), f[1]))
         elif kind == "H":
             self.hangs.append((int(f[0]), f[1]))
+        elif kind == "K":
+            self.stack.append((int(f[0]), int(f[1]), int(f[2])))
         elif kind == "L":
             self.lags.append((int(f[0]), float(f[1])))
         elif kind == "S":
@@ -250,6 +266,9 @@ class Emulator:
                "--log", str(self.log_path), *output, "--control-fd", str(read_fd)]  # fmt: skip
         if not reset_on_open:
             cmd.append("--no-reset-on-open")
+        end = static_data_end(self.elf)
+        if end is not None:
+            cmd += ["--stack-paint-start", str(end)]
         self.proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, pass_fds=(read_fd,))
         os.close(read_fd)
         self.port = None
@@ -285,6 +304,18 @@ class Emulator:
 
     def reset(self) -> None:
         self.command("reset")
+
+    def stack_use(self, timeout: float = 2.0) -> tuple[int, int]:
+        """(bytes of RAM the stack never reached, its deepest use in bytes) since the last reset."""
+        before = len(self.log.update().stack)
+        self.command("stack")
+        deadline = time.monotonic() + timeout
+        while len(self.log.update().stack) == before:
+            if time.monotonic() > deadline:
+                raise EmulatorError("the harness did not report the stack (was the ELF built with _end known?)")
+            time.sleep(0.01)
+        _c, free, used = self.log.stack[-1]
+        return free, used
 
     def hang(self, interrupts_off: bool = True) -> None:
         self.command("hang" if interrupts_off else "spin")

@@ -12,7 +12,8 @@
  *   resets, and the pending/enter/exit cycles of the output-rate interrupt (`--log FILE`);
  * - takes commands, one per line, from `--control-fd N`: "reset" (external reset), "hang" (the CPU
  *   spins with interrupts off), "spin" (the main program spins, interrupts stay as they are),
- *   "quit". End of file on the control fd quits too (the parent is gone).
+ *   "stack" (record the stack's deepest use so far), "quit". End of file on the control fd quits
+ *   too (the parent is gone).
  *
  * Build: gcc -O2 harness.c $(pkg-config --cflags --libs simavrparts simavr) -lelf -lpthread -lutil
  *
@@ -28,6 +29,8 @@
  *   C <cycle> <TCCR1A|TCCR1B|ICR1> <value>  Timer1 (the PWM) was configured
  *   I <vector> <pending> <enter> <exit>   one run of the output-rate interrupt
  *   H <cycle> <hang|spin>                 a hang was injected
+ *   K <cycle> <free> <used>               stack: bytes above the static data never reached, and the deepest
+ *                                         use (--stack-paint-start _end; on "stack" and at exit)
  *   S <cycle> <wall_s> <speed>            a status line every second of AVR time
  *   L <cycle> <lag_ms>                    the run fell more than 1 ms behind the pace here (host too busy)
  */
@@ -410,6 +413,16 @@ static void inject_hang(int interrupts_off) {
     logline("H %llu %s\n", (unsigned long long)avr->cycle, interrupts_off ? "hang" : "spin");
 }
 
+/* The firmware paints the free RAM above its static data (_end) with 0xC5 at boot; the untouched run
+ * above _end is what the stack never reached. */
+static long paint_start = -1;
+static void log_stack(void) {
+    if (paint_start < 0) return;
+    long a = paint_start, top = avr->ramend;
+    while (a <= top && avr->data[a] == 0xC5) a++;
+    logline("K %llu %ld %ld\n", (unsigned long long)avr->cycle, a - paint_start, top - a + 1);
+}
+
 static char ctl_buf[256];
 static size_t ctl_len;
 static void service_control(void) {
@@ -425,6 +438,7 @@ static void service_control(void) {
         else if (!strcmp(ctl_buf, "hang")) inject_hang(1);
         else if (!strcmp(ctl_buf, "spin")) inject_hang(0);
         else if (!strcmp(ctl_buf, "quit")) stop_requested = 1;
+        else if (!strcmp(ctl_buf, "stack")) log_stack();
         else if (ctl_buf[0]) fprintf(stderr, "hilc-emu: unknown command '%s' (reset, hang, spin, quit)\n", ctl_buf);
         size_t used = (size_t)(nl - ctl_buf) + 1;
         memmove(ctl_buf, ctl_buf + used, ctl_len - used);
@@ -467,6 +481,7 @@ int main(int argc, char **argv) {
         else if (!strcmp(a, "--log") && v) { log_path = v; i++; }
         else if (!strcmp(a, "--pwm-pin") && v) { pwm_pin = atoi(v); i++; }
         else if (!strcmp(a, "--dac-address") && v) { dac_address = (int)strtol(v, NULL, 0); i++; }
+        else if (!strcmp(a, "--stack-paint-start") && v) { paint_start = strtol(v, NULL, 0); i++; }
         else if (!strcmp(a, "--control-fd") && v) { control_fd = atoi(v); i++; }
         else if (!strcmp(a, "--max-seconds") && v) { max_seconds = atof(v); i++; }
         else if (!strcmp(a, "--no-reset-on-open")) reset_on_open = 0;
@@ -605,6 +620,7 @@ int main(int argc, char **argv) {
         if (stop_at && avr->cycle >= stop_at) break;
     }
     double wall = now_s() - wall0;
+    log_stack();
     if (rec) fclose(rec);
     fprintf(stderr, "hilc-emu: %.3f s of AVR time in %.3f s (%.2fx), largest lag behind the pace %.1f ms, %llu bytes "
                     "to the host dropped, state %d\n",
