@@ -426,6 +426,17 @@ def test_dac_plays_every_slot_of_the_table_in_order(emu_dac, dac_config):
     assert 0 <= min(late) and max(late) < period_us, (min(late), max(late))
 
 
+def test_dac_keeps_up_with_the_serial_line_busy(emu_dac, dac_config):
+    """Status requests and pings back to back while the table plays: every slot still reaches the DAC."""
+    with Link.open(emu_dac.port) as link:
+        n = 2 * dac_config.knot_rate_hz + 1
+        codes = np.round(np.linspace(100, link.info.vmax_code, n)).astype(int)
+        _start, done, trial, _p = _trial(emu_dac, link, codes, [(0, 0x3)], load=True)
+    assert done["reason"] == DoneReason.COMPLETE and done["overruns"] == 0
+    expected = firmware_interpolation(codes, dac_config.output_rate_hz // dac_config.knot_rate_hz)
+    assert [code for _c, code in trial][: len(expected) - 1] == expected[:-1]
+
+
 def test_dac_holds_through_a_reset_until_the_firmware_zeroes_it(emu_dac):
     with Link.open(emu_dac.port) as link:
         link.upload_lut(np.full(100, 1000))
