@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 
 from host_ilc.codegen import uno_port
-from host_ilc.emulator import F_CPU, EmulatorError, EmulatorLog, missing_tools
+from host_ilc.emulator import F_CPU, Emulator, EmulatorError, EmulatorLog, missing_tools
 from host_ilc.link import DeviceReset, Link
 from host_ilc.protocol.spec import BootReason, DoneReason
 from host_ilc.robotconfig import RobotConfig
@@ -39,13 +39,15 @@ def config():
     return RobotConfig.from_toml(ROBOT)
 
 
-@pytest.fixture(scope="module")
-def emu(config):
+def _emulated(config):
     _require_tools()
-    from host_ilc.emulator import Emulator
-
     with Emulator(config) as e:
         yield e
+
+
+@pytest.fixture(scope="module")
+def emu(config):
+    yield from _emulated(config)
 
 
 def firmware_interpolation(codes, steps: int) -> list[int]:
@@ -298,7 +300,6 @@ def test_clock_error_is_measured_by_clock_sync(config, ppm):
     this 2-core machine: errors of 0.5 to 1.9 ppm, residuals 22 µs rms).
     """
     _require_tools()
-    from host_ilc.emulator import Emulator
 
     with Emulator(config, clock_ppm=ppm) as emu, Link.open(emu.port) as link:
         fit = link.sync(8.0)
@@ -307,7 +308,6 @@ def test_clock_error_is_measured_by_clock_sync(config, ppm):
 
 def test_harness_refuses_a_file_that_is_not_an_elf(tmp_path, config):
     _require_tools()
-    from host_ilc.emulator import Emulator
 
     bad = tmp_path / "not.elf"
     bad.write_text("hello")
@@ -318,7 +318,6 @@ def test_harness_refuses_a_file_that_is_not_an_elf(tmp_path, config):
 def test_variant_pin_10_active_low_feet_on_portc_with_an_enable_pin(tmp_path):
     """The other template branches: OC1B, feet on PORTC driven low to switch on, an enable pin."""
     _require_tools()
-    from host_ilc.emulator import Emulator
 
     text = ROBOT.read_text().replace("pin = 9 ", "pin = 10 ").replace("# enable_pin = 8", "enable_pin = 8")
     text = text.replace("pins = [2, 3, 4, 5]", "pins = [14, 15, 16, 17]").replace(
@@ -352,7 +351,6 @@ def test_variant_pin_10_active_low_feet_on_portc_with_an_enable_pin(tmp_path):
 def test_the_whole_m_table_plays_sample_for_sample(config):
     """1 001 knots (the M trajectory's 40 s at 25 Hz), at 4x real time: every slot, in order, on time."""
     _require_tools()
-    from host_ilc.emulator import Emulator
     from host_ilc.trajectory import y_m
 
     y = y_m(np.arange(1001) / config.knot_rate_hz)  # the shape of M as a voltage table, 0..vmax
@@ -381,11 +379,7 @@ def dac_config():
 
 @pytest.fixture(scope="module")
 def emu_dac(dac_config):
-    _require_tools()
-    from host_ilc.emulator import Emulator
-
-    with Emulator(dac_config) as e:
-        yield e
+    yield from _emulated(dac_config)
 
 
 def test_dac_powers_up_zeroed_and_its_eeprom_is_zeroed_once(emu_dac):
@@ -474,7 +468,6 @@ def test_dac_amplifier_is_enabled_only_during_a_trial(emu_dac, dac_config):
 
 def test_a_dac_that_does_not_answer_ends_the_trial_with_a_fault(dac_config):
     _require_tools()
-    from host_ilc.emulator import Emulator
 
     with Emulator(dac_config, dac_address=dac_config.i2c_address + 1) as emu, Link.open(emu.port) as link:
         link.upload_lut(np.full(50, 500))
