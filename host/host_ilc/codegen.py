@@ -141,8 +141,14 @@ SOURCE_TEMPLATES = {
     "hilc_frame.h": "hilc_frame.h.j2",
     "hilc_frame.c": "hilc_frame.c.j2",
     "hilc_device.h": "hilc_device.h.j2",
-    "hilc_device.c": "hilc_device.c.j2",
+    "hilc_core.h": "hilc_core.h.j2",
+    "hilc_device.c": "hilc_device.c.j2",  # the protocol
+    "hilc_playback.c": "hilc_playback.c.j2",
+    "hilc_feet.c": "hilc_feet.c.j2",
+    "hilc_table.c": "hilc_table.c.j2",
 }
+#: The firmware core's C units (the Arduino glue hilc_main.cpp comes on top).
+CORE_UNITS = tuple(name for name in SOURCE_TEMPLATES if name.endswith(".c"))
 
 
 def crc32_nibble_table() -> list[int]:

@@ -17,7 +17,7 @@ import subprocess
 from dataclasses import dataclass
 from pathlib import Path
 
-from .codegen import generate_firmware
+from .codegen import CORE_UNITS, generate_firmware
 from .errors import HostILCError
 from .robotconfig import SRAM_BYTES, STACK_RESERVE_BYTES, RobotConfig
 
@@ -75,7 +75,7 @@ def build(config: RobotConfig, out_dir: Path, arduino: Path = ARDUINO) -> BuildR
     archive.unlink(missing_ok=True)
     ar = shutil.which("avr-gcc-ar") or "avr-ar"
     subprocess.run([ar, "rcs", str(archive), *map(str, core_objs)], check=True, capture_output=True)
-    own = [compile_one(out_dir / name, OWN_WARNINGS) for name in ("hilc_frame.c", "hilc_device.c", "hilc_main.cpp")]
+    own = [compile_one(out_dir / name, OWN_WARNINGS) for name in (*CORE_UNITS, "hilc_main.cpp")]
     elf = out_dir / "firmware.elf"
     proc = subprocess.run(
         [

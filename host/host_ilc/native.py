@@ -2,7 +2,7 @@
 
 ``native://?config=examples/robot.toml`` (a pyserial URL, after ``import
 host_ilc.link``) builds the firmware's portable C core (``hilc_frame.c``,
-``hilc_device.c``) from the robot configuration with the host's C compiler,
+``hilc_device.c``, ``hilc_playback.c``, ``hilc_feet.c``, ``hilc_table.c``) from the robot configuration with the host's C compiler,
 loads it with :mod:`ctypes`, and drives it exactly as the UNO's main loop and
 timer interrupt would: every byte goes through ``hilc_device_rx``, the
 output-rate interrupt ``hilc_device_tick`` runs once per output period of
@@ -21,7 +21,7 @@ import subprocess
 import tempfile
 from pathlib import Path
 
-from .codegen import generate_firmware, render, render_config_header, render_protocol_header, render_sources
+from .codegen import CORE_UNITS, generate_firmware, render, render_config_header, render_protocol_header, render_sources
 from .errors import HostILCError
 from .protocol.spec import BootReason
 from .robotconfig import RobotConfig
@@ -51,8 +51,8 @@ def build(config: RobotConfig, cache_dir: Path | None = None) -> Path:
     out.mkdir(parents=True, exist_ok=True)
     generate_firmware(config, out)
     (out / "hilc_host_shim.c").write_text(shim)
-    cmd = [cc, "-std=c99", "-O1", "-Wall", "-Wextra", "-Werror", "-fPIC", "-shared", "hilc_frame.c", "hilc_device.c",
-           "hilc_host_shim.c", "-o", lib.name]  # fmt: skip
+    cmd = [cc, "-std=c99", "-O1", "-Wall", "-Wextra", "-Werror", "-fPIC", "-shared", *CORE_UNITS, "hilc_host_shim.c",
+           "-o", lib.name]  # fmt: skip
     proc = subprocess.run(cmd, cwd=out, capture_output=True, text=True)
     if proc.returncode != 0:
         raise NativeBuildError(f"compiling the firmware core failed:\n{proc.stderr}")
