@@ -200,51 +200,45 @@ def test_interrupt_jitter_and_output_rate_under_serial_load(emu, config):
     assert abs(done["worst_latency_us"] - max(latency) / 16) <= count_us + 1, (done["worst_latency_us"], max(latency))
 
 
-def test_watchdog_resets_a_hung_firmware_to_safe_outputs(emu, config):
+def _hang_mid_trial(emu, config, code, feet, interrupts_off):
+    """Play ``code`` with ``feet`` from knot 0, hang the firmware, and return (hang, boot) cycles of the
+    watchdog reset that follows (checked: it is the watchdog's, within its period, named by the link)."""
     with Link.open(emu.port) as link:
-        n = 4 * config.knot_rate_hz
-        link.upload_lut(np.full(n, link.info.vmax_code // 2))
-        link.upload_feet([(0, 0xF)])
+        link.upload_lut(np.full(5 * config.knot_rate_hz, code))
+        link.upload_feet([(0, feet)] if feet else [])
         link.arm((link.device_now_us() + 100_000) % WRAP)
         link.wait_event("TRIAL_STARTED", timeout=2)
-        link.wait_event("FOOT", timeout=2)
-        emu.hang(interrupts_off=True)
+        if feet:
+            link.wait_event("FOOT", timeout=2)
+        emu.hang(interrupts_off=interrupts_off)
         time.sleep(config.watchdog_ms / 1e3 * 2 + 0.3)
         with pytest.raises(DeviceReset) as exc:
             link.status()
-        assert exc.value.boot_reason == BootReason.WATCHDOG
-        assert "watchdog" in str(exc.value)
-    emu.log.update()
-    hang = emu.log.hangs[-1][0]
-    boot = next(c for c, reason in emu.log.boots if c > hang)
-    assert [r for c, r in emu.log.boots if c == boot] == ["watchdog"]
+        assert exc.value.boot_reason == BootReason.WATCHDOG and "watchdog" in str(exc.value)
+    log = emu.log.update()
+    hang = log.hangs[-1][0]
+    boot = next(c for c, _r in log.boots if c > hang)
+    assert [r for c, r in log.boots if c == boot] == ["watchdog"]
     assert (boot - hang) / F_CPU <= config.watchdog_ms / 1e3 * 1.05
+    return hang, boot
+
+
+def test_watchdog_resets_a_hung_firmware_to_safe_outputs(emu, config):
+    code = config.vmax_code // 2
+    hang, boot = _hang_mid_trial(emu, config, code, 0xF, interrupts_off=True)
     # frozen while hung (never more than before), safe from the reset on
     timeline = emu.timeline()
     before = [s for s in timeline if s[0] <= hang][-1]
-    assert before[1] == link.info.vmax_code // 2 and before[2] == 0xF
+    assert before[1] == code and before[2] == 0xF
     assert all(s[1:3] == before[1:3] for s in timeline if hang < s[0] < boot)
     after = [s for s in timeline if s[0] >= boot]
-    assert all(code == 0 and feet == 0 for _c, code, feet, _sync in after)
+    assert all(c == 0 and feet == 0 for _t, c, feet, _sync in after)
 
 
 def test_watchdog_also_catches_a_stuck_main_loop(emu, config):
     """Interrupts still run (the table keeps playing), but the main loop no longer resets the watchdog."""
-    with Link.open(emu.port) as link:
-        link.upload_lut(np.full(5 * config.knot_rate_hz, 100))
-        link.upload_feet([])
-        link.arm((link.device_now_us() + 100_000) % WRAP)
-        link.wait_event("TRIAL_STARTED", timeout=2)
-        emu.hang(interrupts_off=False)
-        time.sleep(config.watchdog_ms / 1e3 * 2 + 0.3)
-        with pytest.raises(DeviceReset) as exc:
-            link.status()
-        assert exc.value.boot_reason == BootReason.WATCHDOG
-    emu.log.update()
-    hang = emu.log.hangs[-1][0]
-    boot = next(c for c, _r in emu.log.boots if c > hang)
+    hang, boot = _hang_mid_trial(emu, config, 100, 0, interrupts_off=False)
     assert any(hang < c < boot for c, _code in emu.log.outputs)  # the interrupt went on playing
-    assert (boot - hang) / F_CPU <= config.watchdog_ms / 1e3 * 1.05
     assert all(code == 0 and feet == 0 for c, code, feet, _s in emu.timeline() if c >= boot)
 
 
