@@ -304,7 +304,8 @@ def build_parser() -> argparse.ArgumentParser:
         "generate",
         help="render templates/ into firmware/ for a robot configuration (deterministic, with hashes)",
         description="Validate the robot configuration (see examples/robot.toml) and render the firmware into DIR: "
-        "config.h, protocol.h, the portable core (hilc_frame, hilc_device) and the Arduino glue (hilc_main.cpp).",
+        "config.h, protocol.h, the portable core (hilc_frame, hilc_device = protocol, hilc_playback, hilc_feet, "
+        "hilc_table) and the Arduino glue (hilc_main.cpp).",
     )
     gen.add_argument("--config", required=True, type=Path, help="robot configuration TOML, e.g. examples/robot.toml")
     gen.add_argument("--out", type=Path, default=Path("firmware"), help="output directory (default: firmware)")

@@ -122,21 +122,22 @@ static void on_output_write(struct avr_t *a, avr_io_addr_t addr, uint8_t v, void
     logline("O %llu %u\n", (unsigned long long)a->cycle, code);
 }
 
-static uint8_t port_last[3];
-static void on_port_write(struct avr_t *a, avr_io_addr_t addr, uint8_t v, void *param) {
+/* The ATmega328P lays out each port as PINx, DDRx, PORTx at 0x23 + 3k (k = 0, 1, 2 for B, C, D): a change
+ * of DDRx is recorded as "R" (direction), of PORTx as "P" (output levels). */
+#define ADDR_DDRB 0x24
+static uint8_t pin_reg_last[2][3]; /* [0]: DDR, [1]: PORT */
+static void on_pin_register_write(struct avr_t *a, avr_io_addr_t addr, uint8_t v, void *param) {
     (void)param;
-    int i = addr == ADDR_PORTB ? 0 : addr == ADDR_PORTC ? 1 : 2;
-    if (v == port_last[i]) return;
-    port_last[i] = v;
-    logline("P %llu %c %u\n", (unsigned long long)a->cycle, "BCD"[i], v);
-    (void)addr;
+    int port = (addr - ADDR_DDRB) / 3, is_port = (addr - ADDR_DDRB) % 3 == 1;
+    if (v == pin_reg_last[is_port][port]) return;
+    pin_reg_last[is_port][port] = v;
+    logline("%c %llu %c %u\n", is_port ? 'P' : 'R', (unsigned long long)a->cycle, "BCD"[port], v);
 }
 
 /* Timer1's configuration (the PWM's mode, TOP and pin connection) and the data-direction registers */
 #define ADDR_TCCR1A 0x80
 #define ADDR_TCCR1B 0x81
 #define ADDR_ICR1L 0x86
-#define ADDR_DDRB 0x24
 #define ADDR_DDRC 0x27
 #define ADDR_DDRD 0x2A
 static unsigned config_last[3] = {~0u, ~0u, ~0u};
@@ -146,18 +147,7 @@ static void on_config_write(struct avr_t *a, avr_io_addr_t addr, uint8_t v, void
     unsigned now = addr == ADDR_ICR1L ? (unsigned)(v | (a->data[addr + 1] << 8)) : v;
     if (now == config_last[i]) return; /* the output writes TCCR1A often; only changes are recorded */
     config_last[i] = now;
-    const char *name = addr == ADDR_TCCR1A ? "TCCR1A" : addr == ADDR_TCCR1B ? "TCCR1B" : "ICR1";
-    unsigned value = addr == ADDR_ICR1L ? (unsigned)(v | (a->data[addr + 1] << 8)) : v;
-    logline("C %llu %s %u\n", (unsigned long long)a->cycle, name, value);
-}
-
-static uint8_t ddr_last[3];
-static void on_ddr_write(struct avr_t *a, avr_io_addr_t addr, uint8_t v, void *param) {
-    (void)param;
-    int i = addr == ADDR_DDRB ? 0 : addr == ADDR_DDRC ? 1 : 2;
-    if (v == ddr_last[i]) return;
-    ddr_last[i] = v;
-    logline("R %llu %c %u\n", (unsigned long long)a->cycle, "BCD"[i], v);
+    logline("C %llu %s %u\n", (unsigned long long)a->cycle, (const char *[]){"TCCR1A", "TCCR1B", "ICR1"}[i], now);
 }
 
 static uint8_t tccr0b_last;
@@ -203,8 +193,7 @@ static void extint_fix(void) {
 static void on_reset(struct avr_t *a) {
     if (core_reset) core_reset(a);
     extint_fix_due = 1; /* after the IO modules' own reset, which turns the poll back on */
-    memset(port_last, 0, sizeof port_last);
-    memset(ddr_last, 0, sizeof ddr_last);
+    memset(pin_reg_last, 0, sizeof pin_reg_last);
     config_last[0] = config_last[1] = config_last[2] = ~0u;
     tccr0b_last = 0;
     logline("B %llu %s\n", (unsigned long long)a->cycle, next_reset_reason);
@@ -521,12 +510,12 @@ int main(int argc, char **argv) {
     hook_write(ADDR_TCCR1A, on_config_write);
     hook_write(ADDR_TCCR1B, on_config_write);
     hook_write(ADDR_ICR1L, on_config_write);
-    hook_write(ADDR_DDRB, on_ddr_write);
-    hook_write(ADDR_DDRC, on_ddr_write);
-    hook_write(ADDR_DDRD, on_ddr_write);
-    hook_write(ADDR_PORTB, on_port_write);
-    hook_write(ADDR_PORTC, on_port_write);
-    hook_write(ADDR_PORTD, on_port_write);
+    hook_write(ADDR_DDRB, on_pin_register_write);
+    hook_write(ADDR_DDRC, on_pin_register_write);
+    hook_write(ADDR_DDRD, on_pin_register_write);
+    hook_write(ADDR_PORTB, on_pin_register_write);
+    hook_write(ADDR_PORTC, on_pin_register_write);
+    hook_write(ADDR_PORTD, on_pin_register_write);
     hook_write(ADDR_TCCR0B, on_tccr0b_write);
     for (int i = 0; i < 2; i++) {
         avr_irq_t *irq = avr_get_interrupt_irq(avr, (uint8_t)traces[i].vector);
