@@ -29,11 +29,11 @@ def write_text(path: str | Path, text: str) -> None:
         raise
 
 
-def write_csv(path: str | Path, columns: dict[str, np.ndarray]) -> None:
-    """Write equal-length numeric columns as CSV with a header, atomically."""
+def write_csv(path: str | Path, columns: dict[str, np.ndarray], fmt: str = "%.10g") -> None:
+    """Write equal-length numeric columns as CSV with a header, atomically (``fmt="%.17g"`` is lossless)."""
     names = list(columns)
     data = np.column_stack([np.asarray(columns[name], dtype=float) for name in names])
     buf = io.StringIO()
     buf.write(",".join(names) + "\n")
-    np.savetxt(buf, data, delimiter=",", fmt="%.10g")
+    np.savetxt(buf, data, delimiter=",", fmt=fmt)
     write_text(path, buf.getvalue())

@@ -576,9 +576,10 @@ class Link:
         s = self.ping()
         return s.device_us
 
-    def wait_event(self, name: str, timeout: float, heartbeat_s: float | None = 0.5) -> Frame:
+    def wait_event(self, name: str, timeout: float, heartbeat_s: float | None = 0.5, beat=None) -> Frame:
         """Wait for an event, sending heartbeats meanwhile (none with ``heartbeat_s=None``); earlier events
-        stay queued in :attr:`events`."""
+        stay queued in :attr:`events`.  ``beat``, if given, is called instead of :meth:`heartbeat` (e.g. a
+        ping that also feeds the clock sync: any request keeps the device from judging the host gone)."""
         deadline = self.clock() + timeout
         next_beat = float("inf") if heartbeat_s is None else self.clock() + heartbeat_s
         while True:
@@ -591,7 +592,7 @@ class Link:
             if now >= deadline:
                 raise DeviceTimeout(f"no {name} from the device within {timeout:g} s")
             if now >= next_beat:
-                self.heartbeat()
+                (beat or self.heartbeat)()
                 next_beat = self.clock() + heartbeat_s
             self._pump(0.01)
 

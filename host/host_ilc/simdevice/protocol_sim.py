@@ -20,6 +20,8 @@ other end is a :class:`~host_ilc.simdevice.device.SimDevice`.  Options:
 ``mocap_offset_s`` motion-capture clock minus host clock (default 0)
 ``seed``           random seed (default 0)
 ``plant``          robot preset or plant TOML path (default ``default``)
+``config``         robot configuration TOML: the device takes its capabilities, Vmax, host
+                   silence and config hash from it, as firmware generated from it would
 ``lut_capacity``, ``knot_rate_hz``, ``output_rate_hz``, ``vmax_kv``, ``kv_full_scale``,
 ``resolution_bits``, ``feet_capacity``: device capabilities
 =================  =======================================================
@@ -71,7 +73,7 @@ def parse_url(url: str, baud: int = 250_000) -> tuple[SimConfig, dict]:
         raise SimURLError(f"{url!r} is not a sim:// URL")
     config = SimConfig(baud=baud)
     link = {"latency_s": 0.0, "jitter_s": 0.0, "corrupt": 0.0, "drop": 0.0, "reset_on_open": True}
-    allowed = sorted([*FLOAT_OPTIONS, *INT_OPTIONS, *LINK_OPTIONS, "plant"])
+    allowed = sorted([*FLOAT_OPTIONS, *INT_OPTIONS, *LINK_OPTIONS, "plant", "config"])
     for key, values in urllib.parse.parse_qs(parts.query, keep_blank_values=True, strict_parsing=False).items():
         value = values[-1]
         try:
@@ -81,6 +83,8 @@ def parse_url(url: str, baud: int = 250_000) -> tuple[SimConfig, dict]:
                 setattr(config, INT_OPTIONS[key], int(value))
             elif key == "plant":
                 config.plant = value
+            elif key == "config":
+                _apply_robot_config(config, value, url)
             elif key == "latency_ms":
                 link["latency_s"] = float(value) / 1000
             elif key == "jitter_ms":
@@ -100,6 +104,24 @@ def parse_url(url: str, baud: int = 250_000) -> tuple[SimConfig, dict]:
     if config.speed <= 0:
         raise SimURLError(f"{url}: speed must be positive")
     return config, link
+
+
+def _apply_robot_config(config: SimConfig, path: str, url: str) -> None:
+    """Give the simulated device the capabilities of firmware generated from the robot configuration ``path``."""
+    from ..robotconfig import ConfigError, RobotConfig
+
+    try:
+        robot = RobotConfig.from_toml(path)
+    except (ConfigError, OSError) as exc:
+        raise SimURLError(f"{url}: option config={path!r}: {exc}") from None
+    config.lut_capacity = robot.lut_capacity
+    config.knot_rate_hz = robot.knot_rate_hz
+    config.output_rate_hz = robot.output_rate_hz
+    config.resolution_bits = robot.resolution_bits
+    config.kv_full_scale = robot.kv_full_scale
+    config.vmax_kv = robot.v_max
+    config.host_silence_s = robot.host_silence_s
+    config.config_hash = robot.config_hash
 
 
 class Serial(SerialBase):
