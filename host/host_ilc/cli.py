@@ -265,6 +265,14 @@ def build_parser() -> argparse.ArgumentParser:
         "--mocap-udp", default=None, metavar="HOST:PORT", help="send motion-capture frames as UDP lines 'frame,t,x'"
     )
     simdev.add_argument(
+        "--mocap-dir",
+        default=None,
+        type=Path,
+        metavar="DIR",
+        help="after each trial write its motion capture as DIR/take-NNNN.csv (columns time,x,sync), as a "
+        "motion-capture system exports a take; learn reads them with --mocap csv:DIR?sync=sync",
+    )
+    simdev.add_argument(
         "--duration",
         type=_positive_float,
         default=None,
@@ -718,7 +726,7 @@ def cmd_sim_device(args) -> int:
         if not host or not port.isdigit():
             raise HostILCError(f"--mocap-udp {args.mocap_udp!r} must be HOST:PORT, e.g. 127.0.0.1:5005")
         udp = (host, int(port))
-    server = PtyServer(SimTransport(config, **link), mocap_udp=udp)
+    server = PtyServer(SimTransport(config, **link), mocap_udp=udp, mocap_dir=args.mocap_dir)
     print(server.path, flush=True)
     try:
         server.serve(args.duration)

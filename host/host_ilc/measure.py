@@ -419,7 +419,7 @@ def write_export(path: str | Path, t: np.ndarray, x_cm: np.ndarray, sync: np.nda
     """Write frames as the CSV export :class:`CsvSource` reads by default (columns ``time,x,sync``), atomically."""
     from .atomic import write_csv
 
-    write_csv(path, {"time": t, "x": x_cm, "sync": sync}, fmt="%.9g")
+    write_csv(path, {"time": t, "x": x_cm, "sync": sync}, fmt="%.12g")
 
 
 def open_source(spec: str, port: str, **emu_options) -> MeasurementSource:

@@ -3,7 +3,11 @@
 A second process (``host-ilc info --port /dev/pts/N``, a serial terminal,
 ``learn``) then talks to it as to a real UNO.  The motion-capture stream of
 the simulated robot can be sent as UDP datagrams (``--mocap-udp HOST:PORT``),
-one line per frame: ``frame,time_s,x_cm``.
+one line per frame: ``frame,time_s,x_cm``, or written after each trial as
+a CSV export ``take-NNNN.csv`` into a directory (``--mocap-dir DIR``) with
+columns ``time,x,sync`` (s, cm, the device's sync output 0/1), as a
+motion-capture system with a sync input exports a take; ``learn --mocap
+csv:DIR?sync=sync`` reads it.
 """
 
 from __future__ import annotations
@@ -14,14 +18,22 @@ import socket
 import termios
 import time
 import tty
+from pathlib import Path
+
+import numpy as np
 
 from .transport import SimTransport
+
+#: Frames of the robot at rest recorded before the sync pulse in a CSV take, s.
+PRE_ROLL_S = 0.25
 
 
 class PtyServer:
     """Bridges a pseudo-terminal to a :class:`SimTransport`."""
 
-    def __init__(self, transport: SimTransport, mocap_udp: tuple[str, int] | None = None):
+    def __init__(
+        self, transport: SimTransport, mocap_udp: tuple[str, int] | None = None, mocap_dir: str | Path | None = None
+    ):
         self.transport = transport
         self.master, self.slave = os.openpty()
         tty.setraw(self.slave, termios.TCSANOW)
@@ -29,6 +41,10 @@ class PtyServer:
         self.mocap_udp = mocap_udp
         self._sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM) if mocap_udp else None
         self._sent_frames = -1
+        self.mocap_dir = Path(mocap_dir) if mocap_dir is not None else None
+        if self.mocap_dir is not None:
+            self.mocap_dir.mkdir(parents=True, exist_ok=True)
+        self._takes = 0
 
     def serve(self, duration: float | None = None) -> None:
         """Run until ``duration`` seconds have passed (forever if None) or KeyboardInterrupt."""
@@ -47,6 +63,7 @@ class PtyServer:
                 if out:
                     os.write(self.master, out)
                 self._publish_mocap()
+                self._write_take()
         finally:
             self.close()
 
@@ -61,6 +78,28 @@ class PtyServer:
         for i in range(0, len(lines), 40):
             self._sock.sendto(("\n".join(lines[i : i + 40]) + "\n").encode(), self.mocap_udp)
         self._sent_frames = int(frames[new][-1])
+
+    def _write_take(self) -> None:
+        """After each trial, its frames as a CSV take (with pre-roll at rest and the sync pulse)."""
+        if self.mocap_dir is None:
+            return
+        device = self.transport.device
+        mocap = device.mocap
+        if len(mocap.sync_times) <= self._takes or device.trial is not None:
+            return  # no new trial, or still playing
+        self._takes = len(mocap.sync_times)
+        from ..measure import write_export
+
+        _frames, t, x = mocap.frames(time.monotonic())
+        if t.size < 2:
+            return
+        step = float(np.median(np.diff(t)))
+        pre = t[0] - step * np.arange(max(1, round(PRE_ROLL_S / step)), 0, -1)
+        sync_t = mocap.sync_times[-1]
+        pulse_s = 0.010 / device.config.speed
+        times = np.concatenate([pre, t])
+        sync = ((times >= sync_t - 1e-9) & (times < sync_t + max(pulse_s, step))).astype(float)
+        write_export(self.mocap_dir / f"take-{self._takes:04d}.csv", times, np.concatenate([np.zeros(pre.size), x]), sync)
 
     def close(self) -> None:
         self.transport.close()

@@ -1,0 +1,375 @@
+"""host-ilc learn: the LUT as played, alignment, run directory, end to end on the simulated device, faults."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from host_ilc.cli import main
+from host_ilc.learn import LearnError, LearnSettings, Plan, input_to_lut, learn, replay, run_meta
+from host_ilc.link import Link
+from host_ilc.measure import Measurement, MeasurementError, SimMocapSource, TrialTiming, align
+from host_ilc.params import DEAParams
+from host_ilc.robotconfig import RobotConfig
+from host_ilc.rundir import RunDir, RunDirError
+
+ROOT = Path(__file__).resolve().parents[1]
+ROBOT = ROOT / "examples" / "robot.toml"
+#: The learning benchmark's trial count (bench/learning.py: ITN 0..10).
+BENCH_TRIALS = 11
+
+
+def sim_url(**opts) -> str:
+    q = "&".join(f"{k}={v}" for k, v in {"config": ROBOT, "speed": 20, **opts}.items())
+    return f"sim://?{q}"
+
+
+@pytest.fixture
+def config():
+    return RobotConfig.from_toml(ROBOT)
+
+
+@pytest.fixture
+def params():
+    return DEAParams.preset("default")
+
+
+def new_run(tmp_path, plan, url="sim://", name="run"):
+    return RunDir.create(tmp_path / name, run_meta(plan, url, "sim", None), ROBOT.read_text(), plan.params.to_toml(),
+                         plan.t, plan.y_d)  # fmt: skip
+
+
+# ---------------------------------------------------------------- the LUT as the firmware plays it
+@pytest.mark.parametrize("domain", ["u", "v2", "v"])
+def test_lut_is_clamped_to_vmax_and_quantised(domain, config, params):
+    rng = np.random.default_rng(1)
+    u = rng.normal(0, 1e3 if domain == "u" else 20.0, 400)
+    u[::50] = np.nan
+    x = np.abs(rng.normal(0, 0.1, 400))
+    v_max = min(params.v_max, config.vmax_code * config.kv_per_code)  # what Plan.v_max gives
+    v_cmd, codes, v_played = input_to_lut(u, domain, params, config, v_max, (x, rng.normal(0, 0.1, 400)))
+    assert codes.dtype.kind == "i" and codes.min() >= 0 and codes.max() <= config.vmax_code
+    assert np.all(v_played <= config.v_max + 1e-12) and np.all(v_cmd <= v_max)
+    assert np.all(np.abs(v_played - v_cmd) <= config.kv_per_code / 2 + 1e-12)  # nearest code
+    assert codes.max() == config.vmax_code  # large inputs reach the clamp, not beyond
+    assert np.all(codes[::50] == 0)  # a non-finite input plays 0 V
+
+
+def test_trajectory_longer_than_the_table_is_refused(params):
+    data = _toml(ROBOT)
+    data["playback"]["lut_capacity"] = 300
+    data["gait"]["default"] = [[0, 5], [200, 10]]
+    cfg = RobotConfig.from_mapping(data)
+    with pytest.raises(LearnError, match="lut_capacity"):
+        Plan.build(LearnSettings(trajectory="S"), cfg, params)
+
+
+def test_gait_beyond_the_trial_is_refused(config, params, tmp_path):
+    ref = tmp_path / "short.csv"
+    ref.write_text("t,y\n0,0\n1,0.001\n2,0.004\n")
+    with pytest.raises(LearnError, match=r"\[gait\] default"):
+        Plan.build(LearnSettings(trajectory=str(ref)), config, params)
+
+
+def _toml(path):
+    import tomllib
+
+    return tomllib.loads(Path(path).read_text())
+
+
+# ---------------------------------------------------------------- alignment
+def _timing(n=101, rate=25, start_host=100.0, speed=1.0):
+    knot_host = start_host + np.arange(n) / rate / speed
+    return TrialTiming(3, 1234, rate, knot_host, 1.7e9)
+
+
+def test_sync_alignment_places_knot_zero_at_the_pulse():
+    timing = _timing()
+    t = np.arange(-0.5, 4.5, 1 / 120) + 5000.0  # a mocap clock 4900 s off the host's
+    truth = lambda tt: 0.1 * np.sin(tt)  # noqa: E731
+    sync_t = 5000.0 + 0.0123
+    y, method = align(Measurement(t, truth(t - sync_t), sync_t, "host"), timing)
+    assert method == "sync"
+    assert y == pytest.approx(truth(np.arange(101) / 25), abs=2e-5)
+
+
+def test_device_timebase_uses_knot_times_not_host_times():
+    timing = _timing(speed=8.0)  # host times compressed 8×; device seconds are not
+    t = np.arange(0, 4.2, 1 / 120)
+    y, _ = align(Measurement(t, t * 0.01, 0.0, "device"), timing)
+    assert y == pytest.approx(np.arange(101) / 25 * 0.01, abs=1e-9)
+
+
+def test_timestamp_alignment_uses_the_host_offset():
+    timing = _timing()
+    t = np.arange(99.0, 105.0, 0.01) + 1.7e9
+    y, method = align(Measurement(t, t - 1.7e9, None, "host", host_offset_s=1.7e9), timing)
+    assert method == "timestamps"
+    assert y == pytest.approx(timing.knot_host, abs=1e-6)
+
+
+@pytest.mark.parametrize(
+    "t, x, sync, match",
+    [
+        (np.arange(0.5, 4.5, 0.01), None, 0.0, "cover"),  # recording started late
+        (np.arange(-0.5, 2.0, 0.01), None, 0.0, "cover"),  # stopped early
+        (np.arange(0, 4.2, 0.01), None, None, "knot 0 cannot be placed"),
+        (np.r_[np.arange(0, 1, 0.01), np.arange(1.5, 4.5, 0.01)], None, 0.0, "markers were lost"),
+        (np.array([0.0, 0.0, 1.0]), None, 0.0, "do not increase"),
+    ],
+)
+def test_alignment_errors_say_what_is_wrong(t, x, sync, match):
+    x = np.zeros_like(t) if x is None else x
+    with pytest.raises(MeasurementError, match=match):
+        align(Measurement(t, x, sync, "host", origin="take.csv"), _timing())
+
+
+# ---------------------------------------------------------------- CSV exports
+def test_csv_export_with_metadata_bom_dropouts_and_sync(tmp_path):
+    from host_ilc.measure import CsvSource
+
+    t = np.arange(0, 5, 0.01)
+    sync = ((t >= 0.503) & (t < 0.52)).astype(float) * 5.0
+    lines = ["Format Version,1.23,Take Name,trial", "", "Frame,Time (Seconds),Z (mm),Sync"]
+    for i, (tt, s) in enumerate(zip(t, sync)):
+        z = "" if i == 300 else f"{-10 * 0.02 * tt:.6f}"  # a lost marker
+        lines.append(f"{i},{tt:.4f},{z},{s:g}")
+    path = tmp_path / "take.csv"
+    path.write_text("\ufeff" + "\n".join(lines) + "\n", encoding="utf-8")
+    src = CsvSource(f"csv:{tmp_path}?time=Time (Seconds)&x=Z (mm)&scale=-0.1&sync=Sync")
+    m = src.read(path)
+    assert m.sync_t == pytest.approx(0.505, abs=0.003)  # between the frames at 0.50 and 0.51
+    assert np.isnan(m.x[300]) and m.x[100] == pytest.approx(0.02 * 1.0)
+    y, _ = align(m, _timing())
+    assert y == pytest.approx(0.02 * (m.sync_t + np.arange(101) / 25), abs=1e-4)
+
+
+@pytest.mark.parametrize(
+    "text, spec, match",
+    [
+        ("time,y\n0,1\n", "", r"no header line with the columns 'time', 'x'"),
+        ("time,x,sync\n0,0,0\n0.1,abc,0\n", "", r"line 3, column 'x': 'abc' is not a number"),
+        ("time,x,sync\n0,0,1\n0.1,0,1\n0.2,0,0\n", "", "already high"),
+        ("time,x,sync\n0,0,0\n0.1,0,0\n", "", "no sync pulse"),
+    ],
+)
+def test_csv_export_errors_name_the_file_line_and_column(tmp_path, text, spec, match):
+    from host_ilc.measure import CsvSource
+
+    (tmp_path / "take.csv").write_text(text)
+    with pytest.raises(MeasurementError, match=match):
+        CsvSource(f"csv:{tmp_path}?sync=sync{spec}").read(tmp_path / "take.csv")
+
+
+def test_csv_source_waits_for_the_export_and_says_where(tmp_path):
+    from host_ilc.measure import CsvSource
+
+    src = CsvSource(f"csv:{tmp_path}/trial{{trial:03d}}.csv?sync=sync&wait=0.2")
+    with pytest.raises(MeasurementError, match=r"trial003\.csv"):
+        src.collect(_timing(), None)
+    with pytest.raises(MeasurementError, match="unknown option 'colour'"):
+        CsvSource(f"csv:{tmp_path}?colour=red&sync=s")
+    with pytest.raises(MeasurementError, match="place knot 0"):
+        CsvSource(f"csv:{tmp_path}")
+
+
+# ---------------------------------------------------------------- run directory
+def test_trial_files_round_trip_losslessly_and_are_never_duplicated(tmp_path, config, params):
+    plan = Plan.build(LearnSettings(trajectory="S"), config, params)
+    run = new_run(tmp_path, plan)
+    u = np.random.default_rng(0).normal(size=plan.t.size) * np.pi
+    run.save_trial(0, {"status": "failed", "iteration": 0, "reason": "x"}, {"input.csv": {
+        "t_s": plan.t, "u": u, "v_cmd_kv": u, "code": np.zeros_like(u), "v_played_kv": u}})  # fmt: skip
+    saved = run.load_trial(0)
+    assert np.array_equal(saved.u, u)  # bit for bit: resume replays the law from these
+    with pytest.raises(RunDirError, match="duplicated"):
+        run.save_trial(0, {"status": "ok", "iteration": 0}, {})
+    (run.trials_dir / ".0001.tmp999").mkdir()
+    assert run.clean_partial() == [".0001.tmp999"] and run.trial_numbers() == [0]
+    with pytest.raises(RunDirError, match="in use by another"):
+        RunDir.open(run.path).lock()
+    with pytest.raises(RunDirError, match="--resume"):
+        new_run(tmp_path, plan)
+
+
+# ---------------------------------------------------------------- end to end on the simulated device
+def test_learning_on_the_simulated_device_reaches_the_target(tmp_path, config, params):
+    settings = LearnSettings(trajectory="S", trials=BENCH_TRIALS, target_maer=5.0)
+    plan = Plan.build(settings, config, params)
+    run = new_run(tmp_path, plan)
+    lines = []
+    with Link.open(sim_url()) as link:
+        link.check_config(config)
+        out = learn(link, SimMocapSource(), plan, run, say=lines.append)
+        device = link.port.sim.device
+        log = list(device.output_log)
+    assert out["trials_to_target"] is not None and out["trials_to_target"] <= BENCH_TRIALS, out["maer"]
+    assert out["maer"][-1] < 5.0 and out["maer"][0] > 50.0  # it learned: from u0 = 0 to the target
+    assert out["stop"].startswith("the target MAER 5 % was reached")
+    assert max(code for _t, code, _f in log) <= config.vmax_code
+    assert log[-1][1:] == (0, 0)  # outputs zero and feet off after the run
+    assert len(lines) == out["trials_played"] and "MAER" in lines[0]
+    # the run directory has everything, readable without host-ilc
+    rows = (run.path / "summary.csv").read_text().splitlines()
+    assert rows[0] == "trial,itn,status,maer_percent" and len(rows) == out["trials_played"] + 1
+    trial = json.loads((run.trials_dir / "0001" / "trial.json").read_text())
+    assert trial["status"] == "ok" and trial["alignment"] == "sync" and trial["done"]["samples"] == plan.t.size
+    assert [e["name"] for e in trial["events"]][0] == "TRIAL_STARTED" and trial["events"][-1]["name"] == "TRIAL_DONE"
+    assert {e["sample"] for e in trial["events"] if e["name"] == "FOOT"} == {k for k, _ in config.gait}
+    for name in ("input.csv", "measured.csv", "aligned.csv"):
+        assert (run.trials_dir / "0001" / name).stat().st_size > 0
+    # replaying the saved trials restores the law exactly (what --resume does)
+    again = replay(Plan.build(settings, config, params), RunDir.open(run.path))
+    assert again.iteration == out["trials_played"] and again.trials_to_target == out["trials_to_target"]
+
+
+class FaultAt:
+    """Calls ``action`` once, ``after_s`` device seconds into trial number ``trial`` (the playing callback)."""
+
+    def __init__(self, link, trial, after_s, action):
+        self.link, self.trial, self.after_s, self.action = link, trial, after_s, action
+        self.fired = False
+        self.calls = 0
+
+    def __call__(self, elapsed, duration):
+        if not self.fired and len(self.link.port.sim.device.mocap.sync_times) == self.trial + 1:
+            if elapsed >= self.after_s:
+                self.fired = True
+                self.action(self.link.port.sim)
+
+
+def _run_with_fault(tmp_path, config, params, action, trials=3, **url):
+    plan = Plan.build(LearnSettings(trajectory="S", trials=trials), config, params)
+    run = new_run(tmp_path, plan)
+    link = Link.open(sim_url(**url))
+    fault = FaultAt(link, 1, 5.0, action)
+    try:
+        out = learn(link, SimMocapSource(), plan, run, say=lambda _l: None, playing=fault)
+        device = link.port.sim.device
+    finally:
+        link.close()
+    assert fault.fired
+    return out, run, device
+
+
+def test_device_reset_mid_trial_fails_the_trial_keeps_it_and_learning_continues(tmp_path, config, params):
+    out, run, device = _run_with_fault(tmp_path, config, params, lambda sim: sim.reset())
+    statuses = [r["status"] for r in out["trials"]]
+    assert statuses == ["ok", "failed", "ok", "ok"]
+    failed = json.loads((run.trials_dir / "0001" / "trial.json").read_text())
+    assert failed["fault"] == "DeviceReset" and "reset" in failed["reason"] and failed["itn"] == 1
+    assert (run.trials_dir / "0001" / "input.csv").exists()
+    # the retry plays the same input again (the law learned nothing from the failed trial)
+    assert np.array_equal(run.load_trial(1).u, run.load_trial(2).u) and run.load_trial(2).iteration == 1
+    assert device.boot_count >= 2 and device.outputs() == (0, 0)
+    after_reset = [c for t, c, _f in device.output_log]
+    assert max(after_reset) <= config.vmax_code
+
+
+def test_corrupted_line_mid_trial_leaves_outputs_safe_and_learning_goes_on(tmp_path, config, params):
+    def corrupt(sim):
+        sim.to_device.corrupt = sim.to_host.corrupt = 0.05
+
+        def heal():
+            time.sleep(1.0)
+            sim.to_device.corrupt = sim.to_host.corrupt = 0.0
+
+        import threading
+
+        threading.Thread(target=heal, daemon=True).start()
+
+    out, run, device = _run_with_fault(tmp_path, config, params, corrupt)
+    assert sum(r["status"] == "ok" for r in out["trials"]) == 3  # every ITN done, retrying if a trial failed
+    assert out["stop"] == "3 trials done"
+    for r in out["trials"]:
+        if r["status"] == "failed":
+            assert r["reason"]
+    assert device.outputs() == (0, 0)
+
+
+def test_unplug_mid_trial_stops_with_a_clear_message_and_the_device_goes_safe(tmp_path, config, params):
+    out, run, device = _run_with_fault(tmp_path, config, params, lambda sim: sim.unplug())
+    assert out["stop"].startswith("the port is gone") and "--resume" in out["stop"]
+    assert [r["status"] for r in out["trials"]] == ["ok", "failed"]
+    assert json.loads((run.trials_dir / "0001" / "trial.json").read_text())["fault"] == "PortError"
+    # the device, no longer hearing the host, ends the trial itself (host silence) with safe outputs
+    deadline = time.monotonic() + config.host_silence_s + 2
+    while device.trial is not None and time.monotonic() < deadline:
+        device.poll(time.monotonic())
+        time.sleep(0.05)
+    device.poll(time.monotonic())
+    assert device.trial is None and device.outputs() == (0, 0)
+
+
+# ---------------------------------------------------------------- the CLI, resume after kill
+def _learn_cmd(run_dir, *extra):
+    return [sys.executable, "-m", "host_ilc.cli", "learn", "--port", sim_url(speed=10), "--run-dir", str(run_dir),
+            *extra]  # fmt: skip
+
+
+def test_resume_after_kill_mid_trial_loses_and_duplicates_nothing(tmp_path):
+    run_dir = tmp_path / "run"
+    args = ["--config", str(ROBOT), "--trajectory", "S", "--trials", "4"]
+    env = {**os.environ, "PYTHONUNBUFFERED": "1"}
+    proc = subprocess.Popen(_learn_cmd(run_dir, *args), stdout=subprocess.PIPE, stderr=subprocess.STDOUT, env=env)
+    deadline = time.monotonic() + 60
+    while not (run_dir / "trials" / "0001").exists():
+        assert proc.poll() is None and time.monotonic() < deadline, proc.stdout.read().decode()
+        time.sleep(0.02)
+    time.sleep(1.0)  # well inside trial 2 (2 s at speed 10)
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    assert sorted(p.name for p in (run_dir / "trials").iterdir() if not p.name.startswith(".")) == ["0000", "0001"]
+    first = {n: (run_dir / "trials" / f"000{n}" / "input.csv").read_bytes() for n in (0, 1)}
+    done = subprocess.run(_learn_cmd(run_dir, "--resume", "--json"), capture_output=True, text=True, env=env)
+    assert done.returncode == 0, done.stderr
+    out = json.loads(done.stdout)
+    assert "resuming" in done.stderr and "2 trials saved" in done.stderr
+    assert [r["trial"] for r in out["trials"]] == [0, 1, 2, 3] and [r["itn"] for r in out["trials"]] == [0, 1, 2, 3]
+    assert all(r["status"] == "ok" for r in out["trials"])
+    assert {n: (run_dir / "trials" / f"000{n}" / "input.csv").read_bytes() for n in (0, 1)} == first
+    # an uninterrupted run makes the same inputs: the law's state was restored exactly
+    clean = subprocess.run(_learn_cmd(tmp_path / "clean", *args, "--json"), capture_output=True, text=True, env=env)
+    assert clean.returncode == 0, clean.stderr
+    u_resumed = np.loadtxt(run_dir / "trials" / "0002" / "input.csv", delimiter=",", skiprows=1)[:, 1]
+    u_clean = np.loadtxt(tmp_path / "clean" / "trials" / "0002" / "input.csv", delimiter=",", skiprows=1)[:, 1]
+    assert u_resumed.shape == u_clean.shape
+    # trial 1's measurement differs between the runs only by the timing of the frames; the inputs stay close
+    assert np.max(np.abs(u_resumed - u_clean)) < 0.05 * np.max(np.abs(u_clean))
+
+
+def test_cli_learn_refuses_bad_combinations(tmp_path, capsys):
+    assert main(["learn", "--port", "sim://", "--trajectory", "S"]) == 2
+    assert "--config" in capsys.readouterr().err
+    assert main(["learn", "--port", "sim://", "--resume", "--run-dir", str(tmp_path), "--law", "d2"]) == 2
+    assert "drop --law" in capsys.readouterr().err
+    assert main(["learn", "--port", "sim://", "--resume", "--run-dir", str(tmp_path / "none")]) == 2
+    assert "not a host-ilc run directory" in capsys.readouterr().err
+    # a sim device not made from this configuration is refused, as a wrongly flashed UNO would be
+    rc = main(["learn", "--port", "sim://", "--config", str(ROBOT), "--trajectory", "S", "--run-dir", str(tmp_path / "r")])
+    assert rc == 2 and "another robot configuration" in capsys.readouterr().err
+    assert main(["learn", "--port", "/dev/ttyNOPE", "--config", str(ROBOT), "--trajectory", "S"]) == 2
+    assert "--mocap csv:DIR" in capsys.readouterr().err
+
+
+def test_cli_learn_and_report(tmp_path, capsys):
+    run_dir = tmp_path / "run"
+    rc = main(["learn", "--port", sim_url(speed=40), "--config", str(ROBOT), "--trajectory", "S", "--trials", "3",
+               "--run-dir", str(run_dir)])  # fmt: skip
+    text = capsys.readouterr().out
+    assert rc == 0 and text.count("MAER") >= 3 and "stopped: 3 trials done" in text
+    assert main(["report", str(run_dir), "--json"]) == 0
+    rep = json.loads(capsys.readouterr().out)
+    assert set(rep["maer_by_itn"]) == {"0", "1", "2"} and rep["trials_failed"] == 0
+    for p in rep["figures"]:
+        assert Path(p).stat().st_size > 10_000 and Path(p).read_bytes()[:4] == b"\x89PNG"
+    assert main(["report", str(run_dir), "--no-plot"]) == 0
+    assert "ITN" in capsys.readouterr().out
