@@ -139,7 +139,7 @@ def test_csv_export_with_metadata_bom_dropouts_and_sync(tmp_path):
     t = np.arange(0, 5, 0.01)
     sync = ((t >= 0.503) & (t < 0.52)).astype(float) * 5.0
     lines = ["Format Version,1.23,Take Name,trial", "", "Frame,Time (Seconds),Z (mm),Sync"]
-    for i, (tt, s) in enumerate(zip(t, sync)):
+    for i, (tt, s) in enumerate(zip(t, sync, strict=True)):
         z = "" if i == 300 else f"{-10 * 0.02 * tt:.6f}"  # a lost marker
         lines.append(f"{i},{tt:.4f},{z},{s:g}")
     path = tmp_path / "take.csv"
@@ -354,7 +354,9 @@ def test_cli_learn_refuses_bad_combinations(tmp_path, capsys):
     assert main(["learn", "--port", "sim://", "--resume", "--run-dir", str(tmp_path / "none")]) == 2
     assert "not a host-ilc run directory" in capsys.readouterr().err
     # a sim device not made from this configuration is refused, as a wrongly flashed UNO would be
-    rc = main(["learn", "--port", "sim://", "--config", str(ROBOT), "--trajectory", "S", "--run-dir", str(tmp_path / "r")])
+    rc = main(
+        ["learn", "--port", "sim://", "--config", str(ROBOT), "--trajectory", "S", "--run-dir", str(tmp_path / "r")]
+    )
     assert rc == 2 and "another robot configuration" in capsys.readouterr().err
     assert main(["learn", "--port", "/dev/ttyNOPE", "--config", str(ROBOT), "--trajectory", "S"]) == 2
     assert "--mocap csv:DIR" in capsys.readouterr().err

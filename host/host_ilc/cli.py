@@ -299,7 +299,9 @@ def build_parser() -> argparse.ArgumentParser:
     lrn.add_argument(
         "--trajectory", default=None, metavar="{S,M,PATH.csv}", help="reference: S (20 s), M (40 s) or a 't,y' CSV"
     )
-    lrn.add_argument("--duration", type=_positive_float, default=None, help="trial length, s (default: the trajectory's)")
+    lrn.add_argument(
+        "--duration", type=_positive_float, default=None, help="trial length, s (default: the trajectory's)"
+    )
     lrn.add_argument(
         "--law",
         default=None,
@@ -307,8 +309,12 @@ def build_parser() -> argparse.ArgumentParser:
         help="learning law (default norm-optimal with gain 0.7 and a 1 Hz Q-filter, learning the squared voltage: "
         "the most robust on the voltage-driven robot with noise in bench/learn_voltage.py)",
     )
-    lrn.add_argument("--gain", type=_positive_float, default=None, help="learning gain (default 0.7 for the default law)")
-    lrn.add_argument("--q-cutoff", type=_positive_float, default=None, metavar="HZ", help="Q-filter cutoff, Hz (default 1)")
+    lrn.add_argument(
+        "--gain", type=_positive_float, default=None, help="learning gain (default 0.7 for the default law)"
+    )
+    lrn.add_argument(
+        "--q-cutoff", type=_positive_float, default=None, metavar="HZ", help="Q-filter cutoff, Hz (default 1)"
+    )
     lrn.add_argument("--s-rel", type=float, default=None, help="norm-optimal input-change weight (default 1e-3)")
     lrn.add_argument("--r-rel", type=float, default=None, help="norm-optimal input weight (default 0)")
     lrn.add_argument(
@@ -324,11 +330,18 @@ def build_parser() -> argparse.ArgumentParser:
     lrn.add_argument("--trials", type=_positive_int, default=None, help="successful trials to run (default 10)")
     lrn.add_argument("--target-maer", type=_positive_float, default=None, metavar="P", help="stop below P %% MAER")
     lrn.add_argument(
-        "--rest", type=_nonnegative_float, default=None, metavar="S", help="rest between trials, s (creep recovery; default 0)"
+        "--rest",
+        type=_nonnegative_float,
+        default=None,
+        metavar="S",
+        help="rest between trials, s (creep recovery; default 0)",
     )
     lrn.add_argument("--prompt", action="store_true", help="ask the operator before each trial ('reset the robot')")
     lrn.add_argument(
-        "--max-failures", type=_positive_int, default=None, help="stop after this many failed trials in a row (default 3)"
+        "--max-failures",
+        type=_positive_int,
+        default=None,
+        help="stop after this many failed trials in a row (default 3)",
     )
     lrn.add_argument(
         "--mocap",
@@ -342,6 +355,11 @@ def build_parser() -> argparse.ArgumentParser:
         "--run-dir", type=Path, default=None, help="where the run is stored (default runs/learn-YYYYMMDD-HHMMSS)"
     )
     lrn.add_argument("--resume", action="store_true", help="continue the run in --run-dir after a crash, kill or stop")
+    lrn.add_argument(
+        "--report",
+        action="store_true",
+        help="at the end, write the report's figures into RUN_DIR/report (host-ilc report)",
+    )
     lrn.add_argument("--json", action="store_true", help="print the summary as one JSON object")
     lrn.set_defaults(func=cmd_learn)
 
@@ -828,7 +846,9 @@ def cmd_learn(args) -> int:
         raise HostILCError("--prompt asks the operator before each trial and needs a terminal on stdin")
     plan = Plan.build(settings, config, params)
     source = open_source(settings.mocap, args.port)
-    say = (lambda line: print(line, file=sys.stderr, flush=True)) if args.json else (lambda line: print(line, flush=True))
+    say = (
+        (lambda line: print(line, file=sys.stderr, flush=True)) if args.json else (lambda line: print(line, flush=True))
+    )
     live = ProgressLine(0, enabled=None if not args.json else False)
 
     def playing(elapsed, duration):
@@ -864,12 +884,20 @@ def cmd_learn(args) -> int:
         finally:
             run.unlock()
     out["run_dir"] = str(run.path)
+    if args.report:
+        from .report import RunReport
+
+        out["figures"] = [str(p) for p in RunReport.load(run.path).figures(run.path / "report")]
     if args.json:
         print(json.dumps(out))
     else:
         print(f"stopped: {out['stop']}")
         if out["final_maer"] is not None:
-            print(f"final MAER {out['final_maer']:.3f} %, best {out['best_maer']:.3f} %; report: host-ilc report {run.path}")
+            print(
+                f"final MAER {out['final_maer']:.3f} %, best {out['best_maer']:.3f} %; report: host-ilc report {run.path}"
+            )
+        for p in out.get("figures", []):
+            print(f"wrote {p}")
     stopped_badly = out["stop"].startswith(("the port is gone",)) or "failed in a row" in out["stop"]
     return 1 if stopped_badly else 0
 

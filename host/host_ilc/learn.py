@@ -58,8 +58,8 @@ class LearnSettings:
     rest_s: float = 0.0
     prompt: bool = False
     max_failures: int = 3
-    lead_s: float = 0.08
-    sync_pings: int = 6
+    lead_s: float = 0.05
+    sync_pings: int = 4
     mocap: str = "auto"
 
     def check(self) -> None:
@@ -261,7 +261,12 @@ def save(run: RunDir, plan: Plan, res: TrialResult, itn: int, u, lut, score) -> 
     csvs = {"input.csv": {"t_s": plan.t, "u": u, "v_cmd_kv": v_cmd, "code": codes, "v_played_kv": v_played}}
     m = res.measurement
     if m is not None:
-        meta["measurement"] = {"origin": m.origin, "sync_t_s": m.sync_t, "timebase": m.timebase, "frames": int(m.t.size)}
+        meta["measurement"] = {
+            "origin": m.origin,
+            "sync_t_s": m.sync_t,
+            "timebase": m.timebase,
+            "frames": int(m.t.size),
+        }
         csvs["measured.csv"] = {"t_source_s": m.t, "x_cm": m.x}
     if res.y is not None:
         csvs["aligned.csv"] = {"t_s": plan.t, "y_d_cm": plan.y_d, "y_cm": res.y, "e_cm": plan.y_d - res.y}

@@ -222,7 +222,7 @@ class EmulatedRobotSource:
         config = emu.config
         time.sleep(0.005)  # the harness flushes its log every 250 µs of AVR time
         timeline = emu.timeline()
-        rising = [c for (c, _o, _f, s), prev in zip(timeline[1:], timeline[:-1]) if s and not prev[3]]
+        rising = [c for (c, _o, _f, s), prev in zip(timeline[1:], timeline[:-1], strict=True) if s and not prev[3]]
         if not rising:
             raise MeasurementError("the emulated firmware raised no sync pulse in this trial")
         c0 = rising[-1]
@@ -361,13 +361,15 @@ class CsvSource:
             if not row or all(not c.strip() for c in row):
                 continue
             values = []
-            for name, i in zip(wanted, idx):
+            for name, i in zip(wanted, idx, strict=True):
                 cell = row[i].strip() if i < len(row) else ""
                 try:
                     values.append(float(cell) if cell else math.nan)
                 except ValueError:
-                    raise MeasurementError(f"{path}, line {lineno}, column {name!r}: {cell!r} is not a number") from None
-            for col, v in zip(cols, values):
+                    raise MeasurementError(
+                        f"{path}, line {lineno}, column {name!r}: {cell!r} is not a number"
+                    ) from None
+            for col, v in zip(cols, values, strict=True):
                 col.append(v)
         t = np.asarray(cols[0]) + self.offset
         x = np.asarray(cols[1]) * self.scale

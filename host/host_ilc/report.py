@@ -65,7 +65,11 @@ class RunReport:
             "trials_failed": len(self.trials) - len(self.ok),
             "maer_by_itn": {str(k): v for k, v in self.maer_by_itn().items()},
             "table2": self.table(),
-            "failed": [{"trial": tr.number, "itn": tr.iteration, "reason": tr.meta.get("reason")} for tr in self.trials if not tr.ok],
+            "failed": [
+                {"trial": tr.number, "itn": tr.iteration, "reason": tr.meta.get("reason")}
+                for tr in self.trials
+                if not tr.ok
+            ],
         }
 
     def text(self) -> str:

@@ -102,9 +102,7 @@ class RunDir:
     def create(cls, path, meta: dict, robot_toml: str, plant_toml: str, t: np.ndarray, y_d: np.ndarray) -> RunDir:
         run = cls(path)
         if run.exists():
-            raise RunDirError(
-                f"{run.path} already holds a run; continue it with --resume, or choose another --run-dir"
-            )
+            raise RunDirError(f"{run.path} already holds a run; continue it with --resume, or choose another --run-dir")
         if run.path.exists() and any(run.path.iterdir()):
             raise RunDirError(f"{run.path} exists and is not empty; choose another --run-dir")
         run.trials_dir.mkdir(parents=True, exist_ok=True)
@@ -169,7 +167,9 @@ class RunDir:
             meta = json.loads((d / "trial.json").read_text(encoding="utf-8"))
             inp = read_csv(d / "input.csv")
         except (OSError, json.JSONDecodeError) as exc:
-            raise RunDirError(f"{d}: cannot read the trial ({exc}); move the directory away to resume without it") from None
+            raise RunDirError(
+                f"{d}: cannot read the trial ({exc}); move the directory away to resume without it"
+            ) from None
         y = e = None
         if (d / "aligned.csv").exists():
             al = read_csv(d / "aligned.csv")

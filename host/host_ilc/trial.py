@@ -144,7 +144,11 @@ def run_trial(
         result.clock = _fit_dict(after)
         t0 = float(after.device_us_to_host(int(started["start_us"]), near_host_s=start_host))
         result.timing = TrialTiming(
-            trial, int(started["start_us"]), info.knot_rate_hz, t0 + per_knot / after.rate, result.timing.unix_minus_monotonic_s
+            trial,
+            int(started["start_us"]),
+            info.knot_rate_hz,
+            t0 + per_knot / after.rate,
+            result.timing.unix_minus_monotonic_s,
         )
         if done["reason"] != DoneReason.COMPLETE:
             code = done["reason"]

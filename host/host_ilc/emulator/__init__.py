@@ -272,6 +272,7 @@ class Emulator:
         self.proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, pass_fds=(read_fd,))
         os.close(read_fd)
         self.port = None
+        self._timeline_state = None
         deadline = time.monotonic() + 10.0
         out = b""
         fd = self.proc.stdout.fileno()
@@ -413,44 +414,62 @@ class Emulator:
         The output is what the amplifier gets: the PWM code while Timer1 drives the pin (0 when the pin
         is disconnected or not an output), or the MCP4725's code (held through resets); either only while
         the enable pin, if one is configured, drives high (it floats to its pull-down during a reset).
-        """
-        writes = self.output_writes()
 
+        Built incrementally: each call processes only the records logged since the last (the harness
+        writes them in cycle order), so a long session costs no more per call than its newest part.
+        """
+        self.log.update()
+        st = self._timeline_state
+        if st is None:
+            st = self._timeline_state = {
+                "n": dict.fromkeys(("outputs", "dac", "ports", "ddrs", "timer1", "boots"), 0),
+                "ports": {}, "ddrs": {}, "tccr1a": 0, "code": 0, "out": [(0, 0, 0, 0)],
+            }  # fmt: skip
+        log, n = self.log, st["n"]
         com_bit = 7 if self.config.pwm_pin == 9 else 5
-        events = [(c, 0, code) for c, code in writes] + [(c, 1, (p, v)) for c, p, v in self.log.ports]
-        events += [(c, 3, (p, v)) for c, p, v in self.log.ddrs]
-        events += [(c, 4, (name, v)) for c, name, v in self.log.timer1]
-        events += [(c, 2, None) for c, _r in self.log.boots]
+        events = []
+        if self.dac_output:
+            events += [(c, 0, 0 if pd else code) for c, code, pd in log.dac[n["dac"] :]]
+        else:
+            events += [(c, 0, v) for c, v in log.outputs[n["outputs"] :]]
+        events += [(c, 1, (p, v)) for c, p, v in log.ports[n["ports"] :]]
+        events += [(c, 2, None) for c, _r in log.boots[n["boots"] :]]
+        events += [(c, 3, (p, v)) for c, p, v in log.ddrs[n["ddrs"] :]]
+        events += [(c, 4, (name, v)) for c, name, v in log.timer1[n["timer1"] :]]
+        for key in n:
+            n[key] = len(getattr(log, key))
         events.sort(key=lambda e: (e[0], e[1]))
-        ports: dict[str, int] = {}
-        ddrs: dict[str, int] = {}
-        tccr1a = 0
-        code = 0
-        out = [(0, 0, 0, 0)]
+        ports, ddrs, tccr1a, code, out = st["ports"], st["ddrs"], st["tccr1a"], st["code"], st["out"]
+        pins = st.get("pins")  # (driving, enabled, feet, sync): they change only on pin, reset and Timer1 records
         for cycle, kind, value in events:
-            if kind == 0:
-                code = value
-            elif kind == 1:
-                ports[value[0]] = value[1]
-            elif kind == 3:
-                ddrs[value[0]] = value[1]
-            elif kind == 4:
-                if value[0] == "TCCR1A":
-                    tccr1a = value[1]
-            else:  # a reset: every pin an input, Timer1 stopped; the DAC keeps its code
-                ports, ddrs, tccr1a = {}, {}, 0
-                if not self.dac_output:
-                    code = 0
-            output = code
-            if not self.dac_output:
-                driving = (tccr1a >> com_bit) & 1 and self._level(self.config.pwm_pin, {"B": 0}, ddrs) is not None
-                output = code if driving else 0
-            if self.config.enable_pin is not None and self._level(self.config.enable_pin, ports, ddrs) != 1:
-                output = 0
-            state = (output, self.feet_of(ports, ddrs), self.sync_level(ports, ddrs))
-            if state != out[-1][1:]:
-                out.append((cycle, *state))
-        return out
+            if kind == 0:  # an OCR1x write is code - 1 with the pin connected (output_writes)
+                code = value if self.dac_output else (value + 1 if (tccr1a >> com_bit) & 1 else 0)
+            else:
+                if kind == 1:
+                    ports[value[0]] = value[1]
+                elif kind == 3:
+                    ddrs[value[0]] = value[1]
+                elif kind == 4:
+                    if value[0] == "TCCR1A":
+                        tccr1a = value[1]
+                else:  # a reset: every pin an input, Timer1 stopped; the DAC keeps its code
+                    ports.clear()
+                    ddrs.clear()
+                    tccr1a = 0
+                    if not self.dac_output:
+                        code = 0
+                pins = None
+            if pins is None:
+                driving = self.dac_output or bool(
+                    (tccr1a >> com_bit) & 1 and self._level(self.config.pwm_pin, {"B": 0}, ddrs) is not None
+                )
+                enabled = self.config.enable_pin is None or self._level(self.config.enable_pin, ports, ddrs) == 1
+                pins = (driving, enabled, self.feet_of(ports, ddrs), self.sync_level(ports, ddrs))
+            output = code if pins[0] and pins[1] else 0
+            if (output, pins[2], pins[3]) != out[-1][1:]:
+                out.append((cycle, output, pins[2], pins[3]))
+        st["tccr1a"], st["code"], st["pins"] = tccr1a, code, pins
+        return list(out)
 
 
 class EmulatorProbe:

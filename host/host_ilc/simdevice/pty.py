@@ -99,7 +99,9 @@ class PtyServer:
         pulse_s = 0.010 / device.config.speed
         times = np.concatenate([pre, t])
         sync = ((times >= sync_t - 1e-9) & (times < sync_t + max(pulse_s, step))).astype(float)
-        write_export(self.mocap_dir / f"take-{self._takes:04d}.csv", times, np.concatenate([np.zeros(pre.size), x]), sync)
+        write_export(
+            self.mocap_dir / f"take-{self._takes:04d}.csv", times, np.concatenate([np.zeros(pre.size), x]), sync
+        )
 
     def close(self) -> None:
         self.transport.close()

@@ -1,0 +1,58 @@
+"""host-ilc learn on the generated firmware's ELF in simavr (emu://), the simulated robot on its output."""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from host_ilc.emulator import missing_tools
+from host_ilc.learn import LearnSettings, Plan, learn, run_meta
+from host_ilc.link import Link
+from host_ilc.measure import EmulatedRobotSource
+from host_ilc.params import DEAParams
+from host_ilc.robotconfig import RobotConfig
+from host_ilc.rundir import RunDir
+
+ROBOT = Path(__file__).resolve().parents[1] / "examples" / "robot.toml"
+pytestmark = pytest.mark.emulator
+
+
+def test_three_trials_learn_on_the_emulated_firmware(tmp_path):
+    missing = missing_tools()
+    if missing:
+        if os.environ.get("CI"):
+            pytest.fail(f"CI must run the emulator tests; missing {', '.join(missing)}")
+        pytest.skip(f"the emulator needs {', '.join(missing)}")
+    robot = tmp_path / "robot.toml"
+    text = ROBOT.read_text().replace("default = [[0, 5], [500, 10]]", "default = [[0, 5], [75, 10]]")
+    assert "[75, 10]" in text  # the feet step halfway through the 6 s trial (151 knots)
+    robot.write_text(text, encoding="utf-8")
+    config = RobotConfig.from_toml(robot)
+    ref = tmp_path / "ramp.csv"
+    t = np.arange(0, 6.01, 0.5)
+    ref.write_text("t,y\n" + "".join(f"{a:g},{0.1 * (3 * (a / 6) ** 2 - 2 * (a / 6) ** 3):.6f}\n" for a in t))
+    params = DEAParams.preset("default")
+    plan = Plan.build(LearnSettings(trajectory=str(ref), trials=4), config, params)
+    url = f"emu://?config={robot}&speed=2"
+    run = RunDir.create(tmp_path / "run", run_meta(plan, url, "emu", None), robot.read_text(), params.to_toml(),
+                        plan.t, plan.y_d)  # fmt: skip
+    with Link.open(url) as link:
+        link.check_config(config)
+        out = learn(link, EmulatedRobotSource(), plan, run, say=lambda _l: None)
+        emu = link.port.emulator
+        timeline = emu.timeline()
+        ended = timeline[-1]
+    assert [r["status"] for r in out["trials"]] == ["ok"] * 4, out["trials"]
+    maer = out["maer"]
+    assert maer[0] == pytest.approx(100.0) and maer[-1] < 0.7 * maer[0], maer  # the error falls
+    # what the ELF wrote: never above its Vmax code, the LUT sample for sample at the knots, safe at the end
+    assert max(o for _c, o, _f, _s in timeline) <= config.vmax_code
+    assert ended[1:] == (0, 0, 0)
+    for n in range(4):
+        saved = run.load_trial(n)
+        meta = saved.meta
+        assert meta["done"]["samples"] == plan.t.size and meta["done"]["overruns"] == 0
+        assert meta["alignment"] == "sync" and saved.codes.max() <= config.vmax_code
