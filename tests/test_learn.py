@@ -375,3 +375,32 @@ def test_cli_learn_and_report(tmp_path, capsys):
         assert Path(p).stat().st_size > 10_000 and Path(p).read_bytes()[:4] == b"\x89PNG"
     assert main(["report", str(run_dir), "--no-plot"]) == 0
     assert "ITN" in capsys.readouterr().out
+
+
+def test_learn_on_a_sim_device_pty_with_csv_takes(tmp_path):
+    """The simulated device on a pseudo-terminal, measured through CSV takes aligned by their sync column."""
+    takes = tmp_path / "takes"
+    server = subprocess.Popen(
+        [sys.executable, "-m", "host_ilc.cli", "sim-device", "--options", f"config={ROBOT}&speed=20",
+         "--mocap-dir", str(takes), "--duration", "60"],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+    )  # fmt: skip
+    try:
+        port = server.stdout.readline().strip()
+        assert port.startswith("/dev/"), server.stderr.read()
+        run_dir = tmp_path / "run"
+        done = subprocess.run(
+            [sys.executable, "-m", "host_ilc.cli", "learn", "--port", port, "--config", str(ROBOT), "--trajectory",
+             "S", "--trials", "3", "--mocap", f"csv:{takes}?sync=sync&wait=10", "--run-dir", str(run_dir), "--json"],
+            capture_output=True, text=True, timeout=120,
+        )  # fmt: skip
+    finally:
+        server.terminate()
+        server.wait(timeout=10)
+    assert done.returncode == 0, done.stderr
+    out = json.loads(done.stdout)
+    assert [r["status"] for r in out["trials"]] == ["ok"] * 3
+    assert out["maer"][-1] < 0.6 * out["maer"][0]
+    assert sorted(p.name for p in takes.iterdir()) == ["take-0001.csv", "take-0002.csv", "take-0003.csv"]
+    trial = json.loads((run_dir / "trials" / "0002" / "trial.json").read_text())
+    assert trial["alignment"] == "sync" and trial["measurement"]["origin"].endswith("take-0003.csv")
