@@ -881,6 +881,12 @@ def cmd_learn(args) -> int:
             )
         try:
             out = learn(link, source, plan, run, prog, say=report_line, playing=playing)
+        except KeyboardInterrupt:
+            report_line(
+                f"interrupted: the device aborts the trial (output 0, feet off); the saved trials are in {run.path}. "
+                f"Continue with: host-ilc learn --resume --run-dir {run.path} --port ..."
+            )
+            raise
         finally:
             run.unlock()
     out["run_dir"] = str(run.path)
