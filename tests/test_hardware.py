@@ -36,3 +36,23 @@ def test_small_table_plays_and_ends_safe(dev):
     assert done["reason"] == 0 and done["samples"] == codes.size
     status = dev.status()
     assert status["output_code"] == 0 and status["feet"] == 0
+
+
+@pytest.mark.skipif(
+    not (os.environ.get("HOST_ILC_MOCAP") and os.environ.get("HOST_ILC_CONFIG")),
+    reason="set HOST_ILC_CONFIG (robot.toml) and HOST_ILC_MOCAP (e.g. 'csv:/takes?sync=Sync&x=Z&scale=0.1')",
+)
+def test_one_trial_is_measured_and_aligned_by_the_lab_motion_capture(dev):
+    """A 2 s trial at 5 % of Vmax (below actuation: the robot stays put) through the lab's own measurement source."""
+    from host_ilc.measure import open_source
+    from host_ilc.robotconfig import RobotConfig
+    from host_ilc.trial import TrialClock, run_trial
+
+    dev.check_config(RobotConfig.from_toml(os.environ["HOST_ILC_CONFIG"]))
+    codes = np.round(np.linspace(0, 0.05, 2 * dev.info.knot_rate_hz + 1) * dev.info.vmax_code).astype(int)
+    source = open_source(os.environ["HOST_ILC_MOCAP"], os.environ["HOST_ILC_PORT"])
+    res = run_trial(dev, 0, codes, [], source, TrialClock())
+    assert res.status == "ok", res.reason
+    assert res.y.size == codes.size and np.all(np.isfinite(res.y))
+    status = dev.status()
+    assert status["output_code"] == 0 and status["feet"] == 0

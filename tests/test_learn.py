@@ -404,3 +404,30 @@ def test_learn_on_a_sim_device_pty_with_csv_takes(tmp_path):
     assert sorted(p.name for p in takes.iterdir()) == ["take-0001.csv", "take-0002.csv", "take-0003.csv"]
     trial = json.loads((run_dir / "trials" / "0002" / "trial.json").read_text())
     assert trial["alignment"] == "sync" and trial["measurement"]["origin"].endswith("take-0003.csv")
+
+
+@pytest.mark.slow
+def test_repeated_kills_at_random_moments_then_resume(tmp_path):
+    """Killed at random moments (mid-trial, mid-save, between trials), resumed each time: trials 0..N-1, once each."""
+    run_dir = tmp_path / "run"
+    env = {**os.environ, "PYTHONUNBUFFERED": "1"}
+    rng = np.random.default_rng(7)
+    first = ["--config", str(ROBOT), "--trajectory", "S", "--trials", "5"]
+    kills = 0
+    for attempt in range(4):
+        args = first if attempt == 0 else ["--resume"]
+        proc = subprocess.Popen(_learn_cmd(run_dir, *args), stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, env=env)
+        time.sleep(float(rng.uniform(1.5, 4.0)))  # start-up takes ~1 s; a trial ~2.3 s at speed 10
+        if proc.poll() is None:
+            proc.send_signal(signal.SIGKILL)
+            kills += 1
+        proc.wait()
+    done = subprocess.run(_learn_cmd(run_dir, "--resume", "--json"), capture_output=True, text=True, env=env)
+    assert done.returncode == 0, done.stderr
+    out = json.loads(done.stdout)
+    assert kills >= 3
+    assert [r["trial"] for r in out["trials"]] == list(range(len(out["trials"])))
+    assert [r["itn"] for r in out["trials"] if r["status"] == "ok"] == [0, 1, 2, 3, 4]
+    assert not [p for p in (run_dir / "trials").iterdir() if p.name.startswith(".")]  # no half-written trial left
+    for n in range(len(out["trials"])):
+        assert json.loads((run_dir / "trials" / f"{n:04d}" / "trial.json").read_text())["trial"] == n
