@@ -31,7 +31,9 @@ def test_readme_main_command_is_a_valid_cli_call():
     argv = main_cmd.split("host-ilc ", 1)[1].split()
     args = build_parser().parse_args(argv)
     assert args.command == "learn" and args.report
-    assert (ROOT / args.config).exists() and "config=" + str(args.config) in args.port  # the sim device runs that firmware
+    assert (ROOT / args.config).exists() and "config=" + str(
+        args.config
+    ) in args.port  # the sim device runs that firmware
 
 
 def test_every_subpackage_ships_in_the_wheel():
