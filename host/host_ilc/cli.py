@@ -23,6 +23,16 @@ from .trajectory import load as load_trajectory
 
 TABLE2_ITERATIONS = (5, 10, 15, 20, 30, 50)
 
+IDENTIFY_EPILOG = """\
+identifiability: the motion depends on the force parameters only through their ratios (scaling m, zeta, k,
+alpha, beta and every k_h, c_h together changes nothing), so at least one force parameter must be fixed; by
+default k (measure it with a force gauge) and m (weigh the robot) are. Creep element 1 (c1/k1 = 12 ms in the
+default robot) acts as a damper below 1 Hz and element 3 (300 s) as a 1 % spring over a 30 s record: their
+other parameter cannot be resolved, and both are fixed by default. A free parameter the data cannot pin down
+(relative uncertainty over 50 %) is an error that names it.
+units: time s, displacement cm, voltage kV.
+"""
+
 LEARN_EPILOG = """\
 measurement (--mocap csv:WHERE?options): WHERE is a directory (the newest *.csv appearing there after each
 trial) or a file template such as takes/trial{trial:03d}.csv. Options map the columns: time= (s, default
@@ -362,6 +372,42 @@ def build_parser() -> argparse.ArgumentParser:
     )
     lrn.add_argument("--json", action="store_true", help="print the summary as one JSON object")
     lrn.set_defaults(func=cmd_learn)
+
+    ident = sub.add_parser(
+        "identify",
+        help="fit the DEA model to recorded trials (system identification)",
+        description=(
+            "Play an excitation (the paper's 0.2-1 Hz sweep by default, then sine and triangle validation signals) "
+            "one trial each on a device, store the trials like learn does, and fit the knowledge-based model's free "
+            "parameters by bounded least squares from several starts. Prints the parameters with their "
+            "uncertainty and the fit % (MATLAB compare's) on estimation and validation data, writes a plant TOML "
+            "that simulate, analyze and learn accept, and a figure of measured against model output. With --from "
+            "RUN_DIR it fits an earlier identify or learn run instead."
+        ),
+        epilog=IDENTIFY_EPILOG,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    src = ident.add_mutually_exclusive_group(required=True)
+    src.add_argument("--port", help="device to record on: /dev/ttyACM0, sim://?config=robot.toml, emu://?...")
+    src.add_argument("--from", dest="from_run", type=Path, metavar="RUN_DIR", help="fit a recorded run instead")
+    ident.add_argument("--config", type=Path, default=None, help="robot configuration TOML (with --port)")
+    ident.add_argument("--signal", default="sweep", metavar="{sweep,sine,triangle,PATH.csv}",
+                       help="estimation signal (default sweep: 0.2 to 1 Hz, 0.36 kV on 3 kV, 30 s); CSV header 't,v'")  # fmt: skip
+    ident.add_argument("--repeats", type=_positive_int, default=3, help="estimation trials of the signal (default 3)")
+    ident.add_argument("--validate", default="sine,triangle", help="validation signals, comma-separated, or 'none'")
+    ident.add_argument("--duration", type=_positive_float, default=None, help="estimation signal length, s")
+    ident.add_argument("--frequency", type=_positive_float, default=0.5, help="sine/triangle frequency, Hz (0.5)")
+    ident.add_argument("--amplitude", type=_nonnegative_float, default=0.36, help="amplitude, kV (default 0.36)")
+    ident.add_argument("--offset", type=_nonnegative_float, default=3.0, help="offset, kV (default 3.0)")
+    ident.add_argument("--free", default=None, help="parameters to fit, e.g. zeta,alpha,beta,k2,c2 (the default)")
+    ident.add_argument("--plant", default="default", help="start values and the fixed parameters: preset or TOML")
+    ident.add_argument("--starts", type=_positive_int, default=4, help="least-squares starts (default 4)")
+    ident.add_argument("--mocap", default="auto", metavar="SOURCE", help="measurement source, as for learn")
+    ident.add_argument("--run-dir", type=Path, default=None, help="where the trials go (default runs/identify-…)")
+    ident.add_argument("--out", type=Path, default=None, help="plant TOML to write (default RUN_DIR/plant-identified.toml)")
+    ident.add_argument("--no-plot", action="store_true", help="write no figure")
+    ident.add_argument("--json", action="store_true")
+    ident.set_defaults(func=cmd_identify)
 
     rep = sub.add_parser(
         "report",
@@ -906,6 +952,85 @@ def cmd_learn(args) -> int:
             print(f"wrote {p}")
     stopped_badly = out["stop"].startswith(("the port is gone",)) or "failed in a row" in out["stop"]
     return 1 if stopped_badly else 0
+
+
+def cmd_identify(args) -> int:
+    import time as _time
+
+    from . import excitation
+    from .identify import fit, model_output, parse_free
+    from .idrun import identify_meta, record_signals, records_from_run
+    from .rundir import RunDir
+
+    base = DEAParams.load(args.plant)
+    free = parse_free(args.free)
+    say = (lambda line: print(line, file=sys.stderr, flush=True)) if args.json else print
+    if args.from_run is not None:
+        run = RunDir.open(args.from_run)
+        est, val, how = records_from_run(run)
+        say(f"fitting {run.path}: {how}")
+    else:
+        from .link import Link
+        from .measure import open_source
+        from .robotconfig import RobotConfig
+
+        if args.config is None:
+            raise HostILCError("identify --port needs --config robot.toml (the configuration the firmware was made from)")
+        config = RobotConfig.from_toml(args.config)
+        dt = 1.0 / config.knot_rate_hz
+        v_max = min(base.v_max, config.vmax_code * config.kv_per_code)
+        shape = dict(v_max=v_max, frequency_hz=args.frequency, amplitude_kv=args.amplitude, offset_kv=args.offset)
+        signals = [("estimation", excitation.make(args.signal, dt, args.duration, **shape))] * args.repeats
+        if args.validate != "none":
+            for spec in (v.strip() for v in args.validate.split(",") if v.strip()):
+                signals.append(("validation", excitation.make(spec, dt, None, **shape)))
+        source = open_source(args.mocap, args.port)
+        run_dir = args.run_dir or Path("runs") / _time.strftime("identify-%Y%m%d-%H%M%S")
+        with Link.open(args.port, baud=config.baud) as link:
+            link.check_config(config)
+            run = RunDir.create(run_dir, identify_meta(args.port, signals, free, base.label),
+                                Path(args.config).read_text(encoding="utf-8"), base.to_toml(), None, None)  # fmt: skip
+            try:
+                record_signals(link, config, signals, source, run, say=say)
+            finally:
+                run.unlock()
+        est, val, _how = records_from_run(run)
+    result = fit(est, base, free, validation=val, starts=args.starts)
+    out = args.out or run.path / "plant-identified.toml"
+    write_text(out, result.params.to_toml())
+    summary = {**result.to_dict(), "run_dir": str(run.path), "plant_toml": str(out)}
+    if not args.no_plot:
+        from .plotting import _pyplot
+
+        plt = _pyplot()
+        recs = est + val
+        fig, axes = plt.subplots(len(recs), 1, figsize=(7, 2.4 * len(recs)), dpi=120, squeeze=False)
+        fits = {**result.fit_estimation, **result.fit_validation}
+        for i, (ax, rec) in enumerate(zip(axes[:, 0], recs, strict=True)):
+            role = "estimation" if i < len(est) else "validation"
+            ax.plot(rec.t, rec.y, "k", lw=0.8, label="measured")
+            ax.plot(rec.t, model_output(result.params, rec), "r--", lw=1.2, label=f"model, fit {fits[rec.name]:.1f} %")
+            ax.set(ylabel="x (cm)", title=f"{role}: {rec.name}")
+            ax.grid(True, alpha=0.3)
+            ax.legend(fontsize=8, loc="lower right")
+        axes[-1, 0].set_xlabel("time (s)")
+        fig.tight_layout()
+        figure = run.path / "identify.png" if args.out is None else Path(out).with_suffix(".png")
+        fig.savefig(figure)
+        plt.close(fig)
+        summary["figure"] = str(figure)
+    if args.json:
+        print(json.dumps(summary))
+        return 0
+    print(f"{'parameter':<10} {'start':>12} {'identified':>12} {'± (1σ)':>8}")
+    for k in result.free:
+        print(f"{k:<10} {getattr(base, k):>12.6g} {getattr(result.params, k):>12.6g} {100 * result.rel_std[k]:>7.1f}%")
+    for name, value in result.fit_estimation.items():
+        print(f"fit {value:6.2f} %  estimation  {name}")
+    for name, value in result.fit_validation.items():
+        print(f"fit {value:6.2f} %  validation  {name}")
+    print(f"wrote {out}" + (f" and {summary['figure']}" if "figure" in summary else ""))
+    return 0
 
 
 def cmd_report(args) -> int:

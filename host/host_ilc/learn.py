@@ -268,6 +268,8 @@ def save(run: RunDir, plan: Plan, res: TrialResult, itn: int, u, lut, score) -> 
             "frames": int(m.t.size),
         }
         csvs["measured.csv"] = {"t_source_s": m.t, "x_cm": m.x}
+    if res.frames is not None:
+        csvs["aligned_frames.csv"] = {"t_s": res.frames[0], "x_cm": res.frames[1]}
     if res.y is not None:
         csvs["aligned.csv"] = {"t_s": plan.t, "y_d_cm": plan.y_d, "y_cm": res.y, "e_cm": plan.y_d - res.y}
     run.save_trial(res.trial, meta, csvs)

@@ -164,6 +164,28 @@ def align(meas: Measurement, timing: TrialTiming) -> tuple[np.ndarray, str]:
     return np.interp(query, t, x), method
 
 
+def frames_on_trial_time(meas: Measurement, timing: TrialTiming, method: str) -> tuple[np.ndarray, np.ndarray]:
+    """The frames inside the trial, their times converted to trial time (device s after knot 0).
+
+    The inverse of :func:`align`'s mapping, for users of every frame (system
+    identification) rather than the knot grid's resampling.
+    """
+    t = np.asarray(meas.t, dtype=float)
+    x = np.asarray(meas.x, dtype=float)
+    ok = np.isfinite(t) & np.isfinite(x)
+    t, x = t[ok], x[ok]
+    duration = (timing.n_knots - 1) / timing.knot_rate_hz
+    if meas.timebase == "device":
+        rate = 1.0
+    else:
+        span = float(timing.knot_host[-1] - timing.knot_host[0])
+        rate = duration / span if span > 0 else 1.0  # device s per source s
+    origin = meas.sync_t if method == "sync" else timing.knot_host[0] + (meas.host_offset_s or 0.0)
+    tau = (t - origin) * rate
+    inside = (tau >= 0) & (tau <= duration + 1e-9)
+    return tau[inside], x[inside]
+
+
 # ---------------------------------------------------------------- simulated device
 class SimMocapSource:
     """The motion-capture stream of the in-process simulated device behind a ``sim://`` port."""
@@ -460,6 +482,7 @@ __all__ = [
     "SimMocapSource",
     "TrialTiming",
     "align",
+    "frames_on_trial_time",
     "open_source",
     "write_export",
 ]

@@ -99,7 +99,8 @@ class RunDir:
 
     # ---------------------------------------------------------------- creation
     @classmethod
-    def create(cls, path, meta: dict, robot_toml: str, plant_toml: str, t: np.ndarray, y_d: np.ndarray) -> RunDir:
+    def create(cls, path, meta: dict, robot_toml: str, plant_toml: str, t: np.ndarray | None, y_d: np.ndarray | None) -> RunDir:
+        """A new run directory (``t, y_d``: the desired trajectory, or None for runs without one, e.g. identify)."""
         run = cls(path)
         if run.exists():
             raise RunDirError(f"{run.path} already holds a run; continue it with --resume, or choose another --run-dir")
@@ -109,7 +110,8 @@ class RunDir:
         run.lock()
         write_text(run.path / "robot.toml", robot_toml)
         write_text(run.path / "plant.toml", plant_toml)
-        write_csv(run.path / "trajectory.csv", {"t_s": t, "y_d_cm": y_d}, fmt=LOSSLESS)
+        if t is not None:
+            write_csv(run.path / "trajectory.csv", {"t_s": t, "y_d_cm": y_d}, fmt=LOSSLESS)
         write_text(run.path / "run.json", json.dumps({"format": FORMAT, **meta}, indent=2) + "\n")  # last: marks a run
         return run
 
@@ -173,8 +175,8 @@ class RunDir:
         y = e = None
         if (d / "aligned.csv").exists():
             al = read_csv(d / "aligned.csv")
-            y, e = al["y_cm"], al["e_cm"]
-        return SavedTrial(number, meta, inp["u"], inp["v_played_kv"], inp["code"].astype(int), y, e)
+            y, e = al["y_cm"], al.get("e_cm")
+        return SavedTrial(number, meta, inp.get("u", inp["v_played_kv"]), inp["v_played_kv"], inp["code"].astype(int), y, e)
 
     def trials(self) -> list[SavedTrial]:
         numbers = self.trial_numbers()

@@ -16,7 +16,15 @@ import numpy as np
 
 from .clocksync import ClockSync, ClockSyncError
 from .link import DeviceError, DeviceReset, DeviceTimeout, LinkError, PortError
-from .measure import Measurement, MeasurementError, MeasurementSource, TrialTiming, align, unix_minus_monotonic
+from .measure import (
+    Measurement,
+    MeasurementError,
+    MeasurementSource,
+    TrialTiming,
+    align,
+    frames_on_trial_time,
+    unix_minus_monotonic,
+)
 from .protocol.spec import DoneReason
 
 
@@ -35,6 +43,7 @@ class TrialResult:
     measurement: Measurement | None = None
     y: np.ndarray | None = None
     alignment: str | None = None
+    frames: tuple[np.ndarray, np.ndarray] | None = None  # (trial time s, x cm) of every frame inside the trial
     clock: dict | None = None
     durations: dict[str, float] = field(default_factory=dict)
 
@@ -158,6 +167,7 @@ def run_trial(
             return result
         result.measurement = source.collect(result.timing, link)
         result.y, result.alignment = align(result.measurement, result.timing)
+        result.frames = frames_on_trial_time(result.measurement, result.timing, result.alignment)
         lap("measure_s")
         result.status = "ok"
         return result

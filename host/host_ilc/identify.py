@@ -1,0 +1,248 @@
+"""System identification: fit the knowledge-based DEA model to recorded voltage and displacement.
+
+Pure functions of arrays (the trials are recorded by :mod:`host_ilc.trial`).
+The model is :class:`~host_ilc.plant.VoltagePlant`: eq. 5's force
+``(α·x + β)·V²`` against the spring ``k``, three Maxwell creep elements
+``(k_h, c_h)``, the mass ``m̃`` and Coulomb friction ``ζ``.  The voltage is
+what the firmware played: the LUT's knots, linearly interpolated, simulated
+on a grid of ``sim_dt`` seconds and sampled at the knots.
+
+Fit: bounded nonlinear least squares (:func:`scipy.optimize.least_squares`)
+on the logarithms of the free parameters (so each stays positive, within
+a factor :data:`BOUND_FACTOR` of its start), from several starts, keeping
+the best.  The creep time constants keep their order
+``c1/k1 < c2/k2 < c3/k3`` exactly: the three Maxwell elements act in
+parallel, so relabelling them by time constant leaves the motion unchanged,
+and every evaluation does so (a fixed element may thereby change its label
+if a free one's time constant crosses it).  Quality: fit % as MATLAB's
+``compare`` reports it, ``100·(1 − ‖y − ŷ‖ / ‖y − mean(y)‖)``, on the
+estimation and on separate validation records.  Uncertainty: the
+covariance ``s²·(JᵀJ)⁻¹`` of the log-parameters at the optimum
+(``s²`` the residual variance), reported as a relative standard deviation.
+
+Not identifiable from displacement and voltage alone: the overall force
+scale.  Multiplying every force parameter (m, ζ, k, α, β, k_h, c_h) by the
+same factor leaves the motion unchanged, so at least one of them must be
+fixed; host-ilc fixes the mass, which a lab weighs.  A creep element whose
+time constant is much longer than the record (k3/c3: 300 s in the default
+robot) acts as a plain damper there, so its spring is not identifiable
+either; it is fixed by default.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.optimize import least_squares
+
+from .errors import HostILCError
+from .params import DEAParams
+from .plant import VoltagePlant
+
+FITTABLE = ("m", "zeta", "k", "alpha", "beta", "k1", "c1", "k2", "c2", "k3", "c3")
+#: Free by default (see the module docstring for why m and k3 are fixed).
+DEFAULT_FREE = ("zeta", "alpha", "beta", "k2", "c2")
+#: Each free parameter stays within this factor of its starting value.
+BOUND_FACTOR = 20.0
+#: A free parameter whose relative standard deviation exceeds this is reported as not identifiable.
+MAX_REL_STD = 0.5
+#: Shortest record accepted, s, and fewest samples.
+MIN_DURATION_S = 2.0
+MIN_SAMPLES = 50
+
+
+class IdentificationError(HostILCError, ValueError):
+    """Data or settings that cannot identify the requested parameters (the message says why and what to do)."""
+
+
+@dataclass
+class Record:
+    """One recorded trial: sample times ``t`` (s) with the measured displacement ``y`` (cm), and the voltage
+    played (kV) at the knot times ``t_volts`` (the firmware interpolates linearly between them; by default
+    the sample times are the knots)."""
+
+    t: np.ndarray
+    volts: np.ndarray
+    y: np.ndarray
+    name: str = "record"
+    t_volts: np.ndarray | None = None
+
+    @property
+    def knots(self) -> np.ndarray:
+        return self.t if self.t_volts is None else self.t_volts
+
+    def check(self, v_max: float) -> None:
+        t, v, y, tk = (np.asarray(a, dtype=float) for a in (self.t, self.volts, self.y, self.knots))
+        if t.shape != y.shape or tk.shape != v.shape or t.ndim != 1:
+            raise IdentificationError(f"{self.name}: time, voltage and displacement differ in length")
+        for what, a in (("time", t), ("voltage", v), ("displacement", y), ("knot time", tk)):
+            bad = np.flatnonzero(~np.isfinite(a))
+            if bad.size:
+                i = int(bad[0])
+                at = f"t = {t[i]:.3f} s" if np.isfinite(t[i]) else f"sample {i}"
+                raise IdentificationError(
+                    f"{self.name}: {what} is not finite at {at}; remove or repeat the trial (lost markers?)"
+                )
+        if t.size < MIN_SAMPLES or t[-1] - t[0] < MIN_DURATION_S:
+            raise IdentificationError(
+                f"{self.name}: too short ({t.size} samples over {t[-1] - t[0]:.2f} s); record at least "
+                f"{MIN_DURATION_S:g} s and {MIN_SAMPLES} samples (the paper's sweep runs 0.2 to 1 Hz: 30 s or more)"
+            )
+        if np.any(np.diff(t) <= 0):
+            i = int(np.flatnonzero(np.diff(t) <= 0)[0])
+            raise IdentificationError(f"{self.name}: time does not increase at t = {t[i + 1]:.4f} s")
+        at_max = np.count_nonzero(v >= v_max - 1e-9)
+        if at_max > 0.05 * v.size:
+            raise IdentificationError(
+                f"{self.name}: the voltage is saturated at Vmax = {v_max:g} kV for {100 * at_max / v.size:.0f} % of the "
+                "record; the model cannot be told apart from the clamp there. Lower the amplitude or the offset"
+            )
+        if np.ptp(y) <= 0:
+            raise IdentificationError(f"{self.name}: the displacement never changes; check the measurement")
+
+
+def fit_percent(y: np.ndarray, yhat: np.ndarray) -> float:
+    """MATLAB ``compare``'s fit: ``100·(1 − ‖y − ŷ‖ / ‖y − mean(y)‖)`` (100 is perfect, may be negative)."""
+    y = np.asarray(y, dtype=float)
+    spread = float(np.linalg.norm(y - y.mean()))
+    if spread == 0:
+        raise IdentificationError("fit % is undefined for a constant displacement")
+    return 100.0 * (1.0 - float(np.linalg.norm(y - np.asarray(yhat, dtype=float))) / spread)
+
+
+def model_output(params: DEAParams, rec: Record, sim_dt: float = 0.005) -> np.ndarray:
+    """The model's displacement (cm) at the record's times, for the voltage it played (linear between knots)."""
+    t = np.asarray(rec.t, dtype=float)
+    knots = np.asarray(rec.knots, dtype=float)
+    n = int(math.floor((max(t[-1], knots[-1]) - knots[0]) / sim_dt + 1e-9)) + 2
+    grid = knots[0] + np.arange(n) * sim_dt
+    volts = np.interp(grid, knots, rec.volts)
+    run = VoltagePlant(params, sim_dt, max_step=sim_dt, require_drivable=False).run(volts)
+    return np.interp(t, grid, run.x)
+
+
+@dataclass
+class FitResult:
+    """An identified plant and how good it is."""
+
+    params: DEAParams
+    free: tuple[str, ...]
+    rel_std: dict[str, float]
+    fit_estimation: dict[str, float]
+    fit_validation: dict[str, float] = field(default_factory=dict)
+    starts: int = 1
+    nfev: int = 0
+    cost: float = 0.0
+
+    def to_dict(self) -> dict:
+        return {
+            "free": list(self.free),
+            "params": {k: getattr(self.params, k) for k in FITTABLE},
+            "rel_std_percent": {k: 100 * v for k, v in self.rel_std.items()},
+            "fit_estimation_percent": self.fit_estimation,
+            "fit_validation_percent": self.fit_validation,
+            "starts": self.starts,
+            "nfev": self.nfev,
+        }
+
+
+def parse_free(text: str | None) -> tuple[str, ...]:
+    """``--free k,alpha,…`` as a tuple, checked against :data:`FITTABLE`."""
+    if text is None:
+        return DEFAULT_FREE
+    names = tuple(n.strip() for n in text.split(",") if n.strip())
+    unknown = [n for n in names if n not in FITTABLE]
+    if unknown or not names:
+        raise IdentificationError(
+            f"--free {text!r}: {'unknown parameter ' + repr(unknown[0]) if unknown else 'name at least one'}; "
+            f"choose from {', '.join(FITTABLE)}"
+        )
+    force = {"m", "zeta", "k", "alpha", "beta", "k1", "c1", "k2", "c2", "k3", "c3"}
+    if force <= set(names):
+        raise IdentificationError(
+            "--free: every force parameter is free, but their common scale cannot be identified from displacement "
+            "and voltage (scaling them all together leaves the motion unchanged). Fix one: weigh the robot and "
+            "leave m out of --free"
+        )
+    return names
+
+
+def fit(
+    records: list[Record],
+    base: DEAParams,
+    free: tuple[str, ...] = DEFAULT_FREE,
+    validation: list[Record] | None = None,
+    starts: int = 4,
+    sim_dt: float = 0.005,
+    seed: int = 0,
+) -> FitResult:
+    """Fit the free parameters of ``base`` to the estimation ``records`` (see the module docstring).
+
+    Raises
+    ------
+    IdentificationError
+        Bad records, or a free parameter the data cannot determine (relative
+        standard deviation above :data:`MAX_REL_STD`): the message names it
+        and says to use a richer excitation or to fix it.
+    """
+    if not records:
+        raise IdentificationError("no estimation records to fit")
+    for rec in [*records, *(validation or [])]:
+        rec.check(base.v_max)
+    free = tuple(free)
+    start = np.log([getattr(base, k) for k in free])
+    lo, hi = start - math.log(BOUND_FACTOR), start + math.log(BOUND_FACTOR)
+    scale = max(float(np.std(np.concatenate([r.y for r in records]))), 1e-6)
+    n_data = sum(r.y.size for r in records)
+
+    def params_of(z) -> DEAParams:
+        values = {k: getattr(base, k) for k in FITTABLE}
+        values.update({k: float(math.exp(v)) for k, v in zip(free, z, strict=True)})
+        # the three Maxwell elements act in parallel: relabelling them by time constant leaves the motion
+        # unchanged and keeps c1/k1 < c2/k2 < c3/k3 (equal constants are split by a hair)
+        pairs = sorted(((values[f"c{h}"] / values[f"k{h}"], values[f"k{h}"]) for h in (1, 2, 3)))
+        for h, (tau, kh) in enumerate(pairs, start=1):
+            tau *= 1.0 + 1e-9 * h
+            values[f"k{h}"], values[f"c{h}"] = kh, tau * kh
+        return base.replace(**values, name="identified")
+
+    def residual(z) -> np.ndarray:
+        try:
+            p = params_of(z)
+        except HostILCError:
+            return np.full(n_data, 1e3)
+        res = np.concatenate([(model_output(p, r, sim_dt) - r.y) / scale for r in records])
+        return np.where(np.isfinite(res), res, 1e3)
+
+    rng = np.random.default_rng(seed)
+    best = None
+    nfev = 0
+    for i in range(starts):
+        z0 = start if i == 0 else np.clip(start + rng.uniform(-0.7, 0.7, start.size), lo + 1e-9, hi - 1e-9)
+        sol = least_squares(residual, z0, bounds=(lo, hi), x_scale=1.0, diff_step=1e-3, max_nfev=60 * (start.size + 1))
+        nfev += sol.nfev
+        if best is None or sol.cost < best.cost:
+            best = sol
+    p = params_of(best.x)
+    jac = best.jac[:n_data]
+    dof = max(n_data - len(free), 1)
+    s2 = float(np.sum(best.fun[:n_data] ** 2)) / dof
+    try:
+        cov = s2 * np.linalg.inv(jac.T @ jac)
+        rel = np.sqrt(np.clip(np.diag(cov), 0, None))
+    except np.linalg.LinAlgError:
+        rel = np.full(len(free), np.inf)
+    rel_std = {k: float(v) for k, v in zip(free, rel, strict=True)}
+    weak = [k for k in free if not rel_std[k] <= MAX_REL_STD]
+    if weak:
+        detail = ", ".join(f"{k} (±{100 * rel_std[k]:.0f} %)" if math.isfinite(rel_std[k]) else k for k in weak)
+        raise IdentificationError(
+            f"the excitation is too weak to identify {detail}: the records barely depend on "
+            f"{'it' if len(weak) == 1 else 'them'}. Use the sweep (--signal sweep) with a larger amplitude or a longer "
+            f"record, or fix {'it' if len(weak) == 1 else 'them'} (leave {', '.join(weak)} out of --free)"
+        )
+    est = {r.name: fit_percent(r.y, model_output(p, r, sim_dt)) for r in records}
+    val = {r.name: fit_percent(r.y, model_output(p, r, sim_dt)) for r in validation or []}
+    return FitResult(p, free, rel_std, est, val, starts, nfev, float(best.cost))
