@@ -80,7 +80,11 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as tmp:
         for seed in range(args.seeds):
             rows.append(one(seed, Path(tmp), args.noise, args.repeats))
-    print(f"{'parameter':<8} " + " ".join(f"{'seed ' + str(s):>9}" for s in range(args.seeds)) + f" {'max |err|':>10} {'mean 1σ':>8}")
+    print(
+        f"{'parameter':<8} "
+        + " ".join(f"{'seed ' + str(s):>9}" for s in range(args.seeds))
+        + f" {'max |err|':>10} {'mean 1σ':>8}"
+    )
     for k in DEFAULT_FREE:
         errs = [r[0][k] for r in rows]
         sig = statistics.mean(100 * r[1][k] for r in rows)
@@ -90,7 +94,9 @@ def main() -> None:
     ceil = [v for r in rows for v in r[4]]
     print(f"validation fit vs measured: min {min(val):.1f} %, median {statistics.median(val):.1f} % "
           f"(noise ceiling median {statistics.median(ceil):.1f} %)")  # fmt: skip
-    print(f"validation fit vs true displacement: min {min(tru):.2f} %, median {statistics.median(tru):.2f} % (goal ≥ 95 %)")
+    print(
+        f"validation fit vs true displacement: min {min(tru):.2f} %, median {statistics.median(tru):.2f} % (goal ≥ 95 %)"
+    )
     print(f"fit time per seed: median {statistics.median(r[5] for r in rows):.1f} s (4 starts)")
 
 

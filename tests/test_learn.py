@@ -18,6 +18,7 @@ from host_ilc.learn import LearnError, LearnSettings, Plan, input_to_lut, learn,
 from host_ilc.link import Link
 from host_ilc.measure import Measurement, MeasurementError, SimMocapSource, TrialTiming, align
 from host_ilc.params import DEAParams
+from host_ilc.protocol.spec import DeviceState
 from host_ilc.robotconfig import RobotConfig
 from host_ilc.rundir import RunDir, RunDirError
 
@@ -266,6 +267,7 @@ def test_device_reset_mid_trial_fails_the_trial_keeps_it_and_learning_continues(
     assert statuses == ["ok", "failed", "ok", "ok"]
     failed = json.loads((run.trials_dir / "0001" / "trial.json").read_text())
     assert failed["fault"] == "DeviceReset" and "reset" in failed["reason"] and failed["itn"] == 1
+    assert [e["name"] for e in failed["events"]][:2] == ["TRIAL_STARTED", "FOOT"]  # what came before the reset
     assert (run.trials_dir / "0001" / "input.csv").exists()
     # the retry plays the same input again (the law learned nothing from the failed trial)
     assert np.array_equal(run.load_trial(1).u, run.load_trial(2).u) and run.load_trial(2).iteration == 1
@@ -431,3 +433,113 @@ def test_repeated_kills_at_random_moments_then_resume(tmp_path):
     assert not [p for p in (run_dir / "trials").iterdir() if p.name.startswith(".")]  # no half-written trial left
     for n in range(len(out["trials"])):
         assert json.loads((run_dir / "trials" / f"{n:04d}" / "trial.json").read_text())["trial"] == n
+
+
+def test_a_plant_vmax_below_the_firmwares_is_never_exceeded_by_rounding(config, params):
+    low = params.replace(v_max=3.0)
+    v_cmd, codes, v_played = input_to_lut(np.full(10, 100.0), "v2", low, config, 3.0, None)
+    assert v_played.max() <= 3.0 and v_played.max() > 3.0 - config.kv_per_code
+
+
+def test_csv_source_never_takes_a_stale_or_used_export(tmp_path):
+    from host_ilc.measure import CsvSource
+
+    old = tmp_path / "trial000.csv"
+    old.write_text("time,x,sync\n0,0,0\n0.1,0,1\n")
+    os.utime(old, (time.time() - 86400, time.time() - 86400))  # yesterday's take
+    src = CsvSource(f"csv:{tmp_path}/trial{{trial:03d}}.csv?sync=sync&wait=0.3")
+    src.before_trial(0)
+    with pytest.raises(MeasurementError, match="written after the trial was armed"):
+        src.collect(_timing(), None)
+    d = tmp_path / "dir"
+    d.mkdir()
+    src = CsvSource(f"csv:{d}?sync=sync&wait=0.3")
+    src.before_trial(1)
+    (d / "take.csv").write_text("time,x,sync\n0,0,0\n0.1,0,1\n")
+    assert src._next_file(1).name == "take.csv"
+    src.before_trial(2)
+    with pytest.raises(MeasurementError, match="no motion-capture export for trial 2"):
+        src._next_file(2)  # the same file again is not trial 2's
+
+
+@pytest.mark.parametrize(
+    "spec, match",
+    [("csv:{d}/t{{trial:q}}.csv?sync=s", "not valid"), ("csv:{d}?sync=s&wait=nan", "finite"),
+     ("csv:{d}?sync=s&threshold=inf", "finite")],
+)  # fmt: skip
+def test_csv_source_options_are_checked_up_front(tmp_path, spec, match):
+    from host_ilc.measure import CsvSource
+
+    with pytest.raises(MeasurementError, match=match):
+        CsvSource(spec.format(d=tmp_path))
+
+
+def test_a_source_that_raises_fails_the_trial_without_ending_the_run(tmp_path, config, params):
+    class Broken(SimMocapSource):
+        name = "broken"
+
+        def collect(self, timing, link):
+            raise ValueError("no frames")
+
+    plan = Plan.build(LearnSettings(trajectory="S", trials=2, max_failures=2), config, params)
+    run = new_run(tmp_path, plan)
+    with Link.open(sim_url(speed=40)) as link:
+        out = learn(link, Broken(), plan, run, say=lambda _l: None)
+        assert link.port.sim.device.outputs() == (0, 0)
+    assert [r["status"] for r in out["trials"]] == ["failed", "failed"] and "failed in a row" in out["stop"]
+    meta = json.loads((run.trials_dir / "0000" / "trial.json").read_text())
+    assert "'broken' failed: ValueError: no frames" in meta["reason"] and meta["done"]["reason"] == 0
+
+
+def test_resume_plays_the_runs_own_trajectory_even_if_the_file_changed(tmp_path):
+    ref = tmp_path / "ref.csv"
+    ref.write_text("t,y\n0,0\n5,0.03\n10,0.1\n20,0.12\n")
+    run_dir = tmp_path / "run"
+    args = ["learn", "--port", sim_url(speed=40), "--config", str(ROBOT), "--trajectory", str(ref), "--run-dir",
+            str(run_dir)]  # fmt: skip
+    assert main([*args, "--trials", "1"]) == 0
+    ref.write_text("t,y\n0,0\n5,0.01\n10,0.05\n20,0.06\n")  # edited after the run started
+    assert main(["learn", "--port", sim_url(speed=40), "--run-dir", str(run_dir), "--resume", "--trials", "2"]) == 0
+    frozen = np.loadtxt(run_dir / "trajectory.csv", delimiter=",", skiprows=1)[:, 1]
+    second = np.loadtxt(run_dir / "trials" / "0001" / "aligned.csv", delimiter=",", skiprows=1)[:, 1]
+    assert np.array_equal(second, frozen) and frozen.max() == pytest.approx(0.12)
+
+
+def test_damaged_run_directories_give_errors_that_name_the_file(tmp_path, config, params):
+    plan = Plan.build(LearnSettings(trajectory="S"), config, params)
+    run = new_run(tmp_path, plan)
+    (run.trials_dir / "00001").mkdir()
+    with pytest.raises(RunDirError, match="00001 is not a trial directory"):
+        run.trials()
+    (run.trials_dir / "00001").rmdir()
+    (run.trials_dir / "0000").mkdir()
+    (run.trials_dir / "0000" / "trial.json").write_text('{"iteration": 0}')
+    (run.trials_dir / "0000" / "input.csv").write_text("t_s,u,code,v_played_kv\n0,0,0,0\n")
+    with pytest.raises(RunDirError, match="0000: trial.json or input.csv lacks 'status'"):
+        run.trials()
+
+
+def test_sigterm_mid_trial_aborts_at_once(tmp_path):
+    """kill (SIGTERM) makes learn abort the trial itself, not leave it to the firmware's host-silence timeout."""
+    server = subprocess.Popen(
+        [sys.executable, "-m", "host_ilc.cli", "sim-device", "--options", f"config={ROBOT}&speed=1",
+         "--duration", "60"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+    )  # fmt: skip
+    try:
+        port = server.stdout.readline().strip()
+        proc = subprocess.Popen(
+            [sys.executable, "-m", "host_ilc.cli", "learn", "--port", port, "--config", str(ROBOT), "--trajectory",
+             "S", "--mocap", f"csv:{tmp_path}?sync=sync", "--run-dir", str(tmp_path / "run")],
+            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+        )  # fmt: skip
+        time.sleep(3.0)  # inside the 20 s trial
+        proc.send_signal(signal.SIGTERM)
+        _out, err = proc.communicate(timeout=10)
+        assert proc.returncode == 130 and "--resume" in err
+        with Link.open(port, hello_timeout=2.0) as dev:
+            status = dev.status()
+        # the host-silence timeout (2 s) has not passed since the kill, yet the trial is over and the outputs off
+        assert status["state"] == DeviceState.READY and status["output_code"] == 0 and status["feet"] == 0, status
+    finally:
+        server.terminate()
+        server.wait(timeout=10)

@@ -334,9 +334,7 @@ def build_parser() -> argparse.ArgumentParser:
         help="what the law learns: v2, the squared voltage (default); v, the voltage; u, the virtual acceleration "
         "with eq. 16 (needs clean velocity: fragile with motion-capture noise)",
     )
-    lrn.add_argument(
-        "--plant", default="default", help="nominal plant for the law: a preset or a TOML (default: default)"
-    )
+    lrn.add_argument("--plant", default=None, help="nominal plant for the law: a preset or a TOML (default: default)")
     lrn.add_argument("--trials", type=_positive_int, default=None, help="successful trials to run (default 10)")
     lrn.add_argument("--target-maer", type=_positive_float, default=None, metavar="P", help="stop below P %% MAER")
     lrn.add_argument(
@@ -404,7 +402,9 @@ def build_parser() -> argparse.ArgumentParser:
     ident.add_argument("--starts", type=_positive_int, default=4, help="least-squares starts (default 4)")
     ident.add_argument("--mocap", default="auto", metavar="SOURCE", help="measurement source, as for learn")
     ident.add_argument("--run-dir", type=Path, default=None, help="where the trials go (default runs/identify-…)")
-    ident.add_argument("--out", type=Path, default=None, help="plant TOML to write (default RUN_DIR/plant-identified.toml)")
+    ident.add_argument(
+        "--out", type=Path, default=None, help="plant TOML to write (default RUN_DIR/plant-identified.toml)"
+    )
     ident.add_argument("--no-plot", action="store_true", help="write no figure")
     ident.add_argument("--json", action="store_true")
     ident.set_defaults(func=cmd_identify)
@@ -841,6 +841,32 @@ def cmd_emulate(args) -> int:
     return 0
 
 
+class _signals_interrupt:
+    """While a device is driven, SIGTERM and SIGHUP (kill, a closed terminal) act like Ctrl-C: the trial is
+    aborted at once (output 0, feet off) instead of waiting for the firmware's host-silence timeout."""
+
+    SIGNALS = ("SIGTERM", "SIGHUP")
+
+    def __enter__(self):
+        import signal
+
+        def interrupt(signum, _frame):
+            raise KeyboardInterrupt(f"signal {signum}")
+
+        self._old = {}
+        for name in self.SIGNALS:
+            sig = getattr(signal, name, None)
+            if sig is not None:
+                self._old[sig] = signal.signal(sig, interrupt)
+        return self
+
+    def __exit__(self, *exc):
+        import signal
+
+        for sig, handler in self._old.items():
+            signal.signal(sig, handler)
+
+
 def cmd_learn(args) -> int:
     import time as _time
 
@@ -850,7 +876,7 @@ def cmd_learn(args) -> int:
     from .robotconfig import RobotConfig
     from .rundir import RunDir
 
-    frozen_keys = ("config", "trajectory", "law", "gain", "q_cutoff", "s_rel", "r_rel", "domain", "duration")
+    frozen_keys = ("config", "trajectory", "law", "gain", "q_cutoff", "s_rel", "r_rel", "domain", "duration", "plant")
     if args.resume:
         if args.run_dir is None:
             raise HostILCError("--resume needs --run-dir DIR, the run to continue")
@@ -864,15 +890,23 @@ def cmd_learn(args) -> int:
         run.lock()
         removed = run.clean_partial()
         meta = run.meta
-        settings = LearnSettings(**meta["settings"])
+        try:
+            settings = LearnSettings(**meta["settings"])
+        except (KeyError, TypeError) as exc:
+            raise HostILCError(
+                f"{run.path}/run.json: its settings cannot be read by this host-ilc ({exc}); start a new run"
+            ) from None
         config = RobotConfig.from_toml(run.path / "robot.toml")
         params = DEAParams.from_toml(run.path / "plant.toml")
+        frozen = run.trajectory()
     else:
         if args.config is None or args.trajectory is None:
             raise HostILCError("learn needs --config robot.toml and --trajectory {S,M,PATH.csv} (or --resume)")
         config = RobotConfig.from_toml(args.config)
-        params = DEAParams.load(args.plant)
-        settings = LearnSettings(trajectory=args.trajectory, duration_s=args.duration)
+        params = DEAParams.load(args.plant or "default")
+        trajectory = args.trajectory if args.trajectory in ("S", "M") else str(Path(args.trajectory).resolve())
+        settings = LearnSettings(trajectory=trajectory, duration_s=args.duration)
+        frozen = None
         for key, attr in (("law", "law"), ("gain", "gain"), ("q_cutoff", "q_cutoff_hz"), ("s_rel", "s_rel"),
                           ("r_rel", "r_rel"), ("domain", "domain")):  # fmt: skip
             if getattr(args, key) is not None:
@@ -890,7 +924,7 @@ def cmd_learn(args) -> int:
         settings.prompt = True
     if settings.prompt and not sys.stdin.isatty():
         raise HostILCError("--prompt asks the operator before each trial and needs a terminal on stdin")
-    plan = Plan.build(settings, config, params)
+    plan = Plan.build(settings, config, params, frozen)
     source = open_source(settings.mocap, args.port)
     say = (
         (lambda line: print(line, file=sys.stderr, flush=True)) if args.json else (lambda line: print(line, flush=True))
@@ -926,11 +960,16 @@ def cmd_learn(args) -> int:
                 f"in the {settings.domain} domain on {args.port} (firmware {link.info.firmware}); run in {run.path}"
             )
         try:
-            out = learn(link, source, plan, run, prog, say=report_line, playing=playing)
+            with _signals_interrupt():
+                out = learn(link, source, plan, run, prog, say=report_line, playing=playing)
         except KeyboardInterrupt:
-            report_line(
+            if live.enabled:
+                live.stream.write("\n")
+            print(
                 f"interrupted: the device aborts the trial (output 0, feet off); the saved trials are in {run.path}. "
-                f"Continue with: host-ilc learn --resume --run-dir {run.path} --port ..."
+                f"Continue with: host-ilc learn --resume --run-dir {run.path} --port ...",
+                file=sys.stderr,
+                flush=True,
             )
             raise
         finally:
@@ -975,7 +1014,9 @@ def cmd_identify(args) -> int:
         from .robotconfig import RobotConfig
 
         if args.config is None:
-            raise HostILCError("identify --port needs --config robot.toml (the configuration the firmware was made from)")
+            raise HostILCError(
+                "identify --port needs --config robot.toml (the configuration the firmware was made from)"
+            )
         config = RobotConfig.from_toml(args.config)
         dt = 1.0 / config.knot_rate_hz
         v_max = min(base.v_max, config.vmax_code * config.kv_per_code)
@@ -991,7 +1032,8 @@ def cmd_identify(args) -> int:
             run = RunDir.create(run_dir, identify_meta(args.port, signals, free, base.label),
                                 Path(args.config).read_text(encoding="utf-8"), base.to_toml(), None, None)  # fmt: skip
             try:
-                record_signals(link, config, signals, source, run, say=say)
+                with _signals_interrupt():
+                    record_signals(link, config, signals, source, run, say=say, v_max=v_max)
             finally:
                 run.unlock()
         est, val, _how = records_from_run(run)

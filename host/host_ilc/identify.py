@@ -202,7 +202,7 @@ def fit(
         values.update({k: float(math.exp(v)) for k, v in zip(free, z, strict=True)})
         # the three Maxwell elements act in parallel: relabelling them by time constant leaves the motion
         # unchanged and keeps c1/k1 < c2/k2 < c3/k3 (equal constants are split by a hair)
-        pairs = sorted(((values[f"c{h}"] / values[f"k{h}"], values[f"k{h}"]) for h in (1, 2, 3)))
+        pairs = sorted((values[f"c{h}"] / values[f"k{h}"], values[f"k{h}"]) for h in (1, 2, 3))
         for h, (tau, kh) in enumerate(pairs, start=1):
             tau *= 1.0 + 1e-9 * h
             values[f"k{h}"], values[f"c{h}"] = kh, tau * kh

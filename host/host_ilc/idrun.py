@@ -23,13 +23,16 @@ from .rundir import RunDir
 from .trial import TrialClock, run_trial
 
 
-def codes_for(exc: Excitation, config) -> tuple[np.ndarray, np.ndarray]:
-    """Output codes (nearest, never above the Vmax code) and the kV they play."""
-    codes = np.clip(np.round(exc.volts / config.kv_per_code), 0, config.vmax_code).astype(np.int64)
-    return codes, codes * config.kv_per_code
+def codes_for(exc: Excitation, config, v_max: float | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Output codes (nearest, never above ``v_max`` kV nor the firmware's Vmax code) and the kV they play."""
+    from .learn import quantise
+
+    return quantise(exc.volts, config, config.vmax_code * config.kv_per_code if v_max is None else v_max)
 
 
-def record_signals(link, config, signals: list[tuple[str, Excitation]], source, run: RunDir, say=print, rest_s=0.0):
+def record_signals(
+    link, config, signals: list[tuple[str, Excitation]], source, run: RunDir, say=print, rest_s=0.0, v_max=None
+):
     """Play each ``(role, excitation)`` as one trial and save it; returns the trial results (failed ones raise)."""
     clock = TrialClock()
     clock.resets_seen = link.resets
@@ -42,7 +45,7 @@ def record_signals(link, config, signals: list[tuple[str, Excitation]], source, 
                 f"excitation {exc.name} needs {exc.t.size} knots; the device holds {config.lut_capacity}: shorten it "
                 "(--duration)"
             )
-        codes, played = codes_for(exc, config)
+        codes, played = codes_for(exc, config, v_max)
         res = run_trial(link, number, codes, [], source, clock)
         meta = {
             "trial": number,
@@ -101,7 +104,9 @@ def records_from_run(run: RunDir) -> tuple[list[Record], list[Record], str]:
             raise IdentificationError(f"{run.path}: no successful estimation trial")
     else:
         if len(recs) < 2:
-            raise IdentificationError(f"{run.path}: a learn run needs at least two successful trials (one for validation)")
+            raise IdentificationError(
+                f"{run.path}: a learn run needs at least two successful trials (one for validation)"
+            )
         est = [r for _role, r in recs[:-1]]
         val = [recs[-1][1]]
         how = f"a learn run: trials {trials[0].number}..{trials[-2].number} for estimation, {trials[-1].number} for validation"

@@ -86,14 +86,25 @@ class Plan:
     law: object = field(repr=False)
 
     @classmethod
-    def build(cls, settings: LearnSettings, config: RobotConfig, params: DEAParams) -> Plan:
+    def build(cls, settings: LearnSettings, config: RobotConfig, params: DEAParams, frozen=None) -> Plan:
+        """The plan; ``frozen = (t, y_d)`` takes the reference a run stored (``--resume``) instead of reloading it."""
         settings.check()
         dt = 1.0 / config.knot_rate_hz
-        traj = load_trajectory(settings.trajectory, duration=settings.duration_s)
-        t, y_d = traj.sample(dt)
+        if frozen is not None:
+            t, y_d = (np.asarray(a, dtype=float) for a in frozen)
+            if t.size < 2 or abs((t[1] - t[0]) - dt) > 1e-9 * dt or t.shape != y_d.shape:
+                raise LearnError(
+                    f"the run's trajectory.csv is not on the {config.knot_rate_hz} Hz knot grid of its robot.toml; "
+                    "the run directory was edited: start a new run"
+                )
+            name, duration = settings.trajectory, float(t[-1])
+        else:
+            traj = load_trajectory(settings.trajectory, duration=settings.duration_s)
+            t, y_d = traj.sample(dt)
+            name, duration = traj.name, traj.duration
         if t.size > config.lut_capacity:
             raise LearnError(
-                f"trajectory {traj.name} ({traj.duration:g} s) needs {t.size} knots at {config.knot_rate_hz} Hz but "
+                f"trajectory {name} ({duration:g} s) needs {t.size} knots at {config.knot_rate_hz} Hz but "
                 f"{config.source} holds {config.lut_capacity} ([playback] lut_capacity): shorten the trial or lower "
                 "knot_rate_hz"
             )
@@ -160,8 +171,14 @@ def input_to_lut(u, domain: str, params: DEAParams, config: RobotConfig, v_max: 
     else:
         volts = np.clip(u, 0.0, v_max)
     volts = np.clip(np.nan_to_num(volts, nan=0.0), 0.0, v_max)
-    codes = np.clip(np.round(volts / config.kv_per_code), 0, config.vmax_code).astype(np.int64)
-    return volts, codes, codes * config.kv_per_code
+    return (volts, *quantise(volts, config, v_max))
+
+
+def quantise(volts, config: RobotConfig, v_max: float) -> tuple[np.ndarray, np.ndarray]:
+    """Nearest output codes for ``volts`` (kV), never above ``v_max`` nor the firmware's Vmax code; and the kV they play."""
+    top = min(config.vmax_code, math.floor(v_max / config.kv_per_code + 1e-9))
+    codes = np.clip(np.round(np.asarray(volts, dtype=float) / config.kv_per_code), 0, top).astype(np.int64)
+    return codes, codes * config.kv_per_code
 
 
 @dataclass
@@ -191,8 +208,14 @@ def replay(plan: Plan, run: RunDir) -> Progress:
             )
         _account(prog, saved.number, saved.iteration, saved.meta["status"], saved.maer, saved.meta.get("reason"))
         if saved.ok:
+            if saved.y is None or saved.e is None or saved.y.shape != prog.u.shape:
+                raise RunDirError(
+                    f"{run.trials_dir}/{saved.number:04d}: an ok trial without a complete aligned.csv; the run "
+                    "directory was edited or damaged: restore the file or start a new run"
+                )
             prog.u, prog.state = _advance(plan, prog.u, saved.e, saved.y)
             _check_target(plan, prog, saved.maer, saved.number)
+    prog.failures_in_row = 0  # a resumed run gets its full allowance of failures again
     return prog
 
 
@@ -320,7 +343,7 @@ def learn(
     if prog.trials_to_target is not None:
         stop = f"the target MAER {s.target_maer:g} % was reached in trial {prog.trials_to_target - 1}"
     elif prog.iteration >= s.trials:
-        stop = f"{s.trials} trials done"
+        stop = f"{prog.iteration} trials done"
     first = True
     while stop is None:
         if not first and s.rest_s > 0:
@@ -357,11 +380,14 @@ def learn(
         if res.port_lost:
             stop = f"the port is gone ({res.reason}); reconnect the device and continue with --resume"
         elif prog.failures_in_row >= s.max_failures:
-            stop = f"{prog.failures_in_row} trials failed in a row; last: {res.reason}"
+            stop = (
+                f"{prog.failures_in_row} trials failed in a row; last: {res.reason}. Fix the cause, then continue "
+                "with --resume"
+            )
         elif prog.trials_to_target is not None:
             stop = f"the target MAER {s.target_maer:g} % was reached in trial {res.trial}"
         elif prog.iteration >= s.trials:
-            stop = f"{s.trials} trials done"
+            stop = f"{prog.iteration} trials done"
     out = summary(plan, prog, stop)
     run.write_summary(out)
     return out

@@ -147,8 +147,10 @@ def align(meas: Measurement, timing: TrialTiming) -> tuple[np.ndarray, str]:
             "device's sync output in the export (sync=COLUMN), or give timestamps the host can relate (clock=unix)."
         )
     frame = float(np.median(np.diff(t)))
+    # 1.5 frames, plus 0.1 % of the trial for the clock sync's rate error at the far end
     tol = 1.5 * frame + 1e-9
-    if query[0] < t[0] - tol or query[-1] > t[-1] + tol:
+    tol_end = tol + 1e-3 * float(query[-1] - query[0])
+    if query[0] < t[0] - tol or query[-1] > t[-1] + tol_end:
         raise MeasurementError(
             f"{where}: the frames cover {t[0]:.3f}..{t[-1]:.3f} s but trial {timing.trial} needs "
             f"{query[0]:.3f}..{query[-1]:.3f} s ({method} alignment): the recording started late or stopped early"
@@ -318,14 +320,31 @@ class CsvSource:
             raise MeasurementError(f"--mocap {spec!r}: clock=sync needs the sync column (sync=COLUMN)")
         if self.scale == 0 or not math.isfinite(self.scale):
             raise MeasurementError(f"--mocap {spec!r}: scale must be a finite non-zero factor to cm")
+        if self.wait_s < 0:
+            raise MeasurementError(f"--mocap {spec!r}: wait must be ≥ 0 s")
         self.is_template = "{trial" in self.where
-        if not self.is_template and not Path(self.where).is_dir():
+        if self.is_template:
+            try:
+                self.where.format(trial=0)
+            except (ValueError, KeyError, IndexError) as exc:
+                raise MeasurementError(
+                    f"--mocap {spec!r}: the file template {self.where!r} is not valid ({exc}); use {{trial}} or "
+                    "{trial:03d} for the trial number"
+                ) from None
+        elif not Path(self.where).is_dir():
             raise MeasurementError(
                 f"--mocap {spec!r}: {self.where!r} is neither a directory nor a file template with {{trial}}"
             )
         self._seen: dict[str, float] = {}
+        self._used: set[tuple[str, float]] = set()
+        self._armed_unix = 0.0
+
+    #: An export counts for a trial only if written after the trial was armed (less this slack, s, for the
+    #: clock of a motion-capture PC that writes to a shared folder).
+    MTIME_SLACK_S = 2.0
 
     def before_trial(self, trial: int) -> None:
+        self._armed_unix = time.time()
         if not self.is_template:
             self._seen = {p.name: p.stat().st_mtime for p in Path(self.where).glob("*.csv")}
 
@@ -341,17 +360,24 @@ class CsvSource:
                     for p in Path(self.where).glob("*.csv")
                     if p.name not in self._seen or p.stat().st_mtime > self._seen[p.name]
                 ]
+            # only exports written since this trial was armed, and each at most once: a stale file from an
+            # earlier playback (or a late export of a failed trial) must never pass for this trial's
+            fresh = self._armed_unix - self.MTIME_SLACK_S
+            candidates = [
+                p for p in candidates if p.stat().st_mtime >= fresh and (str(p), p.stat().st_mtime) not in self._used
+            ]
             if candidates:
                 path = max(candidates, key=lambda p: p.stat().st_mtime)
                 size = path.stat().st_size
                 time.sleep(0.05)  # still being written?
                 if path.stat().st_size == size and size > 0:
+                    self._used.add((str(path), path.stat().st_mtime))
                     return path
             if time.monotonic() >= deadline:
                 what = self.where.format(trial=trial) if self.is_template else f"a new *.csv in {self.where}"
                 raise MeasurementError(
-                    f"no motion-capture export for trial {trial}: waited {self.wait_s:g} s for {what}. Export "
-                    "the take there (or raise wait=)"
+                    f"no motion-capture export for trial {trial}: waited {self.wait_s:g} s for {what}, written "
+                    "after the trial was armed. Export the take there (or raise wait=)"
                 )
             time.sleep(0.05)
 
@@ -365,7 +391,10 @@ class CsvSource:
             text = Path(path).read_text(encoding="utf-8-sig")
         except (OSError, UnicodeDecodeError) as exc:
             raise MeasurementError(f"{path}: cannot read the export: {exc}") from None
-        rows = list(csv.reader(io.StringIO(text)))
+        try:
+            rows = list(csv.reader(io.StringIO(text)))
+        except csv.Error as exc:
+            raise MeasurementError(f"{path}: not a readable CSV export ({exc})") from None
         wanted = [self.time_col, self.x_col] + ([self.sync_col] if self.sync_col else [])
         header_at = next(
             (i for i, row in enumerate(rows[:50]) if all(c in [h.strip() for h in row] for c in wanted)), None
@@ -434,9 +463,12 @@ def _opt_float(opts: dict, key: str, default, spec: str):
     if key not in opts:
         return default
     try:
-        return float(opts[key])
+        value = float(opts[key])
     except ValueError:
         raise MeasurementError(f"--mocap {spec!r}: option {key}={opts[key]!r} is not a number") from None
+    if not math.isfinite(value):
+        raise MeasurementError(f"--mocap {spec!r}: option {key}={opts[key]!r} must be a finite number")
+    return value
 
 
 def write_export(path: str | Path, t: np.ndarray, x_cm: np.ndarray, sync: np.ndarray) -> None:

@@ -99,13 +99,18 @@ class RunDir:
 
     # ---------------------------------------------------------------- creation
     @classmethod
-    def create(cls, path, meta: dict, robot_toml: str, plant_toml: str, t: np.ndarray | None, y_d: np.ndarray | None) -> RunDir:
+    def create(
+        cls, path, meta: dict, robot_toml: str, plant_toml: str, t: np.ndarray | None, y_d: np.ndarray | None
+    ) -> RunDir:
         """A new run directory (``t, y_d``: the desired trajectory, or None for runs without one, e.g. identify)."""
         run = cls(path)
         if run.exists():
             raise RunDirError(f"{run.path} already holds a run; continue it with --resume, or choose another --run-dir")
         if run.path.exists() and any(run.path.iterdir()):
-            raise RunDirError(f"{run.path} exists and is not empty; choose another --run-dir")
+            raise RunDirError(
+                f"{run.path} exists, is not empty and holds no run (no run.json: perhaps a run that never started); "
+                "choose another --run-dir or remove it"
+            )
         run.trials_dir.mkdir(parents=True, exist_ok=True)
         run.lock()
         write_text(run.path / "robot.toml", robot_toml)
@@ -148,7 +153,12 @@ class RunDir:
             self._lock_fd = None
 
     def trajectory(self) -> tuple[np.ndarray, np.ndarray]:
-        cols = read_csv(self.path / "trajectory.csv")
+        path = self.path / "trajectory.csv"
+        if not path.exists():
+            raise RunDirError(f"{path} is missing: this run has no reference trajectory (an identify run?)")
+        cols = read_csv(path)
+        if not {"t_s", "y_d_cm"} <= set(cols):
+            raise RunDirError(f"{path}: columns t_s,y_d_cm expected, found {','.join(cols)}")
         return cols["t_s"], cols["y_d_cm"]
 
     # ---------------------------------------------------------------- trials
@@ -161,7 +171,15 @@ class RunDir:
         return removed
 
     def trial_numbers(self) -> list[int]:
-        return sorted(int(p.name) for p in self.trials_dir.iterdir() if p.is_dir() and p.name.isdigit())
+        if not self.trials_dir.is_dir():
+            raise RunDirError(f"{self.trials_dir} is missing; the run directory is damaged")
+        names = [p.name for p in self.trials_dir.iterdir() if p.is_dir() and not p.name.startswith(".")]
+        odd = [n for n in names if not (n.isdigit() and len(n) == 4)]
+        if odd:
+            raise RunDirError(
+                f"{self.trials_dir}/{odd[0]} is not a trial directory (they are named 0000, 0001, ...); move it away"
+            )
+        return sorted(int(n) for n in names)
 
     def load_trial(self, number: int) -> SavedTrial:
         d = self.trials_dir / f"{number:04d}"
@@ -169,14 +187,21 @@ class RunDir:
             meta = json.loads((d / "trial.json").read_text(encoding="utf-8"))
             inp = read_csv(d / "input.csv")
         except (OSError, json.JSONDecodeError) as exc:
-            raise RunDirError(
-                f"{d}: cannot read the trial ({exc}); move the directory away to resume without it"
-            ) from None
+            raise RunDirError(f"{d}: cannot read the trial ({exc}); the run directory is damaged") from None
+        missing = [k for k in ("status", "iteration") if k not in meta] + [
+            c for c in ("code", "v_played_kv") if c not in inp
+        ]
+        if missing:
+            raise RunDirError(f"{d}: trial.json or input.csv lacks {missing[0]!r}; the run directory is damaged")
         y = e = None
         if (d / "aligned.csv").exists():
             al = read_csv(d / "aligned.csv")
+            if "y_cm" not in al or al["y_cm"].shape != inp["v_played_kv"].shape:
+                raise RunDirError(f"{d}/aligned.csv is incomplete; the run directory is damaged")
             y, e = al["y_cm"], al.get("e_cm")
-        return SavedTrial(number, meta, inp.get("u", inp["v_played_kv"]), inp["v_played_kv"], inp["code"].astype(int), y, e)
+        return SavedTrial(
+            number, meta, inp.get("u", inp["v_played_kv"]), inp["v_played_kv"], inp["code"].astype(int), y, e
+        )
 
     def trials(self) -> list[SavedTrial]:
         numbers = self.trial_numbers()
@@ -196,6 +221,7 @@ class RunDir:
         for name, cols in csvs.items():
             write_csv(tmp / name, cols, fmt=LOSSLESS)
         write_text(tmp / "trial.json", json.dumps(meta, indent=2, default=_json_default) + "\n")
+        _fsync_dir(tmp)
         os.rename(tmp, final)
         _fsync_dir(self.trials_dir)
         return final

@@ -165,9 +165,16 @@ def run_trial(
             result.reason = f"the device ended the trial early: {why} after {done['samples']} knots"
             result.fault = "TrialIncomplete"
             return result
-        result.measurement = source.collect(result.timing, link)
-        result.y, result.alignment = align(result.measurement, result.timing)
-        result.frames = frames_on_trial_time(result.measurement, result.timing, result.alignment)
+        try:
+            result.measurement = source.collect(result.timing, link)
+            result.y, result.alignment = align(result.measurement, result.timing)
+            result.frames = frames_on_trial_time(result.measurement, result.timing, result.alignment)
+        except (MeasurementError, KeyboardInterrupt):
+            raise
+        except Exception as exc:  # a source's own bug or a file it could not parse: the trial fails, the run goes on
+            raise MeasurementError(
+                f"the measurement source {source.name!r} failed: {type(exc).__name__}: {exc}"
+            ) from exc
         lap("measure_s")
         result.status = "ok"
         return result
@@ -175,6 +182,8 @@ def run_trial(
         result.reason = str(exc)
         result.fault = type(exc).__name__
         result.port_lost = isinstance(exc, PortError)
+        result.events += [_event_dict(f) for f in link.events]  # what the device reported before the failure
+        link.events.clear()
         if not result.port_lost:
             try:
                 link.abort()

@@ -52,7 +52,9 @@ class Serial(SerialBase):
         except HostILCError as exc:
             raise SerialException(f"{self._port}: {exc}") from None
         try:
-            self._inner = serial.Serial(self.emulator.port, baudrate=self._baudrate, timeout=self._timeout)
+            self._inner = serial.Serial(
+                self.emulator.port, baudrate=self._baudrate, timeout=self._timeout, write_timeout=self._write_timeout
+            )
         except BaseException:
             self.emulator.stop()
             raise

@@ -85,17 +85,19 @@ class PtyServer:
             return
         device = self.transport.device
         mocap = device.mocap
-        if len(mocap.sync_times) <= self._takes or device.trial is not None:
-            return  # no new trial, or still playing
-        self._takes = len(mocap.sync_times)
-        from ..measure import write_export
-
-        _frames, t, x = mocap.frames(time.monotonic())
+        with self.transport._cond:  # the device thread arms under this lock: see the trial and its frames together
+            if len(mocap.sync_times) <= self._takes or device.trial is not None:
+                return  # no new trial, or still playing
+            _frames, t, x = mocap.frames(time.monotonic())
+            sync_t = mocap.sync_times[-1]
+            takes = len(mocap.sync_times)
         if t.size < 2:
             return
+        self._takes = takes
+        from ..measure import write_export
+
         step = float(np.median(np.diff(t)))
         pre = t[0] - step * np.arange(max(1, round(PRE_ROLL_S / step)), 0, -1)
-        sync_t = mocap.sync_times[-1]
         pulse_s = 0.010 / device.config.speed
         times = np.concatenate([pre, t])
         sync = ((times >= sync_t - 1e-9) & (times < sync_t + max(pulse_s, step))).astype(float)
