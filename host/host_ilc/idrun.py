@@ -103,13 +103,21 @@ def records_from_run(run: RunDir) -> tuple[list[Record], list[Record], str]:
         if not est:
             raise IdentificationError(f"{run.path}: no successful estimation trial")
     else:
-        if len(recs) < 2:
+        # a learn run: every trial that played some voltage (ITN 0 of a law without feedforward plays none)
+        silent = [tr.number for tr in trials if not np.any(tr.volts > 0)]
+        used = [(tr, r) for tr, (_role, r) in zip(trials, recs, strict=True) if tr.number not in silent]
+        if len(used) < 2:
             raise IdentificationError(
-                f"{run.path}: a learn run needs at least two successful trials (one for validation)"
+                f"{run.path}: a learn run needs at least two successful trials that played a voltage (one for "
+                "validation)"
             )
-        est = [r for _role, r in recs[:-1]]
-        val = [recs[-1][1]]
-        how = f"a learn run: trials {trials[0].number}..{trials[-2].number} for estimation, {trials[-1].number} for validation"
+        est = [r for _tr, r in used[:-1]]
+        val = [used[-1][1]]
+        how = (
+            f"a learn run: trials {', '.join(str(tr.number) for tr, _r in used[:-1])} for estimation, "
+            f"{used[-1][0].number} for validation"
+            + (f" (trial {', '.join(map(str, silent))} played no voltage)" if silent else "")
+        )
     return est, val, how
 
 
