@@ -41,7 +41,7 @@ output; its first rising edge is knot 0), threshold=, clock=unix (no sync column
 wait= (s to wait for the export, default 120). See docs/learn.md.
 
 run directory: run.json, robot.toml, plant.toml, trajectory.csv, trials/NNNN/ (trial.json, input.csv,
-measured.csv, aligned.csv), summary.json, summary.csv. host-ilc report RUN_DIR draws it.
+measured.csv, aligned.csv, aligned_frames.csv), summary.json, summary.csv. host-ilc report RUN_DIR draws it.
 
 exit status: 0 done (target or trial count), 1 stopped by failures or a lost port, 2 bad input, 130 Ctrl-C.
 units: time s, displacement cm, voltage kV.

@@ -11,6 +11,7 @@ Layout (CSV has a header line; JSON is plain; units in the column names)::
         input.csv       t_s, u (the law's input), v_cmd_kv, code, v_played_kv: the LUT as played
         measured.csv    t_source_s, x_cm: the measurement as the source gave it
         aligned.csv     t_s, y_d_cm, y_cm, e_cm: on the knot grid (ok trials)
+        aligned_frames.csv  t_s, x_cm: every frame inside the trial, in trial time (for identification)
     summary.json        per-trial MAER and status, the stop reason (rewritten after every trial)
     summary.csv         trial, itn, status, maer_percent
 
