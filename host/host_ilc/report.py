@@ -99,39 +99,39 @@ class RunReport:
         name = self.meta.get("settings", {}).get("trajectory", "")
         paths = []
 
+        def save(fig, ax, file: str, **labels) -> None:
+            ax.set(**labels)
+            ax.grid(True, which="both", alpha=0.3)
+            if ax.get_legend_handles_labels()[0]:
+                ax.legend(fontsize=8)
+            fig.tight_layout()
+            paths.append(out / file)
+            fig.savefig(paths[-1])
+            plt.close(fig)
+
         fig, ax = plt.subplots(figsize=(7, 4), dpi=120)
         ax.plot(self.t, self.y_d, "k--", lw=2, label="desired")
         for k in shown:
             if k in by and by[k].y is not None:
                 ax.plot(self.t, by[k].y, lw=1.2, label=f"ITN {k}")
-        ax.set(xlabel="time (s)", ylabel="displacement (cm)", title=f"{name}: desired and measured")
-        ax.grid(True, alpha=0.3)
-        ax.legend(fontsize=8)
-        fig.tight_layout()
-        paths.append(out / "tracking.png")
-        fig.savefig(paths[-1])
-        plt.close(fig)
+        save(
+            fig,
+            ax,
+            "tracking.png",
+            xlabel="time (s)",
+            ylabel="displacement (cm)",
+            title=f"{name}: desired and measured",
+        )
 
         fig, ax = plt.subplots(figsize=(6, 3.5), dpi=120)
         itns = sorted(by)
         if itns:
             ax.semilogy(itns, [by[k].maer for k in itns], "o-", ms=3)
-        ax.set(xlabel="ITN", ylabel="MAER (%)", title=f"{name}: MAER by trial")
-        ax.grid(True, which="both", alpha=0.3)
-        fig.tight_layout()
-        paths.append(out / "maer.png")
-        fig.savefig(paths[-1])
-        plt.close(fig)
+        save(fig, ax, "maer.png", xlabel="ITN", ylabel="MAER (%)", title=f"{name}: MAER by trial")
 
         fig, ax = plt.subplots(figsize=(7, 4), dpi=120)
         for k in shown:
             if k in by:
                 ax.plot(self.t, by[k].volts, lw=1.0, label=f"ITN {k}")  # the firmware interpolates between knots
-        ax.set(xlabel="time (s)", ylabel="LUT voltage (kV)", title=f"{name}: voltage played")
-        ax.grid(True, alpha=0.3)
-        ax.legend(fontsize=8)
-        fig.tight_layout()
-        paths.append(out / "voltage.png")
-        fig.savefig(paths[-1])
-        plt.close(fig)
+        save(fig, ax, "voltage.png", xlabel="time (s)", ylabel="LUT voltage (kV)", title=f"{name}: voltage played")
         return paths
