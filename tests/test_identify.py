@@ -99,10 +99,28 @@ def test_bad_records_are_refused_with_a_reason(edit, match):
 
 def test_free_parameters_are_checked():
     assert parse_free(None) == DEFAULT_FREE
+    with pytest.raises(IdentificationError, match="named twice"):
+        parse_free("alpha,alpha")
     with pytest.raises(IdentificationError, match="unknown parameter 'kappa'"):
         parse_free("k,kappa")
     with pytest.raises(IdentificationError, match="common scale cannot be identified"):
         parse_free("m,zeta,k,alpha,beta,k1,c1,k2,c2,k3,c3")
+
+
+def test_saturation_is_judged_at_the_devices_own_ceiling():
+    rec = recorded("sine", duration=10.0)
+    top = 695 * 5.0 / 1023  # the example's Vmax code: 3.397 kV, below the plant's 3.4
+    pinned = Record(rec.t, np.full_like(rec.volts, top), rec.y, "pinned", rec.t_volts)
+    fit([pinned], TRUTH, ("alpha",), starts=1)  # against the plant's 3.4 kV alone it looks unsaturated
+    with pytest.raises(IdentificationError, match="saturated at Vmax = 3.39687 kV"):
+        fit([pinned], TRUTH, ("alpha",), starts=1, v_max=top)
+
+
+def test_empty_and_too_short_signals_are_refused():
+    with pytest.raises(IdentificationError, match="too short"):
+        fit([Record(np.empty(0), np.array([3.0, 3.0]), np.empty(0), "empty", np.array([0.0, 1.0]))], TRUTH)
+    with pytest.raises(ExcitationError, match="too short"):
+        excitation.make("sine", 0.04, 0.01)
 
 
 def test_a_weak_excitation_is_reported_as_such():
@@ -126,11 +144,19 @@ def test_fit_recovers_the_parameters_from_a_perturbed_start():
     assert res.params.k == TRUTH.k and res.params.m == TRUTH.m  # fixed ones stay
 
 
-def test_creep_order_holds_even_from_a_start_that_breaks_it():
-    start = TRUTH.replace(c2=TRUTH.c2 * 1.5)
-    res = fit([recorded("sweep", noise=0.002)], start, ("c2", "k2", "c3"), starts=1)
+def test_a_free_creep_element_that_crosses_a_fixed_one_is_reported_under_its_new_label():
+    # element 1 starts at τ = 0.32 s, just below element 2's fixed 0.333 s; the data's element 1 is faster (12 ms)
+    # or, if the fit moves it past element 2, the relabelling must carry its name and its 1σ along
+    start = TRUTH.replace(k1=6.0, c1=1.9)
+    res = fit([recorded("sweep", noise=0.002)], start, ("k1", "c1"), starts=1)
     tau = res.params.time_constants()
     assert tau[0] < tau[1] < tau[2]
+    fixed = (start.k2, start.c2)
+    pairs = {h: (getattr(res.params, f"k{h}"), getattr(res.params, f"c{h}")) for h in (1, 2, 3)}
+    where_fixed = [h for h, pair in pairs.items() if pair == pytest.approx(fixed, rel=1e-6)]
+    assert len(where_fixed) == 1  # the fixed element survived intact under one label
+    assert set(res.free) == {"k1", "c1", "k2", "c2"} - {f"k{where_fixed[0]}", f"c{where_fixed[0]}"}
+    assert set(res.rel_std) == set(res.free)
 
 
 def test_uncertainty_shrinks_with_more_data():
@@ -173,6 +199,11 @@ def test_identify_on_the_simulated_device_writes_a_plant_every_command_accepts(t
     offline = json.loads(capsys.readouterr().out)
     for k in DEFAULT_FREE:
         assert offline["params"][k] == pytest.approx(summary["params"][k], rel=1e-6)
+    # --from starts from the run's own plant.toml (its fixed k and m), not the default
+    (run / "plant.toml").write_text(TRUTH.replace(k=3.8, m=0.13).to_toml())
+    assert main(["identify", "--from", str(run), "--out", str(again), "--no-plot", "--json"]) == 0
+    own = json.loads(capsys.readouterr().out)
+    assert own["params"]["k"] == 3.8 and own["params"]["m"] == 0.13
 
 
 def test_identify_from_a_learn_run_and_errors(tmp_path, capsys):
@@ -189,3 +220,13 @@ def test_identify_from_a_learn_run_and_errors(tmp_path, capsys):
     assert "not a host-ilc run directory" in capsys.readouterr().err
     assert main(["identify", "--port", url]) == 2
     assert "--config" in capsys.readouterr().err
+    # a validation signal longer than the table is refused before anything plays or is stored
+    rc = main(["identify", "--port", url, "--config", str(ROBOT), "--validation-duration", "60",
+               "--run-dir", str(tmp_path / "never")])  # fmt: skip
+    assert rc == 2 and "--validation-duration 40.9 at most" in capsys.readouterr().err
+    assert not (tmp_path / "never").exists()
+    # damaged frames name the file
+    frames = next((run / "trials").glob("0003")) / "aligned_frames.csv"
+    frames.write_text("t_s,y\n0,0\n")
+    assert main(["identify", "--from", str(run), "--free", "alpha,beta", "--no-plot"]) == 2
+    assert "aligned_frames.csv: columns t_s,x_cm expected" in capsys.readouterr().err

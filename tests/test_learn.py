@@ -401,7 +401,7 @@ def test_learn_on_a_sim_device_pty_with_csv_takes(tmp_path):
         server.wait(timeout=10)
     assert done.returncode == 0, done.stderr
     out = json.loads(done.stdout)
-    assert [r["status"] for r in out["trials"]] == ["ok"] * 3
+    assert [r["status"] for r in out["trials"]] == ["ok"] * 3, out["trials"]
     assert out["maer"][-1] < 0.6 * out["maer"][0]
     assert sorted(p.name for p in takes.iterdir()) == ["take-0001.csv", "take-0002.csv", "take-0003.csv"]
     trial = json.loads((run_dir / "trials" / "0002" / "trial.json").read_text())

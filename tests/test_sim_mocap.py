@@ -19,6 +19,9 @@ def run_trial(url, codes, lead_s=0.3):
         done = dev.wait_event("TRIAL_DONE", timeout=60)
         device = dev.port.sim.device
         frames = device.mocap.frames(dev.clock())
+        end = start_host + (codes.size - 1) / dev.info.knot_rate_hz / dev.port.sim.config.rate  # the last knot
+        keep = frames[1] - device.mocap.offset_s <= end + 1e-9  # leave out the post-roll filmed after it
+        frames = tuple(f[keep] for f in frames)
         return dev.info, fit, start_host, started, done, frames, device
 
 

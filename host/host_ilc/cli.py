@@ -398,7 +398,17 @@ def build_parser() -> argparse.ArgumentParser:
     ident.add_argument("--amplitude", type=_nonnegative_float, default=0.36, help="amplitude, kV (default 0.36)")
     ident.add_argument("--offset", type=_nonnegative_float, default=3.0, help="offset, kV (default 3.0)")
     ident.add_argument("--free", default=None, help="parameters to fit, e.g. zeta,alpha,beta,k2,c2 (the default)")
-    ident.add_argument("--plant", default="default", help="start values and the fixed parameters: preset or TOML")
+    ident.add_argument(
+        "--plant",
+        default=None,
+        help="start values and the fixed parameters: a preset or TOML (default: default; with --from, the run's plant.toml)",
+    )
+    ident.add_argument(
+        "--validation-duration", type=_positive_float, default=None, help="validation signal length, s (default 20)"
+    )
+    ident.add_argument(
+        "--rest", type=_nonnegative_float, default=0.0, metavar="S", help="rest between trials, s (creep recovery)"
+    )
     ident.add_argument("--starts", type=_positive_int, default=4, help="least-squares starts (default 4)")
     ident.add_argument("--mocap", default="auto", metavar="SOURCE", help="measurement source, as for learn")
     ident.add_argument("--run-dir", type=Path, default=None, help="where the trials go (default runs/identify-…)")
@@ -1001,13 +1011,20 @@ def cmd_identify(args) -> int:
     from .idrun import identify_meta, record_signals, records_from_run
     from .rundir import RunDir
 
-    base = DEAParams.load(args.plant)
     free = parse_free(args.free)
     say = (lambda line: print(line, file=sys.stderr, flush=True)) if args.json else print
     if args.from_run is not None:
+        from .robotconfig import RobotConfig
+
         run = RunDir.open(args.from_run)
+        own = run.path / "plant.toml"
+        base = DEAParams.load(args.plant) if args.plant is not None or not own.exists() else DEAParams.from_toml(own)
+        v_top = None
+        if (run.path / "robot.toml").exists():
+            robot = RobotConfig.from_toml(run.path / "robot.toml")
+            v_top = robot.vmax_code * robot.kv_per_code
         est, val, how = records_from_run(run)
-        say(f"fitting {run.path}: {how}")
+        say(f"fitting {run.path}: {how}; start and fixed values from {base.label}")
     else:
         from .link import Link
         from .measure import open_source
@@ -1017,14 +1034,23 @@ def cmd_identify(args) -> int:
             raise HostILCError(
                 "identify --port needs --config robot.toml (the configuration the firmware was made from)"
             )
+        base = DEAParams.load(args.plant or "default")
         config = RobotConfig.from_toml(args.config)
         dt = 1.0 / config.knot_rate_hz
-        v_max = min(base.v_max, config.vmax_code * config.kv_per_code)
+        v_max = v_top = min(base.v_max, config.vmax_code * config.kv_per_code)
         shape = dict(v_max=v_max, frequency_hz=args.frequency, amplitude_kv=args.amplitude, offset_kv=args.offset)
         signals = [("estimation", excitation.make(args.signal, dt, args.duration, **shape))] * args.repeats
         if args.validate != "none":
             for spec in (v.strip() for v in args.validate.split(",") if v.strip()):
-                signals.append(("validation", excitation.make(spec, dt, None, **shape)))
+                signals.append(("validation", excitation.make(spec, dt, args.validation_duration, **shape)))
+        for role, exc in signals:  # before anything is played or stored
+            if exc.t.size > config.lut_capacity:
+                option = "--duration" if role == "estimation" else "--validation-duration"
+                raise HostILCError(
+                    f"the {role} signal {exc.name} needs {exc.t.size} knots at {config.knot_rate_hz} Hz; the device "
+                    f"holds {config.lut_capacity} ([playback] lut_capacity): shorten it ({option} "
+                    f"{(config.lut_capacity - 1) / config.knot_rate_hz:.3g} at most)"
+                )
         source = open_source(args.mocap, args.port)
         run_dir = args.run_dir or Path("runs") / _time.strftime("identify-%Y%m%d-%H%M%S")
         with Link.open(args.port, baud=config.baud) as link:
@@ -1033,11 +1059,11 @@ def cmd_identify(args) -> int:
                                 Path(args.config).read_text(encoding="utf-8"), base.to_toml(), None, None)  # fmt: skip
             try:
                 with _signals_interrupt():
-                    record_signals(link, config, signals, source, run, say=say, v_max=v_max)
+                    record_signals(link, config, signals, source, run, say=say, rest_s=args.rest, v_max=v_max)
             finally:
                 run.unlock()
         est, val, _how = records_from_run(run)
-    result = fit(est, base, free, validation=val, starts=args.starts)
+    result = fit(est, base, free, validation=val, starts=args.starts, v_max=v_top)
     out = args.out or run.path / "plant-identified.toml"
     write_text(out, result.params.to_toml())
     summary = {**result.to_dict(), "run_dir": str(run.path), "plant_toml": str(out)}
@@ -1061,6 +1087,8 @@ def cmd_identify(args) -> int:
         fig.savefig(figure)
         plt.close(fig)
         summary["figure"] = str(figure)
+    if not result.converged:
+        say("warning: the least-squares fit stopped at its evaluation limit before converging; try more --starts")
     if args.json:
         print(json.dumps(summary))
         return 0

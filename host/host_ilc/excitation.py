@@ -24,6 +24,8 @@ from .errors import HostILCError
 SIGNALS = ("sweep", "sine", "triangle")
 SWEEP_F0_HZ, SWEEP_F1_HZ = 0.2, 1.0
 AMPLITUDE_KV, OFFSET_KV = 0.36, 3.0
+#: Shortest excitation, s (as :data:`host_ilc.identify.MIN_DURATION_S`).
+MIN_DURATION_S = 2.0
 
 
 class ExcitationError(HostILCError, ValueError):
@@ -60,6 +62,10 @@ def make(spec: str, dt: float, duration: float | None = None, v_max: float = 3.4
         t = np.arange(int(round(T / dt)) + 1) * dt
         volts = np.interp(t, t_file, v_file)
         name = spec
+    if t.size < 2 or t[-1] < MIN_DURATION_S:
+        raise ExcitationError(
+            f"excitation {name}: {t[-1]:.3g} s is too short to identify anything; give at least {MIN_DURATION_S:g} s"
+        )
     over = np.flatnonzero(volts > v_max + 1e-12)
     if over.size:
         i = int(over[0])
@@ -76,8 +82,13 @@ def make(spec: str, dt: float, duration: float | None = None, v_max: float = 3.4
 def _read_csv(path: Path) -> tuple[np.ndarray, np.ndarray]:
     try:
         rows = list(csv.reader(path.read_text(encoding="utf-8-sig").splitlines()))
+    except UnicodeDecodeError:
+        raise ExcitationError(f"excitation file {str(path)!r} is not UTF-8 text; save it as UTF-8 CSV") from None
     except OSError as exc:
-        raise ExcitationError(f"excitation file {str(path)!r} cannot be read: {exc.strerror}") from None
+        raise ExcitationError(
+            f"excitation {str(path)!r} is not one of {', '.join(SIGNALS)} and cannot be read as a CSV file "
+            f"({exc.strerror})"
+        ) from None
     if not rows or [c.strip() for c in rows[0]][:2] != ["t", "v"]:
         got = ",".join(rows[0]) if rows else "(empty)"
         raise ExcitationError(f"{path}: the header must be 't,v' (s, kV), got {got!r}")

@@ -75,24 +75,30 @@ class Record:
 
     def check(self, v_max: float) -> None:
         t, v, y, tk = (np.asarray(a, dtype=float) for a in (self.t, self.volts, self.y, self.knots))
-        if t.shape != y.shape or tk.shape != v.shape or t.ndim != 1:
+        if t.ndim != 1 or y.ndim != 1 or tk.ndim != 1 or v.ndim != 1:
+            raise IdentificationError(f"{self.name}: time, voltage and displacement must be one-dimensional")
+        if t.shape != y.shape or tk.shape != v.shape:
             raise IdentificationError(f"{self.name}: time, voltage and displacement differ in length")
-        for what, a in (("time", t), ("voltage", v), ("displacement", y), ("knot time", tk)):
+        short = (
+            f"{self.name}: too short ({t.size} samples); record at least {MIN_DURATION_S:g} s and {MIN_SAMPLES} "
+            "samples (the paper's sweep runs 0.2 to 1 Hz: 30 s or more)"
+        )
+        if t.size < MIN_SAMPLES or tk.size < 2:
+            raise IdentificationError(short)
+        for what, a, times in (("time", t, t), ("displacement", y, t), ("voltage", v, tk), ("knot time", tk, tk)):
             bad = np.flatnonzero(~np.isfinite(a))
             if bad.size:
                 i = int(bad[0])
-                at = f"t = {t[i]:.3f} s" if np.isfinite(t[i]) else f"sample {i}"
+                at = f"t = {times[i]:.3f} s" if np.isfinite(times[i]) else f"sample {i}"
                 raise IdentificationError(
                     f"{self.name}: {what} is not finite at {at}; remove or repeat the trial (lost markers?)"
                 )
-        if t.size < MIN_SAMPLES or t[-1] - t[0] < MIN_DURATION_S:
-            raise IdentificationError(
-                f"{self.name}: too short ({t.size} samples over {t[-1] - t[0]:.2f} s); record at least "
-                f"{MIN_DURATION_S:g} s and {MIN_SAMPLES} samples (the paper's sweep runs 0.2 to 1 Hz: 30 s or more)"
-            )
-        if np.any(np.diff(t) <= 0):
-            i = int(np.flatnonzero(np.diff(t) <= 0)[0])
-            raise IdentificationError(f"{self.name}: time does not increase at t = {t[i + 1]:.4f} s")
+        if t[-1] - t[0] < MIN_DURATION_S:
+            raise IdentificationError(short.replace(" samples)", f" samples over {t[-1] - t[0]:.2f} s)"))
+        for what, a in (("time", t), ("knot time", tk)):
+            if np.any(np.diff(a) <= 0):
+                i = int(np.flatnonzero(np.diff(a) <= 0)[0])
+                raise IdentificationError(f"{self.name}: {what} does not increase at t = {a[i + 1]:.4f} s")
         at_max = np.count_nonzero(v >= v_max - 1e-9)
         if at_max > 0.05 * v.size:
             raise IdentificationError(
@@ -135,6 +141,7 @@ class FitResult:
     starts: int = 1
     nfev: int = 0
     cost: float = 0.0
+    converged: bool = True
 
     def to_dict(self) -> dict:
         return {
@@ -145,6 +152,7 @@ class FitResult:
             "fit_validation_percent": self.fit_validation,
             "starts": self.starts,
             "nfev": self.nfev,
+            "converged": self.converged,
         }
 
 
@@ -159,6 +167,9 @@ def parse_free(text: str | None) -> tuple[str, ...]:
             f"--free {text!r}: {'unknown parameter ' + repr(unknown[0]) if unknown else 'name at least one'}; "
             f"choose from {', '.join(FITTABLE)}"
         )
+    if len(set(names)) != len(names):
+        twice = next(n for n in names if names.count(n) > 1)
+        raise IdentificationError(f"--free {text!r}: {twice!r} is named twice; name each parameter once")
     force = {"m", "zeta", "k", "alpha", "beta", "k1", "c1", "k2", "c2", "k3", "c3"}
     if force <= set(names):
         raise IdentificationError(
@@ -177,6 +188,7 @@ def fit(
     starts: int = 4,
     sim_dt: float = 0.005,
     seed: int = 0,
+    v_max: float | None = None,
 ) -> FitResult:
     """Fit the free parameters of ``base`` to the estimation ``records`` (see the module docstring).
 
@@ -189,24 +201,29 @@ def fit(
     """
     if not records:
         raise IdentificationError("no estimation records to fit")
+    ceiling = base.v_max if v_max is None else min(v_max, base.v_max)  # the highest voltage the device can play
     for rec in [*records, *(validation or [])]:
-        rec.check(base.v_max)
+        rec.check(ceiling)
     free = tuple(free)
     start = np.log([getattr(base, k) for k in free])
     lo, hi = start - math.log(BOUND_FACTOR), start + math.log(BOUND_FACTOR)
     scale = max(float(np.std(np.concatenate([r.y for r in records]))), 1e-6)
     n_data = sum(r.y.size for r in records)
 
-    def params_of(z) -> DEAParams:
+    def relabelled(z) -> tuple[DEAParams, dict[int, int]]:
+        """The parameters for ``z`` and where each creep element's label went (old index -> new index)."""
         values = {k: getattr(base, k) for k in FITTABLE}
         values.update({k: float(math.exp(v)) for k, v in zip(free, z, strict=True)})
         # the three Maxwell elements act in parallel: relabelling them by time constant leaves the motion
         # unchanged and keeps c1/k1 < c2/k2 < c3/k3 (equal constants are split by a hair)
-        pairs = sorted((values[f"c{h}"] / values[f"k{h}"], values[f"k{h}"]) for h in (1, 2, 3))
-        for h, (tau, kh) in enumerate(pairs, start=1):
-            tau *= 1.0 + 1e-9 * h
-            values[f"k{h}"], values[f"c{h}"] = kh, tau * kh
-        return base.replace(**values, name="identified")
+        order = sorted((1, 2, 3), key=lambda h: (values[f"c{h}"] / values[f"k{h}"], h))
+        pairs = [(values[f"k{h}"], values[f"c{h}"] / values[f"k{h}"]) for h in order]
+        for h, (kh, tau) in enumerate(pairs, start=1):
+            values[f"k{h}"], values[f"c{h}"] = kh, tau * (1.0 + 1e-9 * h) * kh
+        return base.replace(**values, name="identified"), {old: new for new, old in enumerate(order, start=1)}
+
+    def params_of(z) -> DEAParams:
+        return relabelled(z)[0]
 
     def residual(z) -> np.ndarray:
         try:
@@ -225,16 +242,27 @@ def fit(
         nfev += sol.nfev
         if best is None or sol.cost < best.cost:
             best = sol
-    p = params_of(best.x)
+    p, moved = relabelled(best.x)
     jac = best.jac[:n_data]
     dof = max(n_data - len(free), 1)
     s2 = float(np.sum(best.fun[:n_data] ** 2)) / dof
-    try:
-        cov = s2 * np.linalg.inv(jac.T @ jac)
-        rel = np.sqrt(np.clip(np.diag(cov), 0, None))
-    except np.linalg.LinAlgError:
-        rel = np.full(len(free), np.inf)
-    rel_std = {k: float(v) for k, v in zip(free, rel, strict=True)}
+    # pseudo-inverse: a direction the data does not determine shows up as a huge or non-positive variance
+    var = np.diag(s2 * np.linalg.pinv(jac.T @ jac))
+    rel = np.where(var > 0, np.sqrt(np.abs(var)), np.inf)
+    at_bound = [k for k, z, a, b in zip(free, best.x, lo, hi, strict=True) if min(z - a, b - z) < 1e-3]
+    if at_bound:
+        raise IdentificationError(
+            f"the fit pushed {', '.join(at_bound)} to the edge of its range (×{BOUND_FACTOR:g} of the start): the "
+            "starting plant is far off or the data does not determine it. Start from a closer plant (--plant) or "
+            f"fix {'it' if len(at_bound) == 1 else 'them'} (leave {', '.join(at_bound)} out of --free)"
+        )
+
+    def label(name: str) -> str:  # where a creep parameter ended up after relabelling
+        return f"{name[0]}{moved[int(name[1])]}" if name[0] in "kc" and name[1:] in ("1", "2", "3") else name
+
+    free_out = tuple(label(k) for k in free)
+    rel_std = {label(k): float(v) for k, v in zip(free, rel, strict=True)}
+    free = free_out
     weak = [k for k in free if not rel_std[k] <= MAX_REL_STD]
     if weak:
         detail = ", ".join(f"{k} (±{100 * rel_std[k]:.0f} %)" if math.isfinite(rel_std[k]) else k for k in weak)
@@ -243,6 +271,16 @@ def fit(
             f"{'it' if len(weak) == 1 else 'them'}. Use the sweep (--signal sweep) with a larger amplitude or a longer "
             f"record, or fix {'it' if len(weak) == 1 else 'them'} (leave {', '.join(weak)} out of --free)"
         )
-    est = {r.name: fit_percent(r.y, model_output(p, r, sim_dt)) for r in records}
-    val = {r.name: fit_percent(r.y, model_output(p, r, sim_dt)) for r in validation or []}
-    return FitResult(p, free, rel_std, est, val, starts, nfev, float(best.cost))
+    names = _unique([r.name for r in [*records, *(validation or [])]])
+    fits = [fit_percent(r.y, model_output(p, r, sim_dt)) for r in [*records, *(validation or [])]]
+    est = dict(zip(names[: len(records)], fits[: len(records)], strict=True))
+    val = dict(zip(names[len(records) :], fits[len(records) :], strict=True))
+    return FitResult(p, free, rel_std, est, val, starts, nfev, float(best.cost), converged=bool(best.status > 0))
+
+
+def _unique(names: list[str]) -> list[str]:
+    """Names made unique by a counter where they repeat (three records of the same sweep)."""
+    out = []
+    for i, n in enumerate(names):
+        out.append(f"{n} #{names[: i + 1].count(n)}" if names.count(n) > 1 else n)
+    return out

@@ -130,5 +130,10 @@ def _record(run: RunDir, tr) -> Record:
     name = f"trial {tr.number:04d} ({tr.meta.get('signal', 'learn')})"
     if (d / "aligned_frames.csv").exists():
         frames = read_csv(d / "aligned_frames.csv")
+        if not {"t_s", "x_cm"} <= set(frames):
+            raise IdentificationError(
+                f"{d / 'aligned_frames.csv'}: columns t_s,x_cm expected, found {','.join(frames) or 'none'}; the run "
+                "directory is damaged"
+            )
         return Record(frames["t_s"], tr.volts, frames["x_cm"], name, t_volts=t_knots)
     return Record(t_knots, tr.volts, tr.y, name)

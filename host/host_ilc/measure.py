@@ -207,6 +207,9 @@ class SimMocapSource:
         mocap = sim.device.mocap
         if not mocap.sync_times:
             raise MeasurementError("the simulated motion capture saw no trial")
+        until = min(mocap.end_host, link.clock() + 1.0)  # the post-roll after the last knot, as a camera keeps filming
+        while link.clock() < until:
+            time.sleep(0.002)
         _frames, t, x = mocap.frames(link.clock())
         return Measurement(t, x, mocap.sync_times[-1], "host", origin="sim mocap")
 

@@ -11,7 +11,9 @@ runs it live behind a pyserial port.
 During a trial it interpolates the uploaded knots to the output rate, plays
 the resulting voltage into the simulated DEA robot
 (:class:`host_ilc.plant.VoltagePlant`) and publishes the displacement as a
-motion-capture stream (:class:`MocapStream`) with its own timestamps.
+motion-capture stream (:class:`MocapStream`) with its own timestamps; the
+camera keeps filming for :data:`MOCAP_POST_ROLL_S` after the last knot, as a
+real one does.
 """
 
 from __future__ import annotations
@@ -42,6 +44,8 @@ from ..protocol.spec import (
 US = 1_000_000
 WRAP = 1 << 32
 FEET_MASK = 0x0F
+#: The motion capture keeps filming this long (device s) after a trial's last knot, the robot at 0 V.
+MOCAP_POST_ROLL_S = 0.1
 
 
 @dataclass
@@ -111,6 +115,12 @@ class MocapStream:
             self._t = np.asarray(t_host) + offset_s
             self._x = np.asarray(x)
             self.sync_times.append(sync_host + offset_s)
+
+    @property
+    def end_host(self) -> float:
+        """Host time of the latest trial's last frame (its post-roll included)."""
+        with self._lock:
+            return float(self._t[-1] - self.offset_s) if self._t.size else float("-inf")
 
     def frames(self, now_host: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Frames of the latest trial whose mocap time has passed by host time ``now_host``."""
@@ -501,10 +511,13 @@ class SimDevice:
         if t_end - t_out[-1] > 1e-12:
             t_out = np.append(t_out, t_end)  # the last knot is always played
         codes = np.minimum(np.round(np.interp(t_out, t_knot, knots)), c.vmax_code).astype(int)
-        run = self._plant.run(codes * c.kv_per_code)
+        # the robot (and the camera) go on after the last knot: the post-roll at 0 V
+        post = np.arange(1, int(round(MOCAP_POST_ROLL_S * c.output_rate_hz)) + 1) / c.output_rate_hz
+        t_robot = np.concatenate([t_out, t_out[-1] + post])
+        run = self._plant.run(np.concatenate([codes, np.zeros(post.size, dtype=int)]) * c.kv_per_code)
         frame_dt = 1.0 / c.mocap_rate_hz
-        t_mocap = np.arange(0.0, t_out[-1] + 1e-12, frame_dt)
-        x = np.interp(t_mocap, t_out, run.x)
+        t_mocap = np.arange(0.0, t_robot[-1] + 1e-12, frame_dt)
+        x = np.interp(t_mocap, t_robot, run.x)
         if c.mocap_noise_cm > 0:
             x = x + c.mocap_noise_cm * self.rng.standard_normal(x.size)
         self.mocap.publish(start + t_mocap * per_host, x, start, c.mocap_offset_s)

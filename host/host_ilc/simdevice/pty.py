@@ -86,8 +86,8 @@ class PtyServer:
         device = self.transport.device
         mocap = device.mocap
         with self.transport._cond:  # the device thread arms under this lock: see the trial and its frames together
-            if len(mocap.sync_times) <= self._takes or device.trial is not None:
-                return  # no new trial, or still playing
+            if len(mocap.sync_times) <= self._takes or device.trial is not None or time.monotonic() < mocap.end_host:
+                return  # no new trial, or still playing (or filming its post-roll)
             _frames, t, x = mocap.frames(time.monotonic())
             sync_t = mocap.sync_times[-1]
             takes = len(mocap.sync_times)
