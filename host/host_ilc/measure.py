@@ -239,6 +239,12 @@ class EmulatedRobotSource:
     def before_trial(self, trial: int) -> None:
         pass
 
+    def while_playing(self, link) -> None:
+        """Digest the harness's record as it grows, so that little is left to read after the trial."""
+        emu = getattr(link.port, "emulator", None)
+        if emu is not None:
+            emu.timeline()
+
     def collect(self, timing: TrialTiming, link) -> Measurement:
         from .emulator import F_CPU
         from .plant import VoltagePlant

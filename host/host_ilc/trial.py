@@ -144,6 +144,8 @@ def run_trial(
                 break
             except DeviceTimeout:
                 clock.ping(link)  # the heartbeat, and a point for the clock sync
+                if hasattr(source, "while_playing"):
+                    source.while_playing(link)  # e.g. read the emulator's record as it grows
         lap("play_s")
         result.events += [_event_dict(f, link) for f in link.events] + [_event_dict(done, link)]
         link.events.clear()

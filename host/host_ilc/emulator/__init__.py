@@ -441,9 +441,17 @@ class Emulator:
         events.sort(key=lambda e: (e[0], e[1]))
         ports, ddrs, tccr1a, code, out = st["ports"], st["ddrs"], st["tccr1a"], st["code"], st["out"]
         pins = st.get("pins")  # (driving, enabled, feet, sync): they change only on pin, reset and Timer1 records
+        dac = self.dac_output
+        last = out[-1][1:]
         for cycle, kind, value in events:
-            if kind == 0:  # an OCR1x write is code - 1 with the pin connected (output_writes)
-                code = value if self.dac_output else (value + 1 if (tccr1a >> com_bit) & 1 else 0)
+            if kind == 0:  # an OCR1x write is code - 1 with the pin connected (output_writes); the hot path
+                code = value if dac else (value + 1 if (tccr1a >> com_bit) & 1 else 0)
+                if pins is not None:
+                    output = code if pins[0] and pins[1] else 0
+                    if output != last[0]:
+                        last = (output, pins[2], pins[3])
+                        out.append((cycle, *last))
+                    continue
             else:
                 if kind == 1:
                     ports[value[0]] = value[1]
@@ -456,18 +464,17 @@ class Emulator:
                     ports.clear()
                     ddrs.clear()
                     tccr1a = 0
-                    if not self.dac_output:
+                    if not dac:
                         code = 0
-                pins = None
-            if pins is None:
-                driving = self.dac_output or bool(
-                    (tccr1a >> com_bit) & 1 and self._level(self.config.pwm_pin, {"B": 0}, ddrs) is not None
-                )
-                enabled = self.config.enable_pin is None or self._level(self.config.enable_pin, ports, ddrs) == 1
-                pins = (driving, enabled, self.feet_of(ports, ddrs), self.sync_level(ports, ddrs))
-            output = code if pins[0] and pins[1] else 0
-            if (output, pins[2], pins[3]) != out[-1][1:]:
-                out.append((cycle, output, pins[2], pins[3]))
+            driving = dac or bool(
+                (tccr1a >> com_bit) & 1 and self._level(self.config.pwm_pin, {"B": 0}, ddrs) is not None
+            )
+            enabled = self.config.enable_pin is None or self._level(self.config.enable_pin, ports, ddrs) == 1
+            pins = (driving, enabled, self.feet_of(ports, ddrs), self.sync_level(ports, ddrs))
+            state = (code if driving and enabled else 0, pins[2], pins[3])
+            if state != last:
+                last = state
+                out.append((cycle, *state))
         st["tccr1a"], st["code"], st["pins"] = tccr1a, code, pins
         return list(out)
 
