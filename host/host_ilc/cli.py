@@ -1007,7 +1007,7 @@ def cmd_identify(args) -> int:
     import time as _time
 
     from . import excitation
-    from .identify import fit, model_output, parse_free
+    from .identify import fit, parse_free
     from .idrun import identify_meta, record_signals, records_from_run
     from .rundir import RunDir
 
@@ -1068,24 +1068,10 @@ def cmd_identify(args) -> int:
     write_text(out, result.params.to_toml())
     summary = {**result.to_dict(), "run_dir": str(run.path), "plant_toml": str(out)}
     if not args.no_plot:
-        from .plotting import _pyplot
+        from .plotting import plot_identification
 
-        plt = _pyplot()
-        recs = est + val
-        fig, axes = plt.subplots(len(recs), 1, figsize=(7, 2.4 * len(recs)), dpi=120, squeeze=False)
-        fits = {**result.fit_estimation, **result.fit_validation}
-        for i, (ax, rec) in enumerate(zip(axes[:, 0], recs, strict=True)):
-            role = "estimation" if i < len(est) else "validation"
-            ax.plot(rec.t, rec.y, "k", lw=0.8, label="measured")
-            ax.plot(rec.t, model_output(result.params, rec), "r--", lw=1.2, label=f"model, fit {fits[rec.name]:.1f} %")
-            ax.set(ylabel="x (cm)", title=f"{role}: {rec.name}")
-            ax.grid(True, alpha=0.3)
-            ax.legend(fontsize=8, loc="lower right")
-        axes[-1, 0].set_xlabel("time (s)")
-        fig.tight_layout()
         figure = run.path / "identify.png" if args.out is None else Path(out).with_suffix(".png")
-        fig.savefig(figure)
-        plt.close(fig)
+        plot_identification(result, est, val, figure)
         summary["figure"] = str(figure)
     if not result.converged:
         say("warning: the least-squares fit stopped at its evaluation limit before converging; try more --starts")

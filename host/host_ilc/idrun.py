@@ -47,26 +47,11 @@ def record_signals(
             )
         codes, played = codes_for(exc, config, v_max)
         res = run_trial(link, number, codes, [], source, clock)
-        meta = {
-            "trial": number,
-            "role": role,
-            "signal": exc.name,
-            "status": res.status,
-            "reason": res.reason,
-            "fault": res.fault,
-            "iteration": number,
-            "alignment": res.alignment,
-            "done": res.done,
-            "clock": res.clock,
-            "events": res.events,
-        }
-        csvs = {"input.csv": {"t_s": exc.t, "v_cmd_kv": exc.volts, "code": codes, "v_played_kv": played}}
-        if res.measurement is not None:
-            csvs["measured.csv"] = {"t_source_s": res.measurement.t, "x_cm": res.measurement.x}
+        meta, csvs = res.files()
+        meta.update(role=role, signal=exc.name, iteration=number)
+        csvs["input.csv"] = {"t_s": exc.t, "v_cmd_kv": exc.volts, "code": codes, "v_played_kv": played}
         if res.y is not None:
             csvs["aligned.csv"] = {"t_s": exc.t, "y_cm": res.y}
-        if res.frames is not None:
-            csvs["aligned_frames.csv"] = {"t_s": res.frames[0], "x_cm": res.frames[1]}
         run.save_trial(number, meta, csvs)
         if res.status != "ok":
             raise IdentificationError(

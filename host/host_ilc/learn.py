@@ -258,41 +258,20 @@ def run_meta(plan: Plan, port: str, source_name: str, command: list[str] | None)
 
 def save(run: RunDir, plan: Plan, res: TrialResult, itn: int, u, lut, score) -> None:
     v_cmd, codes, v_played = lut
-    meta = {
-        "trial": res.trial,
-        "itn": itn,
-        "iteration": itn,
-        "status": res.status,
-        "reason": res.reason,
-        "fault": res.fault,
-        "maer": score,
-        "alignment": res.alignment,
-        "start_us": res.timing.start_us if res.timing else None,
-        "knot0_host_s": float(res.timing.knot_host[0]) if res.timing else None,
-        "done": res.done,
-        "clock": res.clock,
-        "durations": res.durations,
-        "events": res.events,
-        "lut": {
+    meta, csvs = res.files()
+    meta.update(
+        itn=itn,
+        iteration=itn,
+        maer=score,
+        lut={
             "knots": int(codes.size),
             "max_code": int(codes.max()),
             "vmax_code": plan.config.vmax_code,
             "kv_per_code": plan.config.kv_per_code,
             "clamped_to_vmax": int(np.count_nonzero(v_cmd >= plan.v_max - 1e-12)),
         },
-    }
-    csvs = {"input.csv": {"t_s": plan.t, "u": u, "v_cmd_kv": v_cmd, "code": codes, "v_played_kv": v_played}}
-    m = res.measurement
-    if m is not None:
-        meta["measurement"] = {
-            "origin": m.origin,
-            "sync_t_s": m.sync_t,
-            "timebase": m.timebase,
-            "frames": int(m.t.size),
-        }
-        csvs["measured.csv"] = {"t_source_s": m.t, "x_cm": m.x}
-    if res.frames is not None:
-        csvs["aligned_frames.csv"] = {"t_s": res.frames[0], "x_cm": res.frames[1]}
+    )
+    csvs["input.csv"] = {"t_s": plan.t, "u": u, "v_cmd_kv": v_cmd, "code": codes, "v_played_kv": v_played}
     if res.y is not None:
         csvs["aligned.csv"] = {"t_s": plan.t, "y_d_cm": plan.y_d, "y_cm": res.y, "e_cm": plan.y_d - res.y}
     run.save_trial(res.trial, meta, csvs)

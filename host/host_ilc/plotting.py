@@ -52,3 +52,24 @@ def plot_maer(result: SimulationResult, path: Path, title: str) -> None:
     fig.tight_layout()
     fig.savefig(path)
     plt.close(fig)
+
+
+def plot_identification(result, estimation: list, validation: list, path: Path) -> None:
+    """Measured against model output for every record, with its fit % (like the paper's Figure 9)."""
+    from .identify import model_output
+
+    plt = _pyplot()
+    recs = [*estimation, *validation]
+    fits = [*result.fit_estimation.values(), *result.fit_validation.values()]
+    fig, axes = plt.subplots(len(recs), 1, figsize=(7, 2.4 * len(recs)), dpi=120, squeeze=False)
+    for i, (ax, rec, fit) in enumerate(zip(axes[:, 0], recs, fits, strict=True)):
+        role = "estimation" if i < len(estimation) else "validation"
+        ax.plot(rec.t, rec.y, "k", lw=0.8, label="measured")
+        ax.plot(rec.t, model_output(result.params, rec), "r--", lw=1.2, label=f"model, fit {fit:.1f} %")
+        ax.set(ylabel="x (cm)", title=f"{role}: {rec.name}")
+        ax.grid(True, alpha=0.3)
+        ax.legend(fontsize=8, loc="lower right")
+    axes[-1, 0].set_xlabel("time (s)")
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)

@@ -47,6 +47,37 @@ class TrialResult:
     clock: dict | None = None
     durations: dict[str, float] = field(default_factory=dict)
 
+    def files(self) -> tuple[dict, dict[str, dict[str, np.ndarray]]]:
+        """What every stored trial records about its playback: ``trial.json`` fields and the measurement's CSVs
+        (``measured.csv`` as the source gave it, ``aligned_frames.csv`` in trial time).  The caller adds its
+        input and the knot-grid result."""
+        meta = {
+            "trial": self.trial,
+            "status": self.status,
+            "reason": self.reason,
+            "fault": self.fault,
+            "alignment": self.alignment,
+            "start_us": self.timing.start_us if self.timing else None,
+            "knot0_host_s": float(self.timing.knot_host[0]) if self.timing else None,
+            "done": self.done,
+            "clock": self.clock,
+            "durations": self.durations,
+            "events": self.events,
+        }
+        csvs: dict[str, dict[str, np.ndarray]] = {}
+        m = self.measurement
+        if m is not None:
+            meta["measurement"] = {
+                "origin": m.origin,
+                "sync_t_s": m.sync_t,
+                "timebase": m.timebase,
+                "frames": int(m.t.size),
+            }
+            csvs["measured.csv"] = {"t_source_s": m.t, "x_cm": m.x}
+        if self.frames is not None:
+            csvs["aligned_frames.csv"] = {"t_s": self.frames[0], "x_cm": self.frames[1]}
+        return meta, csvs
+
 
 class TrialClock:
     """The clock sync of one device boot, kept across trials (pings during trials add to it)."""
