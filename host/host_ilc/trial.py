@@ -105,7 +105,7 @@ class TrialClock:
                 time.sleep(rest)
 
 
-def _event_dict(frame, _link=None) -> dict:
+def _event_dict(frame) -> dict:
     return {"name": frame.name, "seq": frame.seq, "device_us": frame.device_time_us, **dict(frame.fields)}
 
 
@@ -162,7 +162,7 @@ def run_trial(
         lap("arm_s")
         duration_host = float(knot_host[-1] - knot_host[0])
         started = link.wait_event("TRIAL_STARTED", timeout=lead_s + 2.0, beat=lambda: clock.ping(link))
-        result.events.append(_event_dict(started, link))
+        result.events.append(_event_dict(started))
         deadline = knot_host[-1] + 2.0
         while True:
             if on_playing is not None:
@@ -178,7 +178,7 @@ def run_trial(
                 if hasattr(source, "while_playing"):
                     source.while_playing(link)  # e.g. read the emulator's record as it grows
         lap("play_s")
-        result.events += [_event_dict(f, link) for f in link.events] + [_event_dict(done, link)]
+        result.events += [_event_dict(f) for f in link.events] + [_event_dict(done)]
         link.events.clear()
         result.done = dict(done.fields)
         # the pings during the trial sharpen the fit: place the knots with it
