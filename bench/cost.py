@@ -23,9 +23,9 @@ import tracemalloc  # noqa: E402
 
 import numpy as np  # noqa: E402
 
-from host_ilc.laws.norm_optimal import RiccatiSolver, solve_lifted  # noqa: E402
-from host_ilc.model import StateSpace  # noqa: E402
-from host_ilc.params import DEAParams  # noqa: E402
+from host_ilc.learning.laws.norm_optimal import RiccatiSolver, solve_lifted  # noqa: E402
+from host_ilc.robot.model import StateSpace  # noqa: E402
+from host_ilc.robot.params import DEAParams  # noqa: E402
 
 
 def measure(func, repeat):

@@ -23,10 +23,10 @@ from pathlib import Path
 
 import numpy as np
 
-from host_ilc.emulator import F_CPU, Emulator, build_firmware, build_harness
-from host_ilc.firmware_build import FLASH_BYTES, size
-from host_ilc.link import Link
-from host_ilc.robotconfig import SRAM_BYTES, RobotConfig
+from host_ilc.device.emulator import F_CPU, Emulator, build_firmware, build_harness
+from host_ilc.device.link import Link
+from host_ilc.firmware.build import FLASH_BYTES, size
+from host_ilc.firmware.robotconfig import SRAM_BYTES, RobotConfig
 
 ROOT = Path(__file__).resolve().parents[1]
 WRAP = 1 << 32

@@ -24,15 +24,15 @@ from pathlib import Path
 
 import numpy as np
 
-from host_ilc import excitation
-from host_ilc.identify import DEFAULT_FREE, fit, fit_percent, model_output
-from host_ilc.idrun import identify_meta, record_signals, records_from_run
-from host_ilc.link import Link
-from host_ilc.measure import SimMocapSource
-from host_ilc.params import DEAParams
-from host_ilc.plant import VoltagePlant
-from host_ilc.robotconfig import RobotConfig
-from host_ilc.rundir import RunDir
+from host_ilc.device.link import Link
+from host_ilc.firmware.robotconfig import RobotConfig
+from host_ilc.lab import excitation
+from host_ilc.lab.identify import DEFAULT_FREE, fit, fit_percent, model_output
+from host_ilc.lab.idrun import identify_meta, record_signals, records_from_run
+from host_ilc.lab.measure import SimMocapSource
+from host_ilc.lab.rundir import RunDir
+from host_ilc.robot.params import DEAParams
+from host_ilc.robot.plant import VoltagePlant
 
 ROBOT = Path(__file__).resolve().parents[1] / "examples" / "robot.toml"
 NOISE = 0.005

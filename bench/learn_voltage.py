@@ -1,6 +1,6 @@
 """Benchmark: learning laws on the voltage-driven robot at the knot grid, with measurement noise.
 
-What ``host-ilc learn`` faces: the nonlinear voltage plant (:mod:`host_ilc.plant`),
+What ``host-ilc learn`` faces: the nonlinear voltage plant (:mod:`host_ilc.robot.plant`),
 the LUT's knot grid (dt = 0.04 s at 25 Hz), motion-capture noise N(0, σ), and
 a true robot that differs from the nominal model (every parameter scaled by
 U[0.8, 1.2], one draw per seed; seed 0 is the nominal robot).  Trajectory S.
@@ -17,11 +17,11 @@ import argparse
 
 import numpy as np
 
-from host_ilc.laws import make_law
-from host_ilc.params import DEAParams
-from host_ilc.robustness import draw_mismatch
-from host_ilc.simulate import simulate
-from host_ilc.trajectory import builtin
+from host_ilc.learning.laws import make_law
+from host_ilc.learning.robustness import draw_mismatch
+from host_ilc.learning.simulate import simulate
+from host_ilc.robot.params import DEAParams
+from host_ilc.robot.trajectory import builtin
 
 CANDIDATES = [
     ("norm-optimal", 0.5, None, "v2"),

@@ -26,11 +26,11 @@ import statistics
 
 import numpy as np
 
-from host_ilc.laws import make_law
-from host_ilc.params import DEAParams
-from host_ilc.robustness import draw_mismatch
-from host_ilc.simulate import simulate
-from host_ilc.trajectory import builtin
+from host_ilc.learning.laws import make_law
+from host_ilc.learning.robustness import draw_mismatch
+from host_ilc.learning.simulate import simulate
+from host_ilc.robot.params import DEAParams
+from host_ilc.robot.trajectory import builtin
 
 LAWS = [
     ("d2 γ=0.05 (paper)", dict(name="d2", gain=0.05)),

@@ -17,7 +17,7 @@ import time
 
 import numpy as np
 
-from host_ilc.link import Link
+from host_ilc.device.link import Link
 
 
 def measure(url: str, baud: int, repeat: int, knots: int) -> tuple[list[float], list[float]]:

@@ -24,11 +24,11 @@ import time  # noqa: E402
 
 import numpy as np  # noqa: E402
 
-from host_ilc.laws import D2Law  # noqa: E402
-from host_ilc.params import DEAParams  # noqa: E402
-from host_ilc.plant import VoltagePlant  # noqa: E402
-from host_ilc.simulate import simulate  # noqa: E402
-from host_ilc.trajectory import builtin  # noqa: E402
+from host_ilc.learning.laws import D2Law  # noqa: E402
+from host_ilc.learning.simulate import simulate  # noqa: E402
+from host_ilc.robot.params import DEAParams  # noqa: E402
+from host_ilc.robot.plant import VoltagePlant  # noqa: E402
+from host_ilc.robot.trajectory import builtin  # noqa: E402
 
 
 def timed(func, repeat: int) -> list[float]:

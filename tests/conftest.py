@@ -8,7 +8,7 @@ import pytest
 # behaviour no real UNO has; 0.1 ms keeps the simulated timing faithful for the real-time tests.
 sys.setswitchinterval(1e-4)
 
-from host_ilc.params import DEAParams  # noqa: E402  (after the switch interval is set)
+from host_ilc.robot.params import DEAParams  # noqa: E402  (after the switch interval is set)
 
 
 @pytest.fixture

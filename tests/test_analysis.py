@@ -5,12 +5,12 @@ import math
 import numpy as np
 import pytest
 
-import host_ilc.analysis as analysis_mod
-from host_ilc.analysis import analyze, induced_norm, iteration_column, iteration_matrix
+import host_ilc.learning.analysis as analysis_mod
 from host_ilc.errors import AnalysisError
-from host_ilc.laws import D2Law
-from host_ilc.lifted import ToeplitzOperator, lifted_column, lifted_matrix
-from host_ilc.model import DiscreteModel, StateSpace
+from host_ilc.learning.analysis import analyze, induced_norm, iteration_column, iteration_matrix
+from host_ilc.learning.laws import D2Law
+from host_ilc.learning.lifted import ToeplitzOperator, lifted_column, lifted_matrix
+from host_ilc.robot.model import DiscreteModel, StateSpace
 
 
 def unit_delay(b: float, dt: float) -> DiscreteModel:

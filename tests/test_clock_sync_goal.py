@@ -14,7 +14,7 @@ import pytest
 MEASURE = r"""
 import json, sys
 sys.setswitchinterval(1e-4)
-from host_ilc.link import Link
+from host_ilc.device.link import Link
 ppm, offset_us = float(sys.argv[1]), int(sys.argv[2])
 WRAP = 1 << 32
 url = f"sim://?clock_ppm={ppm}&clock_offset_us={offset_us}&latency_ms=4&jitter_ms=1&seed=11"

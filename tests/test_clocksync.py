@@ -11,7 +11,7 @@ import math
 import numpy as np
 import pytest
 
-from host_ilc.clocksync import (
+from host_ilc.device.clocksync import (
     TICK_US,
     WRAP_US,
     ClockFit,

@@ -6,7 +6,7 @@ from pathlib import Path
 
 import pytest
 
-from host_ilc.codegen import c_comment, c_hex, c_macro, field_offsets, render_protocol_header
+from host_ilc.firmware.codegen import c_comment, c_hex, c_macro, field_offsets, render_protocol_header
 from host_ilc.protocol.spec import SPEC, SPEC_HASH
 
 ROOT = Path(__file__).resolve().parents[1]

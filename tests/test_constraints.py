@@ -6,11 +6,11 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
-from host_ilc.constraints import VoltageLimits
 from host_ilc.errors import LawError
-from host_ilc.laws import make_law
-from host_ilc.params import DEAParams
-from host_ilc.voltage import virtual_to_voltage
+from host_ilc.learning.constraints import VoltageLimits
+from host_ilc.learning.laws import make_law
+from host_ilc.robot.params import DEAParams
+from host_ilc.robot.voltage import virtual_to_voltage
 
 LIMITS = [VoltageLimits(3.4), VoltageLimits(3.4, 1.8), VoltageLimits(3.4, 1.8, 20.0), VoltageLimits(4.0, 0.0, 5.0)]
 volts = arrays(

@@ -4,9 +4,9 @@ import numpy as np
 import pytest
 
 from host_ilc.errors import LawError
-from host_ilc.laws import DOMAIN_X_REF, domain_gain, make_law
-from host_ilc.simulate import simulate
-from host_ilc.trajectory import builtin
+from host_ilc.learning.laws import DOMAIN_X_REF, domain_gain, make_law
+from host_ilc.learning.simulate import simulate
+from host_ilc.robot.trajectory import builtin
 
 
 def test_domain_gains_by_hand(default_robot):

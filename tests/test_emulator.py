@@ -14,11 +14,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from host_ilc.codegen import uno_port
-from host_ilc.emulator import F_CPU, Emulator, EmulatorError, EmulatorLog, missing_tools
-from host_ilc.link import DeviceReset, Link
+from host_ilc.device.emulator import F_CPU, Emulator, EmulatorError, EmulatorLog, missing_tools
+from host_ilc.device.link import DeviceReset, Link
+from host_ilc.firmware.codegen import uno_port
+from host_ilc.firmware.robotconfig import RobotConfig
 from host_ilc.protocol.spec import BootReason, DoneReason
-from host_ilc.robotconfig import RobotConfig
 
 ROBOT = Path(__file__).resolve().parents[1] / "examples" / "robot.toml"
 WRAP = 1 << 32
@@ -345,7 +345,7 @@ def test_variant_pin_10_active_low_feet_on_portc_with_an_enable_pin(tmp_path):
 def test_the_whole_m_table_plays_sample_for_sample(config):
     """1 001 knots (the M trajectory's 40 s at 25 Hz), at 4x real time: every slot, in order, on time."""
     _require_tools()
-    from host_ilc.trajectory import y_m
+    from host_ilc.robot.trajectory import y_m
 
     y = y_m(np.arange(1001) / config.knot_rate_hz)  # the shape of M as a voltage table, 0..vmax
     with Emulator(config, speed=4.0) as emu, Link.open(emu.port) as link:

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from host_ilc.errors import LawError
-from host_ilc.filters import qfilter, qfilter_gain
+from host_ilc.learning.filters import qfilter, qfilter_gain
 
 
 def test_zero_phase_and_magnitude_in_the_interior():

@@ -8,10 +8,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from host_ilc.codegen import generate_firmware
+from host_ilc.firmware.codegen import generate_firmware
+from host_ilc.firmware.robotconfig import RobotConfig
 from host_ilc.protocol.framing import BadFrame, FrameDecoder, crc16, pack_frame
 from host_ilc.protocol.spec import MAX_PAYLOAD
-from host_ilc.robotconfig import RobotConfig
 
 EXAMPLE = Path(__file__).resolve().parents[1] / "examples" / "robot.toml"
 

@@ -9,8 +9,8 @@ from pathlib import Path
 import pytest
 
 from host_ilc.cli import main
-from host_ilc.codegen import render_config_header
-from host_ilc.robotconfig import RobotConfig
+from host_ilc.firmware.codegen import render_config_header
+from host_ilc.firmware.robotconfig import RobotConfig
 
 ROOT = Path(__file__).resolve().parents[1]
 EXAMPLE = ROOT / "examples" / "robot.toml"

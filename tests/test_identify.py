@@ -9,12 +9,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from host_ilc import excitation
 from host_ilc.cli import main
-from host_ilc.excitation import ExcitationError
-from host_ilc.identify import DEFAULT_FREE, IdentificationError, Record, fit, fit_percent, model_output, parse_free
-from host_ilc.params import DEAParams
-from host_ilc.plant import VoltagePlant
+from host_ilc.lab import excitation
+from host_ilc.lab.excitation import ExcitationError
+from host_ilc.lab.identify import DEFAULT_FREE, IdentificationError, Record, fit, fit_percent, model_output, parse_free
+from host_ilc.robot.params import DEAParams
+from host_ilc.robot.plant import VoltagePlant
 
 ROOT = Path(__file__).resolve().parents[1]
 ROBOT = ROOT / "examples" / "robot.toml"

@@ -4,8 +4,8 @@ import numpy as np
 import pytest
 
 from host_ilc.errors import LawError
-from host_ilc.laws import D2Law, make_law, second_difference
-from host_ilc.laws.base import LearningLaw, learning_matrix
+from host_ilc.learning.laws import D2Law, make_law, second_difference
+from host_ilc.learning.laws.base import LearningLaw, learning_matrix
 
 
 def test_second_difference_hand_computed():
@@ -71,7 +71,7 @@ def test_make_law_unknown_name():
 
 
 def test_d2_with_q_filter_filters_the_change(rng):
-    from host_ilc.filters import qfilter
+    from host_ilc.learning.filters import qfilter
 
     e = np.concatenate(([0.0], rng.standard_normal(300)))
     u = rng.standard_normal(301)

@@ -8,13 +8,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from host_ilc.emulator import missing_tools
-from host_ilc.learn import LearnSettings, Plan, learn, run_meta
-from host_ilc.link import Link
-from host_ilc.measure import EmulatedRobotSource
-from host_ilc.params import DEAParams
-from host_ilc.robotconfig import RobotConfig
-from host_ilc.rundir import RunDir
+from host_ilc.device.emulator import missing_tools
+from host_ilc.device.link import Link
+from host_ilc.firmware.robotconfig import RobotConfig
+from host_ilc.lab.learn import LearnSettings, Plan, learn, run_meta
+from host_ilc.lab.measure import EmulatedRobotSource
+from host_ilc.lab.rundir import RunDir
+from host_ilc.robot.params import DEAParams
 
 ROBOT = Path(__file__).resolve().parents[1] / "examples" / "robot.toml"
 pytestmark = pytest.mark.emulator

@@ -1,6 +1,6 @@
 """Tests of the linear state-space model (paper eq. 6-12) and its ZOH discretisation.
 
-Every expectation is derived independently of host_ilc.model: from the
+Every expectation is derived independently of host_ilc.robot.model: from the
 matrices written out by hand from eq. 10-12, from the quasi-static compliance
 E(s) = k + sum_h k_h c_h s / (k_h + c_h s), from scipy's expm / solve_ivp, or
 from plain matrix powers.
@@ -16,9 +16,9 @@ import scipy.linalg
 from numpy.polynomial import polynomial as P
 from scipy.integrate import solve_ivp
 
-from host_ilc.model import DiscreteModel, StateSpace, linear_model
-from host_ilc.params import DEAParams
-from host_ilc.units import KG_IN_N_S2_PER_CM
+from host_ilc.robot.model import DiscreteModel, StateSpace, linear_model
+from host_ilc.robot.params import DEAParams
+from host_ilc.robot.units import KG_IN_N_S2_PER_CM
 
 
 @pytest.fixture(params=["default", "paper-table1"])

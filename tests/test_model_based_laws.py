@@ -4,12 +4,12 @@ import numpy as np
 import pytest
 
 from host_ilc.errors import LawError
-from host_ilc.filters import qfilter
-from host_ilc.laws.base import learning_matrix
-from host_ilc.laws.model_based import MAX_DENSE_INVERSE, GradientLaw, InverseLaw, NormOptimalLaw, PDLaw, PLaw
-from host_ilc.laws.norm_optimal import solve_lifted
-from host_ilc.lifted import lifted_matrix
-from host_ilc.model import StateSpace
+from host_ilc.learning.filters import qfilter
+from host_ilc.learning.laws.base import learning_matrix
+from host_ilc.learning.laws.model_based import MAX_DENSE_INVERSE, GradientLaw, InverseLaw, NormOptimalLaw, PDLaw, PLaw
+from host_ilc.learning.laws.norm_optimal import solve_lifted
+from host_ilc.learning.lifted import lifted_matrix
+from host_ilc.robot.model import StateSpace
 
 
 @pytest.fixture

@@ -4,9 +4,9 @@ import numpy as np
 import pytest
 
 from host_ilc.errors import LawError
-from host_ilc.laws.norm_optimal import RiccatiSolver, solve_lifted, solve_riccati
-from host_ilc.lifted import lifted_matrix
-from host_ilc.model import StateSpace
+from host_ilc.learning.laws.norm_optimal import RiccatiSolver, solve_lifted, solve_riccati
+from host_ilc.learning.lifted import lifted_matrix
+from host_ilc.robot.model import StateSpace
 
 
 @pytest.fixture(scope="module")
@@ -16,7 +16,7 @@ def gain0(default_robot_module):
 
 @pytest.fixture(scope="module")
 def default_robot_module():
-    from host_ilc.params import DEAParams
+    from host_ilc.robot.params import DEAParams
 
     return DEAParams.preset("default")
 

@@ -1,4 +1,4 @@
-"""Tests for host_ilc.params (plant parameters), host_ilc.errors and host_ilc.units.
+"""Tests for host_ilc.robot.params (plant parameters), host_ilc.errors and host_ilc.robot.units.
 
 Expected values come from Chi et al., Table 1 (typed in here by hand), from the
 defining equations of the derivation written out in the test, or from hand
@@ -17,8 +17,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from host_ilc.errors import HostILCError, ParameterError, VoltageDriveError
-from host_ilc.params import DEAParams, derive_alpha_beta
-from host_ilc.units import STANDARD_GRAVITY, mass_kg_to_model, weight_n
+from host_ilc.robot.params import DEAParams, derive_alpha_beta
+from host_ilc.robot.units import STANDARD_GRAVITY, mass_kg_to_model, weight_n
 
 # Chi et al., Table 1 ("The identified model parameters"), verbatim.
 TABLE1 = {

@@ -17,8 +17,8 @@ from numpy.polynomial import polynomial as P
 from scipy.integrate import solve_ivp
 
 from host_ilc.errors import ParameterError, VoltageDriveError
-from host_ilc.params import DEAParams
-from host_ilc.plant import MAX_INTERNAL_STEP, PlantRun, VoltagePlant, measured_velocity
+from host_ilc.robot.params import DEAParams
+from host_ilc.robot.plant import MAX_INTERNAL_STEP, PlantRun, VoltagePlant, measured_velocity
 
 
 @pytest.fixture

@@ -51,4 +51,4 @@ def test_every_subpackage_ships_in_the_wheel():
         for p in (ROOT / "host" / "host_ilc").rglob("__init__.py")
     }
     assert on_disk <= listed, f"add to [tool.setuptools] packages: {sorted(on_disk - listed)}"
-    assert "host_ilc.templates" in listed
+    assert "host_ilc.firmware.templates" in listed

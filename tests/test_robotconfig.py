@@ -6,7 +6,7 @@ from pathlib import Path
 
 import pytest
 
-from host_ilc.robotconfig import ConfigError, RobotConfig, baud_setting, nearby_timer2_rates, timer2_setting
+from host_ilc.firmware.robotconfig import ConfigError, RobotConfig, baud_setting, nearby_timer2_rates, timer2_setting
 
 EXAMPLE = Path(__file__).resolve().parents[1] / "examples" / "robot.toml"
 

@@ -3,12 +3,12 @@
 import numpy as np
 import pytest
 
-from host_ilc.analysis import lifted_learning_operator, robustness
 from host_ilc.errors import ParameterError
-from host_ilc.laws import make_law
-from host_ilc.laws.base import learning_matrix
-from host_ilc.params import REQUIRED_KEYS
-from host_ilc.robustness import draw_mismatch
+from host_ilc.learning.analysis import lifted_learning_operator, robustness
+from host_ilc.learning.laws import make_law
+from host_ilc.learning.laws.base import learning_matrix
+from host_ilc.learning.robustness import draw_mismatch
+from host_ilc.robot.params import REQUIRED_KEYS
 
 
 def test_draws_scale_every_parameter_within_the_band(default_robot):

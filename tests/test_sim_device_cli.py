@@ -9,7 +9,7 @@ import time
 import pytest
 
 from host_ilc.cli import main
-from host_ilc.link import Link, PortError
+from host_ilc.device.link import Link, PortError
 from host_ilc.protocol import SPEC_HASH
 
 

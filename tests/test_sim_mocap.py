@@ -3,9 +3,9 @@
 import numpy as np
 import pytest
 
-from host_ilc.link import Link
-from host_ilc.params import DEAParams
-from host_ilc.plant import VoltagePlant
+from host_ilc.device.link import Link
+from host_ilc.robot.params import DEAParams
+from host_ilc.robot.plant import VoltagePlant
 
 
 def run_trial(url, codes, lead_s=0.3):

@@ -3,14 +3,14 @@
 import numpy as np
 import pytest
 
-from host_ilc.analysis import iteration_matrix
-from host_ilc.laws import D2Law
-from host_ilc.metrics import maer
-from host_ilc.model import StateSpace
-from host_ilc.plant import VoltagePlant, measured_velocity
-from host_ilc.simulate import simulate
-from host_ilc.trajectory import builtin
-from host_ilc.voltage import virtual_to_voltage
+from host_ilc.learning.analysis import iteration_matrix
+from host_ilc.learning.laws import D2Law
+from host_ilc.learning.metrics import maer
+from host_ilc.learning.simulate import simulate
+from host_ilc.robot.model import StateSpace
+from host_ilc.robot.plant import VoltagePlant, measured_velocity
+from host_ilc.robot.trajectory import builtin
+from host_ilc.robot.voltage import virtual_to_voltage
 
 
 def test_maer_is_table2_footnote():

@@ -1,4 +1,4 @@
-"""Tests for host_ilc.trajectory: the paper's S (eq. 28) and M (eq. 29) references, the trial grid, CSV files.
+"""Tests for host_ilc.robot.trajectory: the paper's S (eq. 28) and M (eq. 29) references, the trial grid, CSV files.
 
 The reference formulas are written out again here, piece by piece, as plain
 scalar Python; hand-computed knot values are checked too.
@@ -15,7 +15,7 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from host_ilc import trajectory as traj
+from host_ilc.robot import trajectory as traj
 from host_ilc.errors import TrajectoryError
 
 

@@ -13,8 +13,8 @@ import pytest
 from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
-from host_ilc.params import DEAParams
-from host_ilc.voltage import VoltageCommand, active_force, virtual_to_voltage, voltage_to_virtual
+from host_ilc.robot.params import DEAParams
+from host_ilc.robot.voltage import VoltageCommand, active_force, virtual_to_voltage, voltage_to_virtual
 
 DEFAULT = DEAParams.preset("default")
 TABLE1 = DEAParams.preset("paper-table1")  # structurally valid, but beta < 0

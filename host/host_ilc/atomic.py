@@ -6,8 +6,10 @@ import io
 import os
 import tempfile
 from pathlib import Path
+from typing import TYPE_CHECKING
 
-import numpy as np
+if TYPE_CHECKING:  # numpy is imported where a CSV is written: importing this module stays light
+    import numpy as np
 
 
 def _umask() -> int:
@@ -38,6 +40,8 @@ def write_text(path: str | Path, text: str) -> None:
 
 def write_csv(path: str | Path, columns: dict[str, np.ndarray], fmt: str = "%.10g") -> None:
     """Write equal-length numeric columns as CSV with a header, atomically (``fmt="%.17g"`` is lossless)."""
+    import numpy as np
+
     names = list(columns)
     data = np.column_stack([np.asarray(columns[name], dtype=float) for name in names])
     buf = io.StringIO()

@@ -20,16 +20,16 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from host_ilc.link import Link
+from host_ilc.device.link import Link
 from host_ilc.protocol.codec import Frame, decode, encode
 from host_ilc.protocol.framing import BadFrame
 from host_ilc.protocol.spec import ProtocolError
 
 SIM_URL = "sim://?latency_ms=1&jitter_ms=0.2&seed=7"
 _ROBOT = Path(__file__).resolve().parents[2] / "examples" / "robot.toml"
-#: The generated firmware core compiled for the host (host_ilc.native), behind the same simulated link.
+#: The generated firmware core compiled for the host (host_ilc.device.native), behind the same simulated link.
 NATIVE_URL = f"native://?config={_ROBOT}&latency_ms=1&jitter_ms=0.2&seed=7"
-#: The generated firmware's ELF running in simavr (host_ilc.emulator), on a pseudo-terminal: with the
+#: The generated firmware's ELF running in simavr (host_ilc.device.emulator), on a pseudo-terminal: with the
 #: Timer1 PWM output, and with the MCP4725 DAC (modelled on the I2C bus).
 EMU = "emu"
 EMU_DAC = "emu-dac"
@@ -38,7 +38,7 @@ _ROBOT_DAC = _ROBOT.with_name("robot-mcp4725.toml")
 
 def _emulator_wanted() -> bool:
     """Run the suite on the emulated firmware where the toolchain is installed, and always in CI."""
-    from host_ilc.emulator import missing_tools
+    from host_ilc.device.emulator import missing_tools
 
     return not missing_tools() or bool(os.environ.get("CI"))
 
@@ -58,8 +58,8 @@ _EMULATOR_PROBES: dict[str, object] = {}
 
 
 def _emulate(robot: Path):
-    from host_ilc.emulator import Emulator, EmulatorProbe
-    from host_ilc.robotconfig import RobotConfig
+    from host_ilc.device.emulator import Emulator, EmulatorProbe
+    from host_ilc.firmware.robotconfig import RobotConfig
 
     with Emulator(RobotConfig.from_toml(robot)) as emu:
         _EMULATOR_PROBES[emu.port] = EmulatorProbe(emu)

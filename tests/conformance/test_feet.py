@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import pytest
 
-from host_ilc.link import DeviceError
+from host_ilc.device.link import DeviceError
 from host_ilc.protocol.spec import DeviceState, DoneReason, ErrorCode
 
 from .conftest import arm_soon, events_until, trapezoid, wrap_diff

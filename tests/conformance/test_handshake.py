@@ -6,7 +6,7 @@ import pytest
 import serial
 
 import host_ilc.protocol as protocol
-from host_ilc.link import DeviceInfo, HandshakeError, Link, SpecMismatch
+from host_ilc.device.link import DeviceInfo, HandshakeError, Link, SpecMismatch
 from host_ilc.protocol.codec import decode, encode
 from host_ilc.protocol.framing import FrameDecoder
 from host_ilc.protocol.spec import PROTOCOL_VERSION, SPEC_HASH, BootReason

@@ -12,7 +12,7 @@ import time
 import numpy as np
 import pytest
 
-from host_ilc.link import DeviceError, DeviceReset, Link, PortError
+from host_ilc.device.link import DeviceError, DeviceReset, Link, PortError
 from host_ilc.protocol.spec import BootReason, DeviceState, DoneReason, ErrorCode, LutState
 
 from .conftest import (

@@ -7,7 +7,7 @@ import re
 import numpy as np
 import pytest
 
-from host_ilc.link import DeviceError
+from host_ilc.device.link import DeviceError
 from host_ilc.protocol.spec import SPEC, DeviceState, ErrorCode, LutState
 
 from .conftest import lut_crc, trapezoid

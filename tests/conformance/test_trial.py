@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import pytest
 
-from host_ilc.link import DeviceError, Link
+from host_ilc.device.link import DeviceError, Link
 from host_ilc.protocol.spec import DeviceState, DoneReason, ErrorCode, LutState
 
 from .conftest import (

@@ -6,8 +6,8 @@ import struct
 from dataclasses import dataclass, field
 from typing import Any
 
-from .framing import pack_frame
-from .spec import SPEC, STRUCT_CODES, ErrorCode, Message, ProtocolError
+from host_ilc.protocol.framing import pack_frame
+from host_ilc.protocol.spec import SPEC, STRUCT_CODES, ErrorCode, Message, ProtocolError
 
 
 def _layout(fields) -> struct.Struct:

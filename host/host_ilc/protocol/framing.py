@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from .spec import MAX_FRAME, MAX_PAYLOAD, ErrorCode
+from host_ilc.protocol.spec import MAX_FRAME, MAX_PAYLOAD, ErrorCode
 
 
 def crc16(data: bytes, crc: int = 0xFFFF) -> int:

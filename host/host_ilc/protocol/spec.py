@@ -31,7 +31,7 @@ import json
 from dataclasses import asdict, dataclass, field
 from enum import IntEnum
 
-from ..errors import HostILCError
+from host_ilc.errors import HostILCError
 
 PROTOCOL_VERSION = 1
 #: Largest frame on the wire, delimiter included (the UNO's 64-byte RX buffer).

@@ -1,0 +1,536 @@
+"""The simulated UNO: the device side of the protocol, in Python.
+
+:class:`SimDevice` behaves like the generated firmware: the same spec, the
+same state machine, the same error replies, and the same safety rules
+(output zero and feet off at boot, reset, abort, host silence, fault and the
+end of every trial; it never writes a code above its Vmax code, whatever the
+host sends).  It is driven by explicit host times (``now``, seconds of
+``time.monotonic``), so it can be tested without threads; :mod:`.transport`
+runs it live behind a pyserial port.
+
+During a trial it interpolates the uploaded knots to the output rate, plays
+the resulting voltage into the simulated DEA robot
+(:class:`host_ilc.robot.plant.VoltagePlant`) and publishes the displacement as a
+motion-capture stream (:class:`MocapStream`) with its own timestamps; the
+camera keeps filming for :data:`MOCAP_POST_ROLL_S` after the last knot, as a
+real one does.
+"""
+
+from __future__ import annotations
+
+import math
+import threading
+import zlib
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from host_ilc._version import version_info
+from host_ilc.protocol.codec import Frame, decode, encode
+from host_ilc.protocol.framing import BadFrame, FrameDecoder
+from host_ilc.protocol.spec import (
+    PROTOCOL_VERSION,
+    SPEC_HASH,
+    BootReason,
+    DeviceState,
+    DoneReason,
+    ErrorCode,
+    LutState,
+    ProtocolError,
+)
+from host_ilc.robot.params import DEAParams
+from host_ilc.robot.plant import VoltagePlant
+
+US = 1_000_000
+WRAP = 1 << 32
+FEET_MASK = 0x0F
+#: The motion capture keeps filming this long (device s) after a trial's last knot, the robot at 0 V.
+MOCAP_POST_ROLL_S = 0.1
+
+
+@dataclass
+class SimConfig:
+    """Settings of the simulated device (units in the names).
+
+    The device's capabilities mirror a robot configuration: a 10-bit output
+    whose full scale is ``kv_full_scale`` kV, Vmax ``vmax_kv``.
+    """
+
+    lut_capacity: int = 1024
+    feet_capacity: int = 32
+    knot_rate_hz: int = 25
+    output_rate_hz: int = 1000
+    resolution_bits: int = 10
+    kv_full_scale: float = 5.0
+    vmax_kv: float = 3.4
+    baud: int = 250_000
+    config_hash: int = 0
+    host_silence_s: float = 2.0  # abort a trial after this many host seconds without a host frame (0: never)
+    max_arm_ahead_s: float = 60.0
+    commit_busy_s: float = 0.010  # CRC-32 over the table on a 16 MHz AVR
+    rx_buffer: int = 64
+    boot_s: float = 0.0  # bootloader delay before HELLO after a reset
+    speed: float = 1.0  # device time runs this many times faster than host time
+    clock_ppm: float = 0.0  # device clock error
+    clock_offset_us: int = 0  # device clock reading at host time of boot (mod 2**32)
+    plant: str = "default"
+    mocap_rate_hz: float = 120.0
+    mocap_noise_cm: float = 0.0
+    mocap_offset_s: float = 0.0  # mocap clock minus host clock
+    seed: int = 0
+
+    @property
+    def kv_per_code(self) -> float:
+        return self.kv_full_scale / ((1 << self.resolution_bits) - 1)
+
+    @property
+    def vmax_code(self) -> int:
+        return min((1 << self.resolution_bits) - 1, int(math.floor(self.vmax_kv / self.kv_per_code + 1e-9)))
+
+    @property
+    def rate(self) -> float:
+        """Device seconds per host second."""
+        return self.speed * (1.0 + self.clock_ppm * 1e-6)
+
+
+class MocapStream:
+    """Motion-capture frames of the simulated robot: (frame number, mocap time s, displacement cm).
+
+    Frames become readable once their time has passed.  ``sync_times``
+    holds the mocap times at which the device's sync pulse (knot 0) was seen.
+    """
+
+    def __init__(self) -> None:
+        self._lock = threading.Lock()
+        self._t = np.empty(0)
+        self._x = np.empty(0)
+        self._frame0 = 0
+        self.sync_times: list[float] = []
+        self.offset_s = 0.0
+
+    def publish(self, t_host: np.ndarray, x: np.ndarray, sync_host: float, offset_s: float) -> None:
+        with self._lock:
+            self.offset_s = offset_s
+            self._frame0 += self._t.size
+            self._t = np.asarray(t_host) + offset_s
+            self._x = np.asarray(x)
+            self.sync_times.append(sync_host + offset_s)
+
+    @property
+    def end_host(self) -> float:
+        """Host time of the latest trial's last frame (its post-roll included)."""
+        with self._lock:
+            return float(self._t[-1] - self.offset_s) if self._t.size else float("-inf")
+
+    def frames(self, now_host: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Frames of the latest trial whose mocap time has passed by host time ``now_host``."""
+        with self._lock:
+            ready = self._t <= now_host + self.offset_s
+            n = int(np.count_nonzero(ready))
+            return np.arange(self._frame0, self._frame0 + n), self._t[:n].copy(), self._x[:n].copy()
+
+
+@dataclass
+class Trial:
+    start_host: float
+    knot_host: np.ndarray  # host time of each knot
+    out_host: np.ndarray  # host time of each output update
+    out_codes: np.ndarray
+    feet_events: list[tuple[int, int]]
+    next_foot: int = 0
+    started_sent: bool = False
+    end_host: float = 0.0
+
+
+@dataclass
+class SimDevice:
+    """The device state machine.  Feed bytes with :meth:`receive`, advance time with :meth:`poll`,
+    collect bytes to send with :meth:`take_output`."""
+
+    config: SimConfig = field(default_factory=SimConfig)
+
+    def __post_init__(self) -> None:
+        self.rng = np.random.default_rng(self.config.seed)
+        self.mocap = MocapStream()
+        self.params = DEAParams.load(self.config.plant)
+        out_dt = 1.0 / self.config.output_rate_hz
+        self._plant = VoltagePlant(self.params, out_dt, require_drivable=False)
+        self.boot_count = 0
+        self.rx_errors = 0
+        self._out = bytearray()
+        self.boot(0.0, BootReason.POWER_ON)
+
+    # ------------------------------------------------------------ clock
+    def device_us(self, now: float) -> int:
+        """Device clock (µs, uint32, 4 µs resolution like ``micros()``) at host time ``now``."""
+        us = self.config.clock_offset_us + (now - self.boot_host) * self.config.rate * US
+        return (int(math.floor(us)) & ~3) % WRAP
+
+    def host_time_of(self, device_us: int, now: float) -> float:
+        """Host time at which the device clock reads ``device_us`` (the occurrence nearest ``now``)."""
+        delta = (device_us - self.device_us(now)) % WRAP
+        if delta >= WRAP // 2:
+            delta -= WRAP
+        return now + delta / (self.config.rate * US)
+
+    # ------------------------------------------------------------ life cycle
+    def boot(self, now: float, reason: BootReason) -> None:
+        """Reset: safe outputs, everything forgotten; HELLO after the bootloader delay."""
+        self.boot_host = now
+        self.boot_reason = BootReason(reason)
+        self.boot_count += 1
+        self.state = DeviceState.IDLE
+        self.lut_state = LutState.EMPTY
+        self.lut = np.zeros(0, dtype=np.uint16)
+        self.lut_expected_crc = 0
+        self.lut_received = np.zeros(0, dtype=bool)
+        self._crc_run = (0, 0)
+        self.feet_events: list[tuple[int, int]] = []
+        self.feet_expected = 0
+        self.feet_loaded = False
+        self._feet_begun = False
+        self.trial: Trial | None = None
+        self.output_code = 0
+        self.feet = 0
+        self.last_host_frame = now
+        self.busy_until = now
+        self.event_seq = 0
+        self._last_request: tuple[int, int, bytes] | None = None
+        self._reply = bytearray()
+        self._decoder = FrameDecoder()
+        self._pending = bytearray()  # bytes received while the main loop was busy
+        self._hello_due = now + self.config.boot_s
+        self.output_log: list[tuple[float, int, int]] = [(now, 0, 0)]
+
+    def _set_outputs(self, now: float, code: int, feet: int) -> None:
+        code = min(int(code), self.config.vmax_code)  # the device's own clamp
+        feet &= FEET_MASK
+        if (code, feet) != (self.output_code, self.feet):
+            self.output_code, self.feet = code, feet
+            self.output_log.append((now, code, feet))
+
+    def safe(self, now: float) -> None:
+        self._set_outputs(now, 0, 0)
+
+    # ------------------------------------------------------------ I/O
+    def take_output(self) -> bytes:
+        data = bytes(self._out)
+        self._out.clear()
+        return data
+
+    def _send(self, name: str, now: float, seq: int, **values) -> bytes:
+        frame = encode(name, seq, self.device_us(now), **values)
+        self._out += frame
+        self._reply += frame
+        return frame
+
+    def _event(self, name: str, now: float, **values) -> None:
+        self.event_seq = (self.event_seq + 1) & 0xFF
+        self._out += encode(name, self.event_seq, self.device_us(now), **values)
+
+    def receive(self, data: bytes, now: float) -> None:
+        """Bytes from the host arriving at host time ``now``."""
+        self.poll(now)
+        if now < self.busy_until:
+            # the main loop is busy (e.g. verifying a table): bytes pile up in the 64-byte RX buffer
+            room = self.config.rx_buffer - len(self._pending)
+            if len(data) > room:
+                self.rx_errors += 1
+            self._pending += data[: max(room, 0)]
+            return
+        pending = bytes(self._pending)
+        self._pending.clear()
+        for item in self._decoder.feed(pending + data):
+            self._handle(item, now)
+
+    def poll(self, now: float) -> None:
+        """Advance the device to host time ``now``: HELLO after boot, trial start, feet, end, host silence."""
+        if self._hello_due is not None and now >= self._hello_due:
+            self._hello_due = None
+            self._send_hello(self.boot_host + self.config.boot_s, 0)
+        if now >= self.busy_until and self._pending:
+            pending = bytes(self._pending)
+            self._pending.clear()
+            for item in self._decoder.feed(pending):
+                self._handle(item, now)
+        trial = self.trial
+        if trial is None:
+            return
+        silence = self.config.host_silence_s
+        # judged in host seconds: the host runs in real time whatever the speed factor
+        silent_since = self.last_host_frame + silence if silence > 0 else None
+        if (
+            self.state == DeviceState.ARMED
+            and silent_since is not None
+            and now > silent_since
+            and silent_since < trial.start_host
+        ):
+            self._finish(silent_since, DoneReason.HOST_SILENT)  # never starts: the host is gone
+            return
+        if self.state == DeviceState.ARMED and now >= trial.start_host:
+            self.state = DeviceState.RUNNING
+            trial.started_sent = True
+            self._event("TRIAL_STARTED", trial.start_host, start_us=self.device_us(trial.start_host))
+        if self.state != DeviceState.RUNNING:
+            return
+        while trial.next_foot < len(trial.feet_events):
+            sample, state = trial.feet_events[trial.next_foot]
+            t_foot = trial.knot_host[min(sample, trial.knot_host.size - 1)]
+            if t_foot > now:
+                break
+            trial.next_foot += 1
+            self._set_outputs(t_foot, self.output_code, state)
+            self._event("FOOT", t_foot, sample=sample, state=state)
+        if silent_since is not None and now > silent_since:
+            self._finish(max(silent_since, trial.start_host), DoneReason.HOST_SILENT)
+            return
+        if now >= trial.end_host:
+            self._finish(trial.end_host, DoneReason.COMPLETE)
+            return
+        idx = int(np.searchsorted(trial.out_host, now, side="right")) - 1
+        self._set_outputs(now, int(trial.out_codes[max(idx, 0)]), self.feet)
+
+    def _finish(self, when: float, reason: DoneReason) -> None:
+        trial = self.trial
+        assert trial is not None
+        played = int(np.searchsorted(trial.knot_host, when, side="right")) if trial.started_sent else 0
+        self.safe(when)
+        self.state = DeviceState.READY if self.lut_state == LutState.VERIFIED else DeviceState.IDLE
+        self.trial = None
+        self._event("TRIAL_DONE", when, reason=int(reason), samples=played, overruns=0, worst_latency_us=0)
+
+    # ------------------------------------------------------------ requests
+    def _handle(self, item: bytes | BadFrame, now: float) -> None:
+        if isinstance(item, BadFrame):
+            self.rx_errors += 1
+            self._send("ERROR", now, 0, ref_type=0, code=int(item.code), detail=0)
+            return
+        try:
+            frame = decode(item, direction="host")
+        except ProtocolError as exc:
+            self.rx_errors += 1
+            self._send("ERROR", now, item[1] if len(item) > 1 else 0, ref_type=item[0], code=int(exc.code), detail=0)
+            return
+        self.last_host_frame = now
+        key = (frame.message.id, frame.seq)
+        if self._last_request is not None and self._last_request[:2] == key and frame.name not in ("PING",):
+            self._out += self._last_request[2]  # a retry: same reply, not executed twice
+            return
+        self._reply = bytearray()
+        handler = getattr(self, "_on_" + frame.name.lower())
+        handler(frame, now)
+        self._last_request = (key[0], key[1], bytes(self._reply))  # the reply only, never events
+
+    def _ack(self, frame: Frame, now: float, value: int = 0) -> None:
+        self._send("ACK", now, frame.seq, ref_type=frame.message.id, value=value)
+
+    def _error(self, frame: Frame, now: float, code: ErrorCode, detail: int = 0) -> None:
+        self._send("ERROR", now, frame.seq, ref_type=frame.message.id, code=int(code), detail=detail & 0xFFFF)
+
+    def _busy(self) -> bool:
+        return self.state in (DeviceState.ARMED, DeviceState.RUNNING)
+
+    def _send_hello(self, now: float, seq: int) -> None:
+        major, minor, patch = version_info()
+        c = self.config
+        self._send(
+            "HELLO",
+            now,
+            seq,
+            protocol=PROTOCOL_VERSION,
+            fw_major=major,
+            fw_minor=minor,
+            fw_patch=patch,
+            spec_hash=SPEC_HASH,
+            config_hash=c.config_hash,
+            lut_capacity=c.lut_capacity,
+            feet_capacity=c.feet_capacity,
+            knot_rate_hz=c.knot_rate_hz,
+            output_rate_hz=c.output_rate_hz,
+            vmax_code=c.vmax_code,
+            resolution_bits=c.resolution_bits,
+            uv_per_code=int(round(c.kv_per_code * 1e9)),
+            boot_reason=int(self.boot_reason),
+        )
+
+    def _on_info_req(self, frame: Frame, now: float) -> None:
+        self._send_hello(now, frame.seq)
+
+    def _on_ping(self, frame: Frame, now: float) -> None:
+        self._send("PONG", now, frame.seq, token=frame["token"])
+
+    def _on_heartbeat(self, frame: Frame, now: float) -> None:
+        self._ack(frame, now)
+
+    def _on_status_req(self, frame: Frame, now: float) -> None:
+        self._send(
+            "STATUS",
+            now,
+            frame.seq,
+            state=int(self.state),
+            lut_state=int(self.lut_state),
+            lut_length=int(self.lut.size),
+            feet_count=len(self.feet_events),
+            output_code=self.output_code,
+            feet=self.feet,
+            rx_errors=self.rx_errors & 0xFFFF,
+        )
+
+    def _on_abort(self, frame: Frame, now: float) -> None:
+        if self.trial is not None:
+            self._ack(frame, now)
+            self._finish(now, DoneReason.ABORTED)
+            return
+        self.safe(now)
+        self._ack(frame, now)
+
+    def _on_lut_begin(self, frame: Frame, now: float) -> None:
+        if self._busy():
+            return self._error(frame, now, ErrorCode.BUSY)
+        length = frame["length"]
+        if length > self.config.lut_capacity or length < 2:
+            return self._error(frame, now, ErrorCode.TOO_LARGE, self.config.lut_capacity)
+        if self.lut_state != LutState.EMPTY and (length, frame["crc32"]) == (self.lut.size, self.lut_expected_crc):
+            # the same table again (a resent BEGIN, or an identical upload): keep what is there
+            return self._ack(frame, now, 0)
+        self._crc_run = (0, 0)  # (next index, CRC-32 so far) while chunks arrive in order
+        self.lut = np.zeros(length, dtype=np.uint16)
+        self.lut_received = np.zeros(length, dtype=bool)
+        self.lut_expected_crc = frame["crc32"]
+        self.lut_state = LutState.LOADING
+        self.state = DeviceState.LOADING
+        self._ack(frame, now, 0)
+
+    def _on_lut_chunk(self, frame: Frame, now: float) -> None:
+        if self._busy():
+            return self._error(frame, now, ErrorCode.BUSY)
+        if self.lut_state == LutState.EMPTY:
+            return self._error(frame, now, ErrorCode.OUT_OF_ORDER)
+        offset = frame["offset"]
+        codes = [r[0] for r in frame.tail]
+        if offset + len(codes) > self.lut.size:
+            return self._error(frame, now, ErrorCode.PAST_END, self.lut.size)
+        for i, code in enumerate(codes):
+            if code > self.config.vmax_code:
+                # refuse the whole table: a value above Vmax means the host is wrong
+                self.lut_state = LutState.EMPTY
+                self.state = DeviceState.IDLE
+                return self._error(frame, now, ErrorCode.OVER_VMAX, offset + i)
+        if self.lut_state == LutState.VERIFIED:
+            if np.array_equal(self.lut[offset : offset + len(codes)], codes):
+                return self._ack(frame, now, offset + len(codes))  # identical to the verified table: nothing to do
+            return self._error(frame, now, ErrorCode.OUT_OF_ORDER)
+        self.lut[offset : offset + len(codes)] = codes
+        self.lut_received[offset : offset + len(codes)] = True
+        nxt, crc = self._crc_run
+        if offset == nxt:  # in order: the CRC is computed as the chunks arrive, so COMMIT costs nothing
+            self._crc_run = (
+                nxt + len(codes),
+                zlib.crc32(self.lut[offset : offset + len(codes)].astype("<u2").tobytes(), crc),
+            )
+        elif offset < nxt:
+            self._crc_run = (-1, 0)  # a resent chunk: verify the whole table at COMMIT
+        self._ack(frame, now, offset + len(codes))
+
+    def _on_lut_commit(self, frame: Frame, now: float) -> None:
+        if self._busy():
+            return self._error(frame, now, ErrorCode.BUSY)
+        if self.lut_state == LutState.VERIFIED:
+            return self._ack(frame, now, self.lut.size)  # a resent COMMIT
+        if self.lut_state != LutState.LOADING:
+            return self._error(frame, now, ErrorCode.OUT_OF_ORDER)
+        missing = np.flatnonzero(~self.lut_received)
+        if missing.size:
+            return self._error(frame, now, ErrorCode.INCOMPLETE, int(missing[0]))
+        nxt, crc = self._crc_run
+        if nxt != self.lut.size:
+            self.busy_until = now + self.config.commit_busy_s / self.config.speed
+            crc = zlib.crc32(self.lut.astype("<u2").tobytes())
+        if crc != self.lut_expected_crc:
+            self.lut_state = LutState.EMPTY
+            self.state = DeviceState.IDLE
+            return self._error(frame, self.busy_until, ErrorCode.CRC_MISMATCH)
+        self.lut_state = LutState.VERIFIED
+        self.state = DeviceState.READY
+        self._ack(frame, self.busy_until, self.lut.size)
+
+    def _on_feet_begin(self, frame: Frame, now: float) -> None:
+        if self._busy():
+            return self._error(frame, now, ErrorCode.BUSY)
+        count = frame["count"]
+        if count > self.config.feet_capacity:
+            return self._error(frame, now, ErrorCode.TOO_LARGE, self.config.feet_capacity)
+        self.feet_events = []
+        self.feet_expected = count
+        self.feet_loaded = count == 0
+        self._feet_begun = True
+        self._ack(frame, now, 0)
+
+    def _on_feet_chunk(self, frame: Frame, now: float) -> None:
+        if self._busy():
+            return self._error(frame, now, ErrorCode.BUSY)
+        if not self._feet_begun or self.feet_loaded or frame["offset"] != len(self.feet_events):
+            return self._error(frame, now, ErrorCode.OUT_OF_ORDER, len(self.feet_events))
+        events = [(int(s), int(st)) for s, st in frame.tail]
+        if len(self.feet_events) + len(events) > self.feet_expected:
+            return self._error(frame, now, ErrorCode.PAST_END, self.feet_expected)
+        last = self.feet_events[-1][0] if self.feet_events else -1
+        for i, (sample, state) in enumerate(events):
+            if sample <= last or state & ~FEET_MASK:
+                return self._error(frame, now, ErrorCode.BAD_FEET, frame["offset"] + i)
+            last = sample
+        self.feet_events += events
+        self.feet_loaded = len(self.feet_events) == self.feet_expected
+        self._ack(frame, now, len(self.feet_events))
+
+    def _on_arm(self, frame: Frame, now: float) -> None:
+        if self._busy():
+            return self._error(frame, now, ErrorCode.BUSY)
+        if self.lut_state != LutState.VERIFIED:
+            return self._error(frame, now, ErrorCode.NOT_READY, 0)
+        if self.feet_expected and not self.feet_loaded:
+            return self._error(frame, now, ErrorCode.NOT_READY, 1)
+        if any(s >= self.lut.size for s, _ in self.feet_events):
+            return self._error(frame, now, ErrorCode.BAD_FEET, self.lut.size)
+        start = self.host_time_of(frame["start_us"], now)
+        if start < now or start - now > self.config.max_arm_ahead_s / self.config.speed:
+            return self._error(frame, now, ErrorCode.START_IN_PAST)
+        self.trial = self._prepare(start)
+        self.state = DeviceState.ARMED
+        self._ack(frame, now)
+
+    def _prepare(self, start: float) -> Trial:
+        """Interpolate the knots to the output rate and run the robot for the whole trial."""
+        c = self.config
+        per_host = 1.0 / c.rate  # host seconds per device second
+        knots = self.lut.astype(float)
+        n_knots = knots.size
+        t_knot = np.arange(n_knots) / c.knot_rate_hz
+        t_end = t_knot[-1]
+        t_out = np.arange(int(np.floor(t_end * c.output_rate_hz + 1e-9)) + 1) / c.output_rate_hz
+        if t_end - t_out[-1] > 1e-12:
+            t_out = np.append(t_out, t_end)  # the last knot is always played
+        codes = np.minimum(np.round(np.interp(t_out, t_knot, knots)), c.vmax_code).astype(int)
+        # the robot (and the camera) go on after the last knot: the post-roll at 0 V
+        post = np.arange(1, int(round(MOCAP_POST_ROLL_S * c.output_rate_hz)) + 1) / c.output_rate_hz
+        t_robot = np.concatenate([t_out, t_out[-1] + post])
+        run = self._plant.run(np.concatenate([codes, np.zeros(post.size, dtype=int)]) * c.kv_per_code)
+        frame_dt = 1.0 / c.mocap_rate_hz
+        t_mocap = np.arange(0.0, t_robot[-1] + 1e-12, frame_dt)
+        x = np.interp(t_mocap, t_robot, run.x)
+        if c.mocap_noise_cm > 0:
+            x = x + c.mocap_noise_cm * self.rng.standard_normal(x.size)
+        self.mocap.publish(start + t_mocap * per_host, x, start, c.mocap_offset_s)
+        return Trial(
+            start_host=start,
+            knot_host=start + t_knot * per_host,
+            out_host=start + t_out * per_host,
+            out_codes=codes,
+            feet_events=list(self.feet_events),
+            end_host=start + t_out[-1] * per_host,
+        )
+
+    # ------------------------------------------------------------ introspection
+    def outputs(self) -> tuple[int, int]:
+        """(output code, feet bitmask) being written now."""
+        return self.output_code, self.feet

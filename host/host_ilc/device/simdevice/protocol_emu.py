@@ -1,0 +1,106 @@
+"""pyserial URL handler for ``emu://``: the generated firmware, emulated in simavr, as a serial port.
+
+``serial.serial_for_url("emu://?config=examples/robot.toml")`` (after
+``import host_ilc.device.link``) builds the firmware for the configuration and the
+harness (both cached), starts :class:`host_ilc.device.emulator.Emulator` and opens
+its pseudo-terminal, which resets the AVR as an UNO's DTR does.  The port's
+``.emulator`` is the running emulator (its log drives the simulated robot of
+``learn --mocap emu``); closing the port stops it.  Options:
+
+=============  ========================================================
+``config``     robot configuration TOML (required)
+``speed``      AVR time per wall time (default 1)
+``clock_ppm``  clock error of the emulated UNO, ppm (default 0)
+=============  ========================================================
+"""
+
+from __future__ import annotations
+
+import urllib.parse
+
+import serial
+from serial.serialutil import PortNotOpenError, SerialBase, SerialException
+
+
+def parse_url(url: str) -> tuple[str, float, float]:
+    parts = urllib.parse.urlsplit(url)
+    opts = {k: v[-1] for k, v in urllib.parse.parse_qs(parts.query, keep_blank_values=True).items()}
+    unknown = sorted(set(opts) - {"config", "speed", "clock_ppm"})
+    if unknown:
+        raise SerialException(f"{url}: unknown option {unknown[0]!r}; known options: clock_ppm, config, speed")
+    if not opts.get("config"):
+        raise SerialException(f"{url}: say which firmware to emulate: emu://?config=robot.toml")
+    try:
+        return opts["config"], float(opts.get("speed", 1.0)), float(opts.get("clock_ppm", 0.0))
+    except ValueError:
+        raise SerialException(f"{url}: speed and clock_ppm must be numbers") from None
+
+
+class Serial(SerialBase):
+    """The port pyserial hands out for ``emu://`` URLs; ``.emulator`` is the running emulator."""
+
+    def open(self):
+        if self._port is None:
+            raise SerialException("Port must be configured before it can be used.")
+        from host_ilc.device.emulator import Emulator
+        from host_ilc.errors import HostILCError
+        from host_ilc.firmware.robotconfig import RobotConfig
+
+        path, speed, ppm = parse_url(self._port)
+        try:
+            self.emulator = Emulator(RobotConfig.from_toml(path), speed=speed, clock_ppm=ppm)
+        except HostILCError as exc:
+            raise SerialException(f"{self._port}: {exc}") from None
+        try:
+            self._inner = serial.Serial(
+                self.emulator.port, baudrate=self._baudrate, timeout=self._timeout, write_timeout=self._write_timeout
+            )
+        except BaseException:
+            self.emulator.stop()
+            raise
+        self.is_open = True
+
+    def close(self):
+        if self.is_open:
+            self.is_open = False
+            try:
+                self._inner.close()
+            finally:
+                self.emulator.stop()
+
+    def _reconfigure_port(self, force_update=False):
+        if self.is_open:
+            self._inner.timeout = self._timeout
+
+    def from_url(self, url):
+        return url
+
+    @property
+    def in_waiting(self):
+        self._ensure_open()
+        return self._inner.in_waiting
+
+    def read(self, size=1):
+        self._ensure_open()
+        self._inner.timeout = self._timeout
+        return self._inner.read(size)
+
+    def write(self, data):
+        self._ensure_open()
+        return self._inner.write(data)
+
+    def reset_input_buffer(self):
+        self._ensure_open()
+        self._inner.reset_input_buffer()
+
+    def reset_output_buffer(self):
+        self._ensure_open()
+        self._inner.reset_output_buffer()
+
+    def flush(self):
+        self._ensure_open()
+        self._inner.flush()
+
+    def _ensure_open(self):
+        if not self.is_open:
+            raise PortNotOpenError()

@@ -1,0 +1,190 @@
+"""pyserial URL handler for ``sim://``: the simulated device as a serial port.
+
+``serial.serial_for_url("sim://?clock_ppm=1300&latency_ms=4")`` (after
+``import host_ilc.device.link``, which registers this handler) returns a port whose
+other end is a :class:`~host_ilc.device.simdevice.device.SimDevice`.  Options:
+
+=================  =======================================================
+``clock_ppm``      device clock error in ppm (default 0)
+``clock_offset_us`` device clock reading at open (default 0)
+``speed``          device time runs this many times faster (default 1)
+``latency_ms``     base one-way latency (default 0)
+``jitter_ms``      mean of the exponential jitter added per write (default 0)
+``corrupt``        probability that a byte gets one bit flipped (default 0)
+``drop``           probability that a byte is lost (default 0)
+``reset_on_open``  1: the board resets when the port opens, like an UNO (default 1)
+``boot_ms``        bootloader delay before HELLO after a reset (default 0)
+``host_silence_s`` abort a running trial after this much host silence (default 2)
+``mocap_noise_cm`` motion-capture noise, standard deviation (default 0)
+``mocap_rate_hz``  motion-capture frame rate (default 120)
+``mocap_offset_s`` motion-capture clock minus host clock (default 0)
+``seed``           random seed (default 0)
+``plant``          robot preset or plant TOML path (default ``default``)
+``config``         robot configuration TOML: the device takes its capabilities, Vmax, host
+                   silence and config hash from it, as firmware generated from it would
+``lut_capacity``, ``knot_rate_hz``, ``output_rate_hz``, ``vmax_kv``, ``kv_full_scale``,
+``resolution_bits``, ``feet_capacity``: device capabilities
+=================  =======================================================
+
+The baud rate of the port is the simulated line rate (default 250 000).
+"""
+
+from __future__ import annotations
+
+import urllib.parse
+
+import serial
+from serial.serialutil import PortNotOpenError, SerialBase, SerialException
+
+from host_ilc.device.simdevice.device import SimConfig
+from host_ilc.device.simdevice.transport import Disconnected, SimTransport
+from host_ilc.errors import HostILCError
+
+FLOAT_OPTIONS = {
+    "clock_ppm": "clock_ppm",
+    "speed": "speed",
+    "host_silence_s": "host_silence_s",
+    "mocap_noise_cm": "mocap_noise_cm",
+    "vmax_kv": "vmax_kv",
+    "kv_full_scale": "kv_full_scale",
+    "mocap_offset_s": "mocap_offset_s",
+    "mocap_rate_hz": "mocap_rate_hz",
+}
+INT_OPTIONS = {
+    "clock_offset_us": "clock_offset_us",
+    "seed": "seed",
+    "lut_capacity": "lut_capacity",
+    "knot_rate_hz": "knot_rate_hz",
+    "output_rate_hz": "output_rate_hz",
+    "resolution_bits": "resolution_bits",
+    "feet_capacity": "feet_capacity",
+}
+LINK_OPTIONS = ("latency_ms", "jitter_ms", "corrupt", "drop", "reset_on_open", "boot_ms")
+
+
+class SimURLError(HostILCError, ValueError):
+    """A ``sim://`` URL with an unknown or malformed option."""
+
+
+def parse_url(url: str, baud: int = 250_000) -> tuple[SimConfig, dict]:
+    """Split a ``sim://`` URL into a :class:`SimConfig` and link options."""
+    parts = urllib.parse.urlsplit(url)
+    if parts.scheme != "sim":
+        raise SimURLError(f"{url!r} is not a sim:// URL")
+    config = SimConfig(baud=baud)
+    link = {"latency_s": 0.0, "jitter_s": 0.0, "corrupt": 0.0, "drop": 0.0, "reset_on_open": True}
+    allowed = sorted([*FLOAT_OPTIONS, *INT_OPTIONS, *LINK_OPTIONS, "plant", "config"])
+    for key, values in urllib.parse.parse_qs(parts.query, keep_blank_values=True, strict_parsing=False).items():
+        value = values[-1]
+        try:
+            if key in FLOAT_OPTIONS:
+                setattr(config, FLOAT_OPTIONS[key], float(value))
+            elif key in INT_OPTIONS:
+                setattr(config, INT_OPTIONS[key], int(value))
+            elif key == "plant":
+                config.plant = value
+            elif key == "config":
+                _apply_robot_config(config, value, url)
+            elif key == "latency_ms":
+                link["latency_s"] = float(value) / 1000
+            elif key == "jitter_ms":
+                link["jitter_s"] = float(value) / 1000
+            elif key in ("corrupt", "drop"):
+                link[key] = float(value)
+            elif key == "reset_on_open":
+                link["reset_on_open"] = value not in ("0", "false", "no")
+            elif key == "boot_ms":
+                config.boot_s = float(value) / 1000
+            else:
+                raise SimURLError(f"{url}: unknown option {key!r}; known options: {', '.join(allowed)}")
+        except ValueError as exc:
+            if isinstance(exc, SimURLError):
+                raise
+            raise SimURLError(f"{url}: option {key}={value!r} is not a number") from None
+    if config.speed <= 0:
+        raise SimURLError(f"{url}: speed must be positive")
+    return config, link
+
+
+def _apply_robot_config(config: SimConfig, path: str, url: str) -> None:
+    """Give the simulated device the capabilities of firmware generated from the robot configuration ``path``."""
+    from host_ilc.firmware.robotconfig import ConfigError, RobotConfig
+
+    try:
+        robot = RobotConfig.from_toml(path)
+    except (ConfigError, OSError) as exc:
+        raise SimURLError(f"{url}: option config={path!r}: {exc}") from None
+    config.lut_capacity = robot.lut_capacity
+    config.knot_rate_hz = robot.knot_rate_hz
+    config.output_rate_hz = robot.output_rate_hz
+    config.resolution_bits = robot.resolution_bits
+    config.kv_full_scale = robot.kv_full_scale
+    config.vmax_kv = robot.v_max
+    config.host_silence_s = robot.host_silence_s
+    config.config_hash = robot.config_hash
+
+
+class Serial(SerialBase):
+    """The port pyserial hands out for ``sim://`` URLs.  ``.sim`` is the :class:`SimTransport`."""
+
+    def open(self):
+        if self._port is None:
+            raise SerialException("Port must be configured before it can be used.")
+        if self.is_open:
+            raise SerialException("Port is already open.")
+        try:
+            config, link = parse_url(self._port, baud=self._baudrate or 250_000)
+        except SimURLError as exc:
+            raise SerialException(str(exc)) from None
+        self.sim = SimTransport(config, **link)
+        self.is_open = True
+
+    def close(self):
+        if self.is_open:
+            self.sim.close()
+            self.is_open = False
+
+    def _reconfigure_port(self, force_update=False):
+        pass
+
+    def from_url(self, url):
+        return url
+
+    @property
+    def in_waiting(self):
+        self._ensure_open()
+        return self.sim.host_in_waiting()
+
+    def read(self, size=1):
+        self._ensure_open()
+        try:
+            return self.sim.host_read(size, self._timeout)
+        except Disconnected as exc:
+            raise SerialException(str(exc)) from None
+
+    def write(self, data):
+        self._ensure_open()
+        try:
+            return self.sim.host_write(bytes(data))
+        except Disconnected as exc:
+            raise SerialException(str(exc)) from None
+
+    def reset_input_buffer(self):
+        self._ensure_open()
+        self.sim.host_reset_input()
+
+    def reset_output_buffer(self):
+        self._ensure_open()
+
+    def flush(self):
+        self._ensure_open()
+
+    def _ensure_open(self):
+        if not self.is_open:
+            raise PortNotOpenError()
+
+
+def register() -> None:
+    """Make ``serial.serial_for_url`` know ``sim://`` and ``native://``."""
+    if "host_ilc.device.simdevice" not in serial.protocol_handler_packages:
+        serial.protocol_handler_packages.append("host_ilc.device.simdevice")

@@ -1,0 +1,122 @@
+"""Serve the simulated device on a pseudo-terminal (``host-ilc sim-device``).
+
+A second process (``host-ilc info --port /dev/pts/N``, a serial terminal,
+``learn``) then talks to it as to a real UNO.  The motion-capture stream of
+the simulated robot can be sent as UDP datagrams (``--mocap-udp HOST:PORT``),
+one line per frame: ``frame,time_s,x_cm``, or written after each trial as
+a CSV export ``take-NNNN.csv`` into a directory (``--mocap-dir DIR``) with
+columns ``time,x,sync`` (s, cm, the device's sync output 0/1), as a
+motion-capture system with a sync input exports a take; ``learn --mocap
+csv:DIR?sync=sync`` reads it.
+"""
+
+from __future__ import annotations
+
+import os
+import select
+import socket
+import termios
+import time
+import tty
+from pathlib import Path
+
+import numpy as np
+
+from host_ilc.atomic import write_csv
+from host_ilc.device.simdevice.transport import SimTransport
+
+#: Frames of the robot at rest recorded before the sync pulse in a CSV take, s.
+PRE_ROLL_S = 0.25
+
+
+class PtyServer:
+    """Bridges a pseudo-terminal to a :class:`SimTransport`."""
+
+    def __init__(
+        self, transport: SimTransport, mocap_udp: tuple[str, int] | None = None, mocap_dir: str | Path | None = None
+    ):
+        self.transport = transport
+        self.master, self.slave = os.openpty()
+        tty.setraw(self.slave, termios.TCSANOW)
+        self.path = os.ttyname(self.slave)
+        self.mocap_udp = mocap_udp
+        self._sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM) if mocap_udp else None
+        self._sent_frames = -1
+        self.mocap_dir = Path(mocap_dir) if mocap_dir is not None else None
+        if self.mocap_dir is not None:
+            self.mocap_dir.mkdir(parents=True, exist_ok=True)
+        self._takes = 0
+
+    def serve(self, duration: float | None = None) -> None:
+        """Run until ``duration`` seconds have passed (forever if None) or KeyboardInterrupt."""
+        end = None if duration is None else time.monotonic() + duration
+        try:
+            while end is None or time.monotonic() < end:
+                ready, _, _ = select.select([self.master], [], [], 0.002)
+                if ready:
+                    try:
+                        data = os.read(self.master, 4096)
+                    except OSError:
+                        data = b""
+                    if data:
+                        self.transport.host_write(data)
+                out = self.transport.host_read(4096, timeout=0.0)
+                if out:
+                    os.write(self.master, out)
+                self._publish_mocap()
+                self._write_take()
+        finally:
+            self.close()
+
+    def _publish_mocap(self) -> None:
+        if self._sock is None:
+            return
+        frames, t, x = self.transport.device.mocap.frames(time.monotonic())
+        new = frames > self._sent_frames
+        if not new.any():
+            return
+        lines = [f"{int(f)},{tt:.6f},{xx:.6f}" for f, tt, xx in zip(frames[new], t[new], x[new], strict=True)]
+        for i in range(0, len(lines), 40):
+            self._sock.sendto(("\n".join(lines[i : i + 40]) + "\n").encode(), self.mocap_udp)
+        self._sent_frames = int(frames[new][-1])
+
+    def _write_take(self) -> None:
+        """After each trial, its frames as a CSV take (with pre-roll at rest and the sync pulse)."""
+        if self.mocap_dir is None:
+            return
+        device = self.transport.device
+        mocap = device.mocap
+        with self.transport._cond:  # the device thread arms under this lock: see the trial and its frames together
+            if len(mocap.sync_times) <= self._takes or device.trial is not None or time.monotonic() < mocap.end_host:
+                return  # no new trial, or still playing (or filming its post-roll)
+            _frames, t, x = mocap.frames(time.monotonic())
+            sync_t = mocap.sync_times[-1]
+            takes = len(mocap.sync_times)
+        if t.size < 2:
+            return
+        self._takes = takes
+        step = float(np.median(np.diff(t)))
+        pre = t[0] - step * np.arange(max(1, round(PRE_ROLL_S / step)), 0, -1)
+        pulse_s = 0.010 / device.config.speed
+        times = np.concatenate([pre, t])
+        sync = ((times >= sync_t - 1e-9) & (times < sync_t + max(pulse_s, step))).astype(float)
+        write_take(self.mocap_dir / f"take-{self._takes:04d}.csv", times, np.concatenate([np.zeros(pre.size), x]), sync)
+
+    def close(self) -> None:
+        self.transport.close()
+        for fd in (self.master, self.slave):
+            try:
+                os.close(fd)
+            except OSError:
+                pass
+        if self._sock is not None:
+            self._sock.close()
+
+
+def write_take(path: Path, t: np.ndarray, x_cm: np.ndarray, sync: np.ndarray) -> None:
+    """Write frames as a motion-capture take (columns ``time,x,sync``; s, cm, 0/1), atomically.
+
+    The columns are the defaults of ``host_ilc.lab.measure.CsvSource``, so ``learn --mocap csv:DIR?sync=sync``
+    reads these takes as it reads a real system's exports.
+    """
+    write_csv(path, {"time": t, "x": x_cm, "sync": sync}, fmt="%.12g")

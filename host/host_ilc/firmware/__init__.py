@@ -1,0 +1,10 @@
+"""The firmware's Python side: robot configuration -> generated C -> ELF.
+
+- :mod:`~host_ilc.firmware.robotconfig`: the robot configuration (pins, levels, rates, limits), checked
+  against the UNO's limits, and its hash;
+- :mod:`~host_ilc.firmware.codegen`: Jinja2 rendering of ``templates/`` (shipped as
+  ``host_ilc.firmware.templates``) into ``firmware/``, deterministic, with do-not-edit banners;
+- :mod:`~host_ilc.firmware.build`: the avr-gcc build over Debian's toolchain and Arduino core.
+
+Imports :mod:`host_ilc.protocol` (rendered into ``protocol.h``) and the base.
+"""

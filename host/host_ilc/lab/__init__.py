@@ -1,0 +1,13 @@
+"""The lab: the experiment at the robot, trial by trial, and what it leaves behind.
+
+- :mod:`~host_ilc.lab.trial`: one trial over a link (upload, sync, arm, play, events);
+- :mod:`~host_ilc.lab.measure`: measurement sources (simulated, emulated, motion-capture CSV) and alignment
+  to the knot grid;
+- :mod:`~host_ilc.lab.learn`: ``learn``, the ILC loop on a device;
+- :mod:`~host_ilc.lab.excitation`, :mod:`~host_ilc.lab.identify`, :mod:`~host_ilc.lab.idrun`: system
+  identification (signals, the fit, recording it);
+- :mod:`~host_ilc.lab.rundir`: run directories, written atomically and resumable;
+- :mod:`~host_ilc.lab.report`, :mod:`~host_ilc.lab.plotting`: tables and figures.
+
+May import every room but the command line.
+"""

@@ -1,0 +1,372 @@
+"""Trial-by-trial learning on a device: the library behind ``host-ilc learn``.
+
+Each trial: the law's input → the voltage LUT exactly as the firmware plays
+it (clamped to Vmax, quantised to output codes) → upload and verify → clock
+sync → arm → play while the device's events are recorded → the measurement,
+aligned to the knot grid → error and MAER → the law's update → the trial
+saved atomically (:mod:`host_ilc.lab.rundir`).  The learning grid is the knot
+grid (``dt = 1 / knot_rate_hz``): the LUT is the input.
+
+A failed trial (device reset, corrupted line, host silence, missing
+measurement) is saved with ``status = "failed"`` and its reason; the law is
+not updated from it and the next trial plays the same input again.
+Learning stops after ``max_failures`` failures in a row, or at once when
+the port is gone.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable
+from dataclasses import asdict, dataclass, field
+
+import numpy as np
+
+from host_ilc._version import __version__
+from host_ilc.errors import HostILCError
+from host_ilc.firmware.robotconfig import RobotConfig
+from host_ilc.lab.rundir import RunDir, RunDirError
+from host_ilc.lab.trial import TrialClock, TrialResult, run_trial
+from host_ilc.learning.laws import make_law
+from host_ilc.learning.metrics import maer
+from host_ilc.protocol.spec import SPEC_HASH
+from host_ilc.robot.params import DEAParams
+from host_ilc.robot.plant import measured_velocity
+from host_ilc.robot.trajectory import load as load_trajectory
+from host_ilc.robot.voltage import virtual_to_voltage
+
+
+class LearnError(HostILCError, ValueError):
+    """A learning run that cannot start (bad settings, a trajectory the device cannot hold)."""
+
+
+@dataclass
+class LearnSettings:
+    """What a run does; frozen into ``run.json`` (units in the names)."""
+
+    trajectory: str
+    law: str = "norm-optimal"
+    gain: float | None = 0.7
+    q_cutoff_hz: float | None = 1.0
+    s_rel: float = 1e-3
+    r_rel: float = 0.0
+    domain: str = "v2"
+    duration_s: float | None = None
+    trials: int = 10
+    target_maer: float | None = None
+    rest_s: float = 0.0
+    prompt: bool = False
+    max_failures: int = 3
+    lead_s: float = 0.05
+    sync_pings: int = 4
+    mocap: str = "auto"
+
+    def check(self) -> None:
+        if self.trials < 1:
+            raise LearnError(f"--trials {self.trials}: at least one trial")
+        if self.target_maer is not None and not (self.target_maer > 0 and math.isfinite(self.target_maer)):
+            raise LearnError(f"--target-maer {self.target_maer}: a positive percentage, e.g. 5")
+        if not (self.rest_s >= 0 and math.isfinite(self.rest_s)):
+            raise LearnError(f"--rest {self.rest_s}: seconds ≥ 0")
+        if self.max_failures < 1:
+            raise LearnError(f"--max-failures {self.max_failures}: at least 1")
+
+
+@dataclass
+class Plan:
+    """Everything fixed for a run: the grid, the reference, the law, the plant, the foot sequence."""
+
+    settings: LearnSettings
+    config: RobotConfig
+    params: DEAParams
+    t: np.ndarray
+    y_d: np.ndarray
+    feet: list[tuple[int, int]]
+    law: object = field(repr=False)
+
+    @classmethod
+    def build(cls, settings: LearnSettings, config: RobotConfig, params: DEAParams, frozen=None) -> Plan:
+        """The plan; ``frozen = (t, y_d)`` takes the reference a run stored (``--resume``) instead of reloading it."""
+        settings.check()
+        dt = 1.0 / config.knot_rate_hz
+        if frozen is not None:
+            t, y_d = (np.asarray(a, dtype=float) for a in frozen)
+            if t.size < 2 or abs((t[1] - t[0]) - dt) > 1e-9 * dt or t.shape != y_d.shape:
+                raise LearnError(
+                    f"the run's trajectory.csv is not on the {config.knot_rate_hz} Hz knot grid of its robot.toml; "
+                    "the run directory was edited: start a new run"
+                )
+            name, duration = settings.trajectory, float(t[-1])
+        else:
+            traj = load_trajectory(settings.trajectory, duration=settings.duration_s)
+            t, y_d = traj.sample(dt)
+            name, duration = traj.name, traj.duration
+        if t.size > config.lut_capacity:
+            raise LearnError(
+                f"trajectory {name} ({duration:g} s) needs {t.size} knots at {config.knot_rate_hz} Hz but "
+                f"{config.source} holds {config.lut_capacity} ([playback] lut_capacity): shorten the trial or lower "
+                "knot_rate_hz"
+            )
+        feet = [(int(k), int(m)) for k, m in config.gait]
+        beyond = [k for k, _ in feet if k >= t.size]
+        if beyond:
+            raise LearnError(
+                f"{config.source}: [gait] default switches the feet at knot {beyond[0]}, beyond the trial's "
+                f"{t.size} knots; edit the gait for this trajectory"
+            )
+        if settings.domain != "u" or settings.law not in ("d2", "p", "pd"):
+            params.check_voltage_drive()
+        law = make_law(
+            settings.law,
+            settings.gain,
+            dt,
+            params,
+            q_cutoff_hz=settings.q_cutoff_hz,
+            s_rel=settings.s_rel,
+            r_rel=settings.r_rel,
+            domain=settings.domain,
+        )
+        return cls(settings, config, params, t, y_d, feet, law)
+
+    @property
+    def dt(self) -> float:
+        return 1.0 / self.config.knot_rate_hz
+
+    @property
+    def v_max(self) -> float:
+        """The lower of the plant's and the firmware's Vmax, kV."""
+        return min(self.params.v_max, self.config.vmax_code * self.config.kv_per_code)
+
+    def initial_input(self) -> np.ndarray:
+        init = getattr(self.law, "initial_input", None)
+        return init(self.y_d) if init is not None else np.zeros_like(self.y_d)
+
+    def initial_state(self) -> tuple[np.ndarray, np.ndarray]:
+        """What eq. 16 takes as "last trial's measurement" before the first: rest, or the reference for a feedforward."""
+        if getattr(self.law, "initial_input", None) is None:
+            return np.zeros_like(self.y_d), np.zeros_like(self.y_d)
+        return self.y_d, measured_velocity(self.y_d, self.dt)
+
+    def lut(self, u: np.ndarray, state) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(commanded kV, output codes, played kV) for the law's input ``u`` (see :func:`input_to_lut`)."""
+        return input_to_lut(u, self.settings.domain, self.params, self.config, self.v_max, state)
+
+
+def input_to_lut(u, domain: str, params: DEAParams, config: RobotConfig, v_max: float, state):
+    """The law's input as the firmware plays it.
+
+    ``u`` domain: eq. 16 with the previous trial's measured displacement and
+    velocity ``state = (x, ẋ)``; ``v2``: the squared voltage; ``v``: the
+    voltage.  The voltage is clamped to ``[0, v_max]`` kV and quantised to
+    the nearest output code, never above the firmware's Vmax code.
+
+    Returns ``(v_cmd_kv, codes, v_played_kv)``.
+    """
+    u = np.asarray(u, dtype=float)
+    if domain == "u":
+        volts = virtual_to_voltage(u, state[0], state[1], params).volts
+    elif domain == "v2":
+        volts = np.sqrt(np.clip(u, 0.0, v_max**2))
+    else:
+        volts = np.clip(u, 0.0, v_max)
+    volts = np.clip(np.nan_to_num(volts, nan=0.0), 0.0, v_max)
+    return (volts, *quantise(volts, config, v_max))
+
+
+def quantise(volts, config: RobotConfig, v_max: float) -> tuple[np.ndarray, np.ndarray]:
+    """Nearest output codes for ``volts`` (kV), never above ``v_max`` nor the firmware's Vmax code; and the kV they play."""
+    top = min(config.vmax_code, math.floor(v_max / config.kv_per_code + 1e-9))
+    codes = np.clip(np.round(np.asarray(volts, dtype=float) / config.kv_per_code), 0, top).astype(np.int64)
+    return codes, codes * config.kv_per_code
+
+
+@dataclass
+class Progress:
+    """Where a run stands (for resume and the terminal)."""
+
+    u: np.ndarray
+    state: tuple[np.ndarray, np.ndarray]
+    iteration: int = 0  # the next ITN to play (the paper's iteration index)
+    trial: int = 0  # the next trial number (playbacks, failed ones included)
+    failures_in_row: int = 0
+    rows: list[dict] = field(default_factory=list)
+    trials_to_target: int | None = None
+
+
+def replay(plan: Plan, run: RunDir) -> Progress:
+    """Restore the law's state from the saved trials by replaying its updates; checks every saved input."""
+    prog = Progress(plan.initial_input(), plan.initial_state())
+    for saved in run.trials():
+        if saved.iteration != prog.iteration:
+            raise RunDirError(f"{run.trials_dir}/{saved.number:04d}: ITN {saved.iteration}, expected {prog.iteration}")
+        scale = max(1.0, float(np.max(np.abs(prog.u))))
+        if saved.u.shape != prog.u.shape or float(np.max(np.abs(saved.u - prog.u))) > 1e-9 * scale:
+            raise RunDirError(
+                f"{run.trials_dir}/{saved.number:04d}: the saved input differs from the law's replay (another "
+                "host-ilc version or edited files); start a new run"
+            )
+        _account(prog, saved.number, saved.iteration, saved.meta["status"], saved.maer, saved.meta.get("reason"))
+        if saved.ok:
+            if saved.y is None or saved.e is None or saved.y.shape != prog.u.shape:
+                raise RunDirError(
+                    f"{run.trials_dir}/{saved.number:04d}: an ok trial without a complete aligned.csv; the run "
+                    "directory was edited or damaged: restore the file or start a new run"
+                )
+            prog.u, prog.state = _advance(plan, prog.u, saved.e, saved.y)
+            _check_target(plan, prog, saved.maer, saved.number)
+    prog.failures_in_row = 0  # a resumed run gets its full allowance of failures again
+    return prog
+
+
+def _advance(plan: Plan, u, e, y):
+    return plan.law.update(u, e), (y, measured_velocity(y, plan.dt))
+
+
+def _account(prog: Progress, number, itn, status, score, reason) -> None:
+    prog.rows.append({"trial": number, "itn": itn, "status": status, "maer": score, "reason": reason})
+    prog.trial = number + 1
+    if status == "ok":
+        prog.iteration = itn + 1
+        prog.failures_in_row = 0
+    else:
+        prog.failures_in_row += 1
+
+
+def _check_target(plan: Plan, prog: Progress, score, number) -> None:
+    target = plan.settings.target_maer
+    if target is not None and prog.trials_to_target is None and score is not None and score < target:
+        prog.trials_to_target = number + 1
+
+
+def run_meta(plan: Plan, port: str, source_name: str, command: list[str] | None) -> dict:
+    return {
+        "host_ilc": __version__,
+        "created_unix": time.time(),
+        "command": command,
+        "port": port,
+        "mocap": source_name,
+        "settings": asdict(plan.settings),
+        "spec_hash": f"{SPEC_HASH:08x}",
+        "config_hash": f"{plan.config.config_hash:08x}",
+        "plant": plan.params.label,
+        "knot_rate_hz": plan.config.knot_rate_hz,
+        "knots": int(plan.t.size),
+        "dt_s": plan.dt,
+    }
+
+
+def save(run: RunDir, plan: Plan, res: TrialResult, itn: int, u, lut, score) -> None:
+    v_cmd, codes, v_played = lut
+    meta, csvs = res.files()
+    meta.update(
+        itn=itn,
+        iteration=itn,
+        maer=score,
+        lut={
+            "knots": int(codes.size),
+            "max_code": int(codes.max()),
+            "vmax_code": plan.config.vmax_code,
+            "kv_per_code": plan.config.kv_per_code,
+            "clamped_to_vmax": int(np.count_nonzero(v_cmd >= plan.v_max - 1e-12)),
+        },
+    )
+    csvs["input.csv"] = {"t_s": plan.t, "u": u, "v_cmd_kv": v_cmd, "code": codes, "v_played_kv": v_played}
+    if res.y is not None:
+        csvs["aligned.csv"] = {"t_s": plan.t, "y_d_cm": plan.y_d, "y_cm": res.y, "e_cm": plan.y_d - res.y}
+    run.save_trial(res.trial, meta, csvs)
+
+
+def summary(plan: Plan, prog: Progress, stop: str) -> dict:
+    ok = [r for r in prog.rows if r["status"] == "ok"]
+    return {
+        "trajectory": plan.settings.trajectory,
+        "law": plan.settings.law,
+        "domain": plan.settings.domain,
+        "trials": prog.rows,
+        "trials_played": len(prog.rows),
+        "trials_failed": len(prog.rows) - len(ok),
+        "maer": [r["maer"] for r in ok],
+        "final_maer": ok[-1]["maer"] if ok else None,
+        "best_maer": min((r["maer"] for r in ok), default=None),
+        "target_maer": plan.settings.target_maer,
+        "trials_to_target": prog.trials_to_target,
+        "stop": stop,
+    }
+
+
+Reporter = Callable[[str], None]
+
+
+def learn(
+    link,
+    source,
+    plan: Plan,
+    run: RunDir,
+    prog: Progress | None = None,
+    say: Reporter = print,
+    playing=None,
+    ask: Callable[[str], str] = input,
+) -> dict:
+    """Run trials until the target MAER or the trial count; returns the summary (also in the run directory).
+
+    ``prog`` continues a resumed run (:func:`replay`).  ``say`` gets one line
+    per trial; ``playing(elapsed_s, duration_s)`` is called while a trial plays.
+    """
+    s = plan.settings
+    prog = prog or Progress(plan.initial_input(), plan.initial_state())
+    clock = TrialClock()
+    clock.resets_seen = link.resets
+    start = time.monotonic()
+    stop = None
+    if prog.trials_to_target is not None:
+        stop = f"the target MAER {s.target_maer:g} % was reached in trial {prog.trials_to_target - 1}"
+    elif prog.iteration >= s.trials:
+        stop = f"{prog.iteration} trials done"
+    first = True
+    while stop is None:
+        if not first and s.rest_s > 0:
+            say(f"resting {s.rest_s:g} s (creep recovery)")
+            time.sleep(s.rest_s)
+        first = False
+        if s.prompt:
+            ask(f"trial {prog.trial}: reset the robot to its start, then press Enter ")
+        t0 = time.monotonic()
+        lut = plan.lut(prog.u, prog.state)
+        res = run_trial(link, prog.trial, lut[1], plan.feet, source, clock, s.lead_s, s.sync_pings, on_playing=playing)
+        score = None
+        t_update = time.monotonic()
+        if res.status == "ok":
+            score = maer(plan.y_d, res.y)
+            u_next, state_next = _advance(plan, prog.u, plan.y_d - res.y, res.y)
+        res.durations["update_s"] = time.monotonic() - t_update
+        save(run, plan, res, prog.iteration, prog.u, lut, score)
+        res_row_itn = prog.iteration
+        _account(prog, res.trial, res_row_itn, res.status, score, res.reason)
+        if res.status == "ok":
+            prog.u, prog.state = u_next, state_next
+            _check_target(plan, prog, score, res.trial)
+        run.write_summary(summary(plan, prog, "running"))
+        elapsed = time.monotonic() - start
+        if res.status == "ok":
+            played = res.durations.get("play_s", 0.0)
+            say(
+                f"trial {res_row_itn + 1}/{s.trials}  MAER {score:7.3f} %  elapsed {elapsed:6.1f} s  "
+                f"(overhead {time.monotonic() - t0 - played:.2f} s)"
+            )
+        else:
+            say(f"trial {res_row_itn + 1}/{s.trials}  FAILED (saved as trial {res.trial:04d}): {res.reason}")
+        if res.port_lost:
+            stop = f"the port is gone ({res.reason}); reconnect the device and continue with --resume"
+        elif prog.failures_in_row >= s.max_failures:
+            stop = (
+                f"{prog.failures_in_row} trials failed in a row; last: {res.reason}. Fix the cause, then continue "
+                "with --resume"
+            )
+        elif prog.trials_to_target is not None:
+            stop = f"the target MAER {s.target_maer:g} % was reached in trial {res.trial}"
+        elif prog.iteration >= s.trials:
+            stop = f"{prog.iteration} trials done"
+    out = summary(plan, prog, stop)
+    run.write_summary(out)
+    return out

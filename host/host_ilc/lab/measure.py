@@ -1,0 +1,521 @@
+"""Measurement sources: where a trial's displacement comes from, and how it is put on the trial grid.
+
+A source returns a :class:`Measurement`: frame times in the source's own
+clock (s), displacement (cm), and, where the source saw it, the time of the
+device's sync pulse (knot 0) in that clock.  :func:`align` puts it on the
+knot grid:
+
+``sync``
+    The sync pulse marks knot 0; knot ``j`` lies ``j / knot_rate`` device
+    seconds later, converted to the source's time scale through the clock
+    sync (sources whose clock ticks like the host's, ``timebase="host"``)
+    or directly (``timebase="device"``).
+``timestamps``
+    No sync pulse: the source's clock is related to the host's by a known
+    offset (:attr:`Measurement.host_offset_s`), e.g. Unix timestamps; knot
+    ``j`` is placed at its host time from the clock sync.
+
+Sources (:func:`open_source` builds one from a ``--mocap`` spec):
+
+``sim``      the in-process simulated device's motion-capture stream (``sim://`` ports)
+``emu``      the simulated robot driven by the emulated firmware's output (``emu://`` ports)
+``csv:...``  a CSV export per trial from a motion-capture system (see :class:`CsvSource`)
+
+A live source (e.g. OptiTrack NatNet) implements the same two methods; see
+``docs/learn.md`` for the interface and an example.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import math
+import time
+import urllib.parse
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Protocol
+
+import numpy as np
+
+from host_ilc.errors import HostILCError
+
+#: Largest gap between usable frames (s of source time) accepted inside a trial (marker dropouts).
+MAX_GAP_S = 0.25
+
+
+class MeasurementError(HostILCError, ValueError):
+    """A trial's measurement is missing, malformed, or does not cover the trial."""
+
+
+@dataclass
+class Measurement:
+    """Displacement frames of one trial, in the source's clock.
+
+    Attributes
+    ----------
+    t : ndarray
+        Frame times, s (source clock), increasing.
+    x : ndarray
+        Displacement, cm.
+    sync_t : float or None
+        Source time of the device's sync pulse (knot 0), s, if the source recorded it.
+    timebase : {"host", "device"}
+        Whether source seconds tick like the host's (a real motion-capture
+        system, the simulated device's stream) or like the device's own clock
+        (the robot simulated on the emulated firmware's output).
+    host_offset_s : float or None
+        Source time minus host ``time.monotonic()`` time, s, when known
+        (sources without a sync pulse).
+    origin : str
+        Where the frames came from (a file name, "sim", "emu").
+    """
+
+    t: np.ndarray
+    x: np.ndarray
+    sync_t: float | None
+    timebase: str = "host"
+    host_offset_s: float | None = None
+    origin: str = ""
+
+
+@dataclass(frozen=True)
+class TrialTiming:
+    """When a trial's knots were played.
+
+    ``start_us`` is the device clock (µs, uint32) of knot 0 and ``knot_host``
+    the host ``time.monotonic()`` time (s) of every knot, from the clock sync.
+    """
+
+    trial: int
+    start_us: int
+    knot_rate_hz: int
+    knot_host: np.ndarray
+    unix_minus_monotonic_s: float
+
+    @property
+    def n_knots(self) -> int:
+        return int(self.knot_host.size)
+
+
+class MeasurementSource(Protocol):
+    """What ``learn`` needs from a measurement source."""
+
+    name: str
+
+    def before_trial(self, trial: int) -> None:
+        """Called just before trial ``trial`` is armed (remember what exists, start recording)."""
+        ...
+
+    def collect(self, timing: TrialTiming, link) -> Measurement:
+        """The trial's frames, once the device has reported TRIAL_DONE."""
+        ...
+
+
+def align(meas: Measurement, timing: TrialTiming) -> tuple[np.ndarray, str]:
+    """The displacement (cm) at every knot of the trial, and the method used (``sync`` or ``timestamps``).
+
+    Raises
+    ------
+    MeasurementError
+        Too few frames, no way to place knot 0, a measurement that does not
+        cover the trial, or a gap longer than :data:`MAX_GAP_S`.
+    """
+    t = np.asarray(meas.t, dtype=float)
+    x = np.asarray(meas.x, dtype=float)
+    ok = np.isfinite(t) & np.isfinite(x)
+    t, x = t[ok], x[ok]
+    where = meas.origin or "the measurement"
+    if t.size < 2:
+        raise MeasurementError(f"{where}: fewer than two usable frames in trial {timing.trial}")
+    if np.any(np.diff(t) <= 0):
+        i = int(np.flatnonzero(np.diff(t) <= 0)[0])
+        raise MeasurementError(f"{where}: frame times do not increase at t = {t[i + 1]:.6f} s (frame {i + 1})")
+    if meas.timebase == "device":
+        rel = np.arange(timing.n_knots) / timing.knot_rate_hz
+    elif meas.timebase == "host":
+        rel = timing.knot_host - timing.knot_host[0]
+    else:
+        raise MeasurementError(f"{where}: unknown timebase {meas.timebase!r}")
+    if meas.sync_t is not None:
+        query, method = meas.sync_t + rel, "sync"
+    elif meas.host_offset_s is not None and meas.timebase == "host":
+        query, method = timing.knot_host + meas.host_offset_s, "timestamps"
+    else:
+        raise MeasurementError(
+            f"{where}: no sync pulse and no clock relation to the host, so knot 0 cannot be placed. Record the "
+            "device's sync output in the export (sync=COLUMN), or give timestamps the host can relate (clock=unix)."
+        )
+    frame = float(np.median(np.diff(t)))
+    # 1.5 frames, plus 0.1 % of the trial for the clock sync's rate error at the far end
+    tol = 1.5 * frame + 1e-9
+    tol_end = tol + 1e-3 * float(query[-1] - query[0])
+    if query[0] < t[0] - tol or query[-1] > t[-1] + tol_end:
+        raise MeasurementError(
+            f"{where}: the frames cover {t[0]:.3f}..{t[-1]:.3f} s but trial {timing.trial} needs "
+            f"{query[0]:.3f}..{query[-1]:.3f} s ({method} alignment): the recording started late or stopped early"
+        )
+    inside = (t >= query[0] - tol) & (t <= query[-1] + tol)
+    gaps = np.diff(t[inside])
+    if gaps.size and gaps.max() > max(MAX_GAP_S, tol):
+        i = int(np.argmax(gaps))
+        raise MeasurementError(
+            f"{where}: no frames for {gaps[i]:.3f} s after t = {t[inside][i]:.3f} s in trial {timing.trial} "
+            f"(limit {MAX_GAP_S} s): the markers were lost; repeat the trial"
+        )
+    return np.interp(query, t, x), method
+
+
+def frames_on_trial_time(meas: Measurement, timing: TrialTiming, method: str) -> tuple[np.ndarray, np.ndarray]:
+    """The frames inside the trial, their times converted to trial time (device s after knot 0).
+
+    The inverse of :func:`align`'s mapping, for users of every frame (system
+    identification) rather than the knot grid's resampling.
+    """
+    t = np.asarray(meas.t, dtype=float)
+    x = np.asarray(meas.x, dtype=float)
+    ok = np.isfinite(t) & np.isfinite(x)
+    t, x = t[ok], x[ok]
+    duration = (timing.n_knots - 1) / timing.knot_rate_hz
+    if meas.timebase == "device":
+        rate = 1.0
+    else:
+        span = float(timing.knot_host[-1] - timing.knot_host[0])
+        rate = duration / span if span > 0 else 1.0  # device s per source s
+    origin = meas.sync_t if method == "sync" else timing.knot_host[0] + (meas.host_offset_s or 0.0)
+    tau = (t - origin) * rate
+    inside = (tau >= 0) & (tau <= duration + 1e-9)
+    return tau[inside], x[inside]
+
+
+# ---------------------------------------------------------------- simulated device
+class SimMocapSource:
+    """The motion-capture stream of the in-process simulated device behind a ``sim://`` port."""
+
+    name = "sim"
+
+    def before_trial(self, trial: int) -> None:
+        pass
+
+    def collect(self, timing: TrialTiming, link) -> Measurement:
+        sim = getattr(link.port, "sim", None)
+        if sim is None:
+            raise MeasurementError(
+                "--mocap sim reads the simulated device's stream, which only a sim:// port has; give the "
+                "measurement source of this port (e.g. --mocap csv:DIR)"
+            )
+        mocap = sim.device.mocap
+        if not mocap.sync_times:
+            raise MeasurementError("the simulated motion capture saw no trial")
+        until = min(mocap.end_host, link.clock() + 1.0)  # the post-roll after the last knot, as a camera keeps filming
+        while link.clock() < until:
+            time.sleep(0.002)
+        _frames, t, x = mocap.frames(link.clock())
+        return Measurement(t, x, mocap.sync_times[-1], "host", origin="sim mocap")
+
+
+# ---------------------------------------------------------------- emulated firmware
+class EmulatedRobotSource:
+    """The simulated robot driven by the emulated firmware's amplifier output (``emu://`` ports).
+
+    The harness records every output write in AVR cycles; the amplifier
+    output (code × kV per code) is sampled once per output slot from the
+    sync pulse on and played into :class:`~host_ilc.robot.plant.VoltagePlant`; the
+    displacement is "filmed" at ``rate_hz`` in AVR seconds, with the sync
+    pulse's rising edge as knot 0 (as a motion-capture system with a sync
+    input would see it).
+    """
+
+    name = "emu"
+
+    def __init__(self, plant: str = "default", rate_hz: float = 120.0, noise_cm: float = 0.0, seed: int = 0):
+        from host_ilc.robot.params import DEAParams
+
+        self.params = DEAParams.load(plant)
+        self.rate_hz = rate_hz
+        self.noise_cm = noise_cm
+        self.rng = np.random.default_rng(seed)
+
+    def before_trial(self, trial: int) -> None:
+        pass
+
+    def while_playing(self, link) -> None:
+        """Digest the harness's record as it grows, so that little is left to read after the trial."""
+        emu = getattr(link.port, "emulator", None)
+        if emu is not None:
+            emu.timeline()
+
+    def collect(self, timing: TrialTiming, link) -> Measurement:
+        from host_ilc.device.emulator import F_CPU
+        from host_ilc.robot.plant import VoltagePlant
+
+        emu = getattr(link.port, "emulator", None)
+        if emu is None:
+            raise MeasurementError("--mocap emu needs an emu:// port (the emulated firmware run in-process)")
+        config = emu.config
+        time.sleep(0.005)  # the harness flushes its log every 250 µs of AVR time
+        timeline = emu.timeline()
+        rising = [c for (c, _o, _f, s), prev in zip(timeline[1:], timeline[:-1], strict=True) if s and not prev[3]]
+        if not rising:
+            raise MeasurementError("the emulated firmware raised no sync pulse in this trial")
+        c0 = rising[-1]
+        slot = F_CPU // config.output_rate_hz
+        n_out = (timing.n_knots - 1) * config.output_rate_hz // config.knot_rate_hz + 1
+        cycles = np.array([c for c, *_ in timeline])
+        outputs = np.array([o for _c, o, *_ in timeline])
+        at = c0 + slot // 2 + slot * np.arange(n_out)  # mid-slot: the code the amplifier holds in slot i
+        codes = outputs[np.searchsorted(cycles, at, side="right") - 1]
+        run = VoltagePlant(self.params, 1.0 / config.output_rate_hz, require_drivable=False).run(
+            codes * config.kv_per_code
+        )
+        t_out = np.arange(n_out) / config.output_rate_hz
+        t_frames = np.arange(0.0, t_out[-1] + 1e-12, 1.0 / self.rate_hz)
+        x = np.interp(t_frames, t_out, run.x)
+        if self.noise_cm > 0:
+            x = x + self.noise_cm * self.rng.standard_normal(x.size)
+        return Measurement(c0 / F_CPU + t_frames, x, c0 / F_CPU, "device", origin="emulated robot")
+
+
+# ---------------------------------------------------------------- CSV exports
+CSV_OPTIONS = ("time", "x", "scale", "sync", "threshold", "clock", "offset", "wait")
+
+
+class CsvSource:
+    """One CSV export per trial from a motion-capture system.
+
+    Spec ``csv:WHERE?option=value&...``.  ``WHERE`` is a directory (the
+    newest ``*.csv`` that appears there after the trial is taken) or a file
+    name template with ``{trial}`` (e.g. ``takes/trial{trial:03d}.csv``).
+    Options (the column mapping):
+
+    ``time``       time column, s (default ``time``)
+    ``x``          displacement column (default ``x``)
+    ``scale``      multiply the displacement by this to get cm (default 1; 0.1 for mm, -0.1 for mm along −axis)
+    ``sync``       column recording the device's sync output (TTL or analog); its first rising edge is knot 0
+    ``threshold``  level of the rising edge (default: halfway between the column's min and max)
+    ``clock``      ``sync`` (default with a sync column) or ``unix`` (time is Unix time, s: aligned by the
+                   host's clock, to the accuracy of its wall clock against the motion-capture PC's)
+    ``offset``     seconds added to every time value (default 0)
+    ``wait``       seconds to wait for the export after the trial ends (default 120)
+
+    Lines before the header (metadata rows of some exporters) are skipped;
+    empty cells (lost markers) are dropped.
+    """
+
+    name = "csv"
+
+    def __init__(self, spec: str):
+        parts = urllib.parse.urlsplit(spec)
+        if parts.scheme != "csv" or not (parts.netloc or parts.path):
+            raise MeasurementError(f"--mocap {spec!r}: a CSV source is csv:DIR or csv:FILE{{trial}}.csv[?options]")
+        self.where = (parts.netloc + parts.path) if parts.netloc else parts.path
+        opts = {k: v[-1] for k, v in urllib.parse.parse_qs(parts.query, keep_blank_values=True).items()}
+        unknown = sorted(set(opts) - set(CSV_OPTIONS))
+        if unknown:
+            raise MeasurementError(f"--mocap {spec!r}: unknown option {unknown[0]!r}; known: {', '.join(CSV_OPTIONS)}")
+        self.time_col = opts.get("time", "time")
+        self.x_col = opts.get("x", "x")
+        self.sync_col = opts.get("sync") or None
+        self.scale = _opt_float(opts, "scale", 1.0, spec)
+        self.threshold = _opt_float(opts, "threshold", None, spec)
+        self.offset = _opt_float(opts, "offset", 0.0, spec)
+        self.wait_s = _opt_float(opts, "wait", 120.0, spec)
+        self.clock = opts.get("clock", "sync" if self.sync_col else "")
+        if self.clock not in ("sync", "unix"):
+            raise MeasurementError(
+                f"--mocap {spec!r}: say how to place knot 0: a sync column (sync=COLUMN) or clock=unix"
+            )
+        if self.clock == "sync" and not self.sync_col:
+            raise MeasurementError(f"--mocap {spec!r}: clock=sync needs the sync column (sync=COLUMN)")
+        if self.scale == 0 or not math.isfinite(self.scale):
+            raise MeasurementError(f"--mocap {spec!r}: scale must be a finite non-zero factor to cm")
+        if self.wait_s < 0:
+            raise MeasurementError(f"--mocap {spec!r}: wait must be ≥ 0 s")
+        self.is_template = "{trial" in self.where
+        if self.is_template:
+            try:
+                self.where.format(trial=0)
+            except (ValueError, KeyError, IndexError) as exc:
+                raise MeasurementError(
+                    f"--mocap {spec!r}: the file template {self.where!r} is not valid ({exc}); use {{trial}} or "
+                    "{trial:03d} for the trial number"
+                ) from None
+        elif not Path(self.where).is_dir():
+            raise MeasurementError(
+                f"--mocap {spec!r}: {self.where!r} is neither a directory nor a file template with {{trial}}"
+            )
+        self._seen: dict[str, float] = {}
+        self._used: set[tuple[str, float]] = set()
+        self._armed_unix = 0.0
+
+    #: An export counts for a trial only if written after the trial was armed (less this slack, s, for the
+    #: clock of a motion-capture PC that writes to a shared folder).
+    MTIME_SLACK_S = 2.0
+
+    def before_trial(self, trial: int) -> None:
+        self._armed_unix = time.time()
+        if not self.is_template:
+            self._seen = {p.name: p.stat().st_mtime for p in Path(self.where).glob("*.csv")}
+
+    def _next_file(self, trial: int) -> Path:
+        deadline = time.monotonic() + self.wait_s
+        while True:
+            if self.is_template:
+                path = Path(self.where.format(trial=trial))
+                candidates = [path] if path.exists() else []
+            else:
+                candidates = [
+                    p
+                    for p in Path(self.where).glob("*.csv")
+                    if p.name not in self._seen or p.stat().st_mtime > self._seen[p.name]
+                ]
+            # only exports written since this trial was armed, and each at most once: a stale file from an
+            # earlier playback (or a late export of a failed trial) must never pass for this trial's
+            fresh = self._armed_unix - self.MTIME_SLACK_S
+            candidates = [
+                p for p in candidates if p.stat().st_mtime >= fresh and (str(p), p.stat().st_mtime) not in self._used
+            ]
+            if candidates:
+                path = max(candidates, key=lambda p: p.stat().st_mtime)
+                size = path.stat().st_size
+                time.sleep(0.05)  # still being written?
+                if path.stat().st_size == size and size > 0:
+                    self._used.add((str(path), path.stat().st_mtime))
+                    return path
+            if time.monotonic() >= deadline:
+                what = self.where.format(trial=trial) if self.is_template else f"a new *.csv in {self.where}"
+                raise MeasurementError(
+                    f"no motion-capture export for trial {trial}: waited {self.wait_s:g} s for {what}, written "
+                    "after the trial was armed. Export the take there (or raise wait=)"
+                )
+            time.sleep(0.05)
+
+    def collect(self, timing: TrialTiming, link) -> Measurement:
+        path = self._next_file(timing.trial)
+        return self.read(path, timing.unix_minus_monotonic_s)
+
+    def read(self, path: Path, unix_minus_monotonic_s: float = 0.0) -> Measurement:
+        """Parse one export (errors name the file, line and column)."""
+        try:
+            text = Path(path).read_text(encoding="utf-8-sig")
+        except (OSError, UnicodeDecodeError) as exc:
+            raise MeasurementError(f"{path}: cannot read the export: {exc}") from None
+        try:
+            rows = list(csv.reader(io.StringIO(text)))
+        except csv.Error as exc:
+            raise MeasurementError(f"{path}: not a readable CSV export ({exc})") from None
+        wanted = [self.time_col, self.x_col] + ([self.sync_col] if self.sync_col else [])
+        header_at = next(
+            (i for i, row in enumerate(rows[:50]) if all(c in [h.strip() for h in row] for c in wanted)), None
+        )
+        if header_at is None:
+            first = ",".join(rows[0]) if rows else "(empty file)"
+            raise MeasurementError(
+                f"{path}: no header line with the columns {', '.join(map(repr, wanted))} in the first 50 lines "
+                f"(first line: {first[:80]!r}); map the columns with time=, x= and sync="
+            )
+        header = [h.strip() for h in rows[header_at]]
+        idx = [header.index(c) for c in wanted]
+        cols: list[list[float]] = [[] for _ in wanted]
+        for lineno, row in enumerate(rows[header_at + 1 :], start=header_at + 2):
+            if not row or all(not c.strip() for c in row):
+                continue
+            values = []
+            for name, i in zip(wanted, idx, strict=True):
+                cell = row[i].strip() if i < len(row) else ""
+                try:
+                    values.append(float(cell) if cell else math.nan)
+                except ValueError:
+                    raise MeasurementError(
+                        f"{path}, line {lineno}, column {name!r}: {cell!r} is not a number"
+                    ) from None
+            for col, v in zip(cols, values, strict=True):
+                col.append(v)
+        t = np.asarray(cols[0]) + self.offset
+        x = np.asarray(cols[1]) * self.scale
+        if t.size < 2:
+            raise MeasurementError(f"{path}: fewer than two data lines")
+        sync_t = None
+        host_offset = None
+        if self.clock == "sync":
+            sync_t = _rising_edge(t, np.asarray(cols[2]), self.threshold, f"{path}, column {self.sync_col!r}")
+        else:
+            host_offset = unix_minus_monotonic_s
+        return Measurement(t, x, sync_t, "host", host_offset, origin=str(path))
+
+
+def _rising_edge(t: np.ndarray, level: np.ndarray, threshold: float | None, where: str) -> float:
+    ok = np.isfinite(level) & np.isfinite(t)
+    t, level = t[ok], level[ok]
+    if level.size < 2:
+        raise MeasurementError(f"{where}: no sync samples")
+    lo, hi = float(level.min()), float(level.max())
+    th = (lo + hi) / 2 if threshold is None else threshold
+    if hi - lo <= 0 or not (lo < th <= hi):
+        raise MeasurementError(
+            f"{where}: no sync pulse (the column stays within {lo:g}..{hi:g}); connect the device's sync output "
+            "to the motion-capture sync input and record it"
+        )
+    high = level >= th
+    if high[0]:
+        raise MeasurementError(
+            f"{where}: the sync signal is already high at the first frame (t = {t[0]:.3f} s); start the recording "
+            "before the trial"
+        )
+    i = int(np.flatnonzero(high)[0])
+    # the edge lies between frames i-1 and i: take the crossing of the straight line between them
+    frac = (th - level[i - 1]) / (level[i] - level[i - 1])
+    return float(t[i - 1] + frac * (t[i] - t[i - 1]))
+
+
+def _opt_float(opts: dict, key: str, default, spec: str):
+    if key not in opts:
+        return default
+    try:
+        value = float(opts[key])
+    except ValueError:
+        raise MeasurementError(f"--mocap {spec!r}: option {key}={opts[key]!r} is not a number") from None
+    if not math.isfinite(value):
+        raise MeasurementError(f"--mocap {spec!r}: option {key}={opts[key]!r} must be a finite number")
+    return value
+
+
+def open_source(spec: str, port: str, **emu_options) -> MeasurementSource:
+    """The source for a ``--mocap`` spec; ``auto`` picks ``sim`` for sim:// and ``emu`` for emu:// ports."""
+    if spec == "auto":
+        scheme = urllib.parse.urlsplit(port).scheme
+        if scheme == "sim":
+            spec = "sim"
+        elif scheme == "emu":
+            spec = "emu"
+        else:
+            raise MeasurementError(
+                f"--port {port}: say where the displacement comes from, e.g. --mocap csv:DIR?sync=sync for the "
+                "motion-capture system's CSV exports (see 'host-ilc learn --help')"
+            )
+    if spec == "sim":
+        return SimMocapSource()
+    if spec == "emu":
+        return EmulatedRobotSource(**emu_options)
+    if spec.startswith("csv:"):
+        return CsvSource(spec)
+    raise MeasurementError(f"--mocap {spec!r}: unknown source; use auto, sim, emu or csv:DIR[?options]")
+
+
+def unix_minus_monotonic() -> float:
+    """Unix time minus ``time.monotonic()``, s (for sources stamped with wall-clock time)."""
+    return time.time() - time.monotonic()
+
+
+__all__ = [
+    "CsvSource",
+    "EmulatedRobotSource",
+    "Measurement",
+    "MeasurementError",
+    "MeasurementSource",
+    "SimMocapSource",
+    "TrialTiming",
+    "align",
+    "frames_on_trial_time",
+    "open_source",
+]

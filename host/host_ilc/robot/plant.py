@@ -1,0 +1,182 @@
+"""The nonlinear, voltage-driven DEA plant (paper eq. 3a–5).
+
+::
+
+    m̃ ẍ = −k x − Σ k_h x_h + F_active − ζ·sign(ẋ)        (3a, 3b)
+    k_h x_h = c_h (ẋ − ẋ_h),  h = 1, 2, 3                   (3c)
+    F_active = max((α x + β) V², 0)                         (5)
+
+The voltage is held constant over each sample (zero-order hold, as the
+firmware's lookup-table playback does) and clamped to ``[0, v_max]``, the
+amplifier's range.
+
+**Coulomb friction and standing still.**  ``sign(ẋ)`` alone would make the
+robot chatter around ẋ = 0.  The plant instead sticks: while the robot is at
+rest it stays at rest as long as the net spring-plus-actuator force is at
+most ζ in magnitude (the Maxwell springs keep relaxing meanwhile, which is
+how creep can later break it loose); when the force exceeds ζ it slides,
+with friction opposing the motion; when the velocity would reverse within a
+step, the robot stops there and the stick test runs again.
+
+**Integration.**  Each internal step applies the exact zero-order-hold
+solution of the linear part (eq. 10–11) to the input ``(F_active − ζ s)/m̃``
+evaluated at the start of the step.  The only approximation is that the
+displacement dependence of ``F_active`` (the α·x·V² term) is frozen over a
+step; with the default internal step of at most 1 ms its effect is below
+1e-3 of the response (tested against an adaptive ODE solver).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from host_ilc.robot.model import StateSpace
+from host_ilc.robot.params import DEAParams
+
+#: Longest internal integration step in s.
+MAX_INTERNAL_STEP = 1e-3
+
+
+@dataclass(frozen=True)
+class PlantRun:
+    """What one trial of the voltage-driven plant produced.
+
+    Attributes
+    ----------
+    x : ndarray
+        Displacement in cm at each sample, before that sample's voltage acts.
+    xdot : ndarray
+        Velocity in cm/s at each sample.
+    volts : ndarray
+        The voltage actually applied (kV), after clamping to [0, v_max].
+    force : ndarray
+        F_active in N at each sample.
+    stuck : ndarray of bool
+        Whether the robot was standing still (static friction) at each sample.
+    """
+
+    x: np.ndarray
+    xdot: np.ndarray
+    volts: np.ndarray
+    force: np.ndarray
+    stuck: np.ndarray
+
+
+class VoltagePlant:
+    """The voltage-driven plant of one parameter set.
+
+    Parameters
+    ----------
+    params : DEAParams
+        Validated parameters; :meth:`DEAParams.check_voltage_drive` is run
+        here and raises, in plain words, if they cannot be driven with voltage.
+    dt : float
+        Sample time of the voltage input in s.
+    max_step : float
+        Longest internal integration step in s.
+    require_drivable : bool
+        Refuse parameters without a stable operating point up to ``v_max``
+        (default).  Simulations of a *true* plant drawn with a mismatch pass
+        False: such a robot exists, and driving it near its pull-in voltage
+        is exactly what a robust law must survive.
+    """
+
+    def __init__(
+        self, params: DEAParams, dt: float, max_step: float = MAX_INTERNAL_STEP, require_drivable: bool = True
+    ):
+        if require_drivable:
+            params.check_voltage_drive()
+        if not (dt > 0 and math.isfinite(dt)):
+            raise ValueError(f"sample time dt = {dt!r} s must be positive")
+        self.params = params
+        self.dt = float(dt)
+        self.substeps = max(1, math.ceil(self.dt / max_step - 1e-9))
+        h = self.dt / self.substeps
+        disc = StateSpace.from_params(params).discretize(h)
+        self._ad = tuple(tuple(float(v) for v in row) for row in disc.Ad)
+        self._bd = tuple(float(v) for v in disc.Bd)
+        self._relax = tuple(
+            math.exp(-kh * h / ch) for kh, ch in zip(params.spring_stiffness, params.dashpot_damping, strict=True)
+        )
+
+    def run(self, volts: np.ndarray) -> PlantRun:
+        """Play a voltage sequence (kV, one value per sample) from rest."""
+        p = self.params
+        v_cmd = np.clip(np.nan_to_num(np.asarray(volts, dtype=float), nan=0.0), 0.0, p.v_max)
+        n = v_cmd.shape[0]
+        out_x = np.empty(n)
+        out_v = np.empty(n)
+        out_f = np.empty(n)
+        out_s = np.empty(n, dtype=bool)
+        (
+            (a00, a01, a02, a03, a04),
+            (a10, a11, a12, a13, a14),
+            (a20, a21, a22, a23, a24),
+            (
+                a30,
+                a31,
+                a32,
+                a33,
+                a34,
+            ),
+            (a40, a41, a42, a43, a44),
+        ) = self._ad
+        b0, b1, b2, b3, b4 = self._bd
+        r1, r2, r3 = self._relax
+        k, k1, k2, k3 = p.k, p.k1, p.k2, p.k3
+        alpha, beta, zeta, mass = p.alpha, p.beta, p.zeta, p.mass_model
+        friction = zeta > 0
+        sub = self.substeps
+        x1 = x2 = x3 = x = v = 0.0
+        stuck = friction
+        for j in range(n):
+            vv = float(v_cmd[j])
+            v2 = vv * vv
+            fa = (alpha * x + beta) * v2
+            out_x[j] = x
+            out_v[j] = v
+            out_f[j] = fa if fa > 0.0 else 0.0
+            out_s[j] = stuck
+            for _ in range(sub):
+                fa = (alpha * x + beta) * v2
+                if fa < 0.0:
+                    fa = 0.0
+                if stuck:
+                    fnet = fa - k * x - k1 * x1 - k2 * x2 - k3 * x3
+                    if -zeta <= fnet <= zeta:
+                        x1 *= r1
+                        x2 *= r2
+                        x3 *= r3
+                        continue
+                    s = 1.0 if fnet > 0.0 else -1.0
+                    stuck = False
+                elif friction:
+                    s = 1.0 if v > 0.0 else -1.0
+                else:
+                    s = 0.0
+                u = (fa - zeta * s) / mass
+                n0 = a00 * x1 + a01 * x2 + a02 * x3 + a03 * x + a04 * v + b0 * u
+                n1 = a10 * x1 + a11 * x2 + a12 * x3 + a13 * x + a14 * v + b1 * u
+                n2 = a20 * x1 + a21 * x2 + a22 * x3 + a23 * x + a24 * v + b2 * u
+                n3 = a30 * x1 + a31 * x2 + a32 * x3 + a33 * x + a34 * v + b3 * u
+                n4 = a40 * x1 + a41 * x2 + a42 * x3 + a43 * x + a44 * v + b4 * u
+                x1, x2, x3, x, v = n0, n1, n2, n3, n4
+                if friction and v * s < 0.0:
+                    v = 0.0
+                    stuck = True
+        return PlantRun(out_x, out_v, v_cmd, out_f, out_s)
+
+
+def measured_velocity(x: np.ndarray, dt: float) -> np.ndarray:
+    """Velocity (cm/s) estimated from measured displacement (cm), as a lab would.
+
+    Central differences inside the trial, second-order one-sided differences
+    at its two ends (exact for a quadratic everywhere).
+    """
+    x = np.asarray(x, dtype=float)
+    if x.size < 2:
+        return np.zeros_like(x)
+    return np.gradient(x, dt, edge_order=2 if x.size >= 3 else 1)
