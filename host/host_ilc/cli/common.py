@@ -1,0 +1,176 @@
+"""What the commands share: argument types, the trajectory-and-law options, the epilog, signal handling.
+
+Standard library only at import time, like every module of :mod:`host_ilc.cli`: ``host-ilc --version`` and
+``host-ilc --help`` load it and must not pay for numpy, scipy or matplotlib. What a command needs from the
+library is imported where it is used.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+
+EPILOG = """\
+units: time s, displacement cm, voltage kV, force N, mass kg (see host_ilc.robot.units).
+docs: README.md, docs/model.md (the model and the default robot), docs/reproduction.md.
+"""
+
+
+def positive_float(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+    if not (value > 0 and math.isfinite(value)):
+        raise argparse.ArgumentTypeError(f"{text!r} must be a positive number")
+    return value
+
+
+def nonnegative_float(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+    if not (value >= 0 and math.isfinite(value)):
+        raise argparse.ArgumentTypeError(f"{text!r} must be zero or a positive number")
+    return value
+
+
+def positive_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a whole number") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"{text!r} must be at least 1")
+    return value
+
+
+def iteration_list(text: str) -> list[int]:
+    try:
+        values = [int(part) for part in text.split(",") if part.strip()]
+    except ValueError:
+        raise argparse.ArgumentTypeError(
+            f"{text!r} must be comma-separated iteration numbers, e.g. 1,5,10,50"
+        ) from None
+    if not values or min(values) < 0:
+        raise argparse.ArgumentTypeError(f"{text!r} must list iteration numbers ≥ 0")
+    return values
+
+
+def add_trajectory_and_law(p: argparse.ArgumentParser) -> None:
+    """The options `simulate` and `analyze` share: trajectory, law and its settings, plant, grid, --json."""
+    from host_ilc.learning.laws import LAW_NAMES
+    from host_ilc.robot.params import PRESETS
+
+    p.add_argument(
+        "--trajectory",
+        required=True,
+        metavar="{S,M,PATH.csv}",
+        help="reference: the paper's S (eq. 28, 20 s) or M (eq. 29, 40 s), or a CSV file with header 't,y' (s, cm)",
+    )
+    p.add_argument(
+        "--law",
+        default="adaptive",
+        choices=LAW_NAMES,
+        help="learning law: adaptive (default: norm-optimal with the nominal gain corrected every trial; the most "
+        "robust in bench/learning.py), d2 (the paper's eq. 17), p, pd, inverse, gradient, norm-optimal",
+    )
+    p.add_argument(
+        "--gain",
+        type=positive_float,
+        default=None,
+        help="learning gain (default per law: d2 0.05 as in the paper, adaptive 0.5, model-based 1)",
+    )
+    p.add_argument(
+        "--q-cutoff",
+        type=positive_float,
+        default=None,
+        metavar="HZ",
+        help="zero-phase Q-filter cutoff for p, pd and model-based laws, Hz",
+    )
+    p.add_argument(
+        "--s-rel",
+        type=float,
+        default=1e-3,
+        help="norm-optimal/adaptive input-change weight relative to (m/k)² (default 1e-3)",
+    )
+    p.add_argument("--r-rel", type=float, default=0.0, help="norm-optimal input weight relative to (m/k)² (default 0)")
+    p.add_argument(
+        "--domain",
+        choices=("u", "v2", "v"),
+        default="u",
+        help="what the law learns: u, the virtual acceleration (voltage by eq. 16); v2, the squared voltage; v, the "
+        "voltage (v2 and v need --model voltage). Default: u",
+    )
+    p.add_argument(
+        "--plant",
+        default="default",
+        metavar="{" + ",".join(PRESETS) + ",PATH.toml}",
+        help="plant parameters: a preset or a TOML file (default: default; 'host-ilc plant show' prints one)",
+    )
+    p.add_argument("--dt", type=positive_float, default=0.01, help="sample time of the trial grid in s (default: 0.01)")
+    p.add_argument(
+        "--duration",
+        type=positive_float,
+        default=None,
+        help="trial length in s (default: 20 for S, 40 for M, the file's end for CSV)",
+    )
+    p.add_argument("--json", action="store_true", help="print one JSON object instead of text")
+
+
+def trial_grid(args):
+    """The trajectory named by ``--trajectory``/``--duration`` and its samples on the ``--dt`` grid (s, cm)."""
+    from host_ilc.robot.trajectory import load as load_trajectory
+
+    traj = load_trajectory(args.trajectory, duration=args.duration)
+    t, y_d = traj.sample(args.dt)
+    return traj, t, y_d
+
+
+def law_from_args(args, params):
+    """The learning law the common options describe, for the nominal plant ``params``."""
+    from host_ilc.learning.laws import make_law
+
+    return make_law(
+        args.law,
+        args.gain,
+        args.dt,
+        params,
+        q_cutoff_hz=args.q_cutoff,
+        s_rel=args.s_rel,
+        r_rel=args.r_rel,
+        domain=args.domain,
+    )
+
+
+def with_dt(args, dt):
+    copy = argparse.Namespace(**vars(args))
+    copy.dt = dt
+    return copy
+
+
+class signals_interrupt:
+    """While a device is driven, SIGTERM and SIGHUP (kill, a closed terminal) act like Ctrl-C: the trial is
+    aborted at once (output 0, feet off) instead of waiting for the firmware's host-silence timeout."""
+
+    SIGNALS = ("SIGTERM", "SIGHUP")
+
+    def __enter__(self):
+        import signal
+
+        def interrupt(signum, _frame):
+            raise KeyboardInterrupt(f"signal {signum}")
+
+        self._old = {}
+        for name in self.SIGNALS:
+            sig = getattr(signal, name, None)
+            if sig is not None:
+                self._old[sig] = signal.signal(sig, interrupt)
+        return self
+
+    def __exit__(self, *exc):
+        import signal
+
+        for sig, handler in self._old.items():
+            signal.signal(sig, handler)

@@ -1,0 +1,91 @@
+"""``host-ilc emulate``: run the generated firmware cycle-accurately in simavr on a pseudo-terminal."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from host_ilc.cli.common import EPILOG, nonnegative_float, positive_float
+
+
+def register(sub) -> None:
+    emu = sub.add_parser(
+        "emulate",
+        description="Build the firmware for a robot configuration (as 'firmware build' does) and a small simavr "
+        "harness, run the exact ELF a user would flash as an ATmega328P at 16 MHz, and print the pseudo-terminal "
+        "it speaks on; every host-ilc command then works against that port as against a real UNO (opening it "
+        "resets the AVR, as DTR does). The harness records the amplifier output register, the feet and sync "
+        "pins, resets and the output interrupt's timing in cycles (--log). Type 'reset', 'hang' (CPU stuck with "
+        "interrupts off: the watchdog must reset it), 'spin' (main loop stuck) or 'quit' on the terminal; Ctrl-C "
+        "stops it. Needs gcc-avr, avr-libc, arduino-core-avr, simavr, libsimavr-dev, libelf-dev and pkg-config.",
+        epilog=EPILOG,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    emu.add_argument("--config", type=Path, required=True, help="robot configuration TOML (see examples/robot.toml)")
+    emu.add_argument(
+        "--speed",
+        type=nonnegative_float,
+        default=1.0,
+        help="AVR time per wall time (default 1: real time; 0: as fast as this machine can). The firmware's "
+        "timeouts run in AVR time: at speed X its host-silence abort comes X times sooner, and host-ilc's "
+        "heartbeats (every 0.5 s) keep a trial alive up to X = 3 with the example's 2 s",
+    )
+    emu.add_argument(
+        "--clock-ppm",
+        type=float,
+        default=0.0,
+        help="clock error of the emulated UNO in ppm (its clock runs 1 + ppm*1e-6 times the host's; default 0)",
+    )
+    emu.add_argument(
+        "--log", type=Path, default=None, help="write the harness's record (outputs, pins, resets, interrupts) here"
+    )
+    emu.add_argument(
+        "--no-reset-on-open", action="store_true", help="do not reset when the port is opened (auto-reset cut)"
+    )
+    emu.add_argument(
+        "--duration", type=positive_float, default=None, help="stop after this many seconds (default: until Ctrl-C)"
+    )
+    emu.set_defaults(func=cmd_emulate)
+
+
+def cmd_emulate(args) -> int:
+    import select
+    import time
+
+    from host_ilc.device.emulator import Emulator
+    from host_ilc.firmware.robotconfig import RobotConfig
+
+    config = RobotConfig.from_toml(args.config)
+    with Emulator(
+        config, speed=args.speed, clock_ppm=args.clock_ppm, reset_on_open=not args.no_reset_on_open, log=args.log
+    ) as emu:
+        print(emu.port, flush=True)
+        print(
+            f"emulated UNO running {emu.elf} on {emu.port} (speed {args.speed:g}, clock {args.clock_ppm:+g} ppm)"
+            + (f"; recording to {args.log}" if args.log else ""),
+            file=sys.stderr,
+            flush=True,
+        )
+        deadline = None if args.duration is None else time.monotonic() + args.duration
+        interactive = sys.stdin is not None and sys.stdin.isatty()
+        try:
+            while emu.running and (deadline is None or time.monotonic() < deadline):
+                if interactive and select.select([sys.stdin], [], [], 0.2)[0]:
+                    line = sys.stdin.readline()
+                    if not line:
+                        interactive = False
+                        continue
+                    cmd = line.strip()
+                    if cmd in ("reset", "hang", "spin", "quit"):
+                        emu.command(cmd)
+                    elif cmd:
+                        print("commands: reset, hang, spin, quit", file=sys.stderr, flush=True)
+                else:
+                    time.sleep(0.2)
+        except KeyboardInterrupt:
+            pass
+        summary = emu.stop()
+    if summary:
+        print(summary, file=sys.stderr)
+    return 0

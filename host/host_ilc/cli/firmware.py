@@ -1,0 +1,100 @@
+"""``host-ilc firmware generate|build|flash``: the UNO firmware from a robot configuration."""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+from host_ilc.errors import HostILCError
+
+
+def register(sub) -> None:
+    fw = sub.add_parser("firmware")
+    fw_sub = fw.add_subparsers(dest="firmware_command", metavar="ACTION")
+    fw_sub.required = True
+    gen = fw_sub.add_parser(
+        "generate",
+        help="render templates/ into firmware/ for a robot configuration (deterministic, with hashes)",
+        description="Validate the robot configuration (see examples/robot.toml) and render the firmware into DIR: "
+        "config.h, protocol.h, the portable core (hilc_frame, hilc_device = protocol, hilc_playback, hilc_feet, "
+        "hilc_table) and the Arduino glue (hilc_main.cpp).",
+    )
+    gen.add_argument("--config", required=True, type=Path, help="robot configuration TOML, e.g. examples/robot.toml")
+    gen.add_argument("--out", type=Path, default=Path("firmware"), help="output directory (default: firmware)")
+    gen.set_defaults(func=cmd_firmware_generate)
+    bld = fw_sub.add_parser(
+        "build",
+        help="generate and compile the firmware with Debian's AVR toolchain and Arduino core (no PlatformIO)",
+        description="Generate into DIR and compile with avr-gcc using the Arduino core's flags for the uno; checks "
+        "flash and SRAM with avr-size and writes DIR/firmware.elf and DIR/firmware.hex.",
+    )
+    bld.add_argument("--config", required=True, type=Path, help="robot configuration TOML")
+    bld.add_argument("--out", type=Path, default=Path("firmware"), help="output directory (default: firmware)")
+    bld.set_defaults(func=cmd_firmware_build)
+    fl = fw_sub.add_parser(
+        "flash",
+        help="build and upload with PlatformIO (pio run -t upload) for users whose PlatformIO has its packages",
+        description="Run 'pio run -e ENV -t upload --upload-port PORT' in the project directory; platformio.ini "
+        "regenerates the firmware from the env's custom_robot_config first.",
+    )
+    fl.add_argument("--port", required=True, help="the UNO's serial port, e.g. /dev/ttyACM0")
+    fl.add_argument(
+        "--config",
+        type=Path,
+        default=None,
+        help="robot configuration TOML to generate the firmware from (default: the env's custom_robot_config)",
+    )
+    fl.add_argument(
+        "--env",
+        default="uno",
+        help="PlatformIO environment in platformio.ini (default uno: examples/robot.toml; uno-mcp4725: the DAC example)",
+    )
+    fl.add_argument("--project", type=Path, default=Path("."), help="directory with platformio.ini (default: .)")
+    fl.set_defaults(func=cmd_firmware_flash)
+
+
+def cmd_firmware_generate(args) -> int:
+    from host_ilc.firmware.codegen import generate_firmware
+    from host_ilc.firmware.robotconfig import RobotConfig
+
+    config = RobotConfig.from_toml(args.config)
+    paths = generate_firmware(config, args.out)
+    budget = config.ram_budget()
+    print(f"config hash {config.config_hash:08x}; SRAM estimate {budget['total']} of 2048 B (table {budget['lut']} B)")
+    for path in paths:
+        print(f"wrote {path}")
+    return 0
+
+
+def cmd_firmware_build(args) -> int:
+    from host_ilc.firmware.build import FLASH_BYTES, build
+    from host_ilc.firmware.robotconfig import SRAM_BYTES, RobotConfig
+
+    result = build(RobotConfig.from_toml(args.config), args.out)
+    print(f"flash {result.flash_bytes} of {FLASH_BYTES} B, static RAM {result.sram_bytes} of {SRAM_BYTES} B")
+    print(f"wrote {result.elf} and {result.hex}")
+    return 0
+
+
+def cmd_firmware_flash(args) -> int:
+    import shutil
+    import subprocess
+
+    pio = shutil.which("pio") or shutil.which("platformio")
+    if pio is None:
+        raise HostILCError(
+            "flashing needs PlatformIO (pip install platformio; its atmelavr platform is downloaded on first use). "
+            "Without it: host-ilc firmware build, then avrdude -p m328p -c arduino -P PORT -b 115200 -U flash:w:firmware/firmware.hex"
+        )
+    if not (args.project / "platformio.ini").exists():
+        raise HostILCError(f"{args.project}/platformio.ini not found; run from the host-ilc checkout or pass --project")
+    env = dict(os.environ)
+    if args.config is not None:
+        from host_ilc.firmware.robotconfig import RobotConfig
+
+        config = RobotConfig.from_toml(args.config)  # checked here first: a clear error before PlatformIO runs
+        env["HOST_ILC_ROBOT_CONFIG"] = str(Path(args.config).resolve())
+        print(f"flashing firmware for {args.config} (config hash {config.config_hash:08x}, Vmax {config.v_max} kV)")
+    return subprocess.call(
+        [pio, "run", "-d", str(args.project), "-e", args.env, "-t", "upload", "--upload-port", args.port], env=env
+    )

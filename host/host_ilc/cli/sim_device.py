@@ -1,0 +1,60 @@
+"""``host-ilc sim-device``: serve the simulated UNO and robot on a pseudo-terminal."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from host_ilc.cli.common import EPILOG, positive_float
+from host_ilc.errors import HostILCError
+
+
+def register(sub) -> None:
+    simdev = sub.add_parser(
+        "sim-device",
+        description="Run the simulated device (same protocol and behaviour as the firmware, driving the simulated "
+        "robot) on a pseudo-terminal and print its path; any host-ilc command or serial terminal can then use it. "
+        "Stop with Ctrl-C.",
+        epilog=EPILOG,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    simdev.add_argument("--options", default="", help="sim:// options, e.g. 'clock_ppm=1300&latency_ms=4&speed=10'")
+    simdev.add_argument(
+        "--mocap-udp", default=None, metavar="HOST:PORT", help="send motion-capture frames as UDP lines 'frame,t,x'"
+    )
+    simdev.add_argument(
+        "--mocap-dir",
+        default=None,
+        type=Path,
+        metavar="DIR",
+        help="after each trial write its motion capture as DIR/take-NNNN.csv (columns time,x,sync), as a "
+        "motion-capture system exports a take; learn reads them with --mocap csv:DIR?sync=sync",
+    )
+    simdev.add_argument(
+        "--duration",
+        type=positive_float,
+        default=None,
+        help="stop after this many seconds (default: run until Ctrl-C)",
+    )
+    simdev.set_defaults(func=cmd_sim_device)
+
+
+def cmd_sim_device(args) -> int:
+    from host_ilc.device.simdevice.protocol_sim import parse_url
+    from host_ilc.device.simdevice.pty import PtyServer
+    from host_ilc.device.simdevice.transport import SimTransport
+
+    config, link = parse_url("sim://?" + args.options.lstrip("?"))
+    udp = None
+    if args.mocap_udp:
+        host, _, port = args.mocap_udp.rpartition(":")
+        if not host or not port.isdigit():
+            raise HostILCError(f"--mocap-udp {args.mocap_udp!r} must be HOST:PORT, e.g. 127.0.0.1:5005")
+        udp = (host, int(port))
+    server = PtyServer(SimTransport(config, **link), mocap_udp=udp, mocap_dir=args.mocap_dir)
+    print(server.path, flush=True)
+    try:
+        server.serve(args.duration)
+    except KeyboardInterrupt:
+        pass
+    return 0
