@@ -1,7 +1,51 @@
+import os
 import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _tested_copy() -> str:
+    """Where the host_ilc under test comes from; refuses an installed copy that differs from this tree.
+
+    The README's test command installs the package (non-editable) and tests what is installed, as CI must.
+    A contributor who then edits host/ and reruns pytest would silently test the stale installed copy, so an
+    installed copy must match the tree file for file, unless HOST_ILC_TEST_INSTALLED=1 asks for it as it is.
+    """
+    import host_ilc
+
+    used = Path(host_ilc.__file__).resolve().parent
+    tree = ROOT / "host" / "host_ilc"
+    if used == tree.resolve():
+        return f"host_ilc {host_ilc.__version__} from this tree ({used}; an editable install)"
+    if os.environ.get("HOST_ILC_TEST_INSTALLED") == "1":
+        return f"host_ilc {host_ilc.__version__} installed at {used} (HOST_ILC_TEST_INSTALLED=1: not compared)"
+    pairs = [(p, used / p.relative_to(tree)) for p in tree.rglob("*") if p.is_file() and "__pycache__" not in p.parts]
+    pairs += [(p, used / "firmware" / "templates" / p.name) for p in (ROOT / "templates").glob("*.j2")]
+    stale = [str(mine.relative_to(ROOT)) for mine, theirs in pairs
+             if not theirs.is_file() or theirs.read_bytes() != mine.read_bytes()]  # fmt: skip
+    stale += [str(p.relative_to(used)) + " (gone from the tree)" for p in used.rglob("*.py")
+              if "__pycache__" not in p.parts and not (tree / p.relative_to(used)).exists()
+              and p.parent.name != "templates"]  # fmt: skip
+    if stale:
+        raise pytest.UsageError(
+            f"the host_ilc under test is installed at {used} and differs from this tree ({len(stale)} files, "
+            f"first {stale[0]}): these tests would test the stale copy. For development install it editable "
+            "(.venv/bin/pip install -e '.[dev]'); or reinstall (.venv/bin/pip install '.[dev]'); or set "
+            "HOST_ILC_TEST_INSTALLED=1 to test the installed package as it is"
+        )
+    return f"host_ilc {host_ilc.__version__} installed at {used}, identical to this tree"
+
+
+TESTED_COPY = _tested_copy()
+
+
+def pytest_report_header(config):
+    return TESTED_COPY
+
 
 # The simulated device runs in a thread beside the host link. With the default 5 ms GIL switch
 # interval, a busy thread can hold back the device's timestamp by milliseconds, which is link

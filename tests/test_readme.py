@@ -52,3 +52,41 @@ def test_every_subpackage_ships_in_the_wheel():
     }
     assert on_disk <= listed, f"add to [tool.setuptools] packages: {sorted(on_disk - listed)}"
     assert "host_ilc.firmware.templates" in listed
+
+
+def _installed_copy(site: Path) -> Path:
+    """A copy of the package laid out as the wheel installs it (templates/ inside host_ilc.firmware)."""
+    import shutil
+
+    pkg = site / "host_ilc"
+    shutil.copytree(ROOT / "host" / "host_ilc", pkg, ignore=shutil.ignore_patterns("__pycache__"))
+    shutil.copytree(ROOT / "templates", pkg / "firmware" / "templates", ignore=shutil.ignore_patterns("__pycache__"))
+    return pkg
+
+
+def _pytest_with(site: Path, **env):
+    import os
+    import subprocess
+    import sys
+
+    return subprocess.run(
+        [sys.executable, "-m", "pytest", "-p", "no:cacheprovider", "tests/test_layers.py::test_no_module_sits_outside_a_room"],
+        cwd=ROOT, capture_output=True, text=True, timeout=120,
+        env={**os.environ, "PYTHONPATH": str(site), **env},
+    )  # fmt: skip
+
+
+def test_the_test_run_refuses_a_stale_installed_copy(tmp_path):
+    """Editing host/ after a non-editable install must not silently test the old copy."""
+    pkg = _installed_copy(tmp_path)
+    same = _pytest_with(tmp_path)
+    assert same.returncode == 0, same.stdout + same.stderr
+    assert f"installed at {pkg.resolve()}, identical to this tree" in same.stdout
+    units = pkg / "robot" / "units.py"
+    units.write_text(units.read_text() + "# an older copy\n")
+    stale = _pytest_with(tmp_path)
+    assert stale.returncode == 4
+    assert "differs from this tree" in stale.stderr and "host/host_ilc/robot/units.py" in stale.stderr
+    assert "pip install -e" in stale.stderr
+    asked = _pytest_with(tmp_path, HOST_ILC_TEST_INSTALLED="1")
+    assert asked.returncode == 0 and "HOST_ILC_TEST_INSTALLED=1" in asked.stdout

@@ -15,8 +15,8 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from host_ilc.robot import trajectory as traj
 from host_ilc.errors import TrajectoryError
+from host_ilc.robot import trajectory as traj
 
 
 # ------------------------------------------------------------ eq. 28 and 29

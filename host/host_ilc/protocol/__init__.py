@@ -3,6 +3,12 @@
 The same :mod:`.spec` is rendered into the firmware's C header
 (``host-ilc firmware generate``), so host and firmware cannot drift apart
 silently: a hash of the canonical spec travels in the device's HELLO.
+
+- :mod:`~host_ilc.protocol.spec`: every message, field, error and state code, the limits, the spec hash;
+- :mod:`~host_ilc.protocol.framing`: COBS framing with a CRC-16 per frame, the incremental decoder;
+- :mod:`~host_ilc.protocol.codec`: messages to and from frames, checked against the spec.
+
+Imports only the base: the firmware generator and the device side both build on it.
 """
 
 from host_ilc.protocol.codec import Frame, decode, encode
