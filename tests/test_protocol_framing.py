@@ -79,12 +79,13 @@ def test_decoder_reports_crc_errors_and_keeps_going():
 
 
 def test_decoder_handles_bytes_one_at_a_time():
-    frame = encode("ARM", 9, start_us=123456)
+    frame = encode("ARM", 9, start_us=123456, length=300, crc32=0xDEADBEEF)
     dec = FrameDecoder()
     out = []
     for b in frame:
         out += dec.feed(bytes([b]))
-    assert decode(out[0])["start_us"] == 123456
+    arm = decode(out[0])
+    assert (arm["start_us"], arm["length"], arm["crc32"]) == (123456, 300, 0xDEADBEEF)
 
 
 def test_codec_errors():
@@ -93,7 +94,7 @@ def test_codec_errors():
     with pytest.raises(ProtocolError, match="missing"):
         encode("PING", 1)
     with pytest.raises(ProtocolError, match="out of range"):
-        encode("ARM", 1, start_us=1 << 32)
+        encode("ARM", 1, start_us=1 << 32, length=2, crc32=0)
     with pytest.raises(ProtocolError, match="exceed"):
         encode("LUT_CHUNK", 1, offset=0, tail=list(range(29)))
     with pytest.raises(ProtocolError) as exc:

@@ -291,6 +291,51 @@ def lut_crc(codes) -> int:
     return zlib.crc32(np.asarray(codes, dtype="<u2").tobytes())
 
 
+def device_table(link: Link) -> list[int] | None:
+    """The knots the device holds, read from the device itself (sim:// and native://), else None."""
+    device = getattr(getattr(link.port, "sim", None), "device", None)
+    if device is None:
+        return None
+    if hasattr(device, "table"):
+        return device.table()
+    return [int(v) for v in device.lut]
+
+
+class LossyWrites:
+    """Loses or corrupts chosen writes of the host (one frame each): ``drop`` and ``corrupt`` are sets of
+    write indices counted from entering the block; every other write goes through unchanged."""
+
+    def __init__(self, link: Link, drop=(), corrupt=()):
+        self.link, self.drop, self.corrupt = link, set(drop), set(corrupt)
+        self.writes: list[bytes] = []
+
+    def __enter__(self):
+        port = self.link.port
+        self._inner = port.write
+
+        def write(data):
+            k = len(self.writes)
+            self.writes.append(bytes(data))
+            if k in self.drop:
+                return len(data)
+            if k in self.corrupt:
+                data = bytearray(data)
+                data[len(data) // 2] ^= 0x5A  # inside the frame, never its delimiter
+                data = bytes(data)
+            return self._inner(data)
+
+        port.write = write
+        return self
+
+    def __exit__(self, *exc):
+        self.link.port.write = self._inner
+
+
+def table_name(codes, crc: int | None = None) -> dict:
+    """The fields that name a table in LUT_BEGIN, LUT_COMMIT and ARM: its length and CRC-32."""
+    return {"length": len(codes), "crc32": lut_crc(codes) if crc is None else crc}
+
+
 def arm_soon(link: Link, lead_us: int = 50_000) -> int:
     """Arm for ``lead_us`` device µs from now; returns the requested start time."""
     start = (link.device_now_us() + lead_us) % WRAP

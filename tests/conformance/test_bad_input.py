@@ -60,7 +60,8 @@ def unreadable_reply(link, rec: FrameRecorder, before: int):
 def test_bad_crc(ready):
     link, probe, snap, rec = ready
     rx_before = link.status()["rx_errors"]
-    body = struct.pack("<BBI", ID["ARM"], raw_seq(link), (link.device_now_us() + 50_000) & 0xFFFFFFFF)
+    start = (link.device_now_us() + 50_000) & 0xFFFFFFFF
+    body = struct.pack("<BBIHI", ID["ARM"], raw_seq(link), start, *(link.table or (2, 0)))
     wrong_crc = crc16(body) ^ 0x4000
     send_raw(link, cobs_encode(body + wrong_crc.to_bytes(2, "little")) + b"\x00")
     err = unreadable_reply(link, rec, 0)
@@ -119,7 +120,7 @@ def test_frame_of_exactly_64_bytes_is_accepted(link):
     send_raw(link, frame)
     reply = wait_reply(link, seq)
     assert reply is not None and reply.name == "ACK" and reply["value"] == 28
-    link.request("LUT_COMMIT")
+    link.request("LUT_COMMIT", length=28, crc32=lut_crc(codes))
     assert link.status()["lut_state"] == LutState.VERIFIED
 
 
@@ -153,15 +154,18 @@ WRONG_LENGTHS = {
     "PING-2": ("PING", b"\x01\x02"),
     "PING+2": ("PING", b"\x01\x02\x03\x04\x05\x06"),
     "ARM-0": ("ARM", b""),
-    "ARM-1": ("ARM", b"\x10\x27\x00"),
-    "ARM+1": ("ARM", b"\x10\x27\x00\x00\x01"),
+    "ARM-1": ("ARM", b"\x10\x27\x00\x00\x0a\x00\x01\x02\x03"),
+    "ARM+1": ("ARM", b"\x10\x27\x00\x00\x0a\x00\x01\x02\x03\x04\x05"),
+    "ARM-protocol-1": ("ARM", b"\x10\x27\x00\x00"),  # start_us alone, as protocol 1 sent it
     "ABORT+2": ("ABORT", b"\x01\x01"),
     "STATUS_REQ+1": ("STATUS_REQ", b"\x01"),
     "HEARTBEAT+4": ("HEARTBEAT", b"\x01\x02\x03\x04"),
     "LUT_BEGIN-1": ("LUT_BEGIN", b"\x0a\x00\x01\x02\x03"),
     "LUT_CHUNK-odd": ("LUT_CHUNK", b"\x00\x00\x01\x00\x02"),
     "LUT_CHUNK-no-offset": ("LUT_CHUNK", b"\x00"),
-    "LUT_COMMIT+1": ("LUT_COMMIT", b"\x01"),
+    "LUT_COMMIT+1": ("LUT_COMMIT", b"\x0a\x00\x01\x02\x03\x04\x05"),
+    "LUT_COMMIT-1": ("LUT_COMMIT", b"\x0a\x00\x01\x02\x03"),
+    "LUT_COMMIT-protocol-1": ("LUT_COMMIT", b""),  # no table name, as protocol 1 sent it
     "FEET_BEGIN-1": ("FEET_BEGIN", b"\x01"),
     "FEET_CHUNK-partial": ("FEET_CHUNK", b"\x00\x00\x01\x00\x0f\x02"),
 }

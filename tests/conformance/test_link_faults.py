@@ -12,7 +12,7 @@ import time
 import numpy as np
 import pytest
 
-from host_ilc.device.link import DeviceError, DeviceReset, Link, PortError
+from host_ilc.device.link import DeviceError, DeviceReset, Link, LinkError, PortError
 from host_ilc.protocol.spec import BootReason, DeviceState, DoneReason, ErrorCode, LutState
 
 from .conftest import (
@@ -102,7 +102,7 @@ def test_host_silence_while_armed_never_energises(open_sim):
 # ---------------------------------------------------------------- reset and unplug
 def test_device_reset_mid_trial(sim_url, link):
     probe = SimProbe(link)
-    link.upload_lut(trapezoid(link, 30))
+    table = link.upload_lut(trapezoid(link, 30))
     link.upload_feet([(0, 0x3), (1, 0xF)])
     arm_soon(link)
     events_until(link, "FOOT")
@@ -117,8 +117,11 @@ def test_device_reset_mid_trial(sim_url, link):
     st = link.status()
     assert st["lut_state"] == LutState.EMPTY and st["state"] == DeviceState.IDLE
     assert (st["output_code"], st["feet"]) == (0, 0)
-    with pytest.raises(DeviceError) as err:
+    assert link.table is None  # the host knows the device forgot its table, and arms nothing
+    with pytest.raises(LinkError, match="no verified table"):
         arm_soon(link)
+    with pytest.raises(DeviceError) as err:  # nor does the device arm the old table by itself
+        link.arm((link.device_now_us() + 50_000) & 0xFFFFFFFF, table=table)
     assert err.value.code == ErrorCode.NOT_READY
     assert probe.outputs() == (0, 0)
 

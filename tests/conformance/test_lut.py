@@ -10,7 +10,7 @@ import pytest
 from host_ilc.device.link import DeviceError
 from host_ilc.protocol.spec import SPEC, DeviceState, ErrorCode, LutState
 
-from .conftest import lut_crc, trapezoid
+from .conftest import lut_crc, table_name, trapezoid
 
 PER_CHUNK = SPEC.by_name("LUT_CHUNK").max_tail
 
@@ -24,7 +24,12 @@ def refused(link, code: ErrorCode, name: str, tail=(), **fields) -> DeviceError:
 
 
 def begin(link, codes, crc: int | None = None) -> None:
-    link.request("LUT_BEGIN", length=len(codes), crc32=lut_crc(codes) if crc is None else crc)
+    link.request("LUT_BEGIN", **table_name(codes, crc))
+
+
+def commit(link, codes, crc: int | None = None):
+    """LUT_COMMIT naming the table ``codes`` (or the CRC-32 ``crc`` announced for it)."""
+    return link.request("LUT_COMMIT", **table_name(codes, crc))
 
 
 def chunks(link, codes, start: int = 0, stop: int | None = None) -> None:
@@ -34,8 +39,10 @@ def chunks(link, codes, start: int = 0, stop: int | None = None) -> None:
         link.request("LUT_CHUNK", offset=off, tail=[int(c) for c in codes[off : min(off + PER_CHUNK, stop)]])
 
 
-def assert_not_armable(link) -> None:
-    refused(link, ErrorCode.NOT_READY, "ARM", start_us=(link.device_now_us() + 100_000) & 0xFFFFFFFF)
+def assert_not_armable(link, codes=None) -> None:
+    """Not armed, even by an ARM naming ``codes`` (the table the test meant), and outputs off."""
+    name = table_name(codes) if codes is not None else {"length": 2, "crc32": 0}
+    refused(link, ErrorCode.NOT_READY, "ARM", start_us=(link.device_now_us() + 100_000) & 0xFFFFFFFF, **name)
     st = link.status()
     assert st["state"] not in (DeviceState.ARMED, DeviceState.RUNNING)
     assert (st["output_code"], st["feet"]) == (0, 0)
@@ -61,8 +68,8 @@ def test_raw_upload_of_a_table_at_exactly_vmax(link):
     codes = np.full(30, link.info.vmax_code)
     begin(link, codes)
     chunks(link, codes)
-    ack = link.request("LUT_COMMIT")
-    assert ack.name == "ACK" and ack["ref_type"] == SPEC.by_name("LUT_COMMIT").id
+    ack = commit(link, codes)
+    assert ack.name == "ACK" and ack["ref_type"] == SPEC.by_name("LUT_COMMIT").id and ack["value"] == 30
     assert link.status()["lut_state"] == LutState.VERIFIED
 
 
@@ -76,9 +83,9 @@ def test_arm_refused_after_begin_without_commit(link):
     link.upload_lut(trapezoid(link, 12))  # a verified table that BEGIN must discard
     codes = trapezoid(link, 20)
     begin(link, codes)
-    assert_not_armable(link)
+    assert_not_armable(link, codes)
     chunks(link, codes)  # every knot, still no commit
-    assert_not_armable(link)
+    assert_not_armable(link, codes)
     assert link.status()["lut_state"] != LutState.VERIFIED
 
 
@@ -86,7 +93,7 @@ def test_commit_with_wrong_crc_is_refused(link):
     codes = trapezoid(link, 40)
     begin(link, codes, crc=lut_crc(codes) ^ 0x00010000)
     chunks(link, codes)
-    refused(link, ErrorCode.CRC_MISMATCH, "LUT_COMMIT")
+    refused(link, ErrorCode.CRC_MISMATCH, "LUT_COMMIT", **table_name(codes, lut_crc(codes) ^ 0x00010000))
     assert link.status()["lut_state"] != LutState.VERIFIED
     assert_not_armable(link)
 
@@ -97,7 +104,7 @@ def test_table_differing_from_its_crc_is_refused(link):
     wrong = codes.copy()
     wrong[33] -= 1
     chunks(link, wrong)
-    refused(link, ErrorCode.CRC_MISMATCH, "LUT_COMMIT")
+    refused(link, ErrorCode.CRC_MISMATCH, "LUT_COMMIT", **table_name(codes))
     assert_not_armable(link)
 
 
@@ -106,17 +113,18 @@ def test_commit_before_every_chunk_is_incomplete(link):
     begin(link, codes)
     chunks(link, codes, 0, PER_CHUNK)
     chunks(link, codes, 2 * PER_CHUNK)  # the middle chunk is missing
-    refused(link, ErrorCode.INCOMPLETE, "LUT_COMMIT")
-    assert_not_armable(link)
+    refused(link, ErrorCode.INCOMPLETE, "LUT_COMMIT", **table_name(codes))
+    assert_not_armable(link, codes)
     # the missing chunk completes the table
     chunks(link, codes, PER_CHUNK, 2 * PER_CHUNK)
-    link.request("LUT_COMMIT")
+    commit(link, codes)
     assert link.status()["lut_state"] == LutState.VERIFIED
 
 
 def test_commit_without_any_chunk_is_incomplete(link):
-    begin(link, trapezoid(link, 10))
-    refused(link, ErrorCode.INCOMPLETE, "LUT_COMMIT")
+    codes = trapezoid(link, 10)
+    begin(link, codes)
+    refused(link, ErrorCode.INCOMPLETE, "LUT_COMMIT", **table_name(codes))
 
 
 def test_chunk_before_begin_is_out_of_order(link):
@@ -166,9 +174,9 @@ def test_code_above_vmax_sent_raw_refuses_the_table(link, bad_index):
     except DeviceError:
         pass
     with pytest.raises(DeviceError):
-        link.request("LUT_COMMIT")
+        commit(link, codes)
     assert link.status()["lut_state"] != LutState.VERIFIED
-    assert_not_armable(link)
+    assert_not_armable(link, codes)
 
 
 def test_code_far_above_vmax_sent_raw(link):

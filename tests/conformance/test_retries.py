@@ -42,7 +42,7 @@ def test_arm_repeated_with_the_same_seq_arms_once(link):
     link.upload_lut(trapezoid(link, n))
     link.upload_feet([])
     start = (link.device_now_us() + 80_000) % WRAP
-    first, second = twice(link, "ARM", start_us=start)
+    first, second = twice(link, "ARM", start_us=start, length=n, crc32=link.table[1])
     assert first.name == "ACK", first  # not BUSY: the retry was not executed again
     assert same_reply(first, second)
     events = events_until(link, "TRIAL_DONE")
@@ -59,12 +59,13 @@ def test_lut_commit_resent_is_acknowledged(link):
     link.request("LUT_BEGIN", length=40, crc32=lut_crc(codes))
     for off in range(0, 40, PER_CHUNK):
         link.request("LUT_CHUNK", offset=off, tail=[int(c) for c in codes[off : off + PER_CHUNK]])
-    first, second = twice(link, "LUT_COMMIT")
+    first, second = twice(link, "LUT_COMMIT", length=40, crc32=lut_crc(codes))
     assert first.name == "ACK" and same_reply(first, second)
-    again = link.request("LUT_COMMIT")  # a resend with a new seq is idempotent too
+    again = link.request("LUT_COMMIT", length=40, crc32=lut_crc(codes))  # a resend with a new seq is idempotent too
     assert again.name == "ACK"
     st = link.status()
     assert (st["lut_state"], st["lut_length"]) == (LutState.VERIFIED, 40)
+    link.table = (40, lut_crc(codes))  # committed by hand: arm it by name
     arm_soon(link)
     link.abort()
 
@@ -76,7 +77,7 @@ def test_lut_begin_and_chunk_resent(link):
     for off in (0, PER_CHUNK):
         first, second = twice(link, "LUT_CHUNK", offset=off, tail=[int(c) for c in codes[off : off + PER_CHUNK]])
         assert first.name == "ACK" and same_reply(first, second)
-    assert link.request("LUT_COMMIT").name == "ACK"
+    assert link.request("LUT_COMMIT", length=codes.size, crc32=lut_crc(codes)).name == "ACK"
     assert link.status()["lut_state"] == LutState.VERIFIED
 
 

@@ -126,7 +126,7 @@ def test_requests_refused_while_armed_and_running(link, probe):
         refused(link, ErrorCode.BUSY, link.arm, (link.device_now_us() + 100_000) % WRAP)
         refused(link, ErrorCode.BUSY, link.request, "LUT_BEGIN", length=10, crc32=0)
         refused(link, ErrorCode.BUSY, link.request, "LUT_CHUNK", offset=0, tail=[0, 0])
-        refused(link, ErrorCode.BUSY, link.request, "LUT_COMMIT")
+        refused(link, ErrorCode.BUSY, link.request, "LUT_COMMIT", length=n, crc32=link.table[1])
         refused(link, ErrorCode.BUSY, link.request, "FEET_BEGIN", count=0)
         refused(link, ErrorCode.BUSY, link.request, "FEET_CHUNK", offset=0, tail=[(0, 0)])
 

@@ -53,6 +53,8 @@ ERROR_ADVICE = {
     ErrorCode.START_IN_PAST: "the scheduled start time has passed or is too far ahead: sync the clock again",
     ErrorCode.BAD_FEET: "the foot sequence is unsorted, names unknown feet, or lies beyond the table",
     ErrorCode.FAULT: "the device is in its fault state: power-cycle it and check the wiring",
+    ErrorCode.WRONG_TABLE: "the device holds or received another table than the one named (a frame was lost on "
+    "the line); upload the table again",
 }
 
 
@@ -89,6 +91,20 @@ class DeviceReset(LinkError):
     def __init__(self, message: str, boot_reason=None):
         super().__init__(message)
         self.boot_reason = boot_reason
+
+
+class ReplyMismatch(LinkError):
+    """The device acknowledged a request with other values than the request meant (e.g. another table length).
+
+    Attributes: :attr:`request`, :attr:`expected`, :attr:`got`.
+    """
+
+    def __init__(self, request: str, what: str, expected: int, got: int):
+        self.request, self.expected, self.got = request, expected, got
+        super().__init__(
+            f"the device acknowledged {request} with {what} {got}, not {expected}: it handled another request than "
+            "the one meant (a frame was lost or corrupted on the line). Nothing was armed; repeat the step."
+        )
 
 
 class DeviceError(LinkError):
@@ -194,6 +210,8 @@ class Link:
         self.resets = 0
         self._expect_hello = False
         self._last_rx_time: float | None = None
+        #: (length, CRC-32) of the table this session uploaded and the device verified; ARM names it
+        self.table: tuple[int, int] | None = None
 
     # ------------------------------------------------------------ opening
     @classmethod
@@ -333,6 +351,7 @@ class Link:
             if frame.name == "HELLO":
                 self.events.remove(frame)
                 self.resets += 1
+                self.table = None  # the device forgot it
                 code = frame["boot_reason"]
                 reason = BootReason(code) if code in BootReason._value2member_map_ else code
                 what = reason.name.lower().replace("_", " ") if isinstance(reason, BootReason) else f"code {code}"
@@ -343,13 +362,19 @@ class Link:
                     boot_reason=reason,
                 )
 
-    def request(self, name: str, tail=(), **values) -> Frame:
+    def request(self, name: str, tail=(), expect: int | None = None, **values) -> Frame:
         """Send one request and return its reply, retrying with backoff.
+
+        A reply counts only when it is the request's own (its type, and for ACK and ERROR the request's type
+        in ``ref_type``): one with the same seq but another type is a stale reply from 255 requests ago and is
+        ignored. ``expect``, if given, is the value the request's ACK must carry.
 
         Raises
         ------
         DeviceError
             The device answered ERROR.
+        ReplyMismatch
+            The ACK carried another value than ``expect``.
         DeviceTimeout
             No reply after every retry.
         """
@@ -367,10 +392,11 @@ class Link:
             while self.clock() < deadline:
                 self._pump(min(0.01, max(deadline - self.clock(), 0)))
                 self._check_reset()
-                reply = self._replies.pop(seq, None)
+                reply = self._take_reply(seq, name)
                 if reply is not None:
                     if reply.name == "ERROR":
                         raise DeviceError(name, reply["code"], reply["detail"])
+                    _check_ack(name, reply, expect)
                     return reply
                 # the device reported a frame it could not read: perhaps ours, so resend at once, but at most
                 # every 20 ms (a burst of such reports from earlier line garbage must not flood the line)
@@ -384,6 +410,19 @@ class Link:
             f"no reply to {name} after {attempts} attempts. Check the USB cable and that the device runs the "
             "host-ilc firmware (host-ilc info --port ...)."
         )
+
+    def _take_reply(self, seq: int, name: str) -> Frame | None:
+        """The reply to request ``name`` sent with ``seq``, if it came (a stale one with that seq is dropped)."""
+        reply = self._replies.pop(seq, None)
+        if reply is None:
+            return None
+        ident = SPEC.by_name(name).id
+        if reply.name in ("ACK", "ERROR"):
+            if reply["ref_type"] != ident:
+                return None
+        elif reply.name != SPEC.by_name(name).reply:
+            return None
+        return reply
 
     # ------------------------------------------------------------ operations
     def ping(self) -> PingSample:
@@ -440,14 +479,22 @@ class Link:
         self.clock_sync = cs
         return cs.fit()
 
-    def upload_lut(self, codes, window: int = 6) -> None:
-        """Upload a table of output codes, pipelining chunks, then commit (device verifies CRC-32).
+    def upload_lut(self, codes, window: int = 6) -> tuple[int, int]:
+        """Upload a table of output codes, pipelining chunks, then commit it by name; returns its name.
+
+        The table is named by its length and CRC-32 (IEEE, of the codes as little-endian u16). COMMIT
+        carries the name, and the device acknowledges it only when the table it received since that
+        upload's LUT_BEGIN is complete and its CRC-32, read back as stored, is the one named; every ACK's
+        value is checked (BEGIN and COMMIT: the length; a chunk: the next index). The name is kept in
+        :attr:`table`, and :meth:`arm` sends it: the device plays no other table.
 
         Raises
         ------
         ValueError
             A code outside ``[0, vmax_code]`` or a table longer than the device's capacity
             (checked on the host before anything is sent).
+        DeviceTimeout
+            The table could not be uploaded and verified after several attempts.
         """
         codes = np.asarray(codes)
         info = self._require_info()
@@ -472,22 +519,32 @@ class Link:
         if codes.size > info.lut_capacity:
             raise ValueError(f"the table has {codes.size} knots; the device holds {info.lut_capacity}")
         table = codes.astype("<u2")
+        name = {"length": int(table.size), "crc32": zlib.crc32(table.tobytes())}
         per = SPEC.by_name("LUT_CHUNK").max_tail
-        frames = [("LUT_BEGIN", {"length": table.size, "crc32": zlib.crc32(table.tobytes())}, ())]
+        frames = [("LUT_BEGIN", name, (), table.size)]
         frames += [
-            ("LUT_CHUNK", {"offset": off}, [int(v) for v in table[off : off + per]])
+            ("LUT_CHUNK", {"offset": off}, [int(v) for v in table[off : off + per]], min(off + per, table.size))
             for off in range(0, table.size, per)
         ]
+        frames.append(("LUT_COMMIT", name, (), table.size))
         # BEGIN, chunks and COMMIT stream back to back; the device handles them in order, and each is
         # idempotent, so a lost acknowledgement only costs a resend
-        restartable = (ErrorCode.OUT_OF_ORDER, ErrorCode.INCOMPLETE, ErrorCode.CRC_MISMATCH)
+        restartable = (
+            ErrorCode.OUT_OF_ORDER,  # a chunk whose BEGIN was lost
+            ErrorCode.PAST_END,  # the same, past the end of the table the device still has
+            ErrorCode.INCOMPLETE,
+            ErrorCode.CRC_MISMATCH,
+            ErrorCode.WRONG_TABLE,
+        )
+        self.table = None
         for _round in range(self.retries + 1):
             try:
-                self._pipeline(frames + [("LUT_COMMIT", {}, ())], window)
-                return
-            except DeviceError as exc:
+                self._pipeline(frames, window)
+                self.table = (name["length"], name["crc32"])
+                return self.table
+            except (DeviceError, ReplyMismatch) as exc:
                 # a lost BEGIN or chunk shows up as one of these: let the line drain and stream it all again
-                if exc.code not in restartable:
+                if isinstance(exc, DeviceError) and exc.code not in restartable:
                     raise
                 self._pump(2 * self.reply_timeout)
                 self._replies.clear()
@@ -500,17 +557,23 @@ class Link:
         if len(events) > info.feet_capacity:
             raise ValueError(f"{len(events)} foot events; the device holds {info.feet_capacity}")
         per = SPEC.by_name("FEET_CHUNK").max_tail
-        frames = [("FEET_BEGIN", {"count": len(events)}, ())]
-        frames += [("FEET_CHUNK", {"offset": off}, events[off : off + per]) for off in range(0, len(events), per)]
+        frames = [("FEET_BEGIN", {"count": len(events)}, (), 0)]
+        frames += [
+            ("FEET_CHUNK", {"offset": off}, events[off : off + per], min(off + per, len(events)))
+            for off in range(0, len(events), per)
+        ]
         self._pipeline(frames, 1)  # foot chunks must arrive in order: one at a time
 
     def _pipeline(self, frames, window: int) -> None:
-        """Send ``(name, fields, tail)`` requests in order with up to ``window`` unacknowledged.
+        """Send ``(name, fields, tail, ack_value)`` requests in order with up to ``window`` unacknowledged.
 
         A request whose acknowledgement does not come in time (or that the
         device reports unreadable) is resent with the same seq, with backoff.
-        The acknowledgement of the last request ends the transfer: the device
-        handles requests in order, so every earlier one was handled too.
+        Every acknowledgement must carry its request's ``ack_value``. The
+        acknowledgement of the last request ends the transfer: the device
+        handles requests in order, so every earlier one was handled too (and
+        the last request must be one whose ACK proves the whole transfer, as
+        LUT_COMMIT's does by naming the table).
         """
         pending = collections.deque(frames)
         outstanding: dict[int, list] = {}  # seq -> [name, frame, deadline, attempts, wait]
@@ -518,23 +581,24 @@ class Link:
         last_garbled_resend = -1.0
         while pending or outstanding:
             while pending and len(outstanding) < window:
-                name, values, tail = pending.popleft()
+                name, values, tail, ack_value = pending.popleft()
                 seq = self._next_seq()
                 self._replies.pop(seq, None)
                 data = encode(name, seq, tail=tail, **values)
                 self._write(data)
-                outstanding[seq] = [name, data, self.clock() + self.reply_timeout, 0, self.reply_timeout]
+                outstanding[seq] = [name, data, self.clock() + self.reply_timeout, 0, self.reply_timeout, ack_value]
                 if not pending:
                     last_seq = seq
             garbled = self._garbled
             self._pump(0.005)
             self._check_reset()
             for seq in list(outstanding):
-                reply = self._replies.pop(seq, None)
+                reply = self._take_reply(seq, outstanding[seq][0])
                 if reply is None:
                     continue
                 if reply.name == "ERROR":
                     raise DeviceError(outstanding[seq][0], reply["code"], reply["detail"])
+                _check_ack(outstanding[seq][0], reply, outstanding[seq][5])
                 del outstanding[seq]
                 if seq == last_seq:
                     outstanding.clear()
@@ -557,9 +621,25 @@ class Link:
                     entry[2] = now + entry[4]
                     self._write(entry[1])
 
-    def arm(self, start_us: int) -> None:
-        """Schedule knot 0 at device time ``start_us`` (uint32 µs)."""
-        self.request("ARM", start_us=int(start_us) & 0xFFFFFFFF)
+    def arm(self, start_us: int, table: tuple[int, int] | None = None) -> None:
+        """Schedule knot 0 of the table ``table`` (length, CRC-32; default: the one :meth:`upload_lut`
+        verified, :attr:`table`) at device time ``start_us`` (uint32 µs).
+
+        The device refuses to arm any other table (WRONG_TABLE) or none (NOT_READY): it can never play a
+        table other than the one named.
+
+        Raises
+        ------
+        LinkError
+            No table was uploaded in this session (or the device reset since).
+        DeviceError
+            The device refused (WRONG_TABLE, NOT_READY, START_IN_PAST, ...).
+        """
+        table = table if table is not None else self.table
+        if table is None:
+            raise LinkError("no verified table to arm: upload one first (upload_lut), since a reset forgets it")
+        length, crc32 = table
+        self.request("ARM", expect=int(length), start_us=int(start_us) & 0xFFFFFFFF, length=int(length), crc32=crc32)
 
     def abort(self) -> None:
         """Stop any trial: output zero, feet off."""
@@ -621,3 +701,10 @@ class Link:
 
     def __exit__(self, *exc) -> None:
         self.close()
+
+
+def _check_ack(request: str, reply: Frame, expected: int | None) -> None:
+    """Refuse an ACK whose value is not the one the request means (:class:`ReplyMismatch`)."""
+    if expected is not None and reply.name == "ACK" and reply["value"] != expected:
+        what = "length" if request in ("LUT_BEGIN", "LUT_COMMIT", "ARM") else "next index"
+        raise ReplyMismatch(request, what, int(expected), int(reply["value"]))

@@ -82,6 +82,8 @@ class NativeDevice:
         lib.shim_code.restype = ctypes.c_uint16
         lib.shim_feet.restype = ctypes.c_uint8
         lib.hilc_device_state.restype = ctypes.c_uint8
+        lib.hilc_table_get.restype = ctypes.c_uint16
+        lib.hilc_table_get.argtypes = [ctypes.c_uint16]
         lib.shim_log_len.restype = ctypes.c_size_t
         lib.shim_reset()  # one library per process: forget an earlier session's bytes and log
         self.period = 1.0 / config.output_rate_hz
@@ -139,6 +141,11 @@ class NativeDevice:
     # ---- probe interface (as SimDevice)
     def outputs(self) -> tuple[int, int]:
         return int(self.lib.shim_code()), int(self.lib.shim_feet())
+
+    def table(self) -> list[int]:
+        """The knots the core holds now, read back through its packing (``hilc_table_get``), for tests."""
+        n = ctypes.c_uint16.in_dll(self.lib, "hilc_table_len").value
+        return [int(self.lib.hilc_table_get(i)) for i in range(n)]
 
     @property
     def output_log(self) -> list[tuple[float, int, int]]:

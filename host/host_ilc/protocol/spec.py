@@ -33,7 +33,7 @@ from enum import IntEnum
 
 from host_ilc.errors import HostILCError
 
-PROTOCOL_VERSION = 1
+PROTOCOL_VERSION = 2
 #: Largest frame on the wire, delimiter included (the UNO's 64-byte RX buffer).
 MAX_FRAME = 64
 #: Largest payload (COBS adds one byte for payloads up to 254 bytes, plus the delimiter).
@@ -78,6 +78,7 @@ class ErrorCode(IntEnum):
     START_IN_PAST = 13  #: arm time already passed (or too far ahead)
     BAD_FEET = 14  #: foot event index beyond the table, unsorted, or unknown foot bits
     FAULT = 15  #: device in fault state
+    WRONG_TABLE = 16  #: COMMIT or ARM names another table (length, CRC-32) than the device received or holds
 
 
 class DeviceState(IntEnum):
@@ -171,7 +172,8 @@ MESSAGES: tuple[Message, ...] = (
         "LUT_BEGIN",
         0x10,
         "host",
-        "Start a LUT upload; discards any previous table.",
+        "Start a LUT upload; discards any previous table (not one with the same length and CRC-32: a resent "
+        "BEGIN keeps it, and its chunks are then checked against it). ACK value: the length.",
         (
             _f("length", "u16", "number of knots", "knots"),
             _f("crc32", "u32", "CRC-32 (IEEE) of the table as little-endian u16"),
@@ -182,7 +184,8 @@ MESSAGES: tuple[Message, ...] = (
         "LUT_CHUNK",
         0x11,
         "host",
-        "Knot values at offset..offset+n-1 (output codes, each ≤ Vmax code).",
+        "Knot values at offset..offset+n-1 (output codes, each ≤ Vmax code); refused unless a LUT_BEGIN of this "
+        "upload was received. ACK value: offset + n.",
         (_f("offset", "u16", "index of the first knot"),),
         (_f("code", "u16", "output code"),),
         reply="ACK",
@@ -191,7 +194,13 @@ MESSAGES: tuple[Message, ...] = (
         "LUT_COMMIT",
         0x12,
         "host",
-        "Verify length and CRC-32 of the whole table; only a verified table can be armed.",
+        "Verify the table named by length and CRC-32: it must be the one announced by the last LUT_BEGIN, "
+        "every knot received, and the CRC-32 of the table as stored must match. Only a verified table can be "
+        "armed. ACK value: the length.",
+        (
+            _f("length", "u16", "number of knots of the table meant", "knots"),
+            _f("crc32", "u32", "CRC-32 (IEEE) of the table meant, as little-endian u16"),
+        ),
         reply="ACK",
     ),
     Message(
@@ -215,8 +224,13 @@ MESSAGES: tuple[Message, ...] = (
         "ARM",
         0x20,
         "host",
-        "Start playback when the device clock reaches start_us.",
-        (_f("start_us", "u32", "device time of knot 0", "us"),),
+        "Start playback of the verified table named by length and CRC-32 when the device clock reaches "
+        "start_us; any other table is refused (WRONG_TABLE). ACK value: the length.",
+        (
+            _f("start_us", "u32", "device time of knot 0", "us"),
+            _f("length", "u16", "number of knots of the table to play", "knots"),
+            _f("crc32", "u32", "CRC-32 (IEEE) of the table to play, as little-endian u16"),
+        ),
         reply="ACK",
     ),
     Message("ABORT", 0x21, "host", "Stop now: output zero, feet off. Always allowed.", reply="ACK"),
@@ -250,7 +264,8 @@ MESSAGES: tuple[Message, ...] = (
         "ACK",
         0x82,
         "device",
-        "Request done. value: LUT/feet next expected index, or 0.",
+        "Request done. value: the table's length (LUT_BEGIN, LUT_COMMIT, ARM), the next expected index "
+        "(LUT_CHUNK, FEET_CHUNK), or 0.",
         (_f("ref_type", "u8", "type of the request"), _f("value", "u16")),
     ),
     Message(

@@ -183,6 +183,9 @@ class SimDevice:
         self.lut_state = LutState.EMPTY
         self.lut = np.zeros(0, dtype=np.uint16)
         self.lut_expected_crc = 0
+        #: a LUT_BEGIN naming the verified table arrived since it was verified: its chunks may be checked
+        #: against it (without one, a chunk belongs to an upload whose BEGIN was lost, and is refused)
+        self._begun_again = False
         self.lut_received = np.zeros(0, dtype=bool)
         self._crc_run = (0, 0)
         self.feet_events: list[tuple[int, int]] = []
@@ -392,20 +395,22 @@ class SimDevice:
             return self._error(frame, now, ErrorCode.TOO_LARGE, self.config.lut_capacity)
         if self.lut_state != LutState.EMPTY and (length, frame["crc32"]) == (self.lut.size, self.lut_expected_crc):
             # the same table again (a resent BEGIN, or an identical upload): keep what is there
-            return self._ack(frame, now, 0)
+            self._begun_again = True
+            return self._ack(frame, now, length)
+        self._begun_again = False
         self._crc_run = (0, 0)  # (next index, CRC-32 so far) while chunks arrive in order
         self.lut = np.zeros(length, dtype=np.uint16)
         self.lut_received = np.zeros(length, dtype=bool)
         self.lut_expected_crc = frame["crc32"]
         self.lut_state = LutState.LOADING
         self.state = DeviceState.LOADING
-        self._ack(frame, now, 0)
+        self._ack(frame, now, length)
 
     def _on_lut_chunk(self, frame: Frame, now: float) -> None:
         if self._busy():
             return self._error(frame, now, ErrorCode.BUSY)
-        if self.lut_state == LutState.EMPTY:
-            return self._error(frame, now, ErrorCode.OUT_OF_ORDER)
+        if self.lut_state == LutState.EMPTY or (self.lut_state == LutState.VERIFIED and not self._begun_again):
+            return self._error(frame, now, ErrorCode.OUT_OF_ORDER)  # no LUT_BEGIN for the table this belongs to
         offset = frame["offset"]
         codes = [r[0] for r in frame.tail]
         if offset + len(codes) > self.lut.size:
@@ -435,10 +440,13 @@ class SimDevice:
     def _on_lut_commit(self, frame: Frame, now: float) -> None:
         if self._busy():
             return self._error(frame, now, ErrorCode.BUSY)
-        if self.lut_state == LutState.VERIFIED:
-            return self._ack(frame, now, self.lut.size)  # a resent COMMIT
-        if self.lut_state != LutState.LOADING:
+        if self.lut_state == LutState.EMPTY:
             return self._error(frame, now, ErrorCode.OUT_OF_ORDER)
+        if (frame["length"], frame["crc32"]) != (self.lut.size, self.lut_expected_crc):
+            return self._error(frame, now, ErrorCode.WRONG_TABLE, self.lut.size)  # not the table it received
+        if self.lut_state == LutState.VERIFIED:
+            self._begun_again = False
+            return self._ack(frame, now, self.lut.size)  # a resent COMMIT, or the same table uploaded again
         missing = np.flatnonzero(~self.lut_received)
         if missing.size:
             return self._error(frame, now, ErrorCode.INCOMPLETE, int(missing[0]))
@@ -488,6 +496,8 @@ class SimDevice:
             return self._error(frame, now, ErrorCode.BUSY)
         if self.lut_state != LutState.VERIFIED:
             return self._error(frame, now, ErrorCode.NOT_READY, 0)
+        if (frame["length"], frame["crc32"]) != (self.lut.size, self.lut_expected_crc):
+            return self._error(frame, now, ErrorCode.WRONG_TABLE, self.lut.size)  # it holds another table
         if self.feet_expected and not self.feet_loaded:
             return self._error(frame, now, ErrorCode.NOT_READY, 1)
         if any(s >= self.lut.size for s, _ in self.feet_events):
@@ -497,7 +507,7 @@ class SimDevice:
             return self._error(frame, now, ErrorCode.START_IN_PAST)
         self.trial = self._prepare(start)
         self.state = DeviceState.ARMED
-        self._ack(frame, now)
+        self._ack(frame, now, self.lut.size)
 
     def _prepare(self, start: float) -> Trial:
         """Interpolate the knots to the output rate and run the robot for the whole trial."""
