@@ -61,7 +61,7 @@ def campaign(target: str, uploads: int, p: float, seed: int) -> dict:
     rng = np.random.default_rng(seed)
     url = URLS[target].format(robot=ROBOT, p=p, seed=seed)
     counts = dict(uploads=0, reported_ok=0, failed=0, wrong_armed=0, ok_but_other_table=0, armed=0, link_errors=0)
-    with Link.open(url, retries=6) as link:
+    with Link.open(url, retries=8, reply_timeout=0.03) as link:
         vmax, capacity = link.info.vmax_code, link.info.lut_capacity
         prev = rng.integers(0, vmax + 1, 60)
         for _ in range(uploads):

@@ -103,7 +103,7 @@ def test_mcp4725_uses_the_i2c_pins_and_12_bits():
         (lambda d: d["sync"].update(pin=13), "sync.pin uses pin 13"),
         (lambda d: d["board"].update(baud=500000), "board.baud = 500000 must lie in 1200..250000"),
         (lambda d: d["playback"].update(output_rate_hz=5000), "output_rate_hz = 5000 must lie in 1..4000"),
-        (lambda d: d["safety"].update(host_silence_s=0.0001), "host_silence_s = 0.0001 must be 0"),
+        (lambda d: d["safety"].update(host_silence_s=0.0001), "host_silence_s = 0.0001 must lie in 0.05 to 3600 s"),
         (lambda d: d["safety"].update(host_silence_s=7200), "host_silence_s = 7200"),
     ],
 )

@@ -18,9 +18,9 @@ import ctypes
 import hashlib
 import shutil
 import subprocess
-import tempfile
 from pathlib import Path
 
+from host_ilc.device.cache import cache_dir as build_cache
 from host_ilc.errors import HostILCError
 from host_ilc.firmware.codegen import (
     CORE_UNITS,
@@ -51,7 +51,7 @@ def build(config: RobotConfig, cache_dir: Path | None = None) -> Path:
     key = hashlib.sha256((config.canonical_json() + headers + "".join(sources.values()) + shim).encode()).hexdigest()[
         :16
     ]
-    out = (cache_dir or Path(tempfile.gettempdir()) / "host-ilc-native") / key
+    out = build_cache("native", cache_dir) / key
     lib = out / "libhilc_native.so"
     if lib.exists():
         return lib

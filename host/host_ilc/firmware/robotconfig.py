@@ -10,7 +10,7 @@ the file, the key and what to change.  Tables and keys (units in the names)::
     [playback]   knot_rate_hz, output_rate_hz, lut_capacity
     [feet]       pins = [four pins], active_high
     [sync]       pin, pulse_ms
-    [safety]     watchdog_ms, host_silence_s (0: never)
+    [safety]     watchdog_ms, host_silence_s (0.05 to 3600 s; the trial ends when the host is silent that long)
     [gait]       default = [[knot index, feet bitmask], ...]
 
 The UNO's constraints are checked here: pins 0/1 belong to Serial, Timer1's
@@ -25,12 +25,16 @@ from __future__ import annotations
 import hashlib
 import json
 import math
-import tomllib
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
 
 from host_ilc.errors import HostILCError
+from host_ilc.textfile import parse_toml, read_text
+
+#: kV at the largest code that an amplifier configuration may state (a sanity range: the codes then fit
+#: every field of the protocol at 8 to 16 bits).
+KV_FULL_SCALE_RANGE = (0.001, 100.0)
 
 F_CPU = 16_000_000
 SRAM_BYTES = 2048
@@ -134,12 +138,12 @@ class RobotConfig:
     def from_toml(cls, path: str | Path) -> RobotConfig:
         path = Path(path)
         try:
-            data = tomllib.loads(path.read_text(encoding="utf-8"))
+            text = read_text(path, ConfigError, "robot configuration")
         except FileNotFoundError:
             raise ConfigError(f"robot config {str(path)!r} does not exist; start from examples/robot.toml") from None
-        except tomllib.TOMLDecodeError as exc:
-            raise ConfigError(f"{path}: not valid TOML ({exc}); fix the syntax at the line given") from None
-        return cls.from_mapping(data, str(path))
+        except OSError as exc:
+            raise ConfigError(f"robot config {str(path)!r} cannot be read: {exc.strerror}") from None
+        return cls.from_mapping(parse_toml(text, path, ConfigError, "robot configuration"), str(path))
 
     @classmethod
     def from_mapping(cls, data: dict, source: str = "<config>") -> RobotConfig:
@@ -177,13 +181,23 @@ class RobotConfig:
         pulse = r.integer("sync.pulse_ms", 10, 1, 1000)
         wdt = r.choice("safety.watchdog_ms", WATCHDOG_MS, 250)
         silence = r.number("safety.host_silence_s", 2.0, positive=False)
-        if silence != 0 and not 0.05 <= silence <= 3600:
+        if silence == 0:
             raise ConfigError(
-                f"{source}: safety.host_silence_s = {silence} must be 0 (never abort) or 0.05 to 3600 s; 2 is typical"
+                f"{source}: safety.host_silence_s = 0 (never abort) is refused: after a crash of the host the output "
+                "would stay on until the table ends, tens of seconds at a 4 kV actuator; give 0.05 to 3600 s (2 is "
+                "typical; host-ilc sends a heartbeat every 0.5 s)"
             )
+        if not 0.05 <= silence <= 3600:
+            raise ConfigError(f"{source}: safety.host_silence_s = {silence} must lie in 0.05 to 3600 s; 2 is typical")
         gait = r.gait("gait.default")
         r.no_unknown_keys()
 
+        if not KV_FULL_SCALE_RANGE[0] <= kv_full <= KV_FULL_SCALE_RANGE[1]:
+            raise ConfigError(
+                f"{source}: amplifier.kv_full_scale = {kv_full:g} kV is no high-voltage amplifier's full scale; give "
+                f"the kV its output reaches at the largest code, {KV_FULL_SCALE_RANGE[0]:g} to "
+                f"{KV_FULL_SCALE_RANGE[1]:g} kV (10 for the paper's 10 kV amplifiers)"
+            )
         if v_max > kv_full:
             raise ConfigError(
                 f"{source}: amplifier.v_max = {v_max} kV exceeds kv_full_scale = {kv_full} kV; lower v_max"
@@ -255,6 +269,17 @@ class RobotConfig:
             board, baud, output, pwm_pin, i2c, bits, kv_full, v_max, v_min, knot, out_rate, capacity, pins,
             active_high, sync_pin, pulse, wdt, silence, gait, source, enable_pin,
         )  # fmt: skip
+        uv = round(cfg.kv_per_code * 1e9)
+        if not 1 <= uv < 1 << 32:
+            raise ConfigError(
+                f"{source}: amplifier.kv_full_scale = {kv_full:g} kV at {bits} bits is {cfg.kv_per_code * 1e9:.4g} µV "
+                "per code, which the device's HELLO cannot carry (a 32-bit count of µV); check kv_full_scale"
+            )
+        if cfg.vmax_code < 1:
+            raise ConfigError(
+                f"{source}: amplifier.v_max = {v_max:g} kV is below one output code ({cfg.kv_per_code:.4g} kV): the "
+                "firmware could write nothing but 0; check v_max and kv_full_scale"
+            )
         budget = cfg.ram_budget()
         if budget["total"] > SRAM_BYTES:
             room = (SRAM_BYTES - budget["total"] + budget["lut"]) * 8 // bits

@@ -36,6 +36,7 @@ from typing import Any
 
 from host_ilc.errors import ParameterError, VoltageDriveError
 from host_ilc.robot.units import mass_kg_to_model, weight_n
+from host_ilc.textfile import parse_toml, read_text
 
 #: Parameters every plant file must give, in Table 1's units.
 REQUIRED_KEYS = ("m", "zeta", "k", "alpha", "beta", "k1", "k2", "k3", "c1", "c2", "c3")
@@ -133,7 +134,7 @@ class DEAParams:
         """Load and validate a plant TOML file (see the module docstring)."""
         path = Path(path)
         try:
-            text = path.read_text(encoding="utf-8")
+            text = read_text(path, ParameterError, "plant file")
         except FileNotFoundError:
             raise ParameterError(
                 f"plant file {str(path)!r} does not exist. Give a path to a TOML file or a preset name "
@@ -141,10 +142,7 @@ class DEAParams:
             ) from None
         except OSError as exc:
             raise ParameterError(f"plant file {str(path)!r} cannot be read: {exc.strerror}.") from None
-        try:
-            data = tomllib.loads(text)
-        except tomllib.TOMLDecodeError as exc:
-            raise ParameterError(f"{path}: not valid TOML ({exc}). Fix the syntax at the line given.") from None
+        data = parse_toml(text, path, ParameterError, "plant file")
         if "plant" in data and isinstance(data["plant"], dict) and len(data) == 1:
             data = data["plant"]
         return cls.from_mapping(data, source=str(path))

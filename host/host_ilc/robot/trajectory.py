@@ -18,6 +18,7 @@ and never overshoots them.
 from __future__ import annotations
 
 import csv
+import io
 import math
 from dataclasses import dataclass
 from pathlib import Path
@@ -26,6 +27,7 @@ import numpy as np
 from scipy.interpolate import PchipInterpolator
 
 from host_ilc.errors import TrajectoryError
+from host_ilc.textfile import read_text
 
 #: Largest displacement a reference may ask for, cm (the paper's 2 cm).
 DEFAULT_LIMIT_CM = 2.0
@@ -166,14 +168,22 @@ def from_csv(
     """
     path = Path(path)
     try:
-        handle = path.open(newline="", encoding="utf-8-sig")  # -sig: spreadsheets write a BOM
+        text = read_text(path, TrajectoryError, "trajectory")  # a spreadsheet's BOM is dropped
     except FileNotFoundError:
         raise TrajectoryError(
             f"trajectory {str(path)!r} is neither S, M nor an existing CSV file; give S, M or a path to a 't,y' CSV."
         ) from None
-    with handle:
-        reader = csv.reader(handle)
-        rows = [(reader.line_num, row) for row in reader]
+    except OSError as exc:
+        raise TrajectoryError(f"trajectory {str(path)!r} cannot be read: {exc.strerror}.") from None
+    reader = csv.reader(io.StringIO(text, newline=""))
+    rows = []
+    try:
+        for row in reader:
+            rows.append((reader.line_num, row))
+    except csv.Error as exc:
+        raise TrajectoryError(
+            f"{path}:{reader.line_num}: not a 't,y' CSV line ({exc}); every line holds two numbers."
+        ) from None
     rows = [(line, row) for line, row in rows if row and any(cell.strip() for cell in row)]
     if not rows:
         raise TrajectoryError(f"{path}: the file is empty; it needs a header 't,y' and at least two rows.")

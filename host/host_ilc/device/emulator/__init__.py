@@ -27,6 +27,7 @@ from dataclasses import dataclass, field
 from importlib import resources
 from pathlib import Path
 
+from host_ilc.device.cache import cache_dir as build_cache
 from host_ilc.errors import HostILCError
 from host_ilc.firmware.robotconfig import RobotConfig
 
@@ -36,10 +37,6 @@ CYCLES_PER_US = F_CPU // 1_000_000
 
 class EmulatorError(HostILCError, RuntimeError):
     """The emulator cannot be built or started."""
-
-
-def _cache_root() -> Path:
-    return Path(os.environ.get("HOST_ILC_CACHE", Path(tempfile.gettempdir()) / "host-ilc-cache"))
 
 
 def harness_source() -> str:
@@ -81,7 +78,7 @@ def build_harness(cache_dir: Path | None = None) -> Path:
             f"(pkg-config said: {flags.stderr.strip()})"
         )
     key = hashlib.sha256((src + flags.stdout).encode()).hexdigest()[:16]
-    out = (cache_dir or _cache_root()) / "harness" / key
+    out = build_cache("harness", cache_dir) / key
     exe = out / "hilc-emu"
     if exe.exists():
         return exe
@@ -118,7 +115,7 @@ def build_firmware(config: RobotConfig, cache_dir: Path | None = None) -> Path:
     generated = [render_config_header(config), render_protocol_header(), render_main(config)]
     generated += render_sources().values()
     key = hashlib.sha256((config.canonical_json() + "".join(generated)).encode()).hexdigest()[:16]
-    out = (cache_dir or _cache_root()) / "firmware" / key
+    out = build_cache("firmware", cache_dir) / key
     elf = out / "firmware.elf"
     if elf.exists():
         return elf

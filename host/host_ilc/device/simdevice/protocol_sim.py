@@ -31,6 +31,7 @@ The baud rate of the port is the simulated line rate (default 250 000).
 
 from __future__ import annotations
 
+import math
 import urllib.parse
 
 import serial
@@ -101,9 +102,56 @@ def parse_url(url: str, baud: int = 250_000) -> tuple[SimConfig, dict]:
             if isinstance(exc, SimURLError):
                 raise
             raise SimURLError(f"{url}: option {key}={value!r} is not a number") from None
-    if config.speed <= 0:
-        raise SimURLError(f"{url}: speed must be positive")
+    _check_options(url, config, link)
     return config, link
+
+
+#: option -> (lowest, highest) it may take, both included; every value must also be finite.
+BOUNDS = {
+    "clock_ppm": (-100_000.0, 100_000.0),
+    "speed": (1e-3, 1000.0),
+    "host_silence_s": (0.05, 3600.0),
+    "mocap_noise_cm": (0.0, 10.0),
+    "vmax_kv": (1e-6, 100.0),
+    "kv_full_scale": (0.001, 100.0),
+    "mocap_offset_s": (-86_400.0, 86_400.0),
+    "mocap_rate_hz": (1.0, 10_000.0),
+    "clock_offset_us": (0, (1 << 32) - 1),
+    "seed": (0, (1 << 32) - 1),
+    "lut_capacity": (2, 0xFFFF),
+    "knot_rate_hz": (1, 0xFFFF),
+    "output_rate_hz": (1, 0xFFFF),
+    "resolution_bits": (1, 16),
+    "feet_capacity": (0, 0xFF),
+    "latency_ms": (0.0, 1000.0),
+    "jitter_ms": (0.0, 1000.0),
+    "corrupt": (0.0, 1.0),
+    "drop": (0.0, 1.0),
+    "boot_ms": (0.0, 10_000.0),
+}
+
+
+def _check_options(url: str, config: SimConfig, link: dict) -> None:
+    """Refuse any option outside what a device (and the protocol's fields) can be, naming it."""
+    values = {key: getattr(config, attr) for key, attr in {**FLOAT_OPTIONS, **INT_OPTIONS}.items()}
+    values.update(latency_ms=link["latency_s"] * 1000, jitter_ms=link["jitter_s"] * 1000, corrupt=link["corrupt"],
+                  drop=link["drop"], boot_ms=config.boot_s * 1000)  # fmt: skip
+    for key, (lo, hi) in BOUNDS.items():
+        value = values[key]
+        if not (math.isfinite(value) and lo <= value <= hi):
+            raise SimURLError(f"{url}: option {key}={value!r} must be a number from {lo:g} to {hi:g}")
+    if config.vmax_kv > config.kv_full_scale:
+        raise SimURLError(
+            f"{url}: option vmax_kv={config.vmax_kv:g} exceeds the full scale kv_full_scale={config.kv_full_scale:g}"
+        )
+    uv = round(config.kv_per_code * 1e9)
+    if not 1 <= uv < 1 << 32:
+        raise SimURLError(
+            f"{url}: kv_full_scale={config.kv_full_scale:g} at resolution_bits={config.resolution_bits} is {uv} µV "
+            "per code, which HELLO cannot carry (32 bits)"
+        )
+    if config.vmax_code < 1:
+        raise SimURLError(f"{url}: vmax_kv={config.vmax_kv:g} is below one output code ({config.kv_per_code:.4g} kV)")
 
 
 def _apply_robot_config(config: SimConfig, path: str, url: str) -> None:
