@@ -168,6 +168,8 @@ def test_code_above_vmax_sent_raw_refuses_the_table(link, bad_index):
         chunks(link, codes)
     assert err.value.code == ErrorCode.OVER_VMAX
     assert err.value.request == "LUT_CHUNK"
+    st = link.status()  # refused outright: no table at all, not one still loading
+    assert (st["lut_state"], st["state"]) == (LutState.EMPTY, DeviceState.IDLE)
     # the whole table is refused: sending the rest of it and committing do not bring it back
     try:
         chunks(link, codes, (bad_index // PER_CHUNK + 1) * PER_CHUNK)

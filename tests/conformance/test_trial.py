@@ -177,3 +177,18 @@ def test_leaving_the_with_block_by_an_exception_aborts(device_url, exc_type):
             raise exc_type("boom")
     assert probe.outputs() == (0, 0)
     assert probe.output_log()[-1][1:] == (0, 0)
+
+
+def test_the_trial_ends_when_the_host_goes_silent(link):
+    """Host silence on every target (the C core on native:// too): no frame from the host for the configured
+    time ends the trial with reason HOST_SILENT, outputs zero and feet off."""
+    n = 4 * link.info.knot_rate_hz + 1  # 4 s: longer than the targets' 2 s host-silence limit
+    link.upload_lut(trapezoid(link, n))
+    link.upload_feet([(0, 0xF)])
+    arm_soon(link)
+    events = events_until(link, "TRIAL_DONE", timeout=10, heartbeat_s=None)  # silent from here on
+    done = events[-1]
+    assert done["reason"] == DoneReason.HOST_SILENT, done
+    assert 0 < done["samples"] < n
+    st = link.status()
+    assert (st["output_code"], st["feet"]) == (0, 0)
