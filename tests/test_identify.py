@@ -230,3 +230,18 @@ def test_identify_from_a_learn_run_and_errors(tmp_path, capsys):
     frames.write_text("t_s,y\n0,0\n")
     assert main(["identify", "--from", str(run), "--free", "alpha,beta", "--no-plot"]) == 2
     assert "aligned_frames.csv: columns t_s,x_cm expected" in capsys.readouterr().err
+
+
+def test_a_free_element_whose_truth_lies_past_a_fixed_one_is_relabelled_to_reach_it():
+    """The fit must carry a free creep element across a fixed one: the data's slow element (τ 0.33 s) is
+    reached only from a start below the fixed element (τ 0.03 s), so the result is correct only if the
+    elements are relabelled by time constant (the mutant without the relabelling cannot get there)."""
+    truth = TRUTH.replace(k1=34.64, c1=1.04)  # elements at 0.03 s, 0.33 s, 300 s
+    start = truth.replace(k1=15.2, c1=0.38, k2=34.64, c2=1.04)  # free element 1 at 0.025 s, fixed one at 0.03 s
+    res = fit([recorded("sweep", params=truth)], start, ("k1", "c1"), starts=1)
+    assert res.free == ("k2", "c2")  # the free element now carries label 2, with its 1σ
+    assert (res.params.k1, res.params.c1) == pytest.approx((truth.k1, truth.c1), rel=1e-6)  # the fixed one
+    assert (res.params.k2, res.params.c2) == pytest.approx((truth.k2, truth.c2), rel=0.02)
+    tau = res.params.time_constants()
+    assert tau[0] < tau[1] < tau[2]
+    assert res.fit_estimation["sweep"] > 99.5
