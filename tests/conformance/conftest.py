@@ -344,12 +344,23 @@ def arm_soon(link: Link, lead_us: int = 50_000) -> int:
 
 
 def interpolated(link: Link, codes) -> np.ndarray:
-    """The output codes a device plays for ``codes``: linear interpolation at the output rate."""
+    """The output codes a device plays for ``codes``: linear interpolation at the output rate, in the firmware's
+    exact integer arithmetic (rounded half away from zero), written out here independently of the devices."""
     info = link.info
-    codes = np.asarray(codes, dtype=float)
-    t_knot = np.arange(codes.size) / info.knot_rate_hz
-    t_out = np.arange(int(np.floor(t_knot[-1] * info.output_rate_hz + 1e-9)) + 1) / info.output_rate_hz
-    return np.interp(t_out, t_knot, codes)
+    codes = [int(c) for c in codes]
+    if info.output_rate_hz % info.knot_rate_hz:
+        t_knot = np.arange(len(codes)) / info.knot_rate_hz
+        t_out = np.arange(int(np.floor(t_knot[-1] * info.output_rate_hz + 1e-9)) + 1) / info.output_rate_hz
+        return np.floor(np.interp(t_out, t_knot, np.asarray(codes, dtype=float)) + 0.5)
+    steps = info.output_rate_hz // info.knot_rate_hz
+    out = []
+    for a, b in zip(codes[:-1], codes[1:], strict=True):
+        d = b - a
+        for s in range(steps):
+            q = (abs(d) * s + steps // 2) // steps
+            out.append(a + q if d >= 0 else a - q)
+    out.append(codes[-1])
+    return np.asarray(out, dtype=float)
 
 
 def first_mismatch(observed, expected, tol: float = 1.0) -> int | None:
@@ -381,12 +392,14 @@ def first_mismatch(observed, expected, tol: float = 1.0) -> int | None:
     return None
 
 
-def output_mismatch(link: Link, probe, log, codes, start_us: int, tol: float = 1.0) -> str | None:
+def output_mismatch(link: Link, probe, log, codes, start_us: int, tol: float = 0.0) -> str | None:
     """Why the trial's slice of the probe log does not follow the interpolated ``codes``, or None.
 
     With a probe that maps its times to the device clock (``device_us``), every
     code change must equal the interpolated table at its output slot (± one
-    slot); otherwise the codes must follow the table in order (:func:`first_mismatch`).
+    slot in time, exactly in value: every target computes the firmware's integer
+    interpolation); otherwise the codes must follow the table in order
+    (:func:`first_mismatch`).
     """
     expected = interpolated(link, codes)
     if not hasattr(probe, "device_us"):

@@ -520,7 +520,7 @@ class SimDevice:
         t_out = np.arange(int(np.floor(t_end * c.output_rate_hz + 1e-9)) + 1) / c.output_rate_hz
         if t_end - t_out[-1] > 1e-12:
             t_out = np.append(t_out, t_end)  # the last knot is always played
-        codes = np.minimum(np.round(np.interp(t_out, t_knot, knots)), c.vmax_code).astype(int)
+        codes = np.minimum(slot_codes(self.lut, c.output_rate_hz, c.knot_rate_hz, t_out, t_knot), c.vmax_code)
         # the robot (and the camera) go on after the last knot: the post-roll at 0 V
         post = np.arange(1, int(round(MOCAP_POST_ROLL_S * c.output_rate_hz)) + 1) / c.output_rate_hz
         t_robot = np.concatenate([t_out, t_out[-1] + post])
@@ -544,3 +544,23 @@ class SimDevice:
     def outputs(self) -> tuple[int, int]:
         """(output code, feet bitmask) being written now."""
         return self.output_code, self.feet
+
+
+def slot_codes(lut: np.ndarray, output_rate_hz: int, knot_rate_hz: int, t_out: np.ndarray, t_knot: np.ndarray):
+    """The output code of every slot, as the firmware computes it (templates/hilc_playback.c.j2).
+
+    With a whole number of output steps per knot, the code at step s of knot k is
+    a + sign(d) * floor((|d| * s + STEPS // 2) / STEPS), d = b - a: exact integers, rounded half away from
+    zero. Otherwise (a rate the firmware refuses, kept for the simulated device's own tests) the linear
+    interpolation at the slot times, rounded half away from zero.
+    """
+    lut = np.asarray(lut, dtype=np.int64)
+    if output_rate_hz % knot_rate_hz == 0:
+        steps = output_rate_hz // knot_rate_hz
+        a = np.repeat(lut[:-1], steps)
+        d = np.repeat(np.diff(lut), steps)
+        s = np.tile(np.arange(steps), lut.size - 1)
+        codes = a + np.sign(d) * ((np.abs(d) * s + steps // 2) // steps)
+        return np.append(codes, lut[-1])[: t_out.size]
+    x = np.interp(t_out, t_knot, lut.astype(float))
+    return np.floor(x + 0.5).astype(np.int64)
