@@ -32,6 +32,19 @@ ROOT = Path(__file__).resolve().parents[1]
 WRAP = 1 << 32
 
 
+def upload_bytes(codes) -> int:
+    """Bytes on the line for uploading ``codes``: LUT_BEGIN, the chunks and LUT_COMMIT, framed."""
+    from host_ilc.protocol.codec import encode
+    from host_ilc.protocol.spec import SPEC
+
+    per = SPEC.by_name("LUT_CHUNK").max_tail
+    name = {"length": len(codes), "crc32": 0}
+    chunks = [
+        encode("LUT_CHUNK", 1, offset=o, tail=[int(c) for c in codes[o : o + per]]) for o in range(0, len(codes), per)
+    ]
+    return len(encode("LUT_BEGIN", 1, **name)) + sum(map(len, chunks)) + len(encode("LUT_COMMIT", 1, **name))
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--config", type=Path, default=ROOT / "examples" / "robot.toml")
@@ -91,9 +104,11 @@ def main() -> None:
         print(f"stack after the loaded trial: deepest use {stack_used} B, {stack_free} B of free RAM never reached")
         wire = 2 * m.size * 10 / config.baud
         t = float(np.median(times))
+        framed = upload_bytes(m) * 10 / config.baud  # every frame of the upload, as it goes on the line
         print(
             f"upload of 1001 knots: median {t * 1e3:.1f} ms over 5; the codes alone take {wire * 1e3:.1f} ms at "
-            f"{config.baud} baud: {wire / t:.3f} of the wire rate"
+            f"{config.baud} baud: {wire / t:.3f} of the wire rate (limit {wire / framed:.3f}: the upload's frames, "
+            f"with COBS, headers and CRCs, take {framed * 1e3:.1f} ms)"
         )
 
     exe = build_harness()

@@ -302,6 +302,19 @@ static avr_cycle_count_t uart_byte_cycles(void) {
     return 10u * per_bit; /* start, 8 data, stop */
 }
 
+/* simavr 1.6 times every UART byte as 11 bits (avr_uart.c counts a parity bit even with parity off), so
+ * the emulated line ran at 10/11 of the UNO's: an 8N1 byte is 10 bits. The UART's byte time is set to the
+ * line's true one, after every write of the baud registers (simavr recomputes it then). */
+static avr_uart_t *uart0;
+static void true_uart_timing(void) {
+    if (uart0 == NULL) {
+        for (avr_io_t *io = avr->io_port; io != NULL; io = io->next)
+            if (io->kind != NULL && strcmp(io->kind, "uart") == 0 && ((avr_uart_t *)io)->name == '0') uart0 = (avr_uart_t *)io;
+        if (uart0 == NULL) return;
+    }
+    uart0->cycles_per_byte = uart_byte_cycles();
+}
+
 static void on_uart_out(struct avr_irq_t *irq, uint32_t value, void *param) {
     (void)irq; (void)param;
     if (tx_len < sizeof tx_buf) {
@@ -354,6 +367,7 @@ static void service_pty(void) {
             if (reset_on_open) external_reset();
         }
     }
+    true_uart_timing();
     /* host -> AVR, while the UART's input FIFO has room */
     /* bytes that arrive while the run is behind the pace reach the UART at the AVR time of their arrival,
        not earlier: the firmware's timestamps then stay true to the wall clock */
