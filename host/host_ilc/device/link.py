@@ -643,13 +643,13 @@ class Link:
 
     def abort(self) -> None:
         """Stop any trial: output zero, feet off."""
-        self.request("ABORT")
+        self.request("ABORT", expect=0)
 
     def status(self) -> dict:
         return dict(self.request("STATUS_REQ").fields)
 
     def heartbeat(self) -> None:
-        self.request("HEARTBEAT")
+        self.request("HEARTBEAT", expect=0)
 
     def device_now_us(self) -> int:
         """The device clock now, from one ping (midpoint; better: :meth:`sync`)."""
