@@ -143,3 +143,27 @@ def test_every_single_lost_or_corrupted_frame_of_an_upload(link, variant, how):
             link.upload_lut(b)
         assert len(lossy.writes) > frames, f"write {k} was {how}ped but nothing was sent again"
         assert_holds_only(link, b, others=[base])
+
+
+def test_an_arm_acknowledged_with_another_length_is_aborted_at_once(link):
+    """If an ARM's ACK ever carried another length, the host must not leave that trial armed."""
+    from host_ilc.device.link import ReplyMismatch
+    from host_ilc.protocol.spec import DeviceState
+
+    a = codes_of(link, 30, seed=10)
+    link.upload_lut(a)
+    link.upload_feet([])
+    real = link._take_reply
+
+    def forged(seq, req):  # the ACK of ARM as a confused device might send it
+        reply = real(seq, req)
+        if reply is not None and req == "ARM" and reply.name == "ACK":
+            reply.fields["value"] = reply["value"] + 1
+        return reply
+
+    link._take_reply = forged
+    with pytest.raises(ReplyMismatch, match="acknowledged ARM with length 31, not 30"):
+        link.arm((link.device_now_us() + 300_000) % WRAP)
+    link._take_reply = real
+    st = link.status()
+    assert st["state"] not in (DeviceState.ARMED, DeviceState.RUNNING) and (st["output_code"], st["feet"]) == (0, 0)

@@ -103,7 +103,7 @@ class ReplyMismatch(LinkError):
         self.request, self.expected, self.got = request, expected, got
         super().__init__(
             f"the device acknowledged {request} with {what} {got}, not {expected}: it handled another request than "
-            "the one meant (a frame was lost or corrupted on the line). Nothing was armed; repeat the step."
+            "the one meant (a frame was lost or corrupted on the line); repeat the step."
         )
 
 
@@ -639,7 +639,13 @@ class Link:
         if table is None:
             raise LinkError("no verified table to arm: upload one first (upload_lut), since a reset forgets it")
         length, crc32 = table
-        self.request("ARM", expect=int(length), start_us=int(start_us) & 0xFFFFFFFF, length=int(length), crc32=crc32)
+        try:
+            self.request(
+                "ARM", expect=int(length), start_us=int(start_us) & 0xFFFFFFFF, length=int(length), crc32=crc32
+            )
+        except ReplyMismatch:
+            self.abort()  # the device armed, but not as meant: stop it before it plays
+            raise
 
     def abort(self) -> None:
         """Stop any trial: output zero, feet off."""
