@@ -249,3 +249,14 @@ def test_errors_stay_host_ilc_errors():
     """Each refusal above is a HostILCError (the CLI prints it as one line and exits 2) and a ValueError."""
     for cls in (ConfigError, ParameterError, TrajectoryError, SimURLError):
         assert issubclass(cls, HostILCError) and issubclass(cls, ValueError)
+
+
+def test_hello_carries_the_microvolts_per_code_only_where_its_field_can():
+    from host_ilc.protocol.spec import hello_uv_per_code
+
+    assert hello_uv_per_code(5.0 / 1023) == round(5.0 / 1023 * 1e9)
+    assert hello_uv_per_code(4.294967295) == (1 << 32) - 1  # the largest the u32 field holds
+    for bad in (4.2949673, 1e-10, 0.0, -1.0, float("nan"), float("inf")):
+        assert hello_uv_per_code(bad) is None, bad
+    with pytest.raises(SimURLError, match="µV per code, which HELLO cannot carry"):
+        parse_url("sim://?kv_full_scale=100&resolution_bits=1&vmax_kv=50")

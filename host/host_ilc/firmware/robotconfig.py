@@ -30,6 +30,7 @@ from pathlib import Path
 from typing import Any
 
 from host_ilc.errors import HostILCError
+from host_ilc.protocol.spec import hello_uv_per_code
 from host_ilc.textfile import parse_toml, read_text
 
 #: kV at the largest code that an amplifier configuration may state (a sanity range: the codes then fit
@@ -269,8 +270,7 @@ class RobotConfig:
             board, baud, output, pwm_pin, i2c, bits, kv_full, v_max, v_min, knot, out_rate, capacity, pins,
             active_high, sync_pin, pulse, wdt, silence, gait, source, enable_pin,
         )  # fmt: skip
-        uv = round(cfg.kv_per_code * 1e9)
-        if not 1 <= uv < 1 << 32:
+        if hello_uv_per_code(cfg.kv_per_code) is None:
             raise ConfigError(
                 f"{source}: amplifier.kv_full_scale = {kv_full:g} kV at {bits} bits is {cfg.kv_per_code * 1e9:.4g} µV "
                 "per code, which the device's HELLO cannot carry (a 32-bit count of µV); check kv_full_scale"

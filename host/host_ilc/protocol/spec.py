@@ -28,6 +28,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import math
 from dataclasses import asdict, dataclass, field
 from enum import IntEnum
 
@@ -350,6 +351,14 @@ _BY_NAME = {m.name: m for m in MESSAGES}
 _BY_ID = {m.id: m for m in MESSAGES}
 #: 32-bit hash of the canonical spec (first four bytes of its SHA-256, big-endian).
 SPEC_HASH = int.from_bytes(hashlib.sha256(SPEC.canonical_json().encode()).digest()[:4], "big")
+
+
+def hello_uv_per_code(kv_per_code: float) -> int | None:
+    """HELLO's ``uv_per_code`` for an output of ``kv_per_code`` kV per code, or None where the field cannot
+    carry it (it must be a whole number of µV from 1 up to what the field's type holds)."""
+    field = next(f for f in _BY_NAME["HELLO"].fields if f.name == "uv_per_code")
+    uv = round(kv_per_code * 1e9) if math.isfinite(kv_per_code) else 0
+    return uv if 1 <= uv < 1 << (8 * field.size) else None
 
 
 def _check_spec() -> None:

@@ -40,6 +40,7 @@ from serial.serialutil import PortNotOpenError, SerialBase, SerialException
 from host_ilc.device.simdevice.device import SimConfig
 from host_ilc.device.simdevice.transport import Disconnected, SimTransport
 from host_ilc.errors import HostILCError
+from host_ilc.protocol.spec import hello_uv_per_code
 
 FLOAT_OPTIONS = {
     "clock_ppm": "clock_ppm",
@@ -144,11 +145,10 @@ def _check_options(url: str, config: SimConfig, link: dict) -> None:
         raise SimURLError(
             f"{url}: option vmax_kv={config.vmax_kv:g} exceeds the full scale kv_full_scale={config.kv_full_scale:g}"
         )
-    uv = round(config.kv_per_code * 1e9)
-    if not 1 <= uv < 1 << 32:
+    if hello_uv_per_code(config.kv_per_code) is None:
         raise SimURLError(
-            f"{url}: kv_full_scale={config.kv_full_scale:g} at resolution_bits={config.resolution_bits} is {uv} µV "
-            "per code, which HELLO cannot carry (32 bits)"
+            f"{url}: kv_full_scale={config.kv_full_scale:g} at resolution_bits={config.resolution_bits} is "
+            f"{config.kv_per_code * 1e9:.4g} µV per code, which HELLO cannot carry (32 bits)"
         )
     if config.vmax_code < 1:
         raise SimURLError(f"{url}: vmax_kv={config.vmax_kv:g} is below one output code ({config.kv_per_code:.4g} kV)")
