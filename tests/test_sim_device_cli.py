@@ -39,7 +39,7 @@ def test_info_bad_port_says_what_to_check(capsys):
 
 
 def test_link_open_bad_sim_option():
-    with pytest.raises(PortError, match="unknown option 'clockppm'"):
+    with pytest.raises(PortError, match="unknown sim:// option 'clockppm'; did you mean 'clock_ppm'"):
         Link.open("sim://?clockppm=3")
 
 

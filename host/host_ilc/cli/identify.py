@@ -95,10 +95,11 @@ def cmd_identify(args) -> int:
         est, val, how = records_from_run(run)
         say(f"fitting {run.path}: {how}; start and fixed values from {base.label}")
     else:
-        from host_ilc.device.link import Link
+        from host_ilc.device.link import Link, check_port
         from host_ilc.firmware.robotconfig import RobotConfig
         from host_ilc.lab.measure import open_source
 
+        check_port(args.port)  # a missing port or a mistyped sim:// option, named before the measurement source
         if args.config is None:
             raise HostILCError(
                 "identify --port needs --config robot.toml (the configuration the firmware was made from)"

@@ -19,7 +19,11 @@ the feet off.  Errors are typed and say what to check.
 from __future__ import annotations
 
 import collections
+import errno
+import os
+import stat
 import time
+import urllib.parse
 import zlib
 from dataclasses import dataclass
 
@@ -117,6 +121,106 @@ class DeviceError(LinkError):
         name = self.code.name if isinstance(self.code, ErrorCode) else f"code {code}"
         advice = ERROR_ADVICE.get(self.code, "see the protocol spec")
         super().__init__(f"device refused {request}: {name} (detail {detail}): {advice}.")
+
+
+#: The pyserial URL schemes host-ilc serves itself: no board behind them, so no cable, port-name or dialout advice.
+OWN_SCHEMES = ("sim", "emu", "native")
+
+NO_BOARD = (
+    "to work without a board, use sim://?config=robot.toml (the simulated device) or emu://?config=robot.toml "
+    "(the generated firmware, emulated)"
+)
+NO_SUCH_PORT = (
+    "there is no such port. Is the UNO plugged in (its power LED lit)? 'host-ilc ports' lists this machine's serial "
+    "ports (an UNO is usually /dev/ttyACM0, a clone with a CH340 chip /dev/ttyUSB0); " + NO_BOARD + "."
+)
+NOT_ALLOWED = (
+    "permission denied. On Linux the serial ports belong to the group dialout ('ls -l {port}' shows it): check "
+    "'groups'; if dialout is missing, 'sudo usermod -aG dialout $USER', then log out and back in (or run 'newgrp "
+    "dialout' in this shell). Some distributions (Arch) use the group uucp instead."
+)
+BUSY = (
+    "the port is busy: another program holds it (the Arduino IDE's serial monitor, pio device monitor, screen or "
+    "minicom, another host-ilc, or ModemManager probing a new device); close it and try again."
+)
+NOT_SERIAL = "{what}. 'host-ilc ports' lists this machine's serial ports; " + NO_BOARD + "."
+GENERIC = (
+    "Check that the UNO is plugged in, the port name ('host-ilc ports', or ls /dev/ttyACM* /dev/ttyUSB*), that no "
+    "other program (serial monitor, pio) holds it, and that you may use it (group dialout)."
+)
+
+
+def _scheme(url: str) -> str:
+    """The URL scheme of a port (``sim``, ``rfc2217``...), or ``""`` for a device path such as /dev/ttyACM0 or COM3."""
+    return urllib.parse.urlsplit(url).scheme if "://" in url else ""
+
+
+def _path_problem(path: str, code: int | None, detail: str = "") -> str | None:
+    """What is wrong with the device path ``path``, from the failure's errno ``code`` and what is at the path."""
+    if code in (errno.EACCES, errno.EPERM):
+        return NOT_ALLOWED.format(port=path)
+    if code == errno.EBUSY:
+        return BUSY
+    if os.name != "posix":
+        return NO_SUCH_PORT if code == errno.ENOENT else None
+    try:
+        mode = os.stat(path).st_mode
+    except FileNotFoundError:
+        return NO_SUCH_PORT
+    except OSError:
+        return None
+    if not stat.S_ISCHR(mode):
+        kind = "a directory" if stat.S_ISDIR(mode) else "a regular file" if stat.S_ISREG(mode) else "no device"
+        return NOT_SERIAL.format(what=f"it is {kind}, not a serial device")
+    if code == errno.ENOTTY or "Inappropriate ioctl" in detail:
+        return NOT_SERIAL.format(what="it is a device but not a serial port (it takes no terminal settings)")
+    return None
+
+
+def port_error(url: str, exc: BaseException) -> PortError:
+    """The :class:`PortError` for ``url`` that ``exc`` kept from opening, naming the actual problem.
+
+    A missing port says so (and points to ``host-ilc ports``), a refused one gives the dialout checklist, a path
+    that is no serial device says what it is; a ``sim://``/``emu://`` URL gets its handler's words (an unknown
+    option and the near one), without the advice for a board that is not there.
+    """
+    scheme = _scheme(url)
+    detail = str(exc)
+    if scheme:  # host-ilc's own URLs say what is wrong with them; other pyserial URLs in pyserial's words
+        return PortError(f"cannot open {url!r}: {detail.removeprefix(url + ': ')}")
+    problem = _path_problem(url, getattr(exc, "errno", None), detail)
+    if problem is not None:
+        return PortError(f"cannot open serial port {url!r}: {problem}")
+    return PortError(f"cannot open serial port {url!r}: {detail}. {GENERIC}")
+
+
+def check_port(url: str) -> None:
+    """Refuse ``url`` at once, without opening it, when it cannot be a port (:class:`PortError`).
+
+    Catches a device path that does not exist, is no device or may not be opened, and a ``sim://`` or ``emu://``
+    URL with an unknown or malformed option, before anything else is set up (a measurement source, a run
+    directory). Opening a real UNO's port resets the board, so this never opens it; :meth:`Link.open` reports
+    whatever only opening can find.
+    """
+    scheme = _scheme(url)
+    try:
+        if scheme == "sim":
+            from host_ilc.device.simdevice.protocol_sim import parse_url
+
+            parse_url(url)
+        elif scheme == "emu":
+            from host_ilc.device.simdevice.protocol_emu import parse_url
+
+            parse_url(url)
+    except (ValueError, serial.SerialException) as exc:
+        raise port_error(url, exc) from None
+    if scheme or os.name != "posix":
+        return
+    problem = _path_problem(url, None)
+    if problem is None and os.path.exists(url) and not os.access(url, os.R_OK | os.W_OK):
+        problem = NOT_ALLOWED.format(port=url)
+    if problem is not None:
+        raise PortError(f"cannot open serial port {url!r}: {problem}")
 
 
 @dataclass(frozen=True)
@@ -228,11 +332,7 @@ class Link:
         try:
             port = serial.serial_for_url(url, baudrate=baud, timeout=0.02, write_timeout=2.0)
         except (serial.SerialException, ValueError, OSError) as exc:
-            raise PortError(
-                f"cannot open serial port {url!r}: {exc}. Check that the UNO is plugged in, the port name "
-                "(ls /dev/ttyACM* /dev/ttyUSB*), that no other program (serial monitor, pio) holds it, "
-                "and that you may use it (group dialout)."
-            ) from None
+            raise port_error(url, exc) from None
         link = cls(port, **kwargs)
         try:
             link.handshake(hello_timeout)
@@ -268,11 +368,15 @@ class Link:
         info = self._require_info()
         if info.config_hash == config.config_hash and info.vmax_code == config.vmax_code:
             return
+        ours = f"{config.source} (config hash {config.config_hash:08x}, Vmax code {config.vmax_code})"
+        theirs = f"config hash {info.config_hash:08x}, Vmax code {info.vmax_code}"
+        url = getattr(self.port, "port", None)
+        scheme = _scheme(url) if isinstance(url, str) else ""
+        if scheme in OWN_SCHEMES:
+            raise ConfigMismatch(_stand_in_mismatch(url, scheme, config.source, ours, theirs))
         raise ConfigMismatch(
-            f"the device's firmware was generated from another robot configuration (config hash "
-            f"{info.config_hash:08x}, Vmax code {info.vmax_code}) than {config.source} (config hash "
-            f"{config.config_hash:08x}, Vmax code {config.vmax_code}). Flash the firmware for this configuration: "
-            f"host-ilc firmware flash --config {config.source} --port ..."
+            f"the device's firmware was generated from another robot configuration ({theirs}) than {ours}. Flash "
+            f"the firmware for this configuration: host-ilc firmware flash --config {config.source} --port ..."
         )
 
     def _take_hello(self) -> Frame | None:
@@ -707,6 +811,23 @@ class Link:
 
     def __exit__(self, *exc) -> None:
         self.close()
+
+
+def _stand_in_mismatch(url: str, scheme: str, source: str, ours: str, theirs: str) -> str:
+    """Why a sim://, emu:// or native:// device reports another configuration than ``source``, and the URL to use."""
+    parts = urllib.parse.urlsplit(url)
+    query = urllib.parse.parse_qsl(parts.query, keep_blank_values=True)
+    given = [value for key, value in query if key == "config"]
+    options = "&".join([f"config={source}"] + [f"{k}={v}" for k, v in query if k != "config"])
+    fixed = f"{scheme}://{parts.netloc}{parts.path}?{options}"
+    if scheme == "sim" and not given:
+        what = "the simulated device reports the default configuration unless it is given config=PATH"
+    elif scheme == "native" and not given:
+        what = "native:// runs the firmware core for examples/robot.toml unless it is given config=PATH"
+    else:
+        device = {"sim": "the simulated device", "emu": "the emulated firmware", "native": "the native core"}[scheme]
+        what = f"{device} was made from config={given[-1]}, another configuration than --config"
+    return f"{url!r} reports another robot configuration ({theirs}) than {ours}: {what}. Use --port '{fixed}'"
 
 
 def _check_ack(request: str, reply: Frame, expected: int | None) -> None:

@@ -21,13 +21,18 @@ import urllib.parse
 import serial
 from serial.serialutil import PortNotOpenError, SerialBase, SerialException
 
+#: The options an ``emu://`` URL takes.
+OPTIONS = ("clock_ppm", "config", "speed")
+
 
 def parse_url(url: str) -> tuple[str, float, float]:
     parts = urllib.parse.urlsplit(url)
     opts = {k: v[-1] for k, v in urllib.parse.parse_qs(parts.query, keep_blank_values=True).items()}
-    unknown = sorted(set(opts) - {"config", "speed", "clock_ppm"})
+    unknown = sorted(set(opts) - set(OPTIONS))
     if unknown:
-        raise SerialException(f"{url}: unknown option {unknown[0]!r}; known options: clock_ppm, config, speed")
+        from host_ilc.device.simdevice.protocol_sim import unknown_option
+
+        raise SerialException(unknown_option(url, "emu", unknown[0], OPTIONS))
     if not opts.get("config"):
         raise SerialException(f"{url}: say which firmware to emulate: emu://?config=robot.toml")
     try:

@@ -68,6 +68,15 @@ class SimURLError(HostILCError, ValueError):
     """A ``sim://`` URL with an unknown or malformed option."""
 
 
+def unknown_option(url: str, scheme: str, key: str, known) -> str:
+    """The message for an unknown option ``key`` of a ``scheme://`` URL: the nearest known one, and all of them."""
+    import difflib
+
+    near = difflib.get_close_matches(key, known, n=1, cutoff=0.6)
+    hint = f"; did you mean {near[0]!r}?" if near else ""
+    return f"{url}: unknown {scheme}:// option {key!r}{hint} ({scheme}:// options: {', '.join(sorted(known))})"
+
+
 def parse_url(url: str, baud: int = 250_000) -> tuple[SimConfig, dict]:
     """Split a ``sim://`` URL into a :class:`SimConfig` and link options."""
     parts = urllib.parse.urlsplit(url)
@@ -98,7 +107,7 @@ def parse_url(url: str, baud: int = 250_000) -> tuple[SimConfig, dict]:
             elif key == "boot_ms":
                 config.boot_s = float(value) / 1000
             else:
-                raise SimURLError(f"{url}: unknown option {key!r}; known options: {', '.join(allowed)}")
+                raise SimURLError(unknown_option(url, "sim", key, allowed))
         except ValueError as exc:
             if isinstance(exc, SimURLError):
                 raise
