@@ -52,8 +52,7 @@ def _compile(tmp_path, compiler, flags):
     main(["firmware", "generate", "--config", str(EXAMPLE), "--out", str(tmp_path)])
     (tmp_path / "t.c").write_text(
         '#include "config.h"\n#include "protocol.h"\n'
-        "static const unsigned gait[][2] = HILC_GAIT_INIT;\n"
-        "int main(void) { return (int)(HILC_VMAX_CODE + HILC_LUT_BYTES + HILC_MSG_PING + gait[0][0]); }\n"
+        "int main(void) { return (int)(HILC_VMAX_CODE + HILC_LUT_BYTES + HILC_MSG_PING + HILC_FEET_CAPACITY); }\n"
     )
     return subprocess.run(
         [compiler, "-std=gnu99", "-Wall", "-Wextra", "-Werror", *flags, "-c", "t.c", "-o", "t.o"],

@@ -27,7 +27,26 @@ def test_example_loads_with_derived_settings():
     assert cfg.ubrr == (7, 0.0)  # 16 MHz / (8 * 250000) - 1 = 7, no error
     assert cfg.vmax_code == math.floor(3.4 / (5.0 / 1023))
     assert cfg.vmax_code * cfg.kv_per_code <= cfg.v_max
-    assert cfg.gait == ((0, 5), (500, 10))
+    assert not hasattr(cfg, "gait")  # the gait is a per-run choice (host_ilc.robot.gait)
+
+
+def test_a_gait_table_says_where_it_moved_and_shows_it_in_trial_time():
+    data = tomllib.loads(EXAMPLE.read_text())
+    data["gait"] = {"default": [[0, 5], [500, 10]]}
+    with pytest.raises(ConfigError) as exc:
+        RobotConfig.from_mapping(data, "old.toml")
+    text = str(exc.value)
+    assert "old.toml" in text and "[gait]" in text and "--gait" in text and "firmware flash" in text
+    # the same foot sequence, in trial time at the configuration's 25 Hz: a gait file that loads
+    snippet = "\n".join(line[2:] for line in text.splitlines() if line.startswith("  "))
+    from host_ilc.robot import gait as gaits
+
+    g = gaits.from_mapping(tomllib.loads(snippet), "snippet")
+    assert [(s.at_s, s.feet) for s in g.switches] == [(0.0, 5), (20.0, 10)]
+    # the hash no longer depends on any gait: the configuration without the table is the example's
+    assert RobotConfig.from_mapping(data, "old.toml", legacy_gait=True).config_hash == RobotConfig.from_toml(
+        EXAMPLE
+    ).config_hash
 
 
 def test_m_trajectory_table_fits_the_sram_budget():
@@ -64,9 +83,6 @@ def test_hash_is_deterministic_and_sensitive():
         (lambda d: d.update(motors={"n": 2}), "unknown table [motors]"),
         (lambda d: d["amplifier"].update(output="dac"), "choose one of pwm, mcp4725"),
         (lambda d: d["safety"].update(watchdog_ms=100), "watchdog_ms"),
-        (lambda d: d["gait"].update(default=[[5, 1], [3, 2]]), "must increase"),
-        (lambda d: d["gait"].update(default=[[0, 16]]), "bitmasks lie in 0..15"),
-        (lambda d: d["gait"].update(default=[[2000, 1]]), "beyond lut_capacity"),
         (lambda d: d["feet"].update(pins=[2, 3]), "four foot pins"),
         (lambda d: d["board"].update(baud="fast"), "whole number"),
     ],

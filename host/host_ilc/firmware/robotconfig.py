@@ -11,7 +11,10 @@ the file, the key and what to change.  Tables and keys (units in the names)::
     [feet]       pins = [four pins], active_high
     [sync]       pin, pulse_ms
     [safety]     watchdog_ms, host_silence_s (0.05 to 3600 s; the trial ends when the host is silent that long)
-    [gait]       default = [[knot index, feet bitmask], ...]
+
+The gait is not here: the firmware plays whatever foot sequence the host uploads with each trial, so it is a
+per-run choice (:mod:`host_ilc.robot.gait`, ``host-ilc learn --gait``). A configuration that still has host-ilc
+0.2's ``[gait]`` table is refused with where it moved to (:func:`legacy_gait` reads it for old run directories).
 
 The UNO's constraints are checked here: pins 0/1 belong to Serial, Timer1's
 pins 9/10 cannot drive a foot while Timer1 makes the amplifier's PWM, no pin
@@ -80,7 +83,6 @@ class RobotConfig:
     sync_pulse_ms: int
     watchdog_ms: int
     host_silence_s: float
-    gait: tuple[tuple[int, int], ...]
     source: str = "<config>"
     enable_pin: int | None = None
 
@@ -136,7 +138,8 @@ class RobotConfig:
 
     # ------------------------------------------------------------ loading
     @classmethod
-    def from_toml(cls, path: str | Path) -> RobotConfig:
+    def from_toml(cls, path: str | Path, legacy_gait: bool = False) -> RobotConfig:
+        """The configuration in the TOML file ``path`` (``legacy_gait``: see :meth:`from_mapping`)."""
         path = Path(path)
         try:
             text = read_text(path, ConfigError, "robot configuration")
@@ -144,10 +147,16 @@ class RobotConfig:
             raise ConfigError(f"robot config {str(path)!r} does not exist; start from examples/robot.toml") from None
         except OSError as exc:
             raise ConfigError(f"robot config {str(path)!r} cannot be read: {exc.strerror}") from None
-        return cls.from_mapping(parse_toml(text, path, ConfigError, "robot configuration"), str(path))
+        data = parse_toml(text, path, ConfigError, "robot configuration")
+        return cls.from_mapping(data, str(path), legacy_gait=legacy_gait)
 
     @classmethod
-    def from_mapping(cls, data: dict, source: str = "<config>") -> RobotConfig:
+    def from_mapping(cls, data: dict, source: str = "<config>", legacy_gait: bool = False) -> RobotConfig:
+        """The configuration in ``data``; ``legacy_gait=True`` skips a 0.2 ``[gait]`` table (see :func:`legacy_gait`)."""
+        if "gait" in data:
+            if not legacy_gait:
+                raise ConfigError(gait_moved_message(data["gait"], source, data))
+            data = {k: v for k, v in data.items() if k != "gait"}
         r = _Reader(data, source)
         board = r.choice("board.name", ("uno",), "uno")
         # the output interrupt keeps interrupts off for up to ~1000 cycles: above 250000 baud the UART's
@@ -190,7 +199,6 @@ class RobotConfig:
             )
         if not 0.05 <= silence <= 3600:
             raise ConfigError(f"{source}: safety.host_silence_s = {silence} must lie in 0.05 to 3600 s; 2 is typical")
-        gait = r.gait("gait.default")
         r.no_unknown_keys()
 
         if not KV_FULL_SCALE_RANGE[0] <= kv_full <= KV_FULL_SCALE_RANGE[1]:
@@ -268,7 +276,7 @@ class RobotConfig:
             )
         cfg = cls(
             board, baud, output, pwm_pin, i2c, bits, kv_full, v_max, v_min, knot, out_rate, capacity, pins,
-            active_high, sync_pin, pulse, wdt, silence, gait, source, enable_pin,
+            active_high, sync_pin, pulse, wdt, silence, source, enable_pin,
         )  # fmt: skip
         if hello_uv_per_code(cfg.kv_per_code) is None:
             raise ConfigError(
@@ -288,12 +296,38 @@ class RobotConfig:
                 f"the firmware would need {budget['total']} of the UNO's {SRAM_BYTES} B of SRAM. Lower "
                 f"playback.lut_capacity to at most {room}, or the knot rate."
             )
-        for sample, _state in gait:
-            if sample >= capacity:
-                raise ConfigError(
-                    f"{source}: gait.default has an event at knot {sample}, beyond lut_capacity {capacity}"
-                )
         return cfg
+
+
+def legacy_gait(data: dict) -> list[tuple[int, int]] | None:
+    """The ``(knot, bitmask)`` events of a host-ilc 0.2 ``[gait] default`` table in ``data``, or None."""
+    gait = data.get("gait")
+    if not isinstance(gait, dict) or not isinstance(gait.get("default"), list):
+        return None
+    try:
+        return [(int(k), int(m)) for k, m in gait["default"]]
+    except (TypeError, ValueError):
+        return None
+
+
+def gait_moved_message(table, source: str, data: dict) -> str:
+    """Where the ``[gait]`` table went, with the same foot sequence written as a gait file in trial time."""
+    events = legacy_gait(data) or []
+    rate = data.get("playback", {}).get("knot_rate_hz", 25) if isinstance(data.get("playback"), dict) else 25
+    lines = [
+        f"{source}: the [gait] table is no longer part of the robot configuration (host-ilc 0.3): the firmware never "
+        "used it, it only made every new trajectory length a re-flash. Delete the [gait] table from "
+        f"{source} (the firmware's configuration hash changes: run host-ilc firmware flash once) and give the gait "
+        "per run: host-ilc learn --gait default (feet 1 and 3 hold while the body expands, 2 and 4 while it "
+        "contracts), --gait none, --gait all, or --gait FILE.toml."
+    ]
+    if events and isinstance(rate, int) and rate > 0:
+        lines.append(f"Your table as a gait file (in trial time at {rate} Hz), to save as gait.toml:")
+        lines.append('  name = "from-robot-config"')
+        for k, m in events:
+            feet = [f for f in range(1, 5) if m & (1 << (f - 1))]
+            lines += ["  [[switch]]", f"  at_s = {k / rate:g}", f"  feet = {feet}"]
+    return "\n".join(lines)
 
 
 def _port_letter(pin: int) -> str:
@@ -390,28 +424,6 @@ class _Reader:
             if isinstance(pin, bool) or not isinstance(pin, int) or not 0 <= pin <= 19:
                 raise ConfigError(f"{self.source}: {key} has {pin!r}; pins are 0–19 (A0–A5 are 14–19)")
         return tuple(value)  # type: ignore[return-value]
-
-    def gait(self, key: str) -> tuple[tuple[int, int], ...]:
-        value = self._get(key, [])
-        events = []
-        last = -1
-        for item in value if isinstance(value, list) else [None]:
-            if not (
-                isinstance(item, list)
-                and len(item) == 2
-                and all(isinstance(v, int) and not isinstance(v, bool) for v in item)
-            ):
-                raise ConfigError(
-                    f"{self.source}: {key} must be a list of [knot index, feet bitmask] pairs, got {item!r}"
-                )
-            sample, state = item
-            if sample <= last or not 0 <= state <= 0x0F:
-                raise ConfigError(
-                    f"{self.source}: {key} event {item}: knot indices must increase and bitmasks lie in 0..15 (bit i = foot i+1)"
-                )
-            last = sample
-            events.append((sample, state))
-        return tuple(events)
 
     def no_unknown_keys(self) -> None:
         known_tables = {k.split(".")[0] for k in self.read}
