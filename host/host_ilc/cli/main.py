@@ -24,6 +24,7 @@ COMMANDS: tuple[tuple[str, str, str], ...] = (
     ("simulate", "simulate", "learn a trajectory trial by trial on the simulated robot"),
     ("analyze", "analyze", "predict whether a law converges on a plant: spectral radius, 2-norm, frequency test"),
     ("info", "info", "handshake with a device and print what it reports (and its clock offset and drift)"),
+    ("ports", "ports", "list the serial ports, marking the likely UNOs and possible clones"),
     ("sim-device", "sim_device", "serve the simulated UNO and robot on a pseudo-terminal"),
     ("learn", "learn", "learn the voltage trial by trial on a device (hardware in the loop)"),
     ("identify", "identify", "fit the DEA model to recorded trials (system identification)"),
