@@ -27,8 +27,8 @@ A live source (e.g. OptiTrack NatNet) implements the same two methods; see
 
 from __future__ import annotations
 
-import csv
-import io
+import fnmatch
+import glob
 import math
 import time
 import urllib.parse
@@ -277,25 +277,35 @@ class EmulatedRobotSource:
 
 
 # ---------------------------------------------------------------- CSV exports
-CSV_OPTIONS = ("time", "x", "scale", "sync", "threshold", "clock", "offset", "wait")
+CSV_OPTIONS = ("time", "x", "scale", "sync", "threshold", "clock", "offset", "wait", "zero", "analog")
+#: Where a Motive take's analog (NI-DAQ) channels are, next to its export: ``{stem}`` is the export's name
+#: without ``.csv``, ``{take}`` its metadata's take name; glob patterns allowed.
+ANALOG_DEFAULT = "{stem}_*.csv"
 
 
 class CsvSource:
-    """One CSV export per trial from a motion-capture system.
+    """One CSV export per trial from a motion-capture system (a plain table, or OptiTrack Motive's layout).
 
     Spec ``csv:WHERE?option=value&...``.  ``WHERE`` is a directory (the
     newest ``*.csv`` that appears there after the trial is taken) or a file
     name template with ``{trial}`` (e.g. ``takes/trial{trial:03d}.csv``).
-    Options (the column mapping):
+    Options (the column mapping; columns are addressed as in :mod:`~host_ilc.lab.motive`:
+    a name, Motive's ``NAME/KIND/AXIS`` such as ``robot:EA3/Position/X``, or ``#N``):
 
-    ``time``       time column, s (default ``time``)
-    ``x``          displacement column (default ``x``)
-    ``scale``      multiply the displacement by this to get cm (default 1; 0.1 for mm, -0.1 for mm along −axis)
-    ``sync``       column recording the device's sync output (TTL or analog); its first rising edge is knot 0
+    ``time``       time column, s (default ``time``, else Motive's ``Time (Seconds)``)
+    ``x``          displacement: a column (default ``x``), ``diff(A,B)``, ``diff(A,B,AXIS)`` or ``distance(A,B)``
+    ``scale``      multiply the displacement by this to get cm (default: from the file's ``Length Units``, else 1;
+                   0.1 for mm, -0.1 for mm along −axis); one that contradicts ``Length Units`` is an error
+    ``sync``       column recording the device's sync output (TTL or analog); its first rising edge is knot 0.
+                   Not in the export: read from the take's analog file (``analog``)
+    ``analog``     the analog (NI-DAQ) file beside the export, ``{stem}``/``{take}`` and globs allowed
+                   (default ``{stem}_*.csv``); given, the sync column is read there only
     ``threshold``  level of the rising edge (default: halfway between the column's min and max)
     ``clock``      ``sync`` (default with a sync column) or ``unix`` (time is Unix time, s: aligned by the
                    host's clock, to the accuracy of its wall clock against the motion-capture PC's)
     ``offset``     seconds added to every time value (default 0)
+    ``zero``       1: subtract the displacement at knot 0 (interpolated at the sync edge; clock=unix: at knot 0's
+                   time) from every frame, e.g. for a distance between markers (default 0)
     ``wait``       seconds to wait for the export after the trial ends (default 120)
 
     Lines before the header (metadata rows of some exporters) are skipped;
@@ -305,7 +315,9 @@ class CsvSource:
     name = "csv"
 
     def __init__(self, spec: str):
-        parts = urllib.parse.urlsplit(spec)
+        from host_ilc.lab.motive import MOTIVE_TIME, XSpec
+
+        parts = urllib.parse.urlsplit(spec, allow_fragments=False)  # '#N' addresses a column by number
         if parts.scheme != "csv" or not (parts.netloc or parts.path):
             raise MeasurementError(f"--mocap {spec!r}: a CSV source is csv:DIR or csv:FILE{{trial}}.csv[?options]")
         self.where = (parts.netloc + parts.path) if parts.netloc else parts.path
@@ -313,21 +325,32 @@ class CsvSource:
         unknown = sorted(set(opts) - set(CSV_OPTIONS))
         if unknown:
             raise MeasurementError(f"--mocap {spec!r}: unknown option {unknown[0]!r}; known: {', '.join(CSV_OPTIONS)}")
-        self.time_col = opts.get("time", "time")
+        self.time_refs = (opts["time"],) if "time" in opts else ("time", MOTIVE_TIME)
+        self.time_col = self.time_refs[0]
+        try:
+            self.x = XSpec.parse(opts.get("x", "x"))
+        except ValueError as exc:
+            raise MeasurementError(f"--mocap {spec!r}: {exc}") from None
         self.x_col = opts.get("x", "x")
         self.sync_col = opts.get("sync") or None
-        self.scale = _opt_float(opts, "scale", 1.0, spec)
+        self.analog = opts.get("analog") or None
+        self.scale = _opt_float(opts, "scale", None, spec)
         self.threshold = _opt_float(opts, "threshold", None, spec)
         self.offset = _opt_float(opts, "offset", 0.0, spec)
         self.wait_s = _opt_float(opts, "wait", 120.0, spec)
         self.clock = opts.get("clock", "sync" if self.sync_col else "")
+        if opts.get("zero", "0") not in ("0", "1"):
+            raise MeasurementError(f"--mocap {spec!r}: zero is 1 (subtract the displacement at knot 0) or 0")
+        self.zero = opts.get("zero") == "1"
         if self.clock not in ("sync", "unix"):
             raise MeasurementError(
                 f"--mocap {spec!r}: say how to place knot 0: a sync column (sync=COLUMN) or clock=unix"
             )
         if self.clock == "sync" and not self.sync_col:
             raise MeasurementError(f"--mocap {spec!r}: clock=sync needs the sync column (sync=COLUMN)")
-        if self.scale == 0 or not math.isfinite(self.scale):
+        if self.analog and self.clock != "sync":
+            raise MeasurementError(f"--mocap {spec!r}: analog= is where the sync column is: it needs sync=COLUMN")
+        if self.scale is not None and self.scale == 0:
             raise MeasurementError(f"--mocap {spec!r}: scale must be a finite non-zero factor to cm")
         if self.wait_s < 0:
             raise MeasurementError(f"--mocap {spec!r}: wait must be ≥ 0 s")
@@ -344,6 +367,13 @@ class CsvSource:
             raise MeasurementError(
                 f"--mocap {spec!r}: {self.where!r} is neither a directory nor a file template with {{trial}}"
             )
+        try:
+            self._analog_pattern(Path("take.csv"), "take")
+        except (ValueError, KeyError, IndexError) as exc:
+            raise MeasurementError(
+                f"--mocap {spec!r}: the analog template {self.analog!r} is not valid ({exc}); use {{stem}} (the "
+                "export's name without .csv) or {take} (its take name)"
+            ) from None
         self._seen: dict[str, float] = {}
         self._used: set[tuple[str, float]] = set()
         self._armed_unix = 0.0
@@ -357,6 +387,22 @@ class CsvSource:
         if not self.is_template:
             self._seen = {p.name: p.stat().st_mtime for p in Path(self.where).glob("*.csv")}
 
+    def _analog_pattern(self, path: Path, take: str | None) -> str:
+        """The glob of a take's analog files (an absolute pattern, or one relative to the export's directory)."""
+        stem, take = glob.escape(path.stem), glob.escape(take or path.stem)
+        pattern = (self.analog or ANALOG_DEFAULT).format(stem=stem, take=take)
+        return pattern if Path(pattern).is_absolute() else str(Path(glob.escape(str(path.parent))) / pattern)
+
+    def _is_analog_file(self, p: Path, others: list[Path]) -> bool:
+        """Whether ``p`` is the analog file of another export in the same directory (never a take of its own)."""
+        if self.clock != "sync":
+            return False
+        for q in others:
+            pattern = (self.analog or ANALOG_DEFAULT).format(stem=glob.escape(q.stem), take=glob.escape(q.stem))
+            if q != p and "/" not in pattern and fnmatch.fnmatchcase(p.name, pattern):
+                return True
+        return False
+
     def _next_file(self, trial: int) -> Path:
         deadline = time.monotonic() + self.wait_s
         while True:
@@ -364,11 +410,9 @@ class CsvSource:
                 path = Path(self.where.format(trial=trial))
                 candidates = [path] if path.exists() else []
             else:
-                candidates = [
-                    p
-                    for p in Path(self.where).glob("*.csv")
-                    if p.name not in self._seen or p.stat().st_mtime > self._seen[p.name]
-                ]
+                every = list(Path(self.where).glob("*.csv"))
+                candidates = [p for p in every if p.name not in self._seen or p.stat().st_mtime > self._seen[p.name]]
+                candidates = [p for p in candidates if not self._is_analog_file(p, every)]
             # only exports written since this trial was armed, and each at most once: a stale file from an
             # earlier playback (or a late export of a failed trial) must never pass for this trial's
             fresh = self._armed_unix - self.MTIME_SLACK_S
@@ -377,9 +421,7 @@ class CsvSource:
             ]
             if candidates:
                 path = max(candidates, key=lambda p: p.stat().st_mtime)
-                size = path.stat().st_size
-                time.sleep(0.05)  # still being written?
-                if path.stat().st_size == size and size > 0:
+                if _settled(path):
                     self._used.add((str(path), path.stat().st_mtime))
                     return path
             if time.monotonic() >= deadline:
@@ -392,56 +434,136 @@ class CsvSource:
 
     def collect(self, timing: TrialTiming, link) -> Measurement:
         path = self._next_file(timing.trial)
-        return self.read(path, timing.unix_minus_monotonic_s)
-
-    def read(self, path: Path, unix_minus_monotonic_s: float = 0.0) -> Measurement:
-        """Parse one export (errors name the file, line and column)."""
-        try:
-            text = Path(path).read_text(encoding="utf-8-sig")
-        except (OSError, UnicodeDecodeError) as exc:
-            raise MeasurementError(f"{path}: cannot read the export: {exc}") from None
-        try:
-            rows = list(csv.reader(io.StringIO(text)))
-        except csv.Error as exc:
-            raise MeasurementError(f"{path}: not a readable CSV export ({exc})") from None
-        wanted = [self.time_col, self.x_col] + ([self.sync_col] if self.sync_col else [])
-        header_at = next(
-            (i for i, row in enumerate(rows[:50]) if all(c in [h.strip() for h in row] for c in wanted)), None
+        return self.read(
+            path,
+            timing.unix_minus_monotonic_s,
+            knot0_host=float(timing.knot_host[0]),
+            wait_until=time.monotonic() + self.wait_s,
         )
-        if header_at is None:
-            first = ",".join(rows[0]) if rows else "(empty file)"
-            raise MeasurementError(
-                f"{path}: no header line with the columns {', '.join(map(repr, wanted))} in the first 50 lines "
-                f"(first line: {first[:80]!r}); map the columns with time=, x= and sync="
-            )
-        header = [h.strip() for h in rows[header_at]]
-        idx = [header.index(c) for c in wanted]
-        cols: list[list[float]] = [[] for _ in wanted]
-        for lineno, row in enumerate(rows[header_at + 1 :], start=header_at + 2):
-            if not row or all(not c.strip() for c in row):
-                continue
-            values = []
-            for name, i in zip(wanted, idx, strict=True):
-                cell = row[i].strip() if i < len(row) else ""
-                try:
-                    values.append(float(cell) if cell else math.nan)
-                except ValueError:
-                    raise MeasurementError(
-                        f"{path}, line {lineno}, column {name!r}: {cell!r} is not a number"
-                    ) from None
-            for col, v in zip(cols, values, strict=True):
-                col.append(v)
-        t = np.asarray(cols[0]) + self.offset
-        x = np.asarray(cols[1]) * self.scale
+
+    def read(
+        self,
+        path: Path,
+        unix_minus_monotonic_s: float = 0.0,
+        knot0_host: float | None = None,
+        wait_until: float | None = None,
+    ) -> Measurement:
+        """Parse one export (errors name the file, line and column).
+
+        ``knot0_host`` (host time of knot 0) is needed for ``zero=1`` with
+        ``clock=unix``; ``wait_until`` (``time.monotonic()``) is how long to
+        wait for a separate analog file written after the trial was armed.
+        """
+        from host_ilc.lab.motive import Table
+
+        path = Path(path)
+        table = Table.read(path, self.time_refs, [self.time_col, *self.x.columns])
+        t = table.values(self._time_column(table)) + self.offset
+        x = self.x.evaluate(table) * self._scale(table)
         if t.size < 2:
             raise MeasurementError(f"{path}: fewer than two data lines")
         sync_t = None
         host_offset = None
         if self.clock == "sync":
-            sync_t = _rising_edge(t, np.asarray(cols[2]), self.threshold, f"{path}, column {self.sync_col!r}")
+            if not self.analog and table.has(self.sync_col):
+                level, t_sync, where = table.values(table.resolve(self.sync_col, "sync")), t, path
+            else:
+                where = self._analog_file(path, table, wait_until)
+                analog = Table.read(where, self._analog_time_refs(), [self.time_col, self.sync_col])
+                take, other = table.meta.get("Take Name"), analog.meta.get("Take Name")
+                if take and other and take != other:
+                    raise MeasurementError(
+                        f"{where}: the analog file is of take {other!r}, but {path.name} is of take {take!r}; "
+                        "export the take's own analog data (or name it with analog=)"
+                    )
+                level = analog.values(analog.resolve(self.sync_col, "sync"))
+                t_sync = analog.values(self._time_column(analog, self._analog_time_refs())) + self.offset
+            sync_t = _rising_edge(t_sync, level, self.threshold, f"{where}, column {self.sync_col!r}")
+            knot0 = sync_t
         else:
             host_offset = unix_minus_monotonic_s
+            knot0 = None if knot0_host is None else knot0_host + host_offset
+        if self.zero:
+            x = x - _value_at(t, x, knot0, path)
         return Measurement(t, x, sync_t, "host", host_offset, origin=str(path))
+
+    def _time_column(self, table, refs: tuple[str, ...] | None = None) -> int:
+        refs = refs or self.time_refs
+        return table.resolve(next((r for r in refs if table.has(r)), refs[0]), "time")
+
+    def _analog_time_refs(self) -> tuple[str, ...]:
+        from host_ilc.lab.motive import MOTIVE_TIME
+
+        return tuple(dict.fromkeys((*self.time_refs, MOTIVE_TIME, "Time", "time")))
+
+    def _scale(self, table) -> float:
+        """cm per unit of the displacement: the file's ``Length Units``, checked against ``scale=``."""
+        declared = table.length_unit_cm()
+        if declared is None or declared[1] is None:
+            if declared is not None and self.scale is None:
+                raise MeasurementError(
+                    f"{table.path}: the file declares Length Units {declared[0]!r}, a unit not known here "
+                    f"({', '.join(_known_units())}): give its factor to cm with scale="
+                )
+            return 1.0 if self.scale is None else self.scale
+        unit, cm = declared
+        if self.scale is None:
+            return cm
+        if not math.isclose(abs(self.scale), cm, rel_tol=1e-9):
+            raise MeasurementError(
+                f"{table.path}: scale={self.scale:g} contradicts the file, which declares Length Units {unit} "
+                f"({cm:g} cm each): drop scale= (the units are read from the file), or give scale=-{cm:g} to "
+                "flip the axis"
+            )
+        return self.scale
+
+    def _analog_file(self, path: Path, table, wait_until: float | None) -> Path:
+        """The take's analog file (sync column), waiting for it up to ``wait_until``."""
+        pattern = self._analog_pattern(path, table.meta.get("Take Name"))
+        fresh = self._armed_unix - self.MTIME_SLACK_S if wait_until is not None else -math.inf
+        while True:
+            found = sorted(p for p in map(Path, glob.glob(pattern)) if p != path and p.stat().st_mtime >= fresh)
+            if len(found) > 1:
+                raise MeasurementError(
+                    f"{path}: {len(found)} analog files fit {pattern!r} ({', '.join(p.name for p in found)}): "
+                    "name the one with the sync column with analog="
+                )
+            if found and (wait_until is None or _settled(found[0])):
+                return found[0]
+            if wait_until is None or time.monotonic() >= wait_until:
+                inside = f"no column {self.sync_col!r} (option sync=) in the export, and " if not self.analog else ""
+                raise MeasurementError(
+                    f"{path}: {inside}no analog file {pattern!r} written for it (Motive writes the NI-DAQ "
+                    "channels, where the sync is recorded, to a separate file of the take): export the take's "
+                    "analog data beside it, or say where it is with analog= (e.g. analog={stem}_analog.csv)"
+                )
+            time.sleep(0.05)
+
+
+def _settled(path: Path) -> bool:
+    """Whether a file is complete: not empty, and the same size 50 ms later (still being written?)."""
+    size = path.stat().st_size
+    time.sleep(0.05)
+    return size > 0 and path.stat().st_size == size
+
+
+def _known_units() -> list[str]:
+    from host_ilc.lab.motive import UNITS_CM
+
+    return list(UNITS_CM)
+
+
+def _value_at(t: np.ndarray, x: np.ndarray, t0: float | None, path: Path) -> float:
+    """The displacement at source time ``t0``, interpolated between the usable frames around it (for zero=1)."""
+    if t0 is None:
+        raise MeasurementError(f"{path}: zero=1 with clock=unix needs the trial's timing (read it through collect)")
+    ok = np.isfinite(t) & np.isfinite(x)
+    if not ok.any() or not (t[ok][0] <= t0 <= t[ok][-1]):
+        raise MeasurementError(
+            f"{path}: zero=1: no usable frames around knot 0 (t = {t0:.3f} s) to take the displacement there; "
+            "start the recording before the trial and keep the markers in view"
+        )
+    return float(np.interp(t0, t[ok], x[ok]))
 
 
 def _rising_edge(t: np.ndarray, level: np.ndarray, threshold: float | None, where: str) -> float:
