@@ -22,7 +22,9 @@ def register(sub) -> None:
         epilog=EPILOG,
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    emu.add_argument("--config", type=Path, required=True, help="robot configuration TOML (see examples/robot.toml)")
+    emu.add_argument(
+        "--config", type=Path, required=True, help="robot configuration TOML (host-ilc config init writes one)"
+    )
     emu.add_argument(
         "--speed",
         type=nonnegative_float,

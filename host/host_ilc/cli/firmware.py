@@ -15,11 +15,13 @@ def register(sub) -> None:
     gen = fw_sub.add_parser(
         "generate",
         help="render templates/ into firmware/ for a robot configuration (deterministic, with hashes)",
-        description="Validate the robot configuration (see examples/robot.toml) and render the firmware into DIR: "
+        description="Validate the robot configuration (host-ilc config init writes one to start from) and render the firmware into DIR: "
         "config.h, protocol.h, the portable core (hilc_frame, hilc_device = protocol, hilc_playback, hilc_feet, "
         "hilc_table) and the Arduino glue (hilc_main.cpp).",
     )
-    gen.add_argument("--config", required=True, type=Path, help="robot configuration TOML, e.g. examples/robot.toml")
+    gen.add_argument(
+        "--config", required=True, type=Path, help="robot configuration TOML (host-ilc config init writes one)"
+    )
     gen.add_argument("--out", type=Path, default=Path("firmware"), help="output directory (default: firmware)")
     gen.set_defaults(func=cmd_firmware_generate)
     bld = fw_sub.add_parser(

@@ -31,6 +31,7 @@ COMMANDS: tuple[tuple[str, str, str], ...] = (
     ("report", "report", "MAER table and figures of a learning run"),
     ("emulate", "emulate", "run the generated firmware cycle-accurately in simavr on a pseudo-terminal"),
     ("firmware", "firmware", "generate, build or flash the UNO firmware from a robot configuration"),
+    ("config", "config", "robot configurations: init (write a commented starting configuration)"),
     ("protocol", "protocol", "the trial protocol: render its C header, print its hash"),
     ("plant", "plant", "print or check plant parameter files"),
 )

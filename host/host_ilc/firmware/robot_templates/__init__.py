@@ -1,0 +1,1 @@
+"""Starting robot configurations (``host-ilc config init``): one commented TOML per amplifier output."""
