@@ -20,6 +20,7 @@ from host_ilc.lab.learn import LearnError, LearnSettings, Plan, input_to_lut, le
 from host_ilc.lab.measure import Measurement, MeasurementError, SimMocapSource, TrialTiming, align
 from host_ilc.lab.rundir import RunDir, RunDirError
 from host_ilc.protocol.spec import DeviceState
+from host_ilc.robot.gait import GaitError
 from host_ilc.robot.params import DEAParams
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -45,7 +46,7 @@ def params():
 
 def new_run(tmp_path, plan, url="sim://", name="run"):
     return RunDir.create(tmp_path / name, run_meta(plan, url, "sim", None), ROBOT.read_text(), plan.params.to_toml(),
-                         plan.t, plan.y_d)  # fmt: skip
+                         plan.t, plan.y_d, {"gait.toml": plan.gait.to_toml()})  # fmt: skip
 
 
 # ---------------------------------------------------------------- the LUT as the firmware plays it
@@ -67,17 +68,26 @@ def test_lut_is_clamped_to_vmax_and_quantised(domain, config, params):
 def test_trajectory_longer_than_the_table_is_refused(params):
     data = _toml(ROBOT)
     data["playback"]["lut_capacity"] = 300
-    data["gait"]["default"] = [[0, 5], [200, 10]]
     cfg = RobotConfig.from_mapping(data)
     with pytest.raises(LearnError, match="lut_capacity"):
         Plan.build(LearnSettings(trajectory="S"), cfg, params)
 
 
-def test_gait_beyond_the_trial_is_refused(config, params, tmp_path):
+def test_the_default_gait_fits_a_short_trajectory_without_reflashing(config, params, tmp_path):
+    ref = tmp_path / "short.csv"
+    ref.write_text("t,y\n0,0\n1,0.004\n2,0.001\n")  # 2 s: rises, then falls
+    plan = Plan.build(LearnSettings(trajectory=str(ref)), config, params)
+    assert plan.feet == [(0, 0b0101), (25, 0b1010)]  # switched at the turn, 1 s at 25 Hz
+    assert plan.gait.name == "default"
+
+
+def test_a_gait_switch_beyond_the_trial_is_refused_naming_it(config, params, tmp_path):
     ref = tmp_path / "short.csv"
     ref.write_text("t,y\n0,0\n1,0.001\n2,0.004\n")
-    with pytest.raises(LearnError, match=r"\[gait\] default"):
-        Plan.build(LearnSettings(trajectory=str(ref)), config, params)
+    gait = tmp_path / "late.toml"
+    gait.write_text("[[switch]]\nat_s = 0\nfeet = [1, 3]\n[[switch]]\nat_s = 20\nfeet = [2, 4]\n")
+    with pytest.raises(GaitError, match=r"late.toml: switch 2 \(at_s = 20 s\) falls outside the trial of trajectory"):
+        Plan.build(LearnSettings(trajectory=str(ref), gait=str(gait)), config, params)
 
 
 def _toml(path):
@@ -212,24 +222,29 @@ def test_learning_on_the_simulated_device_reaches_the_target(tmp_path, config, p
         out = learn(link, SimMocapSource(), plan, run, say=lines.append)
         device = link.port.sim.device
         log = list(device.output_log)
-    assert out["trials_to_target"] is not None and out["trials_to_target"] <= BENCH_TRIALS, out["maer"]
+    assert out["itn_at_target"] is not None and out["itn_at_target"] <= BENCH_TRIALS - 1, out["maer"]
     assert out["maer"][-1] < 5.0 and out["maer"][0] > 50.0  # it learned: from u0 = 0 to the target
     assert out["stop"].startswith("the target MAER 5 % was reached")
     assert max(code for _t, code, _f in log) <= config.vmax_code
     assert log[-1][1:] == (0, 0)  # outputs zero and feet off after the run
-    assert len(lines) == out["trials_played"] and "MAER" in lines[0]
+    assert (
+        len(lines) == out["trials_played"] and lines[0].startswith(f"ITN  0/{BENCH_TRIALS - 1}") and "MAER" in lines[0]
+    )
+    assert all(len(line) < 80 for line in lines)
     # the run directory has everything, readable without host-ilc
     rows = (run.path / "summary.csv").read_text().splitlines()
-    assert rows[0] == "trial,itn,status,maer_percent" and len(rows) == out["trials_played"] + 1
+    assert rows[0] == "itn,attempt,status,maer_percent,clamped_knots,below_vmin_knots,dir"
+    assert len(rows) == out["trials_played"] + 1 and rows[2].startswith("1,0,ok,") and rows[2].endswith(",0001")
     trial = json.loads((run.trials_dir / "0001" / "trial.json").read_text())
     assert trial["status"] == "ok" and trial["alignment"] == "sync" and trial["done"]["samples"] == plan.t.size
+    assert trial["itn"] == 1 and trial["attempt"] == 0 and "trial" not in trial
     assert [e["name"] for e in trial["events"]][0] == "TRIAL_STARTED" and trial["events"][-1]["name"] == "TRIAL_DONE"
-    assert {e["sample"] for e in trial["events"] if e["name"] == "FOOT"} == {k for k, _ in config.gait}
+    assert {e["sample"] for e in trial["events"] if e["name"] == "FOOT"} == {k for k, _ in plan.feet}
     for name in ("input.csv", "measured.csv", "aligned.csv"):
         assert (run.trials_dir / "0001" / name).stat().st_size > 0
     # replaying the saved trials restores the law exactly (what --resume does)
     again = replay(Plan.build(settings, config, params), RunDir.open(run.path))
-    assert again.iteration == out["trials_played"] and again.trials_to_target == out["trials_to_target"]
+    assert again.iteration == out["trials_played"] and again.itn_at_target == out["itn_at_target"]
 
 
 class FaultAt:
@@ -240,8 +255,13 @@ class FaultAt:
         self.fired = False
         self.calls = 0
 
-    def __call__(self, elapsed, duration):
-        if not self.fired and len(self.link.port.sim.device.mocap.sync_times) == self.trial + 1:
+    def __call__(self, status):
+        elapsed = status.elapsed_s
+        if (
+            status.phase == "playing"
+            and not self.fired
+            and len(self.link.port.sim.device.mocap.sync_times) == self.trial + 1
+        ):
             if elapsed >= self.after_s:
                 self.fired = True
                 self.action(self.link.port.sim)
@@ -253,7 +273,7 @@ def _run_with_fault(tmp_path, config, params, action, trials=3, **url):
     link = Link.open(sim_url(**url))
     fault = FaultAt(link, 1, 5.0, action)
     try:
-        out = learn(link, SimMocapSource(), plan, run, say=lambda _l: None, playing=fault)
+        out = learn(link, SimMocapSource(), plan, run, say=lambda _l: None, status=fault)
         device = link.port.sim.device
     finally:
         link.close()
@@ -265,12 +285,18 @@ def test_device_reset_mid_trial_fails_the_trial_keeps_it_and_learning_continues(
     out, run, device = _run_with_fault(tmp_path, config, params, lambda sim: sim.reset())
     statuses = [r["status"] for r in out["trials"]]
     assert statuses == ["ok", "failed", "ok", "ok"]
-    failed = json.loads((run.trials_dir / "0001" / "trial.json").read_text())
+    # ITN 1 failed once (trials/0001-failed1), its retry is trials/0001: one numbering, the paper's ITN
+    assert [(r["itn"], r["attempt"], r["dir"]) for r in out["trials"]] == [
+        (0, 0, "0000"), (1, 1, "0001-failed1"), (1, 0, "0001"), (2, 0, "0002")
+    ]  # fmt: skip
+    failed = json.loads((run.trials_dir / "0001-failed1" / "trial.json").read_text())
     assert failed["fault"] == "DeviceReset" and "reset" in failed["reason"] and failed["itn"] == 1
+    assert failed["attempt"] == 1
     assert [e["name"] for e in failed["events"]][:2] == ["TRIAL_STARTED", "FOOT"]  # what came before the reset
-    assert (run.trials_dir / "0001" / "input.csv").exists()
+    assert (run.trials_dir / "0001-failed1" / "input.csv").exists()
     # the retry plays the same input again (the law learned nothing from the failed trial)
-    assert np.array_equal(run.load_trial(1).u, run.load_trial(2).u) and run.load_trial(2).iteration == 1
+    assert np.array_equal(run.load_trial(1, 1).u, run.load_trial(1).u) and run.load_trial(1).iteration == 1
+    assert [t.name for t in run.trials()] == ["0000", "0001-failed1", "0001", "0002"]
     assert device.boot_count >= 2 and device.outputs() == (0, 0)
     after_reset = [c for t, c, _f in device.output_log]
     assert max(after_reset) <= config.vmax_code
@@ -290,7 +316,7 @@ def test_corrupted_line_mid_trial_leaves_outputs_safe_and_learning_goes_on(tmp_p
 
     out, run, device = _run_with_fault(tmp_path, config, params, corrupt)
     assert sum(r["status"] == "ok" for r in out["trials"]) == 3  # every ITN done, retrying if a trial failed
-    assert out["stop"] == "3 trials done"
+    assert out["stop"] == "ITN 2 done (3 trials)"
     for r in out["trials"]:
         if r["status"] == "failed":
             assert r["reason"]
@@ -301,7 +327,7 @@ def test_unplug_mid_trial_stops_with_a_clear_message_and_the_device_goes_safe(tm
     out, run, device = _run_with_fault(tmp_path, config, params, lambda sim: sim.unplug())
     assert out["stop"].startswith("the port is gone") and "--resume" in out["stop"]
     assert [r["status"] for r in out["trials"]] == ["ok", "failed"]
-    assert json.loads((run.trials_dir / "0001" / "trial.json").read_text())["fault"] == "PortError"
+    assert json.loads((run.trials_dir / "0001-failed1" / "trial.json").read_text())["fault"] == "PortError"
     # the device, no longer hearing the host, ends the trial itself (host silence) with safe outputs
     deadline = time.monotonic() + config.host_silence_s + 2
     while device.trial is not None and time.monotonic() < deadline:
@@ -334,8 +360,11 @@ def test_resume_after_kill_mid_trial_loses_and_duplicates_nothing(tmp_path):
     done = subprocess.run(_learn_cmd(run_dir, "--resume", "--json"), capture_output=True, text=True, env=env)
     assert done.returncode == 0, done.stderr
     out = json.loads(done.stdout)
-    assert "resuming" in done.stderr and "2 trials saved" in done.stderr
-    assert [r["trial"] for r in out["trials"]] == [0, 1, 2, 3] and [r["itn"] for r in out["trials"]] == [0, 1, 2, 3]
+    assert "resuming" in done.stderr and "ITN 0 to 1 saved; next ITN 2, last ITN 3" in done.stderr
+    assert [r["itn"] for r in out["trials"]] == [0, 1, 2, 3] and [r["dir"] for r in out["trials"]] == [
+        "0000", "0001", "0002", "0003"
+    ]  # fmt: skip
+    assert not (run_dir / ".lock").exists()  # a clean finish leaves no lock file
     assert all(r["status"] == "ok" for r in out["trials"])
     assert {n: (run_dir / "trials" / f"000{n}" / "input.csv").read_bytes() for n in (0, 1)} == first
     # an uninterrupted run makes the same inputs: the law's state was restored exactly
@@ -369,7 +398,7 @@ def test_cli_learn_and_report(tmp_path, capsys):
     rc = main(["learn", "--port", sim_url(speed=40), "--config", str(ROBOT), "--trajectory", "S", "--trials", "3",
                "--run-dir", str(run_dir)])  # fmt: skip
     text = capsys.readouterr().out
-    assert rc == 0 and text.count("MAER") >= 3 and "stopped: 3 trials done" in text
+    assert rc == 0 and text.count("MAER") >= 3 and "stopped: ITN 2 done (3 trials)" in text
     assert main(["report", str(run_dir), "--json"]) == 0
     rep = json.loads(capsys.readouterr().out)
     assert set(rep["maer_by_itn"]) == {"0", "1", "2"} and rep["trials_failed"] == 0
@@ -428,11 +457,10 @@ def test_repeated_kills_at_random_moments_then_resume(tmp_path):
     assert done.returncode == 0, done.stderr
     out = json.loads(done.stdout)
     assert kills >= 3
-    assert [r["trial"] for r in out["trials"]] == list(range(len(out["trials"])))
     assert [r["itn"] for r in out["trials"] if r["status"] == "ok"] == [0, 1, 2, 3, 4]
     assert not [p for p in (run_dir / "trials").iterdir() if p.name.startswith(".")]  # no half-written trial left
-    for n in range(len(out["trials"])):
-        assert json.loads((run_dir / "trials" / f"{n:04d}" / "trial.json").read_text())["trial"] == n
+    for row in out["trials"]:
+        assert json.loads((run_dir / "trials" / row["dir"] / "trial.json").read_text())["itn"] == row["itn"]
 
 
 def test_a_plant_vmax_below_the_firmwares_is_never_exceeded_by_rounding(config, params):
@@ -487,7 +515,8 @@ def test_a_source_that_raises_fails_the_trial_without_ending_the_run(tmp_path, c
         out = learn(link, Broken(), plan, run, say=lambda _l: None)
         assert link.port.sim.device.outputs() == (0, 0)
     assert [r["status"] for r in out["trials"]] == ["failed", "failed"] and "failed in a row" in out["stop"]
-    meta = json.loads((run.trials_dir / "0000" / "trial.json").read_text())
+    assert [r["dir"] for r in out["trials"]] == ["0000-failed1", "0000-failed2"]
+    meta = json.loads((run.trials_dir / "0000-failed1" / "trial.json").read_text())
     assert "'broken' failed: ValueError: no frames" in meta["reason"] and meta["done"]["reason"] == 0
 
 

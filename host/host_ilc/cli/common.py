@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import argparse
 import math
+from pathlib import Path
 
 EPILOG = """\
 units: time s, displacement cm, voltage kV, force N, mass kg (see host_ilc.robot.units).
@@ -174,3 +175,24 @@ class signals_interrupt:
 
         for sig, handler in self._old.items():
             signal.signal(sig, handler)
+
+
+def short_port(port: str | None, width: int = 34) -> str:
+    """A port for one line: ``sim://?config=…/robot.toml&…`` (the query's first option, shortened)."""
+    if port is None:
+        return "?"
+    if len(port) <= width:
+        return port
+    scheme, sep, rest = port.partition("?")
+    if sep:
+        first = rest.split("&")[0]
+        key, eq, value = first.partition("=")
+        if eq and "/" in value:
+            value = "…/" + Path(value).name
+        more = "&…" if "&" in rest else ""
+        return shorten(f"{scheme}?{key}{eq}{value}{more}", width)
+    return shorten(port, width)
+
+
+def shorten(text: str, width: int) -> str:
+    return text if len(text) <= width else "…" + text[-(width - 1) :]

@@ -7,7 +7,7 @@ import json
 import sys
 from pathlib import Path
 
-from host_ilc.cli.common import nonnegative_float, positive_float, positive_int, signals_interrupt
+from host_ilc.cli.common import nonnegative_float, positive_float, positive_int, short_port, signals_interrupt
 from host_ilc.errors import HostILCError
 
 LEARN_EPILOG = """\
@@ -17,8 +17,18 @@ trial) or a file template such as takes/trial{trial:03d}.csv. Options map the co
 output; its first rising edge is knot 0), threshold=, clock=unix (no sync column: Unix timestamps), offset=,
 wait= (s to wait for the export, default 120). See docs/learn.md.
 
-run directory: run.json, robot.toml, plant.toml, trajectory.csv, trials/NNNN/ (trial.json, input.csv,
-measured.csv, aligned.csv, aligned_frames.csv), summary.json, summary.csv. host-ilc report RUN_DIR draws it.
+gait (--gait): which feet hold while the trial plays, chosen per run (the firmware plays what the host uploads).
+default: feet 1 and 3 hold while the body expands, 2 and 4 while it contracts, switched at the trajectory's
+turning points (fits any trajectory length); none: all off; all: all hold; or a TOML file with expand/contract
+or [[switch]] tables at at_s (s) or fraction (of the trial). See docs/learn.md, section 'Gaits'.
+
+numbering: trials are counted by the paper's iteration number, ITN: ITN 0 plays the initial input, ITN k the
+k-th learned one; --trials 11 plays ITN 0 to 10. The console, trials/NNNN (ITN NNNN; a failed attempt at ITN 3
+is trials/0003-failed1), summary.json/csv, the report and its figures all use it.
+
+run directory: run.json, robot.toml, plant.toml, gait.toml, trajectory.csv, trials/NNNN/ (trial.json,
+input.csv, measured.csv, aligned.csv, aligned_frames.csv), summary.json, summary.csv. host-ilc report RUN_DIR
+draws it (learn --report and learn --resume redo RUN_DIR/report).
 
 exit status: 0 done (target or trial count), 1 stopped by failures or a lost port, 2 bad input, 130 Ctrl-C.
 units: time s, displacement cm, voltage kV.
@@ -41,7 +51,12 @@ def register(sub) -> None:
         epilog=LEARN_EPILOG,
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    lrn.add_argument("--port", required=True, help="serial port or URL: /dev/ttyACM0, sim://?..., emu://?...")
+    lrn.add_argument(
+        "--port",
+        default=None,
+        help="serial port or URL: /dev/ttyACM0, sim://?..., emu://?... (required; with --resume, default: the "
+        "run's port from run.json)",
+    )
     lrn.add_argument("--config", type=Path, default=None, help="robot configuration TOML the firmware was made from")
     lrn.add_argument(
         "--trajectory", default=None, metavar="{S,M,PATH.csv}", help="reference: S (20 s), M (40 s) or a 't,y' CSV"
@@ -72,7 +87,19 @@ def register(sub) -> None:
         "with eq. 16 (needs clean velocity: fragile with motion-capture noise)",
     )
     lrn.add_argument("--plant", default=None, help="nominal plant for the law: a preset or a TOML (default: default)")
-    lrn.add_argument("--trials", type=positive_int, default=None, help="successful trials to run (default 10)")
+    lrn.add_argument(
+        "--gait",
+        default=None,
+        metavar="{default,none,all,PATH.toml}",
+        help="which feet hold while the body expands and contracts (default: default; see below)",
+    )
+    lrn.add_argument(
+        "--trials",
+        type=positive_int,
+        default=None,
+        metavar="N",
+        help="successful trials to play, ITN 0 to N-1 (default 10)",
+    )
     lrn.add_argument("--target-maer", type=positive_float, default=None, metavar="P", help="stop below P %% MAER")
     lrn.add_argument(
         "--rest",
@@ -95,6 +122,14 @@ def register(sub) -> None:
         help="where the displacement comes from: auto (default: sim for sim://, emu for emu:// ports), sim, emu, or "
         "csv:DIR?sync=COLUMN&x=COLUMN&scale=0.1 for the motion-capture system's per-trial CSV exports (see below)",
     )
+    lrn.add_argument(
+        "--mocap-noise",
+        type=nonnegative_float,
+        default=None,
+        metavar="CM",
+        help="the measurement's noise, standard deviation in cm, for the noise floor in the summary and figures "
+        "(default: the sim:// port's mocap_noise_cm, else unknown)",
+    )
     lrn.add_argument("--baud", type=int, default=None, help="baud rate (default: the configuration's)")
     lrn.add_argument(
         "--run-dir", type=Path, default=None, help="where the run is stored (default runs/learn-YYYYMMDD-HHMMSS)"
@@ -110,17 +145,25 @@ def register(sub) -> None:
 
 
 def cmd_learn(args) -> int:
+    # the first line before the slow imports (numpy, scipy: about a second), so the terminal is never silent
+    say_early = (lambda line: print(line, file=sys.stderr, flush=True)) if args.json else print
+    what = "resuming " + str(args.run_dir) if args.resume else f"trajectory {args.trajectory}"
+    say_early(f"host-ilc learn: {what}" + (f" on {short_port(args.port)}" if args.port else "") + "; starting …")
+
     import time as _time
 
-    from host_ilc.cli.progress import ProgressLine
+    from host_ilc.cli.console import closing_lines, header, port_noise_cm
+    from host_ilc.cli.progress import StatusLine
     from host_ilc.device.link import Link
     from host_ilc.firmware.robotconfig import RobotConfig
     from host_ilc.lab.learn import LearnSettings, Plan, learn, replay, run_meta
     from host_ilc.lab.measure import open_source
-    from host_ilc.lab.rundir import RunDir
+    from host_ilc.lab.rundir import FORMAT, RunDir
+    from host_ilc.robot import gait as gaits
     from host_ilc.robot.params import DEAParams
 
-    frozen_keys = ("config", "trajectory", "law", "gain", "q_cutoff", "s_rel", "r_rel", "domain", "duration", "plant")
+    frozen_keys = ("config", "trajectory", "law", "gain", "q_cutoff", "s_rel", "r_rel", "domain", "duration", "plant",
+                   "gait", "mocap_noise")  # fmt: skip
     if args.resume:
         if args.run_dir is None:
             raise HostILCError("--resume needs --run-dir DIR, the run to continue")
@@ -131,9 +174,15 @@ def cmd_learn(args) -> int:
                 f"(they are in {args.run_dir}/run.json)"
             )
         run = RunDir.open(args.run_dir)
+        meta = run.meta
+        if run.format != FORMAT:
+            raise HostILCError(
+                f"{run.path} was made by host-ilc {meta.get('host_ilc', '0.2')} (format {run.format}): this version "
+                f"reads it (host-ilc report {run.path}) but cannot continue it, as it numbers trials and keeps the gait "
+                "differently; finish it with that version, or start a new run"
+            )
         run.lock()
         removed = run.clean_partial()
-        meta = run.meta
         try:
             settings = LearnSettings(**meta["settings"])
         except (KeyError, TypeError) as exc:
@@ -142,15 +191,28 @@ def cmd_learn(args) -> int:
             ) from None
         config = RobotConfig.from_toml(run.path / "robot.toml")
         params = DEAParams.from_toml(run.path / "plant.toml")
+        gait = gaits.load(run.path / "gait.toml")
         frozen = run.trajectory()
+        noise = meta.get("noise_cm")
+        if args.port is None:
+            args.port = meta.get("port")
+            if not args.port:
+                raise HostILCError(f"{run.path}/run.json names no port; give --port")
     else:
-        if args.config is None or args.trajectory is None:
-            raise HostILCError("learn needs --config robot.toml and --trajectory {S,M,PATH.csv} (or --resume)")
+        if args.config is None or args.trajectory is None or args.port is None:
+            raise HostILCError(
+                "learn needs --port PORT, --config robot.toml and --trajectory {S,M,PATH.csv} (or --resume "
+                "--run-dir DIR)"
+            )
         config = RobotConfig.from_toml(args.config)
         params = DEAParams.load(args.plant or "default")
         trajectory = args.trajectory if args.trajectory in ("S", "M") else str(Path(args.trajectory).resolve())
         settings = LearnSettings(trajectory=trajectory, duration_s=args.duration)
+        if args.gait is not None:
+            settings.gait = args.gait if args.gait in gaits.BUILTIN else str(Path(args.gait).resolve())
+        gait = gaits.load(settings.gait)
         frozen = None
+        noise = args.mocap_noise if args.mocap_noise is not None else port_noise_cm(args.port)
         for key, attr in (("law", "law"), ("gain", "gain"), ("q_cutoff", "q_cutoff_hz"), ("s_rel", "s_rel"),
                           ("r_rel", "r_rel"), ("domain", "domain")):  # fmt: skip
             if getattr(args, key) is not None:
@@ -168,58 +230,55 @@ def cmd_learn(args) -> int:
         settings.prompt = True
     if settings.prompt and not sys.stdin.isatty():
         raise HostILCError("--prompt asks the operator before each trial and needs a terminal on stdin")
-    plan = Plan.build(settings, config, params, frozen)
+    plan = Plan.build(settings, config, params, frozen, gait)
+    plan.noise_cm = noise
     source = open_source(settings.mocap, args.port)
     say = (
         (lambda line: print(line, file=sys.stderr, flush=True)) if args.json else (lambda line: print(line, flush=True))
     )
-    live = ProgressLine(0, enabled=None if not args.json else False)
-
-    def playing(elapsed, duration):
-        if live.enabled:
-            live.stream.write(f"\r  playing {min(elapsed, duration):6.1f} / {duration:.1f} s ")
-            live.stream.flush()
+    live = StatusLine(enabled=None if not args.json else False)
 
     def report_line(line):
-        if live.enabled:
-            live.stream.write("\r" + " " * 40 + "\r")
+        live.clear()
         say(line)
 
     with Link.open(args.port, baud=args.baud or config.baud) as link:
         link.check_config(config)
         if args.resume:
             prog = replay(plan, run)
+            failed = sum(1 for r in prog.rows if r["status"] != "ok")
             say(
-                f"resuming {run.path}: {len(prog.rows)} trials saved, next ITN {prog.iteration}"
+                f"resuming {run.path}: ITN 0 to {prog.iteration - 1} saved"
+                + (f" ({failed} failed attempts)" if failed else "")
+                + f"; next ITN {prog.iteration}, last ITN {settings.trials - 1}"
                 + (f" (removed the partial {', '.join(removed)})" if removed else "")
             )
         else:
             run_dir = args.run_dir or Path("runs") / _time.strftime("learn-%Y%m%d-%H%M%S")
             robot_text = Path(args.config).read_text(encoding="utf-8")
             run = RunDir.create(run_dir, run_meta(plan, args.port, source.name, sys.argv[1:]), robot_text,
-                                params.to_toml(), plan.t, plan.y_d)  # fmt: skip
+                                params.to_toml(), plan.t, plan.y_d, {"gait.toml": gait.to_toml()})  # fmt: skip
             prog = None
-            say(
-                f"learning {settings.trajectory} ({plan.t.size} knots at {config.knot_rate_hz} Hz) with {settings.law} "
-                f"in the {settings.domain} domain on {args.port} (firmware {link.info.firmware}); run in {run.path}"
-            )
+            for line in header(plan, args.port, link.info.firmware, run.path):
+                say(line)
         try:
             with signals_interrupt():
-                out = learn(link, source, plan, run, prog, say=report_line, playing=playing)
+                out = learn(link, source, plan, run, prog, say=report_line, status=live)
         except KeyboardInterrupt:
-            if live.enabled:
-                live.stream.write("\n")
+            live.clear()
             print(
                 f"interrupted: the device aborts the trial (output 0, feet off); the saved trials are in {run.path}. "
-                f"Continue with: host-ilc learn --resume --run-dir {run.path} --port ...",
+                f"Continue with: host-ilc learn --resume --run-dir {run.path}",
                 file=sys.stderr,
                 flush=True,
             )
-            raise
-        finally:
             run.unlock()
+            raise
+        clean = not _stopped_badly(out["stop"])
+        run.unlock(remove=clean)
+    live.clear()
     out["run_dir"] = str(run.path)
-    if args.report:
+    if args.report or (args.resume and (run.path / "report").is_dir()):
         from host_ilc.lab.report import RunReport
 
         out["figures"] = [str(p) for p in RunReport.load(run.path).figures(run.path / "report")]
@@ -227,11 +286,12 @@ def cmd_learn(args) -> int:
         print(json.dumps(out))
     else:
         print(f"stopped: {out['stop']}")
-        if out["final_maer"] is not None:
-            print(
-                f"final MAER {out['final_maer']:.3f} %, best {out['best_maer']:.3f} %; report: host-ilc report {run.path}"
-            )
+        for line in closing_lines(out):
+            print(line)
         for p in out.get("figures", []):
             print(f"wrote {p}")
-    stopped_badly = out["stop"].startswith(("the port is gone",)) or "failed in a row" in out["stop"]
-    return 1 if stopped_badly else 0
+    return 0 if clean else 1
+
+
+def _stopped_badly(stop: str) -> bool:
+    return stop.startswith("the port is gone") or "failed in a row" in stop

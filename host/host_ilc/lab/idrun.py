@@ -110,7 +110,7 @@ def _record(run: RunDir, tr) -> Record:
     """Every motion-capture frame of the trial where it was kept (aligned_frames.csv), else the knot grid."""
     from host_ilc.lab.rundir import read_csv
 
-    d = run.trials_dir / f"{tr.number:04d}"
+    d = run.trials_dir / tr.name
     t_knots = read_csv(d / "input.csv")["t_s"]
     name = f"trial {tr.number:04d} ({tr.meta.get('signal', 'learn')})"
     if (d / "aligned_frames.csv").exists():

@@ -25,12 +25,13 @@ import numpy as np
 
 from host_ilc._version import __version__
 from host_ilc.errors import HostILCError
-from host_ilc.firmware.robotconfig import RobotConfig
-from host_ilc.lab.rundir import RunDir, RunDirError
+from host_ilc.firmware.robotconfig import FEET_CAPACITY, RobotConfig
+from host_ilc.lab.rundir import RunDir, RunDirError, trial_dir_name
 from host_ilc.lab.trial import TrialClock, TrialResult, run_trial
 from host_ilc.learning.laws import make_law
 from host_ilc.learning.metrics import maer
 from host_ilc.protocol.spec import SPEC_HASH
+from host_ilc.robot import gait as gaits
 from host_ilc.robot.params import DEAParams
 from host_ilc.robot.plant import measured_velocity
 from host_ilc.robot.trajectory import load as load_trajectory
@@ -61,6 +62,7 @@ class LearnSettings:
     lead_s: float = 0.05
     sync_pings: int = 4
     mocap: str = "auto"
+    gait: str = "default"
 
     def check(self) -> None:
         if self.trials < 1:
@@ -75,7 +77,7 @@ class LearnSettings:
 
 @dataclass
 class Plan:
-    """Everything fixed for a run: the grid, the reference, the law, the plant, the foot sequence."""
+    """Everything fixed for a run: the grid, the reference, the law, the plant, the gait and its foot sequence."""
 
     settings: LearnSettings
     config: RobotConfig
@@ -84,10 +86,20 @@ class Plan:
     y_d: np.ndarray
     feet: list[tuple[int, int]]
     law: object = field(repr=False)
+    gait: gaits.Gait | None = None
+    noise_cm: float | None = None  # the measurement's noise (standard deviation, cm) where known: the noise floor
 
     @classmethod
-    def build(cls, settings: LearnSettings, config: RobotConfig, params: DEAParams, frozen=None) -> Plan:
-        """The plan; ``frozen = (t, y_d)`` takes the reference a run stored (``--resume``) instead of reloading it."""
+    def build(
+        cls,
+        settings: LearnSettings,
+        config: RobotConfig,
+        params: DEAParams,
+        frozen=None,
+        gait: gaits.Gait | None = None,
+    ) -> Plan:
+        """The plan; ``frozen = (t, y_d)`` takes the reference a run stored (``--resume``) instead of reloading it,
+        ``gait`` the gait it stored (else ``settings.gait`` is loaded: a built-in name or a TOML file)."""
         settings.check()
         dt = 1.0 / config.knot_rate_hz
         if frozen is not None:
@@ -108,12 +120,13 @@ class Plan:
                 f"{config.source} holds {config.lut_capacity} ([playback] lut_capacity): shorten the trial or lower "
                 "knot_rate_hz"
             )
-        feet = [(int(k), int(m)) for k, m in config.gait]
-        beyond = [k for k, _ in feet if k >= t.size]
-        if beyond:
+        gait = gait or gaits.load(settings.gait)
+        feet = gait.events(t, y_d, trial=f"the trial of trajectory {name}")
+        if len(feet) > FEET_CAPACITY:
             raise LearnError(
-                f"{config.source}: [gait] default switches the feet at knot {beyond[0]}, beyond the trial's "
-                f"{t.size} knots; edit the gait for this trajectory"
+                f"gait {gait.name!r} switches the feet {len(feet)} times in the trial of trajectory {name}; the "
+                f"firmware holds {FEET_CAPACITY} foot events: use a gait with fewer switches (a reference that turns "
+                "often makes a motion gait switch at every turning point)"
             )
         if settings.domain != "u" or settings.law not in ("d2", "p", "pd"):
             params.check_voltage_drive()
@@ -127,7 +140,7 @@ class Plan:
             r_rel=settings.r_rel,
             domain=settings.domain,
         )
-        return cls(settings, config, params, t, y_d, feet, law)
+        return cls(settings, config, params, t, y_d, feet, law, gait)
 
     @property
     def dt(self) -> float:
@@ -187,34 +200,35 @@ class Progress:
 
     u: np.ndarray
     state: tuple[np.ndarray, np.ndarray]
-    iteration: int = 0  # the next ITN to play (the paper's iteration index)
-    trial: int = 0  # the next trial number (playbacks, failed ones included)
+    iteration: int = 0  # the next ITN to play (the paper's iteration number; ITN 0 plays the initial input)
+    attempt: int = 0  # failed attempts at that ITN so far
     failures_in_row: int = 0
     rows: list[dict] = field(default_factory=list)
-    trials_to_target: int | None = None
+    itn_at_target: int | None = None  # the first ITN below the target MAER
 
 
 def replay(plan: Plan, run: RunDir) -> Progress:
     """Restore the law's state from the saved trials by replaying its updates; checks every saved input."""
     prog = Progress(plan.initial_input(), plan.initial_state())
     for saved in run.trials():
-        if saved.iteration != prog.iteration:
-            raise RunDirError(f"{run.trials_dir}/{saved.number:04d}: ITN {saved.iteration}, expected {prog.iteration}")
+        where = f"{run.trials_dir}/{saved.name}"
+        if saved.iteration != prog.iteration or saved.number != prog.iteration:
+            raise RunDirError(f"{where}: ITN {saved.iteration}, expected {prog.iteration}")
         scale = max(1.0, float(np.max(np.abs(prog.u))))
         if saved.u.shape != prog.u.shape or float(np.max(np.abs(saved.u - prog.u))) > 1e-9 * scale:
             raise RunDirError(
-                f"{run.trials_dir}/{saved.number:04d}: the saved input differs from the law's replay (another "
-                "host-ilc version or edited files); start a new run"
+                f"{where}: the saved input differs from the law's replay (another host-ilc version or edited files); "
+                "start a new run"
             )
-        _account(prog, saved.number, saved.iteration, saved.meta["status"], saved.maer, saved.meta.get("reason"))
+        _account(prog, saved.meta["status"], saved.maer, saved.meta.get("reason"), saved.meta.get("clamp"))
         if saved.ok:
             if saved.y is None or saved.e is None or saved.y.shape != prog.u.shape:
                 raise RunDirError(
-                    f"{run.trials_dir}/{saved.number:04d}: an ok trial without a complete aligned.csv; the run "
-                    "directory was edited or damaged: restore the file or start a new run"
+                    f"{where}: an ok trial without a complete aligned.csv; the run directory was edited or damaged: "
+                    "restore the file or start a new run"
                 )
             prog.u, prog.state = _advance(plan, prog.u, saved.e, saved.y)
-            _check_target(plan, prog, saved.maer, saved.number)
+            _check_target(plan, prog, saved.maer, saved.iteration)
     prog.failures_in_row = 0  # a resumed run gets its full allowance of failures again
     return prog
 
@@ -223,20 +237,46 @@ def _advance(plan: Plan, u, e, y):
     return plan.law.update(u, e), (y, measured_velocity(y, plan.dt))
 
 
-def _account(prog: Progress, number, itn, status, score, reason) -> None:
-    prog.rows.append({"trial": number, "itn": itn, "status": status, "maer": score, "reason": reason})
-    prog.trial = number + 1
+def _account(prog: Progress, status, score, reason, clamp) -> dict:
+    """Add the trial just played (or replayed) at ``prog.iteration`` to the rows; returns its row."""
+    attempt = 0 if status == "ok" else prog.attempt + 1
+    row = {
+        "itn": prog.iteration,
+        "attempt": attempt,
+        "dir": trial_dir_name(prog.iteration, attempt),
+        "status": status,
+        "maer": score,
+        "reason": reason,
+        "clamp": clamp,
+    }
+    prog.rows.append(row)
     if status == "ok":
-        prog.iteration = itn + 1
+        prog.iteration += 1
+        prog.attempt = 0
         prog.failures_in_row = 0
     else:
+        prog.attempt = attempt
         prog.failures_in_row += 1
+    return row
 
 
-def _check_target(plan: Plan, prog: Progress, score, number) -> None:
+def _check_target(plan: Plan, prog: Progress, score, itn) -> None:
     target = plan.settings.target_maer
-    if target is not None and prog.trials_to_target is None and score is not None and score < target:
-        prog.trials_to_target = number + 1
+    if target is not None and prog.itn_at_target is None and score is not None and score < target:
+        prog.itn_at_target = itn
+
+
+def clamping(plan: Plan, lut) -> dict:
+    """How much of the LUT the limits cut: knots held at Vmax, knots in the dead zone (0 < V < v_min) and knots
+    the law asked below 0 V, with the limits in kV."""
+    v_cmd, _codes, v_played = lut
+    return {
+        "knots": int(v_cmd.size),
+        "at_vmax": int(np.count_nonzero(v_cmd >= plan.v_max - 1e-12)),
+        "below_vmin": int(np.count_nonzero((v_played > 0) & (v_played < plan.config.v_min))),
+        "v_max_kv": plan.v_max,
+        "v_min_kv": plan.config.v_min,
+    }
 
 
 def run_meta(plan: Plan, port: str, source_name: str, command: list[str] | None) -> dict:
@@ -253,46 +293,82 @@ def run_meta(plan: Plan, port: str, source_name: str, command: list[str] | None)
         "knot_rate_hz": plan.config.knot_rate_hz,
         "knots": int(plan.t.size),
         "dt_s": plan.dt,
+        "noise_cm": plan.noise_cm,
+        "gait": {**plan.gait.to_dict(), "events": [list(e) for e in plan.feet]} if plan.gait else None,
+        "numbering": "ITN: the paper's iteration number; ITN 0 plays the initial input; trials/NNNN is ITN NNNN",
     }
 
 
-def save(run: RunDir, plan: Plan, res: TrialResult, itn: int, u, lut, score) -> None:
+def save(run: RunDir, plan: Plan, res: TrialResult, prog: Progress, u, lut, score, clamp) -> str:
+    """Save the trial just played at ``prog.iteration``; returns its directory's name."""
     v_cmd, codes, v_played = lut
     meta, csvs = res.files()
+    attempt = 0 if res.status == "ok" else prog.attempt + 1
+    meta.pop("trial", None)
+    meta = {"itn": prog.iteration, "attempt": attempt, **meta}
     meta.update(
-        itn=itn,
-        iteration=itn,
         maer=score,
+        clamp=clamp,
         lut={
             "knots": int(codes.size),
             "max_code": int(codes.max()),
             "vmax_code": plan.config.vmax_code,
             "kv_per_code": plan.config.kv_per_code,
-            "clamped_to_vmax": int(np.count_nonzero(v_cmd >= plan.v_max - 1e-12)),
         },
     )
     csvs["input.csv"] = {"t_s": plan.t, "u": u, "v_cmd_kv": v_cmd, "code": codes, "v_played_kv": v_played}
     if res.y is not None:
         csvs["aligned.csv"] = {"t_s": plan.t, "y_d_cm": plan.y_d, "y_cm": res.y, "e_cm": plan.y_d - res.y}
-    run.save_trial(res.trial, meta, csvs)
+    run.save_trial(prog.iteration, meta, csvs, attempt)
+    return trial_dir_name(prog.iteration, attempt)
 
 
 def summary(plan: Plan, prog: Progress, stop: str) -> dict:
     ok = [r for r in prog.rows if r["status"] == "ok"]
+    best = min(ok, key=lambda r: r["maer"], default=None)
     return {
         "trajectory": plan.settings.trajectory,
         "law": plan.settings.law,
         "domain": plan.settings.domain,
+        "gait": plan.gait.name if plan.gait else None,
+        "numbering": "ITN (ITN 0 plays the initial input)",
         "trials": prog.rows,
         "trials_played": len(prog.rows),
         "trials_failed": len(prog.rows) - len(ok),
         "maer": [r["maer"] for r in ok],
+        "final_itn": ok[-1]["itn"] if ok else None,
         "final_maer": ok[-1]["maer"] if ok else None,
-        "best_maer": min((r["maer"] for r in ok), default=None),
+        "best_itn": best["itn"] if best else None,
+        "best_maer": best["maer"] if best else None,
+        "final_clamp": ok[-1]["clamp"] if ok else None,
+        "noise_floor_maer": noise_floor(plan),
         "target_maer": plan.settings.target_maer,
-        "trials_to_target": prog.trials_to_target,
+        "itn_at_target": prog.itn_at_target,
         "stop": stop,
     }
+
+
+def noise_floor(plan: Plan) -> float | None:
+    """The noise floor (%), where the measurement's noise is known: its standard deviation ``plan.noise_cm`` over
+    the mean |y_d|; else None. (0 for a noise-free simulated device.)"""
+    noise = plan.noise_cm
+    if noise is None:
+        return None
+    mean = float(np.mean(np.abs(plan.y_d)))
+    return 100.0 * noise / mean if mean > 0 else None
+
+
+@dataclass
+class Status:
+    """Where a running trial stands, for a progress display (times in s)."""
+
+    itn: int
+    last_itn: int
+    attempt: int
+    phase: str  # "playing" | "resting" | "preparing"
+    elapsed_s: float = 0.0
+    duration_s: float = 0.0
+    eta_s: float | None = None  # estimated time left in the run
 
 
 Reporter = Callable[[str], None]
@@ -305,57 +381,84 @@ def learn(
     run: RunDir,
     prog: Progress | None = None,
     say: Reporter = print,
-    playing=None,
+    status: Callable[[Status], None] | None = None,
     ask: Callable[[str], str] = input,
 ) -> dict:
     """Run trials until the target MAER or the trial count; returns the summary (also in the run directory).
 
-    ``prog`` continues a resumed run (:func:`replay`).  ``say`` gets one line
-    per trial; ``playing(elapsed_s, duration_s)`` is called while a trial plays.
+    ``prog`` continues a resumed run (:func:`replay`).  ``say`` gets one line per trial; ``status(Status)`` is
+    called while a trial plays and each second of a rest (a progress display).
     """
     s = plan.settings
     prog = prog or Progress(plan.initial_input(), plan.initial_state())
+    last = s.trials - 1
     clock = TrialClock()
     clock.resets_seen = link.resets
     start = time.monotonic()
+    trial_times: list[float] = []
     stop = None
-    if prog.trials_to_target is not None:
-        stop = f"the target MAER {s.target_maer:g} % was reached in trial {prog.trials_to_target - 1}"
-    elif prog.iteration >= s.trials:
-        stop = f"{prog.iteration} trials done"
+    if prog.itn_at_target is not None:
+        stop = f"the target MAER {s.target_maer:g} % was reached at ITN {prog.itn_at_target}"
+    elif prog.iteration > last:
+        stop = f"ITN {last} done ({s.trials} trials)"
+
+    def eta(now_in_trial: float = 0.0) -> float | None:
+        if not trial_times:
+            return None
+        per = float(np.mean(trial_times[-5:]))
+        return max(0.0, (last - prog.iteration + 1) * per - now_in_trial)
+
+    def show(phase, elapsed=0.0, duration=0.0):
+        if status is not None:
+            status(Status(prog.iteration, last, prog.attempt, phase, elapsed, duration, eta(elapsed)))
+
     first = True
     while stop is None:
+        t0 = time.monotonic()
         if not first and s.rest_s > 0:
             say(f"resting {s.rest_s:g} s (creep recovery)")
-            time.sleep(s.rest_s)
+            end = t0 + s.rest_s
+            while (left := end - time.monotonic()) > 0:
+                show("resting", s.rest_s - left, s.rest_s)
+                time.sleep(min(1.0, left))
         first = False
         if s.prompt:
-            ask(f"trial {prog.trial}: reset the robot to its start, then press Enter ")
-        t0 = time.monotonic()
+            ask(f"ITN {prog.iteration}: reset the robot to its start, then press Enter ")
+        t_play = time.monotonic()
+        show("preparing")
         lut = plan.lut(prog.u, prog.state)
-        res = run_trial(link, prog.trial, lut[1], plan.feet, source, clock, s.lead_s, s.sync_pings, on_playing=playing)
+        clamp = clamping(plan, lut)
+        res = run_trial(
+            link,
+            prog.iteration,
+            lut[1],
+            plan.feet,
+            source,
+            clock,
+            s.lead_s,
+            s.sync_pings,
+            on_playing=lambda el, du: show("playing", el, du),
+        )
         score = None
         t_update = time.monotonic()
         if res.status == "ok":
             score = maer(plan.y_d, res.y)
             u_next, state_next = _advance(plan, prog.u, plan.y_d - res.y, res.y)
         res.durations["update_s"] = time.monotonic() - t_update
-        save(run, plan, res, prog.iteration, prog.u, lut, score)
-        res_row_itn = prog.iteration
-        _account(prog, res.trial, res_row_itn, res.status, score, res.reason)
+        name = save(run, plan, res, prog, prog.u, lut, score, clamp)
+        itn = prog.iteration
+        _account(prog, res.status, score, res.reason, clamp)
         if res.status == "ok":
             prog.u, prog.state = u_next, state_next
-            _check_target(plan, prog, score, res.trial)
+            _check_target(plan, prog, score, itn)
         run.write_summary(summary(plan, prog, "running"))
+        trial_times.append(time.monotonic() - t0)
         elapsed = time.monotonic() - start
         if res.status == "ok":
-            played = res.durations.get("play_s", 0.0)
-            say(
-                f"trial {res_row_itn + 1}/{s.trials}  MAER {score:7.3f} %  elapsed {elapsed:6.1f} s  "
-                f"(overhead {time.monotonic() - t0 - played:.2f} s)"
-            )
+            res.durations["overhead_s"] = time.monotonic() - t_play - res.durations.get("play_s", 0.0)
+            say(f"ITN {itn:>{len(str(last))}}/{last}  MAER {score:7.3f} %  {clamp_text(clamp)}  {_clock(elapsed)}")
         else:
-            say(f"trial {res_row_itn + 1}/{s.trials}  FAILED (saved as trial {res.trial:04d}): {res.reason}")
+            say(f"ITN {itn}/{last}  FAILED (saved as trials/{name}; the same input plays again): {res.reason}")
         if res.port_lost:
             stop = f"the port is gone ({res.reason}); reconnect the device and continue with --resume"
         elif prog.failures_in_row >= s.max_failures:
@@ -363,10 +466,22 @@ def learn(
                 f"{prog.failures_in_row} trials failed in a row; last: {res.reason}. Fix the cause, then continue "
                 "with --resume"
             )
-        elif prog.trials_to_target is not None:
-            stop = f"the target MAER {s.target_maer:g} % was reached in trial {res.trial}"
-        elif prog.iteration >= s.trials:
-            stop = f"{prog.iteration} trials done"
+        elif prog.itn_at_target is not None:
+            stop = f"the target MAER {s.target_maer:g} % was reached at ITN {prog.itn_at_target}"
+        elif prog.iteration > last:
+            stop = f"ITN {last} done ({s.trials} trials)"
     out = summary(plan, prog, stop)
     run.write_summary(out)
     return out
+
+
+def clamp_text(clamp: dict | None) -> str:
+    """``knots at Vmax 12, in dead zone 3 (of 501)``: the knots the limits cut (see :func:`clamping`)."""
+    if not clamp:
+        return ""
+    return f"knots at Vmax {clamp['at_vmax']:>3}, in dead zone {clamp['below_vmin']:>3} (of {clamp['knots']})"
+
+
+def _clock(seconds: float) -> str:
+    m, s = divmod(int(round(seconds)), 60)
+    return f"{m}:{s:02d}"

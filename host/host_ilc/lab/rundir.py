@@ -2,18 +2,21 @@
 
 Layout (CSV has a header line; JSON is plain; units in the column names)::
 
-    run.json            what was run: law, trajectory, settings, versions, hashes (frozen at the start)
+    run.json            what was run: law, trajectory, gait, settings, versions, hashes (frozen at the start)
     robot.toml          the robot configuration, as given
     plant.toml          the nominal plant the law and eq. 16 use
+    gait.toml           the gait the feet follow (learn runs; host_ilc.robot.gait)
     trajectory.csv      t_s, y_d_cm: the desired displacement on the knot grid
-    trials/0000/        one directory per trial (playback), written whole or not at all
-        trial.json      status (ok | failed) and why, ITN, MAER, timing, clock sync, device events
+    trials/0000/        one directory per trial, named by its ITN (the paper's iteration number: ITN 0 plays the
+                        initial input), written whole or not at all; a failed attempt at ITN 3 is
+                        trials/0003-failed1/ (then -failed2, ...), and the attempt that succeeds is trials/0003/
+        trial.json      itn, attempt, status (ok | failed) and why, MAER, clamping, timing, clock sync, device events
         input.csv       t_s, u (the law's input), v_cmd_kv, code, v_played_kv: the LUT as played
         measured.csv    t_source_s, x_cm: the measurement as the source gave it
         aligned.csv     t_s, y_d_cm, y_cm, e_cm: on the knot grid (ok trials)
         aligned_frames.csv  t_s, x_cm: every frame inside the trial, in trial time (for identification)
     summary.json        per-trial MAER and status, the stop reason (rewritten after every trial)
-    summary.csv         trial, itn, status, maer_percent
+    summary.csv         itn, attempt, status, maer_percent, clamped_knots, below_vmin_knots, dir
 
 Every file is written atomically, and a trial's directory is renamed into
 place only once all its files are on disk, so a crash or a kill at any
@@ -37,7 +40,9 @@ import numpy as np
 from host_ilc.atomic import write_csv, write_text
 from host_ilc.errors import HostILCError
 
-FORMAT = "host-ilc-run/1"
+FORMAT = "host-ilc-run/2"
+#: Formats :meth:`RunDir.open` reads (a host-ilc 0.2 run, ``/1``, numbers its trials by playback: report reads it).
+READABLE = ("host-ilc-run/1", FORMAT)
 LOSSLESS = "%.17g"
 
 
@@ -61,9 +66,16 @@ class SavedTrial:
     def ok(self) -> bool:
         return self.meta["status"] == "ok"
 
+    attempt: int = 0  # 0: the directory NNNN; j: NNNN-failedj
+
+    @property
+    def name(self) -> str:
+        return trial_dir_name(self.number, self.attempt)
+
     @property
     def iteration(self) -> int:
-        return int(self.meta["iteration"])
+        """The trial's ITN (``itn`` in trial.json; ``iteration`` in format 1)."""
+        return int(self.meta.get("itn", self.meta.get("iteration")))
 
     @property
     def maer(self) -> float | None:
@@ -101,9 +113,17 @@ class RunDir:
     # ---------------------------------------------------------------- creation
     @classmethod
     def create(
-        cls, path, meta: dict, robot_toml: str, plant_toml: str, t: np.ndarray | None, y_d: np.ndarray | None
+        cls,
+        path,
+        meta: dict,
+        robot_toml: str,
+        plant_toml: str,
+        t: np.ndarray | None,
+        y_d: np.ndarray | None,
+        files: dict[str, str] | None = None,
     ) -> RunDir:
-        """A new run directory (``t, y_d``: the desired trajectory, or None for runs without one, e.g. identify)."""
+        """A new run directory (``t, y_d``: the desired trajectory, or None for runs without one, e.g. identify;
+        ``files``: more text files by name, e.g. ``gait.toml``)."""
         run = cls(path)
         if run.exists():
             raise RunDirError(f"{run.path} already holds a run; continue it with --resume, or choose another --run-dir")
@@ -116,6 +136,8 @@ class RunDir:
         run.lock()
         write_text(run.path / "robot.toml", robot_toml)
         write_text(run.path / "plant.toml", plant_toml)
+        for name, text in (files or {}).items():
+            write_text(run.path / name, text)
         if t is not None:
             write_csv(run.path / "trajectory.csv", {"t_s": t, "y_d_cm": y_d}, fmt=LOSSLESS)
         write_text(run.path / "run.json", json.dumps({"format": FORMAT, **meta}, indent=2) + "\n")  # last: marks a run
@@ -127,8 +149,10 @@ class RunDir:
         if not run.exists():
             raise RunDirError(f"{run.path} is not a host-ilc run directory (no run.json); check the path")
         meta = run.meta
-        if meta.get("format") != FORMAT:
-            raise RunDirError(f"{run.path}/run.json: format {meta.get('format')!r}, this host-ilc reads {FORMAT!r}")
+        if meta.get("format") not in READABLE:
+            raise RunDirError(
+                f"{run.path}/run.json: format {meta.get('format')!r}; this host-ilc reads {', '.join(READABLE)}"
+            )
         return run
 
     @property
@@ -148,10 +172,21 @@ class RunDir:
             raise RunDirError(f"{self.path} is in use by another host-ilc learn; wait for it or stop it") from None
         self._lock_fd = fd
 
-    def unlock(self) -> None:
+    def unlock(self, remove: bool = False) -> None:
+        """Release the lock; ``remove`` also deletes the ``.lock`` file (after a clean finish)."""
         if self._lock_fd is not None:
+            if remove:
+                # removed while still held, so no other process can have taken it meanwhile
+                try:
+                    os.unlink(self.path / ".lock")
+                except FileNotFoundError:
+                    pass
             os.close(self._lock_fd)
             self._lock_fd = None
+
+    @property
+    def format(self) -> str:
+        return self.meta.get("format", "")
 
     def trajectory(self) -> tuple[np.ndarray, np.ndarray]:
         path = self.path / "trajectory.csv"
@@ -171,27 +206,38 @@ class RunDir:
             removed.append(p.name)
         return removed
 
-    def trial_numbers(self) -> list[int]:
+    def trial_names(self) -> list[tuple[int, int]]:
+        """``(number, attempt)`` of every trial directory, in the order they were played."""
         if not self.trials_dir.is_dir():
             raise RunDirError(f"{self.trials_dir} is missing; the run directory is damaged")
-        names = [p.name for p in self.trials_dir.iterdir() if p.is_dir() and not p.name.startswith(".")]
-        odd = [n for n in names if not (n.isdigit() and len(n) == 4)]
-        if odd:
-            raise RunDirError(
-                f"{self.trials_dir}/{odd[0]} is not a trial directory (they are named 0000, 0001, ...); move it away"
-            )
-        return sorted(int(n) for n in names)
+        found = []
+        for p in self.trials_dir.iterdir():
+            if not p.is_dir() or p.name.startswith("."):
+                continue
+            parsed = parse_trial_dir_name(p.name)
+            if parsed is None:
+                raise RunDirError(
+                    f"{self.trials_dir}/{p.name} is not a trial directory (they are named 0000, 0001, ... and "
+                    "0003-failed1 for a failed attempt); move it away"
+                )
+            found.append(parsed)
+        # a number's failed attempts were played before the attempt that succeeded
+        return sorted(found, key=lambda na: (na[0], na[1] == 0, na[1]))
 
-    def load_trial(self, number: int) -> SavedTrial:
-        d = self.trials_dir / f"{number:04d}"
+    def trial_numbers(self) -> list[int]:
+        """The numbers (ITNs) of the trials that succeeded or were saved without an attempt suffix."""
+        return [n for n, a in self.trial_names() if a == 0]
+
+    def load_trial(self, number: int, attempt: int = 0) -> SavedTrial:
+        d = self.trials_dir / trial_dir_name(number, attempt)
         try:
             meta = json.loads((d / "trial.json").read_text(encoding="utf-8"))
             inp = read_csv(d / "input.csv")
         except (OSError, json.JSONDecodeError) as exc:
             raise RunDirError(f"{d}: cannot read the trial ({exc}); the run directory is damaged") from None
-        missing = [k for k in ("status", "iteration") if k not in meta] + [
-            c for c in ("code", "v_played_kv") if c not in inp
-        ]
+        missing = [k for k in ("status",) if k not in meta] + [c for c in ("code", "v_played_kv") if c not in inp]
+        if "itn" not in meta and "iteration" not in meta:
+            missing.append("itn")
         if missing:
             raise RunDirError(f"{d}: trial.json or input.csv lacks {missing[0]!r}; the run directory is damaged")
         y = e = None
@@ -201,26 +247,34 @@ class RunDir:
                 raise RunDirError(f"{d}/aligned.csv is incomplete; the run directory is damaged")
             y, e = al["y_cm"], al.get("e_cm")
         return SavedTrial(
-            number, meta, inp.get("u", inp["v_played_kv"]), inp["v_played_kv"], inp["code"].astype(int), y, e
+            number, meta, inp.get("u", inp["v_played_kv"]), inp["v_played_kv"], inp["code"].astype(int), y, e, attempt
         )
 
     def trials(self) -> list[SavedTrial]:
-        numbers = self.trial_numbers()
+        """Every saved trial, in playing order; a gap in the numbers is an error (the run cannot be resumed)."""
+        names = self.trial_names()
+        numbers = sorted({n for n, _ in names})
         if numbers != list(range(len(numbers))):
             missing = sorted(set(range(max(numbers) + 1)) - set(numbers))
             raise RunDirError(f"{self.trials_dir}: trial {missing[0]:04d} is missing; the run cannot be resumed")
-        return [self.load_trial(n) for n in numbers]
+        for n in numbers:
+            attempts = sorted(a for m, a in names if m == n and a)
+            if attempts != list(range(1, len(attempts) + 1)):
+                gap = sorted(set(range(1, max(attempts) + 1)) - set(attempts))[0]
+                raise RunDirError(f"{self.trials_dir}: {trial_dir_name(n, gap)} is missing; the run cannot be resumed")
+        return [self.load_trial(n, a) for n, a in names]
 
-    def save_trial(self, number: int, meta: dict, csvs: dict[str, dict[str, np.ndarray]]) -> Path:
+    def save_trial(self, number: int, meta: dict, csvs: dict[str, dict[str, np.ndarray]], attempt: int = 0) -> Path:
         """Write a trial's files into a temporary directory, then rename it into place (all or nothing)."""
-        final = self.trials_dir / f"{number:04d}"
+        name = trial_dir_name(number, attempt)
+        final = self.trials_dir / name
         if final.exists():
-            raise RunDirError(f"{final} exists already: trial {number} would be duplicated")
-        tmp = self.trials_dir / f".{number:04d}.tmp{os.getpid()}"
+            raise RunDirError(f"{final} exists already: trial {name} would be duplicated")
+        tmp = self.trials_dir / f".{name}.tmp{os.getpid()}"
         shutil.rmtree(tmp, ignore_errors=True)
         tmp.mkdir()
-        for name, cols in csvs.items():
-            write_csv(tmp / name, cols, fmt=LOSSLESS)
+        for file, cols in csvs.items():
+            write_csv(tmp / file, cols, fmt=LOSSLESS)
         write_text(tmp / "trial.json", json.dumps(meta, indent=2, default=_json_default) + "\n")
         _fsync_dir(tmp)
         os.rename(tmp, final)
@@ -229,11 +283,32 @@ class RunDir:
 
     def write_summary(self, summary: dict) -> None:
         write_text(self.path / "summary.json", json.dumps(summary, indent=2, default=_json_default) + "\n")
-        lines = ["trial,itn,status,maer_percent"]
+        lines = ["itn,attempt,status,maer_percent,clamped_knots,below_vmin_knots,dir"]
         for row in summary["trials"]:
             maer = "" if row["maer"] is None else f"{row['maer']:.6g}"
-            lines.append(f"{row['trial']},{row['itn']},{row['status']},{maer}")
+            clamp = row.get("clamp") or {}
+            lines.append(
+                f"{row['itn']},{row.get('attempt', 0)},{row['status']},{maer},{clamp.get('at_vmax', '')},"
+                f"{clamp.get('below_vmin', '')},{row.get('dir', '')}"
+            )
         write_text(self.path / "summary.csv", "\n".join(lines) + "\n")
+
+
+def trial_dir_name(number: int, attempt: int = 0) -> str:
+    """``0003`` for trial (ITN) 3; ``0003-failed2`` for its second failed attempt."""
+    return f"{number:04d}" if attempt == 0 else f"{number:04d}-failed{attempt}"
+
+
+def parse_trial_dir_name(name: str) -> tuple[int, int] | None:
+    """``(number, attempt)`` of a trial directory's name, or None if it is not one."""
+    head, sep, tail = name.partition("-failed")
+    if not (head.isdigit() and len(head) == 4):
+        return None
+    if not sep:
+        return int(head), 0
+    if not tail.isdigit() or int(tail) < 1 or tail != str(int(tail)):
+        return None
+    return int(head), int(tail)
 
 
 def _fsync_dir(path: Path) -> None:

@@ -1,0 +1,67 @@
+"""What ``learn`` prints around its trials: the header, the closing lines that say what the numbers mean.
+
+Standard library only at import time (see :mod:`host_ilc.cli.common`).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from host_ilc.cli.common import short_port, shorten
+
+
+def header(plan, port: str, firmware: str, run_path) -> list[str]:
+    """The run's header: short lines (an 80-column terminal does not wrap them)."""
+    s = plan.settings
+    name = Path(s.trajectory).name
+    return [
+        f"trajectory {name}: {plan.t[-1]:g} s, {plan.t.size} knots at {plan.config.knot_rate_hz} Hz",
+        f"law {s.law} ({s.domain} domain), gait {plan.gait.name}, ITN 0 to {s.trials - 1}",
+        f"device {short_port(port)}, firmware {firmware}",
+        f"run in {shorten(str(run_path), 70)}",
+    ]
+
+
+def closing_lines(out: dict) -> list[str]:
+    """What the final numbers mean: the final and the best ITN, the noise floor, and what clamping says."""
+    if out["final_maer"] is None:
+        return ["no trial succeeded"]
+    lines = [
+        f"final MAER {out['final_maer']:.3f} % (ITN {out['final_itn']}), best {out['best_maer']:.3f} % "
+        f"(ITN {out['best_itn']})"
+    ]
+    floor = out.get("noise_floor_maer")
+    if floor is not None:
+        lines.append(
+            f"noise floor {floor:.3f} % (measurement noise over mean |y_d|): MAERs within a few times it differ by "
+            "noise, so final and best may swap"
+        )
+    else:
+        lines.append("noise floor unknown (give --mocap-noise CM, the motion capture's noise) ")
+    clamp = out.get("final_clamp") or {}
+    if clamp.get("at_vmax"):
+        lines.append(
+            f"ITN {out['final_itn']} held {clamp['at_vmax']} of {clamp['knots']} knots at Vmax "
+            f"({clamp['v_max_kv']:g} kV): the trajectory asks for more than the robot gives at Vmax; lower its "
+            "amplitude or slow it down"
+        )
+    if clamp.get("below_vmin"):
+        lines.append(
+            f"ITN {out['final_itn']} played {clamp['below_vmin']} of {clamp['knots']} knots between 0 and v_min "
+            f"({clamp['v_min_kv']:g} kV), where the DEA does not actuate"
+        )
+    lines.append(f"report: host-ilc report {out['run_dir']}")
+    return lines
+
+
+def port_noise_cm(port: str) -> float | None:
+    """The motion-capture noise a ``sim://`` port simulates (its ``mocap_noise_cm``, default 0), else None."""
+    from urllib.parse import parse_qs, urlsplit
+
+    if not port.startswith("sim://"):
+        return None
+    values = parse_qs(urlsplit(port).query).get("mocap_noise_cm")
+    try:
+        return float(values[-1]) if values else 0.0
+    except ValueError:
+        return None  # the port itself reports the bad option
