@@ -469,7 +469,7 @@ class CsvSource:
                 level, t_sync, where = table.values(table.resolve(self.sync_col, "sync")), t, path
             else:
                 where = self._analog_file(path, table, wait_until)
-                analog = Table.read(where, self._analog_time_refs(), [self.time_col, self.sync_col])
+                analog = Table.read(where, self._analog_time_refs(), [self.time_col, self.sync_col], "sync")
                 take, other = table.meta.get("Take Name"), analog.meta.get("Take Name")
                 if take and other and take != other:
                     raise MeasurementError(

@@ -76,8 +76,9 @@ class Table:
         self.data = data
 
     @classmethod
-    def read(cls, path: Path, time_refs: tuple[str, ...], wanted: list[str]) -> Table:
-        """Parse ``path``, locating the column names by the time column; ``wanted[1:]`` must be among them."""
+    def read(cls, path: Path, time_refs: tuple[str, ...], wanted: list[str], option: str = "x") -> Table:
+        """Parse ``path``, locating the column names by the time column; ``wanted[1:]`` (of ``option``) must be
+        among them."""
         try:
             text = Path(path).read_text(encoding="utf-8-sig")
         except (OSError, UnicodeDecodeError) as exc:
@@ -121,7 +122,7 @@ class Table:
         if header_at is not None and missing:
             raise MeasurementError(
                 f"{path}: no header line with the columns {', '.join(map(repr, wanted))} in the first "
-                f"{HEADER_LINES} lines: line {header_at + 1} has the time column but no {missing[0]!r}; "
+                f"{HEADER_LINES} lines: line {header_at + 1} has the time column but no {missing[0]!r} (option {option}=); "
                 f"{table.listing()}. Map the columns with time=, x= and sync="
             )
         return table
