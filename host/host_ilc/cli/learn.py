@@ -13,9 +13,12 @@ from host_ilc.errors import HostILCError
 LEARN_EPILOG = """\
 measurement (--mocap csv:WHERE?options): WHERE is a directory (the newest *.csv appearing there after each
 trial) or a file template such as takes/trial{trial:03d}.csv. Options map the columns: time= (s, default
-'time'), x= (default 'x'), scale= (factor to cm: 0.1 for mm), sync= (the column recording the device's sync
-output; its first rising edge is knot 0), threshold=, clock=unix (no sync column: Unix timestamps), offset=,
-wait= (s to wait for the export, default 120). See docs/learn.md.
+'time', else Motive's 'Time (Seconds)'), x= (default 'x'; or distance(A,B), diff(A,B,AXIS) of two markers or
+rigid bodies, diff(A,B) of two columns), scale= (factor to cm: 0.1 for mm; default: the file's Length Units),
+sync= (the column recording the device's sync output; its first rising edge is knot 0; not in the export: in
+the take's analog file, analog=, default {stem}_*.csv), zero=1 (subtract x at knot 0), threshold=,
+clock=unix (no sync column: Unix timestamps), offset=, wait= (s to wait for the export, default 120). Motive's
+columns are NAME/KIND/AXIS (robot:EA3/Position/X); without column names, #N (#1 the first). See docs/learn.md.
 
 gait (--gait): which feet hold while the trial plays, chosen per run (the firmware plays what the host uploads).
 default: feet 1 and 3 hold while the body expands, 2 and 4 while it contracts, switched at the trajectory's
