@@ -59,6 +59,14 @@ def iteration_list(text: str) -> list[int]:
     return values
 
 
+#: Why simulate and analyze default to another law and domain than learn (in both commands' --law/--domain help).
+WHY_NOT_LEARNS_DEFAULTS = (
+    "adaptive in u is the default here because the linear virtual-input model (eq. 13; simulate's default --model "
+    "linear, the model analyze works on) is driven by u; learn defaults to norm-optimal in v2 because the real "
+    "robot is voltage-driven with noise; see bench/learn_voltage.py"
+)
+
+
 def add_trajectory_and_law(p: argparse.ArgumentParser) -> None:
     """The options `simulate` and `analyze` share: trajectory, law and its settings, plant, grid, --json."""
     from host_ilc.learning.laws import LAW_NAMES
@@ -74,13 +82,15 @@ def add_trajectory_and_law(p: argparse.ArgumentParser) -> None:
         "--law",
         default="adaptive",
         choices=LAW_NAMES,
-        help="learning law: adaptive (default: norm-optimal with the nominal gain corrected every trial; the most "
-        "robust in bench/learning.py), d2 (the paper's eq. 17), p, pd, inverse, gradient, norm-optimal",
+        help="learning law: adaptive (the default: norm-optimal with the nominal gain corrected every trial; the "
+        "most robust in bench/learning.py), d2 (the paper's eq. 17), p, pd, inverse, gradient, norm-optimal. "
+        + WHY_NOT_LEARNS_DEFAULTS,
     )
     p.add_argument(
         "--gain",
         type=positive_float,
         default=None,
+        metavar="G",
         help="learning gain (default per law: d2 0.05 as in the paper, adaptive 0.5, model-based 1)",
     )
     p.add_argument(
@@ -88,21 +98,29 @@ def add_trajectory_and_law(p: argparse.ArgumentParser) -> None:
         type=positive_float,
         default=None,
         metavar="HZ",
-        help="zero-phase Q-filter cutoff for p, pd and model-based laws, Hz",
+        help="zero-phase Q-filter cutoff for p, pd and model-based laws, Hz (default: 1 for adaptive, no filter "
+        "for the others)",
     )
     p.add_argument(
         "--s-rel",
         type=float,
         default=1e-3,
+        metavar="W",
         help="norm-optimal/adaptive input-change weight relative to (m/k)² (default 1e-3)",
     )
-    p.add_argument("--r-rel", type=float, default=0.0, help="norm-optimal input weight relative to (m/k)² (default 0)")
+    p.add_argument(
+        "--r-rel",
+        type=float,
+        default=0.0,
+        metavar="W",
+        help="norm-optimal input weight relative to (m/k)² (default 0)",
+    )
     p.add_argument(
         "--domain",
         choices=("u", "v2", "v"),
         default="u",
-        help="what the law learns: u, the virtual acceleration (voltage by eq. 16); v2, the squared voltage; v, the "
-        "voltage (v2 and v need --model voltage). Default: u",
+        help="what the law learns: u, the virtual acceleration (voltage by eq. 16; the default); v2, the squared "
+        "voltage; v, the voltage (v2 and v need simulate --model voltage). " + WHY_NOT_LEARNS_DEFAULTS,
     )
     p.add_argument(
         "--plant",
@@ -110,11 +128,18 @@ def add_trajectory_and_law(p: argparse.ArgumentParser) -> None:
         metavar="{" + ",".join(PRESETS) + ",PATH.toml}",
         help="plant parameters: a preset or a TOML file (default: default; 'host-ilc plant show' prints one)",
     )
-    p.add_argument("--dt", type=positive_float, default=0.01, help="sample time of the trial grid in s (default: 0.01)")
+    p.add_argument(
+        "--dt",
+        type=positive_float,
+        default=0.01,
+        metavar="S",
+        help="sample time of the trial grid in s (default: 0.01)",
+    )
     p.add_argument(
         "--duration",
         type=positive_float,
         default=None,
+        metavar="S",
         help="trial length in s (default: 20 for S, 40 for M, the file's end for CSV)",
     )
     p.add_argument("--json", action="store_true", help="print one JSON object instead of text")

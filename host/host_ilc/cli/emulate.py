@@ -23,12 +23,17 @@ def register(sub) -> None:
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     emu.add_argument(
-        "--config", type=Path, required=True, help="robot configuration TOML (host-ilc config init writes one)"
+        "--config",
+        type=Path,
+        required=True,
+        metavar="PATH",
+        help="robot configuration TOML (host-ilc config init writes one)",
     )
     emu.add_argument(
         "--speed",
         type=nonnegative_float,
         default=1.0,
+        metavar="X",
         help="AVR time per wall time (default 1: real time; 0: as fast as this machine can). The firmware's "
         "timeouts run in AVR time: at speed X its host-silence abort comes X times sooner, and host-ilc's "
         "heartbeats (every 0.5 s) keep a trial alive up to X = 3 with the example's 2 s",
@@ -37,16 +42,25 @@ def register(sub) -> None:
         "--clock-ppm",
         type=float,
         default=0.0,
+        metavar="PPM",
         help="clock error of the emulated UNO in ppm (its clock runs 1 + ppm*1e-6 times the host's; default 0)",
     )
     emu.add_argument(
-        "--log", type=Path, default=None, help="write the harness's record (outputs, pins, resets, interrupts) here"
+        "--log",
+        type=Path,
+        default=None,
+        metavar="PATH",
+        help="write the harness's record (outputs, pins, resets, interrupts) here (default: none written)",
     )
     emu.add_argument(
         "--no-reset-on-open", action="store_true", help="do not reset when the port is opened (auto-reset cut)"
     )
     emu.add_argument(
-        "--duration", type=positive_float, default=None, help="stop after this many seconds (default: until Ctrl-C)"
+        "--duration",
+        type=positive_float,
+        default=None,
+        metavar="S",
+        help="stop after this many seconds, s (default: run until Ctrl-C)",
     )
     emu.set_defaults(func=cmd_emulate)
 

@@ -9,7 +9,12 @@ from host_ilc.errors import HostILCError
 
 
 def register(sub) -> None:
-    fw = sub.add_parser("firmware")
+    fw = sub.add_parser(
+        "firmware",
+        description="The UNO firmware from a robot configuration (host-ilc config init writes one). generate: "
+        "render it into a directory; build: generate and compile it with avr-gcc; flash: build and upload it with "
+        "PlatformIO. Without PlatformIO: build, then avrdude (see flash --help).",
+    )
     fw_sub = fw.add_subparsers(dest="firmware_command", metavar="ACTION")
     fw_sub.required = True
     gen = fw_sub.add_parser(
@@ -20,9 +25,15 @@ def register(sub) -> None:
         "hilc_table) and the Arduino glue (hilc_main.cpp).",
     )
     gen.add_argument(
-        "--config", required=True, type=Path, help="robot configuration TOML (host-ilc config init writes one)"
+        "--config",
+        required=True,
+        type=Path,
+        metavar="PATH",
+        help="robot configuration TOML (host-ilc config init writes one)",
     )
-    gen.add_argument("--out", type=Path, default=Path("firmware"), help="output directory (default: firmware)")
+    gen.add_argument(
+        "--out", type=Path, default=Path("firmware"), metavar="DIR", help="output directory (default: firmware)"
+    )
     gen.set_defaults(func=cmd_firmware_generate)
     bld = fw_sub.add_parser(
         "build",
@@ -30,8 +41,10 @@ def register(sub) -> None:
         description="Generate into DIR and compile with avr-gcc using the Arduino core's flags for the uno; checks "
         "flash and SRAM with avr-size and writes DIR/firmware.elf and DIR/firmware.hex.",
     )
-    bld.add_argument("--config", required=True, type=Path, help="robot configuration TOML")
-    bld.add_argument("--out", type=Path, default=Path("firmware"), help="output directory (default: firmware)")
+    bld.add_argument("--config", required=True, type=Path, metavar="PATH", help="robot configuration TOML")
+    bld.add_argument(
+        "--out", type=Path, default=Path("firmware"), metavar="DIR", help="output directory (default: firmware)"
+    )
     bld.set_defaults(func=cmd_firmware_build)
     fl = fw_sub.add_parser(
         "flash",
@@ -39,19 +52,25 @@ def register(sub) -> None:
         description="Run 'pio run -e ENV -t upload --upload-port PORT' in the project directory; platformio.ini "
         "regenerates the firmware from the env's custom_robot_config first.",
     )
-    fl.add_argument("--port", required=True, help="the UNO's serial port, e.g. /dev/ttyACM0")
+    fl.add_argument(
+        "--port", required=True, metavar="PORT", help="the UNO's serial port, e.g. /dev/ttyACM0 (host-ilc ports)"
+    )
     fl.add_argument(
         "--config",
         type=Path,
         default=None,
+        metavar="PATH",
         help="robot configuration TOML to generate the firmware from (default: the env's custom_robot_config)",
     )
     fl.add_argument(
         "--env",
         default="uno",
+        metavar="ENV",
         help="PlatformIO environment in platformio.ini (default uno: examples/robot.toml; uno-mcp4725: the DAC example)",
     )
-    fl.add_argument("--project", type=Path, default=Path("."), help="directory with platformio.ini (default: .)")
+    fl.add_argument(
+        "--project", type=Path, default=Path("."), metavar="DIR", help="directory with platformio.ini (default: .)"
+    )
     fl.set_defaults(func=cmd_firmware_flash)
 
 

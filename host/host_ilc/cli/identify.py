@@ -23,6 +23,8 @@ units: time s, displacement cm, voltage kV.
 
 
 def register(sub) -> None:
+    from host_ilc.robot.params import PRESETS
+
     ident = sub.add_parser(
         "identify",
         description=(
@@ -37,37 +39,99 @@ def register(sub) -> None:
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     src = ident.add_mutually_exclusive_group(required=True)
-    src.add_argument("--port", help="device to record on: /dev/ttyACM0, sim://?config=robot.toml, emu://?...")
+    src.add_argument(
+        "--port",
+        metavar="PORT",
+        help="device to record on: /dev/ttyACM0 (host-ilc ports), sim://?config=robot.toml, emu://?...",
+    )
     src.add_argument("--from", dest="from_run", type=Path, metavar="RUN_DIR", help="fit a recorded run instead")
-    ident.add_argument("--config", type=Path, default=None, help="robot configuration TOML (with --port)")
-    ident.add_argument("--signal", default="sweep", metavar="{sweep,sine,triangle,PATH.csv}",
-                       help="estimation signal (default sweep: 0.2 to 1 Hz, 0.36 kV on 3 kV, 30 s); CSV header 't,v'")  # fmt: skip
-    ident.add_argument("--repeats", type=positive_int, default=3, help="estimation trials of the signal (default 3)")
-    ident.add_argument("--validate", default="sine,triangle", help="validation signals, comma-separated, or 'none'")
-    ident.add_argument("--duration", type=positive_float, default=None, help="estimation signal length, s")
-    ident.add_argument("--frequency", type=positive_float, default=0.5, help="sine/triangle frequency, Hz (0.5)")
-    ident.add_argument("--amplitude", type=nonnegative_float, default=0.36, help="amplitude, kV (default 0.36)")
-    ident.add_argument("--offset", type=nonnegative_float, default=3.0, help="offset, kV (default 3.0)")
-    ident.add_argument("--free", default=None, help="parameters to fit, e.g. zeta,alpha,beta,k2,c2 (the default)")
+    ident.add_argument(
+        "--config",
+        type=Path,
+        default=None,
+        metavar="PATH",
+        help="robot configuration TOML the firmware was made from (required with --port)",
+    )
+    ident.add_argument(
+        "--signal",
+        default="sweep",
+        metavar="{sweep,sine,triangle,PATH.csv}",
+        help="estimation signal (default sweep: 0.2 to 1 Hz, 0.36 kV on 3 kV, 30 s); CSV header 't,v'",
+    )
+    ident.add_argument(
+        "--repeats", type=positive_int, default=3, metavar="N", help="estimation trials of the signal (default 3)"
+    )
+    ident.add_argument(
+        "--validate",
+        default="sine,triangle",
+        metavar="SIGNALS",
+        help="validation signals, comma-separated, or 'none' (default: sine,triangle)",
+    )
+    ident.add_argument(
+        "--duration",
+        type=positive_float,
+        default=None,
+        metavar="S",
+        help="estimation signal length, s (default: 30 for the sweep, 20 for sine and triangle, a CSV's own end)",
+    )
+    ident.add_argument(
+        "--frequency", type=positive_float, default=0.5, metavar="HZ", help="sine/triangle frequency, Hz (default 0.5)"
+    )
+    ident.add_argument(
+        "--amplitude", type=nonnegative_float, default=0.36, metavar="KV", help="amplitude, kV (default 0.36)"
+    )
+    ident.add_argument("--offset", type=nonnegative_float, default=3.0, metavar="KV", help="offset, kV (default 3.0)")
+    ident.add_argument(
+        "--free",
+        default=None,
+        metavar="NAMES",
+        help="parameters to fit, comma-separated, of m,zeta,k,alpha,beta,k1,c1,k2,c2,k3,c3 (default: "
+        "zeta,alpha,beta,k2,c2)",
+    )
     ident.add_argument(
         "--plant",
         default=None,
-        help="start values and the fixed parameters: a preset or TOML (default: default; with --from, the run's plant.toml)",
+        metavar="{" + ",".join(PRESETS) + ",PATH.toml}",
+        help="start values and the fixed parameters: a preset or TOML (default: default; with --from, "
+        "the run's plant.toml)",
     )
     ident.add_argument(
-        "--validation-duration", type=positive_float, default=None, help="validation signal length, s (default 20)"
+        "--validation-duration",
+        type=positive_float,
+        default=None,
+        metavar="S",
+        help="validation signal length, s (default 20)",
     )
     ident.add_argument(
-        "--rest", type=nonnegative_float, default=0.0, metavar="S", help="rest between trials, s (creep recovery)"
+        "--rest",
+        type=nonnegative_float,
+        default=0.0,
+        metavar="S",
+        help="rest between trials, s (creep recovery; default 0)",
     )
-    ident.add_argument("--starts", type=positive_int, default=4, help="least-squares starts (default 4)")
-    ident.add_argument("--mocap", default="auto", metavar="SOURCE", help="measurement source, as for learn")
-    ident.add_argument("--run-dir", type=Path, default=None, help="where the trials go (default runs/identify-…)")
+    ident.add_argument("--starts", type=positive_int, default=4, metavar="N", help="least-squares starts (default 4)")
     ident.add_argument(
-        "--out", type=Path, default=None, help="plant TOML to write (default RUN_DIR/plant-identified.toml)"
+        "--mocap",
+        default="auto",
+        metavar="SOURCE",
+        help="measurement source, as for learn (default auto: sim for sim://, emu for emu:// ports)",
+    )
+    ident.add_argument(
+        "--run-dir",
+        type=Path,
+        default=None,
+        metavar="DIR",
+        help="where the trials go (default runs/identify-YYYYMMDD-HHMMSS)",
+    )
+    ident.add_argument(
+        "--out",
+        type=Path,
+        default=None,
+        metavar="PATH",
+        help="plant TOML to write (default RUN_DIR/plant-identified.toml)",
     )
     ident.add_argument("--no-plot", action="store_true", help="write no figure")
-    ident.add_argument("--json", action="store_true")
+    ident.add_argument("--json", action="store_true", help="print the fit's summary as one JSON object")
     ident.set_defaults(func=cmd_identify)
 
 

@@ -19,21 +19,34 @@ def register(sub) -> None:
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     info.add_argument(
-        "--port", required=True, help="serial port or pyserial URL, e.g. /dev/ttyACM0 or 'sim://?clock_ppm=1300'"
+        "--port",
+        required=True,
+        metavar="PORT",
+        help="serial port or pyserial URL, e.g. /dev/ttyACM0 or 'sim://?clock_ppm=1300' (host-ilc ports lists them)",
     )
     info.add_argument(
         "--config",
         type=Path,
         default=None,
-        help="robot configuration TOML the firmware must have been generated from (checks its hash and Vmax)",
+        metavar="PATH",
+        help="robot configuration TOML the firmware must have been generated from (checks its hash and Vmax; "
+        "default: no check)",
     )
     info.add_argument(
-        "--baud", type=int, default=250_000, help="baud rate (default 250000, 0 %% divisor error at 16 MHz)"
+        "--baud",
+        type=int,
+        default=250_000,
+        metavar="BAUD",
+        help="baud rate (default 250000, 0 %% divisor error at 16 MHz)",
     )
     info.add_argument(
-        "--sync-seconds", type=positive_float, default=None, help="ping for this long and fit offset and drift"
+        "--sync-seconds",
+        type=positive_float,
+        default=None,
+        metavar="S",
+        help="ping for this long, s, and fit offset and drift (default: no pings)",
     )
-    info.add_argument("--json", action="store_true")
+    info.add_argument("--json", action="store_true", help="print what the device reports as one JSON object")
     info.set_defaults(func=cmd_info)
 
 

@@ -30,12 +30,39 @@ COMMANDS: tuple[tuple[str, str, str], ...] = (
     ("identify", "identify", "fit the DEA model to recorded trials (system identification)"),
     ("report", "report", "MAER table and figures of a learning run"),
     ("emulate", "emulate", "run the generated firmware cycle-accurately in simavr on a pseudo-terminal"),
-    ("firmware", "firmware", "generate, build or flash the UNO firmware from a robot configuration"),
+    ("firmware", "firmware", "the UNO firmware from a robot configuration: generate, build, flash"),
     ("config", "config", "robot configurations: init (write a commented starting configuration)"),
-    ("protocol", "protocol", "the trial protocol: render its C header, print its hash"),
-    ("plant", "plant", "print or check plant parameter files"),
+    ("protocol", "protocol", "the trial protocol: header (render the firmware's protocol.h)"),
+    ("plant", "plant", "plant parameter files: show (print one as TOML), check (validate one)"),
 )
 _HELP = {name: help_line for name, _module, help_line in COMMANDS}
+
+
+class Parser(argparse.ArgumentParser):
+    """The parser of ``host-ilc`` and of every command (sub-parsers take their parent's class).
+
+    A usage error prints its one-line message first (``host-ilc learn: error: ...``), a near name for a
+    mistyped choice, and where the options are listed, instead of the usage block with the message under it;
+    the exit status stays 2.
+    """
+
+    def error(self, message: str):
+        hint = _near_choice(message)
+        where = "the commands" if " " not in self.prog else "the actions" if self._subparsers else "the options"
+        self.exit(2, f"{self.prog}: error: {message}{hint}\n({self.prog} --help for {where})\n")
+
+
+def _near_choice(message: str) -> str:
+    """``; did you mean 'learn'?`` for argparse's "invalid choice: 'lern' (choose from ...)", else ``""``."""
+    import difflib
+    import re
+
+    match = re.search(r"invalid choice: '([^']*)' \(choose from (.*)\)$", message)
+    if match is None:
+        return ""
+    choices = re.findall(r"'([^']*)'", match.group(2))
+    near = difflib.get_close_matches(match.group(1), choices, n=1, cutoff=0.6)
+    return f"; did you mean {near[0]!r}?" if near else ""
 
 
 class _Subcommands:
@@ -59,7 +86,7 @@ def build_parser(command: str | None = ALL) -> argparse.ArgumentParser:
     The commands not built are still listed, with their help line, so ``--help`` and the error for an unknown
     command read the same either way.
     """
-    parser = argparse.ArgumentParser(
+    parser = Parser(
         prog="host-ilc",
         description="Iterative learning control for DEA soft crawling robots (Chi et al.), from model to hardware.",
         epilog=EPILOG,

@@ -12,15 +12,20 @@ from host_ilc.errors import HostILCError
 def register(sub) -> None:
     from host_ilc.robot.params import PRESETS
 
-    plant = sub.add_parser("plant")
+    plant = sub.add_parser(
+        "plant",
+        description="Plant parameter files (the DEA model's m, zeta, k, alpha, beta and creep elements; "
+        "docs/model.md). show: print a preset or file as TOML, a starting point for your robot; check: validate "
+        "one and report its time constants, static gain and whether it can be driven with voltage.",
+    )
     plant_sub = plant.add_subparsers(dest="plant_command", metavar="ACTION")
     plant_sub.required = True
     show = plant_sub.add_parser("show", help="print a preset or file as TOML (a starting point for your robot)")
-    show.add_argument("plant", metavar="{" + ",".join(PRESETS) + ",PATH.toml}")
+    show.add_argument("plant", metavar="{" + ",".join(PRESETS) + ",PATH.toml}", help="a preset or a plant TOML file")
     show.set_defaults(func=cmd_plant_show)
     check = plant_sub.add_parser("check", help="validate a plant file and report its time constants and voltage range")
-    check.add_argument("plant", metavar="{" + ",".join(PRESETS) + ",PATH.toml}")
-    check.add_argument("--json", action="store_true")
+    check.add_argument("plant", metavar="{" + ",".join(PRESETS) + ",PATH.toml}", help="a preset or a plant TOML file")
+    check.add_argument("--json", action="store_true", help="print the report as one JSON object")
     check.set_defaults(func=cmd_plant_check)
 
 

@@ -9,11 +9,16 @@ from host_ilc.atomic import write_text
 
 
 def register(sub) -> None:
-    proto = sub.add_parser("protocol")
+    proto = sub.add_parser(
+        "protocol",
+        description="The trial protocol's one definition (host_ilc.protocol.spec, docs/protocol.md). header: render "
+        "the firmware's protocol.h from it (firmware generate does this too); its spec hash is in the header and "
+        "in every device's HELLO (host-ilc info).",
+    )
     proto_sub = proto.add_subparsers(dest="protocol_command", metavar="ACTION")
     proto_sub.required = True
     header = proto_sub.add_parser("header", help="render the firmware's protocol.h from the spec")
-    header.add_argument("--out", type=Path, default=None, help="write here (default: print)")
+    header.add_argument("--out", type=Path, default=None, metavar="PATH", help="write here (default: print it)")
     header.set_defaults(func=cmd_protocol_header)
 
 

@@ -18,9 +18,18 @@ def register(sub) -> None:
         epilog=EPILOG,
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    simdev.add_argument("--options", default="", help="sim:// options, e.g. 'clock_ppm=1300&latency_ms=4&speed=10'")
     simdev.add_argument(
-        "--mocap-udp", default=None, metavar="HOST:PORT", help="send motion-capture frames as UDP lines 'frame,t,x'"
+        "--options",
+        default="",
+        metavar="OPTIONS",
+        help="sim:// options, e.g. 'config=robot.toml&clock_ppm=1300&speed=10' (default: none, the simulated "
+        "device's defaults; host-ilc learn --help lists where they are described)",
+    )
+    simdev.add_argument(
+        "--mocap-udp",
+        default=None,
+        metavar="HOST:PORT",
+        help="send motion-capture frames as UDP lines 'frame,t,x' (default: none sent)",
     )
     simdev.add_argument(
         "--mocap-dir",
@@ -28,13 +37,15 @@ def register(sub) -> None:
         type=Path,
         metavar="DIR",
         help="after each trial write its motion capture as DIR/take-NNNN.csv (columns time,x,sync), as a "
-        "motion-capture system exports a take; learn reads them with --mocap csv:DIR?sync=sync",
+        "motion-capture system exports a take; learn reads them with --mocap csv:DIR?sync=sync (default: none "
+        "written)",
     )
     simdev.add_argument(
         "--duration",
         type=positive_float,
         default=None,
-        help="stop after this many seconds (default: run until Ctrl-C)",
+        metavar="S",
+        help="stop after this many seconds, s (default: run until Ctrl-C)",
     )
     simdev.set_defaults(func=cmd_sim_device)
 

@@ -33,7 +33,9 @@ def register(sub) -> None:
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     add_trajectory_and_law(sim)
-    sim.add_argument("--iterations", type=positive_int, required=True, help="learning iterations N after the zeroth")
+    sim.add_argument(
+        "--iterations", type=positive_int, required=True, metavar="N", help="learning iterations N after the zeroth"
+    )
     sim.add_argument(
         "--model",
         choices=MODELS,
@@ -49,30 +51,47 @@ def register(sub) -> None:
         help="true robot: every parameter scaled by U[1-F, 1+F] (default 0)",
     )
     sim.add_argument(
-        "--noise", type=float, default=0.0, metavar="SIGMA", help="displacement measurement noise, cm (default 0)"
+        "--noise",
+        type=float,
+        default=0.0,
+        metavar="CM",
+        help="displacement measurement noise, standard deviation, cm (default 0)",
     )
-    sim.add_argument("--seed", type=int, default=0, help="seed of the mismatch draw and the noise (default 0)")
     sim.add_argument(
-        "--target-maer", type=positive_float, default=None, metavar="P", help="stop once the MAER is below P percent"
+        "--seed", type=int, default=0, metavar="N", help="seed of the mismatch draw and the noise (default 0)"
+    )
+    sim.add_argument(
+        "--target-maer",
+        type=positive_float,
+        default=None,
+        metavar="P",
+        help="stop once the MAER is below P percent (default: run every iteration)",
     )
     sim.add_argument(
         "--slew",
         type=positive_float,
         default=None,
         metavar="KV_PER_S",
-        help="voltage slew-rate limit, kV/s (voltage model)",
+        help="voltage slew-rate limit, kV/s (voltage model; default: none)",
     )
     sim.add_argument(
         "--dead-band",
         action="store_true",
         help="project voltages between 0 and v_min onto the nearer of the two (voltage model)",
     )
-    sim.add_argument("--out", type=Path, default=None, help="write per-iteration CSV, summary.json and figures here")
+    sim.add_argument(
+        "--out",
+        type=Path,
+        default=None,
+        metavar="DIR",
+        help="write per-iteration CSV, summary.json and figures here (default: write nothing)",
+    )
     sim.add_argument(
         "--show",
         type=iteration_list,
         default=None,
-        help="iterations drawn in the tracking figure (default: 1,5,10,20,50 up to N)",
+        metavar="ITNS",
+        help="iterations drawn in the tracking figure, e.g. 1,5,10 (default: 1,5,10,20,50 up to N)",
     )
     sim.add_argument("--no-plot", action="store_true", help="write no figures (they need matplotlib)")
     sim.set_defaults(func=cmd_simulate)
