@@ -30,14 +30,15 @@ def closing_lines(out: dict) -> list[str]:
         f"final MAER {out['final_maer']:.3f} % (ITN {out['final_itn']}), best {out['best_maer']:.3f} % "
         f"(ITN {out['best_itn']})"
     ]
-    floor = out.get("noise_floor_maer")
+    floor, alone = out.get("noise_floor_maer"), out.get("noise_maer")
     if floor is not None:
         lines.append(
-            f"noise floor {floor:.3f} % (measurement noise over mean |y_d|): MAERs within a few times it differ by "
-            "noise, so final and best may swap"
+            f"noise: σ {out['noise_cm']:g} cm is {floor:.2f} % of mean |y_d| (the noise floor); noise alone gives "
+            f"a perfect input a MAER of about {alone:.2f} %: MAERs near that differ by noise (so the final ITN "
+            "may not be the best)"
         )
     else:
-        lines.append("noise floor unknown (give --mocap-noise CM, the motion capture's noise) ")
+        lines.append("noise floor unknown: give --mocap-noise CM (the motion capture's noise) to see it")
     clamp = out.get("final_clamp") or {}
     if clamp.get("at_vmax"):
         lines.append(

@@ -29,7 +29,7 @@ from host_ilc.firmware.robotconfig import FEET_CAPACITY, RobotConfig
 from host_ilc.lab.rundir import RunDir, RunDirError, trial_dir_name
 from host_ilc.lab.trial import TrialClock, TrialResult, run_trial
 from host_ilc.learning.laws import make_law
-from host_ilc.learning.metrics import maer
+from host_ilc.learning.metrics import maer, noise_floor, noise_maer
 from host_ilc.protocol.spec import SPEC_HASH
 from host_ilc.robot import gait as gaits
 from host_ilc.robot.params import DEAParams
@@ -341,21 +341,23 @@ def summary(plan: Plan, prog: Progress, stop: str) -> dict:
         "best_itn": best["itn"] if best else None,
         "best_maer": best["maer"] if best else None,
         "final_clamp": ok[-1]["clamp"] if ok else None,
-        "noise_floor_maer": noise_floor(plan),
+        **noise_figures(plan),
         "target_maer": plan.settings.target_maer,
         "itn_at_target": prog.itn_at_target,
         "stop": stop,
     }
 
 
-def noise_floor(plan: Plan) -> float | None:
-    """The noise floor (%), where the measurement's noise is known: its standard deviation ``plan.noise_cm`` over
-    the mean |y_d|; else None. (0 for a noise-free simulated device.)"""
-    noise = plan.noise_cm
-    if noise is None:
-        return None
-    mean = float(np.mean(np.abs(plan.y_d)))
-    return 100.0 * noise / mean if mean > 0 else None
+def noise_figures(plan: Plan) -> dict:
+    """``noise_floor_maer`` (σ over mean |y_d|) and ``noise_maer`` (the MAER noise alone gives a perfect input),
+    percent, where the measurement's noise ``plan.noise_cm`` is known; else None (see :mod:`host_ilc.learning.metrics`)."""
+    if plan.noise_cm is None:
+        return {"noise_cm": None, "noise_floor_maer": None, "noise_maer": None}
+    return {
+        "noise_cm": plan.noise_cm,
+        "noise_floor_maer": noise_floor(plan.noise_cm, plan.y_d),
+        "noise_maer": noise_maer(plan.noise_cm, plan.y_d),
+    }
 
 
 @dataclass

@@ -17,3 +17,34 @@ def maer(y_d: np.ndarray, y: np.ndarray) -> float:
     if peak == 0:
         raise ValueError("MAER is undefined for a trajectory that is zero everywhere")
     return 100.0 * float(np.max(np.abs(y_d - np.asarray(y, dtype=float)))) / peak
+
+
+def noise_floor(noise_cm: float, y_d: np.ndarray) -> float:
+    """The measurement noise relative to the reference, percent: ``σ / mean |y_d|``.
+
+    ``noise_cm`` is the noise's standard deviation σ (cm). How large the noise is against the motion; the
+    MAER it causes is :func:`noise_maer`.
+    """
+    mean = float(np.mean(np.abs(np.asarray(y_d, dtype=float))))
+    if mean == 0:
+        raise ValueError("the noise floor is undefined for a trajectory that is zero everywhere")
+    return 100.0 * float(noise_cm) / mean
+
+
+def noise_maer(noise_cm: float, y_d: np.ndarray) -> float:
+    """The MAER (percent) that white Gaussian measurement noise alone gives a perfect input, expected value.
+
+    ``E[max_k |n_k|] / y_d,max`` over the ``N = len(y_d)`` knots with ``n_k ~ N(0, σ²)`` independent, σ =
+    ``noise_cm``: ``E[max |n|] = σ ∫₀^∞ 1 − (2Φ(x) − 1)^N dx``. A trial whose MAER is near it is as good as
+    the measurement can tell; two such trials differ by noise. (Knots interpolated between frames carry a
+    little less noise than a frame, so this is an upper estimate.)
+    """
+    from scipy.special import ndtr
+
+    y_d = np.asarray(y_d, dtype=float)
+    peak = float(np.max(np.abs(y_d)))
+    if peak == 0:
+        raise ValueError("MAER is undefined for a trajectory that is zero everywhere")
+    x = np.linspace(0.0, 12.0, 24_001)
+    tail = 1.0 - (2.0 * ndtr(x) - 1.0) ** y_d.size
+    return 100.0 * float(noise_cm) * float(np.trapezoid(tail, x)) / peak
