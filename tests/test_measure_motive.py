@@ -250,6 +250,8 @@ def test_plain_csvs_keep_working_and_a_duplicated_name_is_an_error(tmp_path):
     (tmp_path / "take.csv").write_text("time,x,sync\n0,0.5,0\n0.1,0.6,1\n0.2,0.7,1\n")
     m = src(tmp_path, "sync=sync").read(tmp_path / "take.csv")
     assert m.x == pytest.approx([0.5, 0.6, 0.7]) and m.sync_t == pytest.approx(0.05)
+    (tmp_path / "pre.csv").write_text("Recorded,time,2026\n\ntime,x,sync\n0,0.5,0\n0.1,0.6,1\n")  # a preamble
+    assert src(tmp_path, "sync=sync").read(tmp_path / "pre.csv").x == pytest.approx([0.5, 0.6])
     (tmp_path / "dup.csv").write_text("time,x,x,sync\n0,0,1,0\n0.1,0,1,1\n")
     with pytest.raises(MeasurementError, match=r"dup\.csv: x=x is ambiguous: 2 columns fit \(#2, #3\)"):
         src(tmp_path, "sync=sync").read(tmp_path / "dup.csv")

@@ -97,9 +97,10 @@ class Table:
             named = [i for i in range(first, start) if any(rows[i])]
             header_at = named[-1] if named else None
         else:
-            header_at = next(
-                (i for i in range(first, min(len(rows), HEADER_LINES)) if any(r in rows[i] for r in time_refs)), None
-            )
+            heads = [i for i in range(first, min(len(rows), HEADER_LINES)) if any(r in rows[i] for r in time_refs)]
+            # the first with every wanted column (a preamble line may name the time column too)
+            fits = [i for i in heads if all(cls(path, meta, _columns(rows, i), []).has(r) for r in wanted[1:])]
+            header_at = (fits or heads or [None])[0]
             if header_at is None:
                 data_first = next((row for row in rows[first:] if any(row)), [])
                 hint = ""
