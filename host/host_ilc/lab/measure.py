@@ -331,7 +331,6 @@ class CsvSource:
             self.x = XSpec.parse(opts.get("x", "x"))
         except ValueError as exc:
             raise MeasurementError(f"--mocap {spec!r}: {exc}") from None
-        self.x_col = opts.get("x", "x")
         self.sync_col = opts.get("sync") or None
         self.analog = opts.get("analog") or None
         self.scale = _opt_float(opts, "scale", None, spec)
