@@ -69,7 +69,7 @@ WHY_NOT_LEARNS_DEFAULTS = (
 
 def add_trajectory_and_law(p: argparse.ArgumentParser) -> None:
     """The options `simulate` and `analyze` share: trajectory, law and its settings, plant, grid, --json."""
-    from host_ilc.learning.laws import LAW_NAMES
+    from host_ilc.learning.names import LAW_NAMES
     from host_ilc.robot.params import PRESETS
 
     p.add_argument(

@@ -39,7 +39,7 @@ units: time s, displacement cm, voltage kV.
 
 
 def register(sub) -> None:
-    from host_ilc.learning.laws import LAW_NAMES
+    from host_ilc.learning.names import LAW_NAMES
 
     lrn = sub.add_parser(
         "learn",

@@ -22,11 +22,10 @@ from host_ilc.learning.laws.adaptive import AdaptiveNormOptimalLaw
 from host_ilc.learning.laws.base import LearningLaw
 from host_ilc.learning.laws.d2 import D2Law, second_difference
 from host_ilc.learning.laws.model_based import GradientLaw, InverseLaw, NormOptimalLaw, PDLaw, PLaw
+from host_ilc.learning.names import DOMAINS, LAW_NAMES  # re-exported
 from host_ilc.robot.model import DiscreteModel, StateSpace
 from host_ilc.robot.params import DEAParams
 
-LAW_NAMES = ("d2", "p", "pd", "inverse", "gradient", "norm-optimal", "adaptive")
-DOMAINS = ("u", "v2", "v")
 #: Operating point (cm) about which the V² and V domains are linearised.
 DOMAIN_X_REF = 0.1
 DEFAULT_GAINS = {

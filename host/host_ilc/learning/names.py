@@ -1,0 +1,7 @@
+"""The names of the learning laws and their domains, without importing them (standard library only).
+
+The command line builds its parsers from these: ``host-ilc learn --help`` must not pay for numpy.
+"""
+
+LAW_NAMES = ("d2", "p", "pd", "inverse", "gradient", "norm-optimal", "adaptive")
+DOMAINS = ("u", "v2", "v")
