@@ -572,3 +572,23 @@ def test_sigterm_mid_trial_aborts_at_once(tmp_path):
     finally:
         server.terminate()
         server.wait(timeout=10)
+
+
+def test_clamping_is_reported_on_each_line_and_in_the_summary(tmp_path, capsys):
+    """A trajectory beyond the robot's reach: the knots held at Vmax are counted on the console and in the files."""
+    ref = tmp_path / "far.csv"
+    ref.write_text("t,y\n0,0\n4,1.0\n8,1.5\n")
+    run_dir = tmp_path / "run"
+    assert main(["learn", "--port", sim_url(speed=40), "--config", str(ROBOT), "--trajectory", str(ref),
+                 "--trials", "3", "--run-dir", str(run_dir)]) == 0  # fmt: skip
+    text = capsys.readouterr().out
+    summary = json.loads((run_dir / "summary.json").read_text())
+    final = summary["final_clamp"]
+    assert final["at_vmax"] > 0 and final["knots"] == 201
+    assert "ITN 2/2  MAER" in text and f"knots at Vmax {final['at_vmax']:>3}, in dead zone" in text
+    assert f"ITN 2 held {final['at_vmax']} of 201 knots at Vmax" in text and "lower its amplitude" in text
+    rows = (run_dir / "summary.csv").read_text().splitlines()
+    assert rows[-1].split(",")[4] == str(final["at_vmax"])
+    # the count is the LUT's: knots whose commanded voltage reached Vmax
+    v_cmd = np.loadtxt(run_dir / "trials" / "0002" / "input.csv", delimiter=",", skiprows=1)[:, 2]
+    assert final["at_vmax"] == int(np.count_nonzero(v_cmd >= final["v_max_kv"] - 1e-12))
