@@ -40,7 +40,7 @@ def test_small_table_plays_and_ends_safe(dev):
 
 @pytest.mark.skipif(
     not (os.environ.get("HOST_ILC_MOCAP") and os.environ.get("HOST_ILC_CONFIG")),
-    reason="set HOST_ILC_CONFIG (robot.toml) and HOST_ILC_MOCAP (e.g. 'csv:/takes?sync=Sync&x=Z&scale=0.1')",
+    reason="set HOST_ILC_CONFIG (robot.toml) and HOST_ILC_MOCAP (e.g. 'csv:/takes?x=distance(robot:EA1,robot:EA3)&zero=1', a Motive export)",
 )
 def test_one_trial_is_measured_and_aligned_by_the_lab_motion_capture(dev):
     """A 2 s trial at 5 % of Vmax (below actuation: the robot stays put) through the lab's own measurement source."""

@@ -1,6 +1,6 @@
 """The host-ilc version, in one place (the package, the CLI, run metadata and the firmware's HELLO use it)."""
 
-__version__ = "0.2.0"
+__version__ = "0.3.0"
 
 
 def version_info() -> tuple[int, int, int]:

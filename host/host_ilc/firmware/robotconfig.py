@@ -14,7 +14,7 @@ the file, the key and what to change.  Tables and keys (units in the names)::
 
 The gait is not here: the firmware plays whatever foot sequence the host uploads with each trial, so it is a
 per-run choice (:mod:`host_ilc.robot.gait`, ``host-ilc learn --gait``). A configuration that still has host-ilc
-0.2's ``[gait]`` table is refused with where it moved to (:func:`legacy_gait` reads it for old run directories).
+0.2's ``[gait]`` table is refused with where it moved to, and the same sequence as a gait file.
 
 The UNO's constraints are checked here: pins 0/1 belong to Serial, Timer1's
 pins 9/10 cannot drive a foot while Timer1 makes the amplifier's PWM, no pin
