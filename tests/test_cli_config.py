@@ -86,13 +86,6 @@ def test_pyproject_ships_the_templates_as_package_data():
 
 
 # ---------------------------------------------------------------- robotconfig's advice names config init
-PENDING_ROBOTCONFIG = pytest.mark.xfail(
-    strict=True,
-    reason="host/host_ilc/firmware/robotconfig.py still points to examples/ (issue 14 item 5: its messages are to "
-    "say host-ilc config init); remove this mark once they do",
-)
-
-
 def config_error(path: Path) -> str:
     with pytest.raises(ConfigError) as err:
         RobotConfig.from_toml(path)
@@ -109,7 +102,6 @@ def starter(tmp_path, output="pwm", old=None, new=None) -> Path:
     return path
 
 
-@PENDING_ROBOTCONFIG
 @pytest.mark.parametrize(
     "case",
     ["missing file", "missing key", "unknown key", "mcp4725 without enable_pin"],

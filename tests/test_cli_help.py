@@ -16,10 +16,7 @@ from host_ilc.cli.main import COMMANDS, build_parser
 
 #: commands whose module is edited elsewhere: their checks are expected to fail until the change described for
 #: issue 14 item 5 is applied (strict: once it is, the mark must go)
-PENDING = {
-    "learn": "learn.py: metavars with units (PORT, PATH, S, G, W, N, BAUD, DIR) and defaults for --config, "
-    "--trajectory and --target-maer (issue 14 item 5)",
-}
+PENDING: dict[str, str] = {}
 
 #: metavar -> the unit the help must then name
 UNITS = {"S": "s", "HZ": "Hz", "KV": "kV", "CM": "cm", "KV_PER_S": "kV/s", "PPM": "ppm"}
@@ -203,7 +200,6 @@ def test_simulate_says_why_its_default_law_and_domain_differ_from_learn():
         assert "learn defaults to norm-optimal in v2" in text and "bench/learn_voltage.py" in text, text
 
 
-@pytest.mark.xfail(strict=True, reason="learn.py: the sentence on simulate's defaults (issue 14 item 5)")
 def test_learn_says_why_its_default_law_and_domain_differ_from_simulate():
     from host_ilc.lab.learn import LearnSettings
 

@@ -65,7 +65,7 @@ def test_timed_gait_by_seconds_and_fractions(tmp_path):
 
 def test_a_switch_beyond_the_trial_names_it_and_the_fix(tmp_path):
     path = tmp_path / "late.toml"
-    path.write_text('[[switch]]\nat_s = 0\nfeet = [1]\n[[switch]]\nat_s = 12\nfeet = [2]\n')
+    path.write_text("[[switch]]\nat_s = 0\nfeet = [1]\n[[switch]]\nat_s = 12\nfeet = [2]\n")
     t, y = grid("S", 25, 10.0)
     with pytest.raises(GaitError) as exc:
         gaits.load(path).events(t, y, trial="the trial of trajectory S")

@@ -390,7 +390,14 @@ def test_cli_learn_refuses_bad_combinations(tmp_path, capsys):
     )
     assert rc == 2 and "another robot configuration" in capsys.readouterr().err
     assert main(["learn", "--port", "/dev/ttyNOPE", "--config", str(ROBOT), "--trajectory", "S"]) == 2
-    assert "--mocap csv:DIR" in capsys.readouterr().err
+    assert "there is no such port" in capsys.readouterr().err  # the port first, not the measurement source
+    master, slave = os.openpty()  # a port that exists: then learn asks where the displacement comes from
+    try:
+        assert main(["learn", "--port", os.ttyname(slave), "--config", str(ROBOT), "--trajectory", "S"]) == 2
+        assert "--mocap csv:DIR" in capsys.readouterr().err
+    finally:
+        os.close(master)
+        os.close(slave)
 
 
 def test_cli_learn_and_report(tmp_path, capsys):

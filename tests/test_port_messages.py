@@ -188,11 +188,6 @@ def test_identify_names_a_missing_port_not_the_measurement(tmp_path, capsys):
 
 
 @posix_only
-@pytest.mark.xfail(
-    strict=True,
-    reason="needs host/host_ilc/cli/learn.py to call check_port(args.port) before open_source (issue 14 item 5); "
-    "remove this mark once it does",
-)
 def test_learn_names_a_missing_port_not_the_measurement(tmp_path, capsys):
     port = str(tmp_path / "ttyUSB9")
     argv = ["learn", "--port", port, "--config", str(ROBOT), "--trajectory", "S", "--run-dir", str(tmp_path / "r")]

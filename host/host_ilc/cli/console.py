@@ -1,4 +1,5 @@
-"""What ``learn`` prints around its trials: the header, the closing lines that say what the numbers mean.
+"""What ``learn`` prints around its trials: its help's epilog, the header, the closing lines that say what the
+numbers mean.
 
 Standard library only at import time (see :mod:`host_ilc.cli.common`).
 """
@@ -8,6 +9,33 @@ from __future__ import annotations
 from pathlib import Path
 
 from host_ilc.cli.common import short_port, shorten
+
+LEARN_EPILOG = """\
+measurement (--mocap csv:WHERE?options): WHERE is a directory (the newest *.csv appearing there after each
+trial) or a file template such as takes/trial{trial:03d}.csv. Options map the columns: time= (s, default
+'time', else Motive's 'Time (Seconds)'), x= (default 'x'; or distance(A,B), diff(A,B,AXIS) of two markers or
+rigid bodies, diff(A,B) of two columns), scale= (factor to cm: 0.1 for mm; default: the file's Length Units),
+sync= (the column recording the device's sync output; its first rising edge is knot 0; not in the export: in
+the take's analog file, analog=, default {stem}_*.csv), zero=1 (subtract x at knot 0), threshold=,
+clock=unix (no sync column: Unix timestamps), offset=, wait= (s to wait for the export, default 120). Motive's
+columns are NAME/KIND/AXIS (robot:EA3/Position/X); without column names, #N (#1 the first). See docs/learn.md.
+
+gait (--gait): which feet hold while the trial plays, chosen per run (the firmware plays what the host uploads).
+default: feet 1 and 3 hold while the body expands, 2 and 4 while it contracts, switched at the trajectory's
+turning points (fits any trajectory length); none: all off; all: all hold; or a TOML file with expand/contract
+or [[switch]] tables at at_s (s) or fraction (of the trial). See docs/learn.md, section 'Gaits'.
+
+numbering: trials are counted by the paper's iteration number, ITN: ITN 0 plays the initial input, ITN k the
+k-th learned one; --trials 11 plays ITN 0 to 10. The console, trials/NNNN (ITN NNNN; a failed attempt at ITN 3
+is trials/0003-failed1), summary.json/csv, the report and its figures all use it.
+
+run directory: run.json, robot.toml, plant.toml, gait.toml, trajectory.csv, trials/NNNN/ (trial.json,
+input.csv, measured.csv, aligned.csv, aligned_frames.csv), summary.json, summary.csv. host-ilc report RUN_DIR
+draws it (learn --report and learn --resume redo RUN_DIR/report).
+
+exit status: 0 done (target or trial count), 1 stopped by failures or a lost port, 2 bad input, 130 Ctrl-C.
+units: time s, displacement cm, voltage kV.
+"""
 
 
 def header(plan, port: str, firmware: str, run_path) -> list[str]:

@@ -8,34 +8,8 @@ import sys
 from pathlib import Path
 
 from host_ilc.cli.common import nonnegative_float, positive_float, positive_int, short_port, signals_interrupt
+from host_ilc.cli.console import LEARN_EPILOG
 from host_ilc.errors import HostILCError
-
-LEARN_EPILOG = """\
-measurement (--mocap csv:WHERE?options): WHERE is a directory (the newest *.csv appearing there after each
-trial) or a file template such as takes/trial{trial:03d}.csv. Options map the columns: time= (s, default
-'time', else Motive's 'Time (Seconds)'), x= (default 'x'; or distance(A,B), diff(A,B,AXIS) of two markers or
-rigid bodies, diff(A,B) of two columns), scale= (factor to cm: 0.1 for mm; default: the file's Length Units),
-sync= (the column recording the device's sync output; its first rising edge is knot 0; not in the export: in
-the take's analog file, analog=, default {stem}_*.csv), zero=1 (subtract x at knot 0), threshold=,
-clock=unix (no sync column: Unix timestamps), offset=, wait= (s to wait for the export, default 120). Motive's
-columns are NAME/KIND/AXIS (robot:EA3/Position/X); without column names, #N (#1 the first). See docs/learn.md.
-
-gait (--gait): which feet hold while the trial plays, chosen per run (the firmware plays what the host uploads).
-default: feet 1 and 3 hold while the body expands, 2 and 4 while it contracts, switched at the trajectory's
-turning points (fits any trajectory length); none: all off; all: all hold; or a TOML file with expand/contract
-or [[switch]] tables at at_s (s) or fraction (of the trial). See docs/learn.md, section 'Gaits'.
-
-numbering: trials are counted by the paper's iteration number, ITN: ITN 0 plays the initial input, ITN k the
-k-th learned one; --trials 11 plays ITN 0 to 10. The console, trials/NNNN (ITN NNNN; a failed attempt at ITN 3
-is trials/0003-failed1), summary.json/csv, the report and its figures all use it.
-
-run directory: run.json, robot.toml, plant.toml, gait.toml, trajectory.csv, trials/NNNN/ (trial.json,
-input.csv, measured.csv, aligned.csv, aligned_frames.csv), summary.json, summary.csv. host-ilc report RUN_DIR
-draws it (learn --report and learn --resume redo RUN_DIR/report).
-
-exit status: 0 done (target or trial count), 1 stopped by failures or a lost port, 2 bad input, 130 Ctrl-C.
-units: time s, displacement cm, voltage kV.
-"""
 
 
 def register(sub) -> None:
@@ -57,39 +31,58 @@ def register(sub) -> None:
     lrn.add_argument(
         "--port",
         default=None,
-        help="serial port or URL: /dev/ttyACM0, sim://?..., emu://?... (required; with --resume, default: the "
-        "run's port from run.json)",
-    )
-    lrn.add_argument("--config", type=Path, default=None, help="robot configuration TOML the firmware was made from")
-    lrn.add_argument(
-        "--trajectory", default=None, metavar="{S,M,PATH.csv}", help="reference: S (20 s), M (40 s) or a 't,y' CSV"
+        metavar="PORT",
+        help="serial port or URL: /dev/ttyACM0 (host-ilc ports), "
+        "sim://?..., emu://?... (required; with --resume, default: the run's port from run.json)",
     )
     lrn.add_argument(
-        "--duration", type=positive_float, default=None, help="trial length, s (default: the trajectory's)"
+        "--config",
+        type=Path,
+        default=None,
+        metavar="PATH",
+        help="robot configuration TOML the firmware was made from (required; host-ilc config init)",
+    )
+    lrn.add_argument(
+        "--trajectory",
+        default=None,
+        metavar="{S,M,PATH.csv}",
+        help="reference: S (20 s), M (40 s) or a 't,y' CSV (required)",
+    )
+    lrn.add_argument(
+        "--duration", type=positive_float, default=None, metavar="S", help="trial length, s (default: the trajectory's)"
     )
     lrn.add_argument(
         "--law",
         default=None,
         choices=LAW_NAMES,
         help="learning law (default norm-optimal with gain 0.7 and a 1 Hz Q-filter, learning the squared voltage: "
-        "the most robust on the voltage-driven robot with noise in bench/learn_voltage.py)",
+        "the most robust on the voltage-driven robot with noise in bench/learn_voltage.py); simulate defaults to "
+        "adaptive in u instead, as its default linear model is driven by the virtual acceleration u",
     )
     lrn.add_argument(
-        "--gain", type=positive_float, default=None, help="learning gain (default 0.7 for the default law)"
+        "--gain", type=positive_float, default=None, metavar="G", help="learning gain (default 0.7 for the default law)"
     )
     lrn.add_argument(
         "--q-cutoff", type=positive_float, default=None, metavar="HZ", help="Q-filter cutoff, Hz (default 1)"
     )
-    lrn.add_argument("--s-rel", type=float, default=None, help="norm-optimal input-change weight (default 1e-3)")
-    lrn.add_argument("--r-rel", type=float, default=None, help="norm-optimal input weight (default 0)")
+    lrn.add_argument(
+        "--s-rel", type=float, default=None, metavar="W", help="norm-optimal input-change weight (default 1e-3)"
+    )
+    lrn.add_argument("--r-rel", type=float, default=None, metavar="W", help="norm-optimal input weight (default 0)")
     lrn.add_argument(
         "--domain",
         choices=("u", "v2", "v"),
         default=None,
         help="what the law learns: v2, the squared voltage (default); v, the voltage; u, the virtual acceleration "
-        "with eq. 16 (needs clean velocity: fragile with motion-capture noise)",
+        "with eq. 16 (needs clean velocity: fragile with motion-capture noise); simulate defaults to adaptive in u "
+        "instead, as its default linear model is driven by u",
     )
-    lrn.add_argument("--plant", default=None, help="nominal plant for the law: a preset or a TOML (default: default)")
+    lrn.add_argument(
+        "--plant",
+        default=None,
+        metavar="{default,paper-table1,PATH.toml}",
+        help="nominal plant for the law: a preset or a TOML (default: default)",
+    )
     lrn.add_argument(
         "--gait",
         default=None,
@@ -103,7 +96,13 @@ def register(sub) -> None:
         metavar="N",
         help="successful trials to play, ITN 0 to N-1 (default 10)",
     )
-    lrn.add_argument("--target-maer", type=positive_float, default=None, metavar="P", help="stop below P %% MAER")
+    lrn.add_argument(
+        "--target-maer",
+        type=positive_float,
+        default=None,
+        metavar="P",
+        help="stop below P %% MAER (default: play every trial)",
+    )
     lrn.add_argument(
         "--rest",
         type=nonnegative_float,
@@ -116,6 +115,7 @@ def register(sub) -> None:
         "--max-failures",
         type=positive_int,
         default=None,
+        metavar="N",
         help="stop after this many failed trials in a row (default 3)",
     )
     lrn.add_argument(
@@ -133,9 +133,13 @@ def register(sub) -> None:
         help="the measurement's noise, standard deviation in cm, for the noise floor in the summary and figures "
         "(default: the sim:// port's mocap_noise_cm, else unknown)",
     )
-    lrn.add_argument("--baud", type=int, default=None, help="baud rate (default: the configuration's)")
+    lrn.add_argument("--baud", type=int, default=None, metavar="BAUD", help="baud rate (default: the configuration's)")
     lrn.add_argument(
-        "--run-dir", type=Path, default=None, help="where the run is stored (default runs/learn-YYYYMMDD-HHMMSS)"
+        "--run-dir",
+        type=Path,
+        default=None,
+        metavar="DIR",
+        help="where the run is stored (default runs/learn-YYYYMMDD-HHMMSS)",
     )
     lrn.add_argument("--resume", action="store_true", help="continue the run in --run-dir after a crash, kill or stop")
     lrn.add_argument(
@@ -157,11 +161,11 @@ def cmd_learn(args) -> int:
 
     from host_ilc.cli.console import closing_lines, header, port_noise_cm
     from host_ilc.cli.progress import StatusLine
-    from host_ilc.device.link import Link
+    from host_ilc.device.link import Link, check_port
     from host_ilc.firmware.robotconfig import RobotConfig
-    from host_ilc.lab.learn import LearnSettings, Plan, learn, replay, run_meta
+    from host_ilc.lab.learn import LearnSettings, Plan, learn, reopen, replay, run_meta
     from host_ilc.lab.measure import open_source
-    from host_ilc.lab.rundir import FORMAT, RunDir
+    from host_ilc.lab.rundir import RunDir
     from host_ilc.robot import gait as gaits
     from host_ilc.robot.params import DEAParams
 
@@ -176,31 +180,11 @@ def cmd_learn(args) -> int:
                 f"--resume continues with the run's frozen settings; drop --{given[0].replace('_', '-')} "
                 f"(they are in {args.run_dir}/run.json)"
             )
-        run = RunDir.open(args.run_dir)
-        meta = run.meta
-        if run.format != FORMAT:
-            raise HostILCError(
-                f"{run.path} was made by host-ilc {meta.get('host_ilc', '0.2')} (format {run.format}): this version "
-                f"reads it (host-ilc report {run.path}) but cannot continue it, as it numbers trials and keeps the gait "
-                "differently; finish it with that version, or start a new run"
-            )
-        run.lock()
-        removed = run.clean_partial()
-        try:
-            settings = LearnSettings(**meta["settings"])
-        except (KeyError, TypeError) as exc:
-            raise HostILCError(
-                f"{run.path}/run.json: its settings cannot be read by this host-ilc ({exc}); start a new run"
-            ) from None
-        config = RobotConfig.from_toml(run.path / "robot.toml")
-        params = DEAParams.from_toml(run.path / "plant.toml")
-        gait = gaits.load(run.path / "gait.toml")
-        frozen = run.trajectory()
-        noise = meta.get("noise_cm")
-        if args.port is None:
-            args.port = meta.get("port")
-            if not args.port:
-                raise HostILCError(f"{run.path}/run.json names no port; give --port")
+        resumed = reopen(args.run_dir)
+        run, settings, config, params, gait, frozen = (resumed.run, resumed.settings, resumed.config,
+                                                       resumed.params, resumed.gait, resumed.frozen)  # fmt: skip
+        removed, noise = resumed.removed, resumed.noise_cm
+        args.port = args.port or resumed.port
     else:
         if args.config is None or args.trajectory is None or args.port is None:
             raise HostILCError(
@@ -235,6 +219,7 @@ def cmd_learn(args) -> int:
         raise HostILCError("--prompt asks the operator before each trial and needs a terminal on stdin")
     plan = Plan.build(settings, config, params, frozen, gait)
     plan.noise_cm = noise
+    check_port(args.port)  # a missing port or a mistyped sim:// option is named before the measurement source
     source = open_source(settings.mocap, args.port)
     say = (
         (lambda line: print(line, file=sys.stderr, flush=True)) if args.json else (lambda line: print(line, flush=True))
@@ -259,8 +244,15 @@ def cmd_learn(args) -> int:
         else:
             run_dir = args.run_dir or Path("runs") / _time.strftime("learn-%Y%m%d-%H%M%S")
             robot_text = Path(args.config).read_text(encoding="utf-8")
-            run = RunDir.create(run_dir, run_meta(plan, args.port, source.name, sys.argv[1:]), robot_text,
-                                params.to_toml(), plan.t, plan.y_d, {"gait.toml": gait.to_toml()})  # fmt: skip
+            run = RunDir.create(
+                run_dir,
+                run_meta(plan, args.port, source.name, sys.argv[1:]),
+                robot_text,
+                params.to_toml(),
+                plan.t,
+                plan.y_d,
+                {"gait.toml": gait.to_toml()},
+            )
             prog = None
             for line in header(plan, args.port, link.info.firmware, run.path):
                 say(line)

@@ -1,6 +1,7 @@
 """The robot configuration: what the firmware is generated from (TOML).
 
-An example is ``examples/robot.toml``.  Every key is checked; an error names
+``host-ilc config init`` writes a commented one to start from (the example
+robot is ``examples/robot.toml``).  Every key is checked; an error names
 the file, the key and what to change.  Tables and keys (units in the names)::
 
     [board]      name = "uno", baud = 250000
@@ -144,7 +145,9 @@ class RobotConfig:
         try:
             text = read_text(path, ConfigError, "robot configuration")
         except FileNotFoundError:
-            raise ConfigError(f"robot config {str(path)!r} does not exist; start from examples/robot.toml") from None
+            raise ConfigError(
+                f"robot config {str(path)!r} does not exist; start from 'host-ilc config init --out robot.toml'"
+            ) from None
         except OSError as exc:
             raise ConfigError(f"robot config {str(path)!r} cannot be read: {exc.strerror}") from None
         data = parse_toml(text, path, ConfigError, "robot configuration")
@@ -171,7 +174,7 @@ class RobotConfig:
             raise ConfigError(
                 f"{source}: amplifier.enable_pin is required with the MCP4725: the DAC keeps its last code through "
                 "resets and the bootloader, so the amplifier's enable input (with a pull-down) must be driven by a "
-                "pin that the firmware raises only during a trial; see examples/robot-mcp4725.toml"
+                "pin that the firmware raises only during a trial; 'host-ilc config init --output mcp4725' writes a configuration with one"
             )
         if output == "pwm":
             bits = r.integer("amplifier.resolution_bits", 10, 8, 16)
@@ -377,7 +380,9 @@ class _Reader:
         for part in key.split("."):
             if not isinstance(node, dict) or part not in node:
                 if default is None:
-                    raise ConfigError(f"{self.source}: missing key {key}; see examples/robot.toml")
+                    raise ConfigError(
+                        f"{self.source}: missing key {key}; 'host-ilc config init' prints a configuration with every key"
+                    )
                 return default
             node = node[part]
         return node
@@ -435,5 +440,5 @@ class _Reader:
             for key in content:
                 if f"{table}.{key}" not in self.read:
                     raise ConfigError(
-                        f"{self.source}: unknown key {table}.{key}; check the spelling against examples/robot.toml"
+                        f"{self.source}: unknown key {table}.{key}; check the spelling against 'host-ilc config init'"
                     )

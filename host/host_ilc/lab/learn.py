@@ -195,6 +195,59 @@ def quantise(volts, config: RobotConfig, v_max: float) -> tuple[np.ndarray, np.n
 
 
 @dataclass
+class Resumed:
+    """A run directory reopened to continue it (:func:`reopen`): its frozen settings and what it was made with."""
+
+    run: RunDir
+    settings: LearnSettings
+    config: RobotConfig
+    params: DEAParams
+    gait: gaits.Gait
+    frozen: tuple[np.ndarray, np.ndarray]
+    noise_cm: float | None
+    port: str
+    removed: list[str]
+
+
+def reopen(path) -> Resumed:
+    """Open and lock the run in ``path`` to continue it, removing what a crash left half-written.
+
+    A run of another format (host-ilc 0.2 numbered its trials by playback and kept the gait in the robot
+    configuration) can be reported but not continued.
+    """
+    from host_ilc.lab.rundir import FORMAT
+
+    run = RunDir.open(path)
+    meta = run.meta
+    if run.format != FORMAT:
+        raise RunDirError(
+            f"{run.path} was made by host-ilc {meta.get('host_ilc', '0.2')} (format {run.format}): this version reads "
+            f"it (host-ilc report {run.path}) but cannot continue it, as it numbers trials and keeps the gait "
+            "differently; finish it with that version, or start a new run"
+        )
+    if not meta.get("port"):
+        raise RunDirError(f"{run.path}/run.json names no port; give --port")
+    run.lock()
+    removed = run.clean_partial()
+    try:
+        settings = LearnSettings(**meta["settings"])
+    except (KeyError, TypeError) as exc:
+        run.unlock()
+        raise RunDirError(
+            f"{run.path}/run.json: its settings cannot be read by this host-ilc ({exc}); start a new run"
+        ) from None
+    try:
+        config = RobotConfig.from_toml(run.path / "robot.toml")
+        params = DEAParams.from_toml(run.path / "plant.toml")
+        gait = gaits.load(run.path / "gait.toml")
+        frozen = run.trajectory()
+    except HostILCError:
+        run.unlock()
+        raise
+    return Resumed(run, settings, config, params, gait, frozen, meta.get("noise_cm"), meta["port"], removed)
+
+
+@dataclass
 class Progress:
     """Where a run stands (for resume and the terminal)."""
 
