@@ -44,9 +44,10 @@ def test_a_gait_table_says_where_it_moved_and_shows_it_in_trial_time():
     g = gaits.from_mapping(tomllib.loads(snippet), "snippet")
     assert [(s.at_s, s.feet) for s in g.switches] == [(0.0, 5), (20.0, 10)]
     # the hash no longer depends on any gait: the configuration without the table is the example's
-    assert RobotConfig.from_mapping(data, "old.toml", legacy_gait=True).config_hash == RobotConfig.from_toml(
-        EXAMPLE
-    ).config_hash
+    assert (
+        RobotConfig.from_mapping(data, "old.toml", legacy_gait=True).config_hash
+        == RobotConfig.from_toml(EXAMPLE).config_hash
+    )
 
 
 def test_m_trajectory_table_fits_the_sram_budget():
