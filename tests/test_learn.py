@@ -592,7 +592,7 @@ def test_clamping_is_reported_on_each_line_and_in_the_summary(tmp_path, capsys):
     summary = json.loads((run_dir / "summary.json").read_text())
     final = summary["final_clamp"]
     assert final["at_vmax"] > 0 and final["knots"] == 201
-    assert "ITN 2/2  MAER" in text and f"knots at Vmax {final['at_vmax']:>3}, in dead zone" in text
+    assert "ITN 2/2  MAER" in text and f"Vmax {final['at_vmax']:>3}  dead zone" in text
     assert f"ITN 2 held {final['at_vmax']} of 201 knots at Vmax" in text and "lower its amplitude" in text
     rows = (run_dir / "summary.csv").read_text().splitlines()
     assert rows[-1].split(",")[4] == str(final["at_vmax"])

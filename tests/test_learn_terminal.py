@@ -59,9 +59,7 @@ def test_learn_in_a_terminal_shows_where_the_run_is(tmp_path):
                        "--trials", "2", "--rest", "2", "--run-dir", str(tmp_path / "run-with-a-long-name")])  # fmt: skip
     states = _screens(out)
     # nothing wraps in 80 columns: not the header (the long port URL is shortened), not the status line
-    assert all(len(s) < 80 for s in states if not s.startswith(("noise", "ITN 1 played", "report:"))), [
-        s for s in states if len(s) >= 80
-    ]
+    assert all(len(s) < 80 for s in states if not s.startswith("report:")), [s for s in states if len(s) >= 80]
     assert states[0].startswith("host-ilc learn: trajectory S on sim://?config=…/robot.toml&…")
     assert any(s.startswith("law norm-optimal (v2 domain), gait default, ITN 0 to 1") for s in states)
     # while a trial plays: its ITN, the playing time, and (from the second trial) the run's time left
@@ -72,10 +70,13 @@ def test_learn_in_a_terminal_shows_where_the_run_is(tmp_path):
     rests = [int(m.group(1)) for s in states if (m := re.search(r"resting, (\d+) s to go", s))]
     assert rests and rests[0] >= rests[-1]
     # one line per trial, then what the numbers mean
-    assert any(re.match(r"ITN 0/1  MAER +\d+\.\d{3} %  knots at Vmax +\d+, in dead zone +\d+ \(of 201\)", s)
-               for s in states)  # fmt: skip
+    lines = [s for s in states if re.match(r"ITN [01]/1  MAER +\d+\.\d{3} % \(true +\d+\.\d\d %\)  Vmax +\d+  "
+                                          r"dead zone +\d+/201  \d:\d\d$", s)]  # fmt: skip
+    assert len(lines) == 2, states
+    assert any(s.startswith("true MAER (without the camera's noise): final") for s in states)
     assert any(s.startswith("final MAER") and "(ITN 1)" in s and "best" in s for s in states)
     assert any(s.startswith("noise: σ 0.002 cm is") and "noise alone" in s for s in states)
+    assert any(s.startswith("each ITN: MAER (true: without the camera's noise)") for s in states)
 
 
 def test_the_first_line_comes_before_numpy_is_imported(tmp_path):

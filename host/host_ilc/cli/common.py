@@ -203,20 +203,17 @@ class signals_interrupt:
 
 
 def short_port(port: str | None, width: int = 34) -> str:
-    """A port for one line: ``sim://?config=…/robot.toml&…`` (the query's first option, shortened)."""
+    """A port for one line: ``sim://?config=…/robot.toml&…``, or ``sim://?…`` if that is still too long."""
     if port is None:
         return "?"
-    if len(port) <= width:
-        return port
     scheme, sep, rest = port.partition("?")
+    candidates = [port]
     if sep:
-        first = rest.split("&")[0]
-        key, eq, value = first.partition("=")
+        key, eq, value = rest.split("&")[0].partition("=")
         if eq and "/" in value:
             value = "…/" + Path(value).name
-        more = "&…" if "&" in rest else ""
-        return shorten(f"{scheme}?{key}{eq}{value}{more}", width)
-    return shorten(port, width)
+        candidates += [f"{scheme}?{key}{eq}{value}" + ("&…" if "&" in rest else ""), f"{scheme}?…"]
+    return next((c for c in candidates if len(c) <= width), shorten(port, width))
 
 
 def shorten(text: str, width: int) -> str:

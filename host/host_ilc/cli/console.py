@@ -46,6 +46,10 @@ def header(plan, port: str, firmware: str, run_path) -> list[str]:
         f"trajectory {name}: {plan.t[-1]:g} s, {plan.t.size} knots at {plan.config.knot_rate_hz} Hz",
         f"law {s.law} ({s.domain} domain), gait {plan.gait.name}, ITN 0 to {s.trials - 1}",
         f"device {short_port(port)}, firmware {firmware}",
+        "each ITN: MAER"
+        + (" (true: without the camera's noise)" if port.startswith("sim:") else "")
+        + ", knots at Vmax",
+        f"  and in the dead zone (0 < V < v_min = {plan.config.v_min:g} kV), of the LUT's knots",
         f"run in {shorten(str(run_path), 70)}",
     ]
 
@@ -58,12 +62,17 @@ def closing_lines(out: dict) -> list[str]:
         f"final MAER {out['final_maer']:.3f} % (ITN {out['final_itn']}), best {out['best_maer']:.3f} % "
         f"(ITN {out['best_itn']})"
     ]
+    if out.get("final_true_maer") is not None:
+        lines.append(
+            f"true MAER (without the camera's noise): final {out['final_true_maer']:.3f} %, at ITN "
+            f"{out['best_itn']} (the best measured) {out['best_true_maer']:.3f} %"
+        )
     floor, alone = out.get("noise_floor_maer"), out.get("noise_maer")
     if floor is not None:
         lines.append(
-            f"noise: σ {out['noise_cm']:g} cm is {floor:.2f} % of mean |y_d| (the noise floor); noise alone gives "
-            f"a perfect input a MAER of about {alone:.2f} %: MAERs near that differ by noise (so the final ITN "
-            "may not be the best)"
+            f"noise: σ {out['noise_cm']:g} cm is {floor:.2f} % of mean |y_d| (the noise floor); noise alone gives a "
+            f"perfect input a MAER of about {alone:.2f} %: MAERs near it differ by noise, so the final ITN need not "
+            "be the best"
         )
     else:
         lines.append("noise floor unknown: give --mocap-noise CM (the motion capture's noise) to see it")
@@ -71,7 +80,7 @@ def closing_lines(out: dict) -> list[str]:
     if clamp.get("at_vmax"):
         lines.append(
             f"ITN {out['final_itn']} held {clamp['at_vmax']} of {clamp['knots']} knots at Vmax "
-            f"({clamp['v_max_kv']:g} kV): the trajectory asks for more than the robot gives at Vmax; lower its "
+            f"({clamp['v_max_kv']:.3f} kV): the trajectory asks for more than the robot gives at Vmax; lower its "
             "amplitude or slow it down"
         )
     if clamp.get("below_vmin"):
@@ -79,8 +88,15 @@ def closing_lines(out: dict) -> list[str]:
             f"ITN {out['final_itn']} played {clamp['below_vmin']} of {clamp['knots']} knots between 0 and v_min "
             f"({clamp['v_min_kv']:g} kV), where the DEA does not actuate"
         )
-    lines.append(f"report: host-ilc report {out['run_dir']}")
-    return lines
+    wrapped = [part for line in lines for part in _wrap(line)]
+    return [*wrapped, f"report: host-ilc report {out['run_dir']}"]  # not wrapped: a path to copy
+
+
+def _wrap(line: str, width: int = 79) -> list[str]:
+    """A long line as lines of at most ``width`` columns, continued with an indent."""
+    import textwrap
+
+    return textwrap.wrap(line, width, subsequent_indent="  ", break_on_hyphens=False, break_long_words=False)
 
 
 def port_noise_cm(port: str) -> float | None:

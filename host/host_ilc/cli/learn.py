@@ -154,8 +154,9 @@ def register(sub) -> None:
 def cmd_learn(args) -> int:
     # the first line before the slow imports (numpy, scipy: about a second), so the terminal is never silent
     say_early = (lambda line: print(line, file=sys.stderr, flush=True)) if args.json else print
-    what = "resuming " + str(args.run_dir) if args.resume else f"trajectory {args.trajectory}"
-    say_early(f"host-ilc learn: {what}" + (f" on {short_port(args.port)}" if args.port else "") + "; starting …")
+    what = f"resuming {args.run_dir}" if args.resume else f"trajectory {Path(str(args.trajectory)).name}"
+    room = 79 - len(f"host-ilc learn: {what} on ; starting …")
+    say_early(f"host-ilc learn: {what}" + (f" on {short_port(args.port, room)}" if args.port else "") + "; starting …")
 
     import time as _time
 

@@ -273,7 +273,8 @@ def replay(plan: Plan, run: RunDir) -> Progress:
                 f"{where}: the saved input differs from the law's replay (another host-ilc version or edited files); "
                 "start a new run"
             )
-        _account(prog, saved.meta["status"], saved.maer, saved.meta.get("reason"), saved.meta.get("clamp"))
+        _account(prog, saved.meta["status"], saved.maer, saved.meta.get("reason"), saved.meta.get("clamp"),
+                 saved.meta.get("true_maer"))  # fmt: skip
         if saved.ok:
             if saved.y is None or saved.e is None or saved.y.shape != prog.u.shape:
                 raise RunDirError(
@@ -290,7 +291,7 @@ def _advance(plan: Plan, u, e, y):
     return plan.law.update(u, e), (y, measured_velocity(y, plan.dt))
 
 
-def _account(prog: Progress, status, score, reason, clamp) -> dict:
+def _account(prog: Progress, status, score, reason, clamp, true_score=None) -> dict:
     """Add the trial just played (or replayed) at ``prog.iteration`` to the rows; returns its row."""
     attempt = 0 if status == "ok" else prog.attempt + 1
     row = {
@@ -299,6 +300,7 @@ def _account(prog: Progress, status, score, reason, clamp) -> dict:
         "dir": trial_dir_name(prog.iteration, attempt),
         "status": status,
         "maer": score,
+        "true_maer": true_score,
         "reason": reason,
         "clamp": clamp,
     }
@@ -352,7 +354,7 @@ def run_meta(plan: Plan, port: str, source_name: str, command: list[str] | None)
     }
 
 
-def save(run: RunDir, plan: Plan, res: TrialResult, prog: Progress, u, lut, score, clamp) -> str:
+def save(run: RunDir, plan: Plan, res: TrialResult, prog: Progress, u, lut, score, clamp, true_score=None) -> str:
     """Save the trial just played at ``prog.iteration``; returns its directory's name."""
     v_cmd, codes, v_played = lut
     meta, csvs = res.files()
@@ -361,6 +363,7 @@ def save(run: RunDir, plan: Plan, res: TrialResult, prog: Progress, u, lut, scor
     meta = {"itn": prog.iteration, "attempt": attempt, **meta}
     meta.update(
         maer=score,
+        true_maer=true_score,
         clamp=clamp,
         lut={
             "knots": int(codes.size),
@@ -372,6 +375,8 @@ def save(run: RunDir, plan: Plan, res: TrialResult, prog: Progress, u, lut, scor
     csvs["input.csv"] = {"t_s": plan.t, "u": u, "v_cmd_kv": v_cmd, "code": codes, "v_played_kv": v_played}
     if res.y is not None:
         csvs["aligned.csv"] = {"t_s": plan.t, "y_d_cm": plan.y_d, "y_cm": res.y, "e_cm": plan.y_d - res.y}
+        if res.y_true is not None:
+            csvs["aligned.csv"]["y_true_cm"] = res.y_true
     run.save_trial(prog.iteration, meta, csvs, attempt)
     return trial_dir_name(prog.iteration, attempt)
 
@@ -391,8 +396,10 @@ def summary(plan: Plan, prog: Progress, stop: str) -> dict:
         "maer": [r["maer"] for r in ok],
         "final_itn": ok[-1]["itn"] if ok else None,
         "final_maer": ok[-1]["maer"] if ok else None,
+        "final_true_maer": ok[-1].get("true_maer") if ok else None,
         "best_itn": best["itn"] if best else None,
         "best_maer": best["maer"] if best else None,
+        "best_true_maer": best.get("true_maer") if best else None,
         "final_clamp": ok[-1]["clamp"] if ok else None,
         **noise_figures(plan),
         "target_maer": plan.settings.target_maer,
@@ -494,15 +501,16 @@ def learn(
             s.sync_pings,
             on_playing=lambda el, du: show("playing", el, du),
         )
-        score = None
+        score = true_score = None
         t_update = time.monotonic()
         if res.status == "ok":
             score = maer(plan.y_d, res.y)
+            true_score = None if res.y_true is None else maer(plan.y_d, res.y_true)
             u_next, state_next = _advance(plan, prog.u, plan.y_d - res.y, res.y)
         res.durations["update_s"] = time.monotonic() - t_update
-        name = save(run, plan, res, prog, prog.u, lut, score, clamp)
+        name = save(run, plan, res, prog, prog.u, lut, score, clamp, true_score)
         itn = prog.iteration
-        _account(prog, res.status, score, res.reason, clamp)
+        _account(prog, res.status, score, res.reason, clamp, true_score)
         if res.status == "ok":
             prog.u, prog.state = u_next, state_next
             _check_target(plan, prog, score, itn)
@@ -511,7 +519,10 @@ def learn(
         elapsed = time.monotonic() - start
         if res.status == "ok":
             res.durations["overhead_s"] = time.monotonic() - t_play - res.durations.get("play_s", 0.0)
-            say(f"ITN {itn:>{len(str(last))}}/{last}  MAER {score:7.3f} %  {clamp_text(clamp)}  {_clock(elapsed)}")
+            true = "" if true_score is None else f" (true {true_score:6.2f} %)"
+            say(
+                f"ITN {itn:>{len(str(last))}}/{last}  MAER {score:7.3f} %{true}  {clamp_text(clamp)}  {_clock(elapsed)}"
+            )
         else:
             say(f"ITN {itn}/{last}  FAILED (saved as trials/{name}; the same input plays again): {res.reason}")
         if res.port_lost:
@@ -531,10 +542,10 @@ def learn(
 
 
 def clamp_text(clamp: dict | None) -> str:
-    """``knots at Vmax 12, in dead zone 3 (of 501)``: the knots the limits cut (see :func:`clamping`)."""
+    """``Vmax  12  dead zone   3/501``: the knots the limits cut, of the LUT's (see :func:`clamping`)."""
     if not clamp:
         return ""
-    return f"knots at Vmax {clamp['at_vmax']:>3}, in dead zone {clamp['below_vmin']:>3} (of {clamp['knots']})"
+    return f"Vmax {clamp['at_vmax']:>3}  dead zone {clamp['below_vmin']:>3}/{clamp['knots']}"
 
 
 def _clock(seconds: float) -> str:

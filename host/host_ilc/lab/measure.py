@@ -69,6 +69,9 @@ class Measurement:
         (sources without a sync pulse).
     origin : str
         Where the frames came from (a file name, "sim", "emu").
+    truth_at_knots : ndarray or None
+        The true displacement at every knot, cm, where the source knows it (the simulated robot without the
+        camera's noise); None for a real robot.
     """
 
     t: np.ndarray
@@ -77,6 +80,7 @@ class Measurement:
     timebase: str = "host"
     host_offset_s: float | None = None
     origin: str = ""
+    truth_at_knots: np.ndarray | None = None
 
 
 @dataclass(frozen=True)
@@ -211,7 +215,9 @@ class SimMocapSource:
         while link.clock() < until:
             time.sleep(0.002)
         _frames, t, x = mocap.frames(link.clock())
-        return Measurement(t, x, mocap.sync_times[-1], "host", origin="sim mocap")
+        truth = mocap.truth_at_knots
+        truth = None if truth is None or truth.size != timing.n_knots else truth.copy()
+        return Measurement(t, x, mocap.sync_times[-1], "host", origin="sim mocap", truth_at_knots=truth)
 
 
 # ---------------------------------------------------------------- emulated firmware

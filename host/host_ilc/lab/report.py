@@ -62,6 +62,10 @@ class RunReport:
     def maer_by_itn(self) -> dict[int, float]:
         return {tr.iteration: tr.maer for tr in self.ok}
 
+    def true_maer_by_itn(self) -> dict[int, float]:
+        """The true MAER (the simulated robot without the camera's noise) by ITN, where the run recorded it."""
+        return {tr.iteration: tr.meta["true_maer"] for tr in self.ok if tr.meta.get("true_maer") is not None}
+
     def best_itn(self) -> int | None:
         by = self.maer_by_itn()
         return min(by, key=by.get) if by else None
@@ -125,6 +129,7 @@ class RunReport:
             "trials_played": len(self.trials),
             "trials_failed": len(self.trials) - len(self.ok),
             "maer_by_itn": {str(k): v for k, v in self.maer_by_itn().items()},
+            "true_maer_by_itn": {str(k): v for k, v in self.true_maer_by_itn().items()},
             "best_itn": self.best_itn(),
             **self.noise(),
             "target_maer": self.target,
@@ -147,6 +152,9 @@ class RunReport:
         if by:
             lines.append("ITN     " + "".join(f"{k:>9}" for k in by))
             lines.append("MAER %  " + "".join(f"{v:>9.2f}" for v in by.values()))
+            true = self.true_maer_by_itn()
+            if true:
+                lines.append("true %  " + "".join(f"{true[k]:>9.2f}" if k in true else " " * 9 for k in by))
             best = d["best_itn"]
             lines.append(f"final ITN {max(by)}: {by[max(by)]:.3f} %, best ITN {best}: {by[best]:.3f} %")
             if d["noise_cm"] is not None:
@@ -195,6 +203,12 @@ class RunReport:
             ax.semilogy(itns, values, "o-", ms=3, label="MAER")
             best = self.best_itn()
             ax.semilogy([best], [by[best]], "*", ms=10, color="C3", label=f"best: ITN {best}, {by[best]:.2f} %")
+            true = self.true_maer_by_itn()
+            if true:
+                ks = sorted(true)
+                ax.semilogy(ks, [true[k] for k in ks], "s--", ms=3, color="C0", alpha=0.6,
+                            label="true MAER (without the camera's noise)")  # fmt: skip
+                values += list(true.values())
         failed = sorted({tr.iteration for tr in self.trials if not tr.ok})
         for k in failed:
             ax.axvline(k, color="C7", lw=0.8, ls=":")

@@ -42,6 +42,7 @@ class TrialResult:
     done: dict | None = None
     measurement: Measurement | None = None
     y: np.ndarray | None = None
+    y_true: np.ndarray | None = None  # the true displacement at the knots, where the source knows it (cm)
     alignment: str | None = None
     frames: tuple[np.ndarray, np.ndarray] | None = None  # (trial time s, x cm) of every frame inside the trial
     clock: dict | None = None
@@ -202,6 +203,7 @@ def run_trial(
             result.measurement = source.collect(result.timing, link)
             result.y, result.alignment = align(result.measurement, result.timing)
             result.frames = frames_on_trial_time(result.measurement, result.timing, result.alignment)
+            result.y_true = result.measurement.truth_at_knots
         except (MeasurementError, KeyboardInterrupt):
             raise
         except Exception as exc:  # a source's own bug or a file it could not parse: the trial fails, the run goes on

@@ -107,6 +107,9 @@ class MocapStream:
         self._frame0 = 0
         self.sync_times: list[float] = []
         self.offset_s = 0.0
+        #: The latest trial's true displacement at its knots, cm: the simulated robot without the camera's noise
+        #: (what a measurement is compared with to tell its error from the tracking error).
+        self.truth_at_knots: np.ndarray | None = None
 
     def publish(self, t_host: np.ndarray, x: np.ndarray, sync_host: float, offset_s: float) -> None:
         with self._lock:
@@ -528,6 +531,7 @@ class SimDevice:
         frame_dt = 1.0 / c.mocap_rate_hz
         t_mocap = np.arange(0.0, t_robot[-1] + 1e-12, frame_dt)
         x = np.interp(t_mocap, t_robot, run.x)
+        self.mocap.truth_at_knots = np.interp(t_knot, t_robot, run.x)
         if c.mocap_noise_cm > 0:
             x = x + c.mocap_noise_cm * self.rng.standard_normal(x.size)
         self.mocap.publish(start + t_mocap * per_host, x, start, c.mocap_offset_s)
