@@ -200,7 +200,7 @@ class RunReport:
         itns = sorted(by)
         values = [by[k] for k in itns]
         if itns:
-            ax.semilogy(itns, values, "o-", ms=3, label="MAER")
+            ax.semilogy(itns, values, "o-", ms=3, label="MAER (measured)")
             best = self.best_itn()
             ax.semilogy([best], [by[best]], "*", ms=10, color="C3", label=f"best: ITN {best}, {by[best]:.2f} %")
             true = self.true_maer_by_itn()
