@@ -9,7 +9,7 @@ import time
 class ProgressLine:
     """Prints ``label k/N  MAER x %  elapsed s`` in place; silent when not a TTY."""
 
-    def __init__(self, total: int, label: str = "iteration", stream=None, enabled: bool | None = None):
+    def __init__(self, total: int, label: str = "ITN", stream=None, enabled: bool | None = None):
         self.total = total
         self.label = label
         self.stream = stream or sys.stderr

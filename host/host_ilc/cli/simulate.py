@@ -189,7 +189,7 @@ def cmd_simulate(args) -> int:
             f"{law.name} law, gain {law.gain:g}, trajectory {traj.name}, {args.model} model, {robot}{noise}, dt {args.dt:g} s"
         )
         if len(maer) <= 20:
-            print("MAER % by trial: " + "  ".join(f"{it.maer:.2f}" for it in result.iterations))
+            print("MAER % by ITN: " + "  ".join(f"{it.maer:.2f}" for it in result.iterations))
         if row:
             print("ITN    " + "".join(f"{k:>10}" for k in row))
             print("MAER % " + "".join(f"{v:>10.2f}" for v in row.values()))

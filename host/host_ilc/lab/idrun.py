@@ -58,7 +58,7 @@ def record_signals(
                 f"identification trial {number} ({role}, {exc.name}) failed: {res.reason}. Its data is in "
                 f"{run.trials_dir / f'{number:04d}'}; fix the cause and run identify again"
             )
-        say(f"trial {number + 1}/{len(signals)}  {role:<10} {exc.name}: recorded")
+        say(f"trial {number}/{len(signals) - 1}  {role:<10} {exc.name}: recorded (trials/{number:04d})")
         done.append(res)
     return done
 

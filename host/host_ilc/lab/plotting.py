@@ -45,7 +45,7 @@ def plot_maer(result: SimulationResult, path: Path, title: str) -> None:
     fig, ax = plt.subplots(figsize=(6, 3.5), dpi=120)
     ks = [it.index for it in result.iterations if it.index >= 1]
     ax.semilogy(ks, result.maer, "o-", ms=3)
-    ax.set_xlabel("iteration")
+    ax.set_xlabel("ITN")
     ax.set_ylabel("MAER (%)")
     ax.set_title(title)
     ax.grid(True, which="both", alpha=0.3)
