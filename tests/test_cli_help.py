@@ -256,8 +256,8 @@ def test_a_mistyped_command_or_action_gets_the_near_name(capsys):
         first = capsys.readouterr().err.splitlines()[0]
         if near:
             assert first.endswith(f"did you mean {near!r}?"), first
-        else:
-            assert "unrecognized arguments: --jsn" in first
+        else:  # the command whose options it is not is named
+            assert first.startswith("host-ilc ports: error: unrecognized arguments: --jsn"), first
 
 
 def test_the_message_comes_first_from_the_installed_entry_point():

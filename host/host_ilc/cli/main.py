@@ -115,7 +115,11 @@ def main(argv: list[str] | None = None) -> int:
     """Run ``host-ilc`` with ``argv`` (default: the process's); returns the exit status (2: bad input)."""
     argv = sys.argv[1:] if argv is None else list(argv)
     command = _command_in(argv)
-    args = build_parser(command).parse_args(argv)
+    parser = build_parser(command)
+    args, extra = parser.parse_known_args(argv)
+    if extra:  # name the command whose options they are not: "host-ilc learn: error: unrecognized arguments"
+        sub = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction)).choices[args.command]
+        sub.error(f"unrecognized arguments: {' '.join(extra)}")
     try:
         return args.func(args)
     except HostILCError as exc:
