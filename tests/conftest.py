@@ -80,3 +80,41 @@ def pytest_collection_modifyitems(config, items):
     for item in items:
         if "hardware" in item.keywords:
             item.add_marker(skip)
+
+
+# ---------------------------------------------------------------- PlatformIO, offline (host_ilc.firmware.pio)
+def pio_missing() -> str | None:
+    """Why the offline PlatformIO build cannot run here, or None. CI installs PlatformIO (the flash extra) and
+    Debian's toolchain; the platform folder comes from ../shared/platformio (or $HOST_ILC_PIO_PLATFORM)."""
+    import importlib.util
+
+    from host_ilc.firmware.pio import ARDUINO_AVR, platform_folder
+
+    if importlib.util.find_spec("platformio") is None or importlib.util.find_spec("SCons") is None:
+        return "PlatformIO and SCons are not installed (pip install '.[flash]')"
+    if not (ARDUINO_AVR / "cores").exists():
+        return "Debian's arduino-core-avr is not installed"
+    folder = platform_folder(ROOT)
+    if not (folder / "platform.json").exists():
+        return f"no PlatformIO atmelavr platform at {folder} (set HOST_ILC_PIO_PLATFORM)"
+    return None
+
+
+def require_pio() -> None:
+    """Skip where the offline PlatformIO build cannot run; in CI, fail when what CI installs is missing."""
+    why = pio_missing()
+    if why is None:
+        return
+    if os.environ.get("CI") and "platform" not in why:
+        pytest.fail(f"CI must build with PlatformIO: {why}")
+    pytest.skip(why)
+
+
+@pytest.fixture(scope="session")
+def pio_elves(tmp_path_factory):
+    """``{env: ELF}`` of ``pio run -e uno`` and ``-e uno-mcp4725``, built offline once per session."""
+    require_pio()
+    from host_ilc.firmware.pio import ENVS, build
+
+    root = tmp_path_factory.mktemp("pio")
+    return {env: build(env, ROOT, core_dir=root / "core", build_dir=root / "build", verbose=True) for env in ENVS}

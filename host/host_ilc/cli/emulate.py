@@ -7,6 +7,7 @@ import sys
 from pathlib import Path
 
 from host_ilc.cli.common import EPILOG, nonnegative_float, positive_float
+from host_ilc.errors import HostILCError
 
 
 def register(sub) -> None:
@@ -53,6 +54,14 @@ def register(sub) -> None:
         help="write the harness's record (outputs, pins, resets, interrupts) here (default: none written)",
     )
     emu.add_argument(
+        "--elf",
+        type=Path,
+        default=None,
+        metavar="PATH",
+        help="run this prebuilt firmware.elf (e.g. PlatformIO's .pio/build/uno/firmware.elf) instead of building "
+        "one from --config; refused if it reports another configuration's hashes (default: build from --config)",
+    )
+    emu.add_argument(
         "--no-reset-on-open", action="store_true", help="do not reset when the port is opened (auto-reset cut)"
     )
     emu.add_argument(
@@ -69,13 +78,22 @@ def cmd_emulate(args) -> int:
     import select
     import time
 
-    from host_ilc.device.emulator import Emulator
+    from host_ilc.device.emulator import Emulator, check_identity
     from host_ilc.firmware.robotconfig import RobotConfig
 
     config = RobotConfig.from_toml(args.config)
+    if args.elf is not None and not args.elf.is_file():
+        raise HostILCError(f"--elf {args.elf} is not a file; give the path of a built firmware.elf")
     with Emulator(
-        config, speed=args.speed, clock_ppm=args.clock_ppm, reset_on_open=not args.no_reset_on_open, log=args.log
+        config,
+        speed=args.speed,
+        clock_ppm=args.clock_ppm,
+        reset_on_open=not args.no_reset_on_open,
+        log=args.log,
+        elf=args.elf,
     ) as emu:
+        if args.elf is not None:
+            check_identity(emu)  # an ELF built from another configuration is refused before anyone uses it
         print(emu.port, flush=True)
         print(
             f"emulated UNO running {emu.elf} on {emu.port} (speed {args.speed:g}, clock {args.clock_ppm:+g} ppm)"

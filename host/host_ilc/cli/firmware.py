@@ -45,6 +45,40 @@ def register(sub) -> None:
     bld.add_argument(
         "--out", type=Path, default=Path("firmware"), metavar="DIR", help="output directory (default: firmware)"
     )
+    bld.add_argument(
+        "--with",
+        dest="builder",
+        choices=("gcc", "pio"),
+        default="gcc",
+        help="gcc: Debian's avr-gcc directly (default); pio: PlatformIO's 'pio run' of this project's platformio.ini, "
+        "offline (no registry: its atmelavr platform from --platform, the toolchain and Arduino core from Debian's "
+        "packages; needs pip install 'host-ilc[flash]'); the ELF is then in --out/ENV/firmware.elf",
+    )
+    bld.add_argument(
+        "--env", default="uno", metavar="ENV", help="with --with pio: the platformio.ini environment (default uno)"
+    )
+    bld.add_argument(
+        "--platform",
+        type=Path,
+        default=None,
+        metavar="DIR",
+        help="with --with pio: PlatformIO's atmelavr platform folder (default: $HOST_ILC_PIO_PLATFORM, else "
+        "../shared/platformio/platform-atmelavr beside this checkout)",
+    )
+    bld.add_argument(
+        "--core-dir",
+        type=Path,
+        default=None,
+        metavar="DIR",
+        help="with --with pio: the private PLATFORMIO_CORE_DIR it prepares and reuses (default .pio/offline-core)",
+    )
+    bld.add_argument(
+        "--project",
+        type=Path,
+        default=Path("."),
+        metavar="DIR",
+        help="with --with pio: the directory with platformio.ini, a host-ilc checkout (default: .)",
+    )
     bld.set_defaults(func=cmd_firmware_build)
     fl = fw_sub.add_parser(
         "flash",
@@ -91,7 +125,18 @@ def cmd_firmware_build(args) -> int:
     from host_ilc.firmware.build import FLASH_BYTES, build
     from host_ilc.firmware.robotconfig import SRAM_BYTES, RobotConfig
 
-    result = build(RobotConfig.from_toml(args.config), args.out)
+    config = RobotConfig.from_toml(args.config)
+    if args.builder == "pio":
+        from host_ilc.firmware.build import size
+        from host_ilc.firmware.pio import build as pio_build
+
+        done = pio_build(args.env, args.project, args.core_dir, args.platform, args.config, args.out)
+        flash, sram = size(done.elf)
+        print(f"pio run -e {args.env} (offline) took {done.seconds:.1f} s; config hash {config.config_hash:08x}")
+        print(f"flash {flash} of {FLASH_BYTES} B, static RAM {sram} of {SRAM_BYTES} B")
+        print(f"wrote {done.elf} and {done.hex}")
+        return 0
+    result = build(config, args.out)
     print(f"flash {result.flash_bytes} of {FLASH_BYTES} B, static RAM {result.sram_bytes} of {SRAM_BYTES} B")
     print(f"wrote {result.elf} and {result.hex}")
     return 0

@@ -127,6 +127,19 @@ def build_firmware(config: RobotConfig, cache_dir: Path | None = None) -> Path:
     return elf
 
 
+def check_identity(emulator: Emulator) -> None:
+    """Handshake with the running ELF and refuse it if it was built from another configuration or protocol.
+
+    A prebuilt ELF (``host-ilc emulate --elf``, ``emu://?elf=``) is checked by what it reports in its HELLO
+    (spec hash, config hash, Vmax code), as ``learn`` checks a flashed UNO; raises
+    :class:`~host_ilc.device.link.LinkError` naming both.
+    """
+    from host_ilc.device.link import Link
+
+    with Link.open(emulator.port, baud=emulator.config.baud) as link:
+        link.check_config(emulator.config)
+
+
 # ---------------------------------------------------------------- log
 @dataclass
 class Interrupt:

@@ -11,21 +11,24 @@ its pseudo-terminal, which resets the AVR as an UNO's DTR does.  The port's
 ``config``     robot configuration TOML (required)
 ``speed``      AVR time per wall time (default 1)
 ``clock_ppm``  clock error of the emulated UNO, ppm (default 0)
+``elf``        a prebuilt firmware.elf to run (e.g. PlatformIO's) instead of building one
+               from ``config``; refused if its HELLO reports another configuration
 =============  ========================================================
 """
 
 from __future__ import annotations
 
 import urllib.parse
+from pathlib import Path
 
 import serial
 from serial.serialutil import PortNotOpenError, SerialBase, SerialException
 
 #: The options an ``emu://`` URL takes.
-OPTIONS = ("clock_ppm", "config", "speed")
+OPTIONS = ("clock_ppm", "config", "elf", "speed")
 
 
-def parse_url(url: str) -> tuple[str, float, float]:
+def parse_url(url: str) -> tuple[str, float, float, str | None]:
     parts = urllib.parse.urlsplit(url)
     opts = {k: v[-1] for k, v in urllib.parse.parse_qs(parts.query, keep_blank_values=True).items()}
     unknown = sorted(set(opts) - set(OPTIONS))
@@ -36,7 +39,7 @@ def parse_url(url: str) -> tuple[str, float, float]:
     if not opts.get("config"):
         raise SerialException(f"{url}: say which firmware to emulate: emu://?config=robot.toml")
     try:
-        return opts["config"], float(opts.get("speed", 1.0)), float(opts.get("clock_ppm", 0.0))
+        return opts["config"], float(opts.get("speed", 1.0)), float(opts.get("clock_ppm", 0.0)), opts.get("elf") or None
     except ValueError:
         raise SerialException(f"{url}: speed and clock_ppm must be numbers") from None
 
@@ -47,15 +50,23 @@ class Serial(SerialBase):
     def open(self):
         if self._port is None:
             raise SerialException("Port must be configured before it can be used.")
-        from host_ilc.device.emulator import Emulator
+        from host_ilc.device.emulator import Emulator, check_identity
         from host_ilc.errors import HostILCError
         from host_ilc.firmware.robotconfig import RobotConfig
 
-        path, speed, ppm = parse_url(self._port)
+        path, speed, ppm, elf = parse_url(self._port)
+        if elf is not None and not Path(elf).is_file():
+            raise SerialException(f"{self._port}: elf={elf} is not a file; give the path of a built firmware.elf")
         try:
-            self.emulator = Emulator(RobotConfig.from_toml(path), speed=speed, clock_ppm=ppm)
+            self.emulator = Emulator(RobotConfig.from_toml(path), speed=speed, clock_ppm=ppm, elf=elf)
         except HostILCError as exc:
             raise SerialException(f"{self._port}: {exc}") from None
+        if elf is not None:  # a prebuilt ELF: refused if it was built from another configuration
+            try:
+                check_identity(self.emulator)
+            except HostILCError as exc:
+                self.emulator.stop()
+                raise SerialException(f"{self._port}: the ELF {elf}: {exc}") from None
         try:
             self._inner = serial.Serial(
                 self.emulator.port, baudrate=self._baudrate, timeout=self._timeout, write_timeout=self._write_timeout
