@@ -89,6 +89,17 @@ def _trial(emu, link, codes, feet, load=False):
 
 
 def test_recorded_output_equals_the_table_sample_for_sample_at_its_times(emu, config):
+    check_sample_for_sample(emu, config)
+
+
+def test_the_platformio_elf_plays_the_table_sample_for_sample(pio_elves, config):
+    """The ELF users flash (pio run -e uno, built offline here) plays exactly what the in-house build plays."""
+    _require_tools()
+    with Emulator(config, elf=pio_elves["uno"].elf) as emu:
+        check_sample_for_sample(emu, config)
+
+
+def check_sample_for_sample(emu, config):
     rng = np.random.default_rng(5)
     vmax = None
     with Link.open(emu.port) as link:

@@ -33,6 +33,8 @@ NATIVE_URL = f"native://?config={_ROBOT}&latency_ms=1&jitter_ms=0.2&seed=7"
 #: Timer1 PWM output, and with the MCP4725 DAC (modelled on the I2C bus).
 EMU = "emu"
 EMU_DAC = "emu-dac"
+#: The ELF that PlatformIO builds from the project's platformio.ini (offline: host_ilc.firmware.pio), emulated.
+EMU_PIO = "emu-pio"
 _ROBOT_DAC = _ROBOT.with_name("robot-mcp4725.toml")
 
 
@@ -49,7 +51,11 @@ _TARGETS = (
     else [SIM_URL]
     + ([NATIVE_URL] if shutil.which("cc") or shutil.which("gcc") else [])
     + (
-        [pytest.param(EMU, marks=pytest.mark.emulator), pytest.param(EMU_DAC, marks=pytest.mark.emulator)]
+        [
+            pytest.param(EMU, marks=pytest.mark.emulator),
+            pytest.param(EMU_DAC, marks=pytest.mark.emulator),
+            pytest.param(EMU_PIO, marks=pytest.mark.emulator),
+        ]
         if _emulator_wanted()
         else []
     )
@@ -57,11 +63,11 @@ _TARGETS = (
 _EMULATOR_PROBES: dict[str, object] = {}
 
 
-def _emulate(robot: Path):
+def _emulate(robot: Path, elf: Path | None = None):
     from host_ilc.device.emulator import Emulator, EmulatorProbe
     from host_ilc.firmware.robotconfig import RobotConfig
 
-    with Emulator(RobotConfig.from_toml(robot)) as emu:
+    with Emulator(RobotConfig.from_toml(robot), elf=elf) as emu:
         _EMULATOR_PROBES[emu.port] = EmulatorProbe(emu)
         yield emu
         _EMULATOR_PROBES.pop(emu.port, None)
@@ -80,6 +86,12 @@ def emulator_dac():
     yield from _emulate(_ROBOT_DAC)
 
 
+@pytest.fixture(scope="module")
+def emulator_pio(pio_elves):
+    """The same with the ELF PlatformIO built (``pio run -e uno``, offline)."""
+    yield from _emulate(_ROBOT, pio_elves["uno"].elf)
+
+
 def _target_id(param) -> str:
     return param.split(":", 1)[0]
 
@@ -90,6 +102,8 @@ def device_url(request) -> str:
         return request.getfixturevalue("emulator").port
     if request.param == EMU_DAC:
         return request.getfixturevalue("emulator_dac").port
+    if request.param == EMU_PIO:
+        return request.getfixturevalue("emulator_pio").port
     return request.param
 
 
