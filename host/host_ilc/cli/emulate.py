@@ -62,6 +62,12 @@ def register(sub) -> None:
         "one from --config; refused if it reports another configuration's hashes (default: build from --config)",
     )
     emu.add_argument(
+        "--bootloader",
+        action="store_true",
+        help="boot like a real UNO: Optiboot in the boot section, started at every reset, the flash empty (or "
+        "--elf's), so 'host-ilc firmware flash --port PTY' (avrdude -c arduino) uploads through it",
+    )
+    emu.add_argument(
         "--no-reset-on-open", action="store_true", help="do not reset when the port is opened (auto-reset cut)"
     )
     emu.add_argument(
@@ -91,12 +97,13 @@ def cmd_emulate(args) -> int:
         reset_on_open=not args.no_reset_on_open,
         log=args.log,
         elf=args.elf,
+        bootloader=args.bootloader,
     ) as emu:
-        if args.elf is not None:
+        if args.elf is not None and not args.bootloader:
             check_identity(emu)  # an ELF built from another configuration is refused before anyone uses it
         print(emu.port, flush=True)
         print(
-            f"emulated UNO running {emu.elf} on {emu.port} (speed {args.speed:g}, clock {args.clock_ppm:+g} ppm)"
+            f"emulated UNO running {emu.elf or 'an empty flash'}{' with Optiboot' if args.bootloader else ''} on {emu.port} (speed {args.speed:g}, clock {args.clock_ppm:+g} ppm)"
             + (f"; recording to {args.log}" if args.log else ""),
             file=sys.stderr,
             flush=True,

@@ -105,6 +105,20 @@ def register(sub) -> None:
     fl.add_argument(
         "--project", type=Path, default=Path("."), metavar="DIR", help="directory with platformio.ini (default: .)"
     )
+    fl.add_argument(
+        "--offline",
+        action="store_true",
+        help="without PlatformIO's registry: the same pio run -t upload through host_ilc.firmware.pio (the atmelavr "
+        "platform from --platform, Debian's toolchain, Arduino core and avrdude); default: plain pio run",
+    )
+    fl.add_argument(
+        "--platform",
+        type=Path,
+        default=None,
+        metavar="DIR",
+        help="with --offline: PlatformIO's atmelavr platform folder (default: $HOST_ILC_PIO_PLATFORM, else "
+        "../shared/platformio/platform-atmelavr beside the project)",
+    )
     fl.set_defaults(func=cmd_firmware_flash)
 
 
@@ -145,6 +159,18 @@ def cmd_firmware_build(args) -> int:
 def cmd_firmware_flash(args) -> int:
     import shutil
     import subprocess
+
+    if args.offline:
+        from host_ilc.firmware.pio import upload
+        from host_ilc.firmware.robotconfig import RobotConfig
+
+        if args.config is not None:
+            config = RobotConfig.from_toml(args.config)
+            print(f"flashing firmware for {args.config} (config hash {config.config_hash:08x}, Vmax {config.v_max} kV)")
+        log = upload(args.port, args.env, args.project, platform_dir=args.platform, robot_config=args.config)
+        verified = [line for line in log.splitlines() if "bytes of flash verified" in line]
+        print(verified[-1].strip() if verified else log.strip().splitlines()[-1])
+        return 0
 
     pio = shutil.which("pio") or shutil.which("platformio")
     if pio is None:

@@ -35,6 +35,8 @@ from host_ilc.errors import HostILCError
 #: beside the project (a checkout of host-ilc, with its platformio.ini).
 DEFAULT_PLATFORM = Path("..") / "shared" / "platformio" / "platform-atmelavr"
 ARDUINO_AVR = Path("/usr/share/arduino/hardware/arduino/avr")
+AVRDUDE = Path("/usr/bin/avrdude")
+AVRDUDE_CONF = Path("/etc/avrdude.conf")
 TOOLCHAIN_BIN = Path("/usr/bin")
 #: What PlatformIO core 6 asks for (platformio/tool-scons @ ~4.41101.0, for SCons 4.11.1).
 SCONS_PACKAGE_VERSION = "4.41101.0"
@@ -101,9 +103,9 @@ def platform_folder(project: Path, platform_dir: Path | None = None) -> Path:
     return Path(given).resolve() if given else (Path(project) / DEFAULT_PLATFORM).resolve()
 
 
-def prepare(core_dir: Path, project: Path, platform_dir: Path | None = None) -> Path:
+def prepare(core_dir: Path, project: Path, platform_dir: Path | None = None, env_options: str = "") -> Path:
     """Make ``core_dir`` a PlatformIO core that builds ``project`` offline; returns the overlay ini for
-    ``pio run -c``."""
+    ``pio run -c`` (``env_options``: more lines for its ``[env]`` section)."""
     project = Path(project).resolve()
     if not (project / "platformio.ini").exists():
         raise PioError(f"{project} has no platformio.ini: give the host-ilc checkout (--project DIR)")
@@ -132,6 +134,14 @@ def prepare(core_dir: Path, project: Path, platform_dir: Path | None = None) -> 
     framework = local / "framework-arduino-avr"
     _link_entries(ARDUINO_AVR, framework)
     _package_json(framework, "framework-arduino-avr", "5.3.0", description="Debian's arduino-core-avr")
+    # the uploader, for pio run -t upload: Debian's avrdude (optional: only uploading needs it)
+    avrdude = local / "tool-avrdude"
+    avrdude.mkdir(parents=True, exist_ok=True)
+    for src in (AVRDUDE, AVRDUDE_CONF):
+        link = avrdude / src.name
+        if src.exists() and not link.exists():
+            link.symlink_to(src)
+    _package_json(avrdude, "tool-avrdude", "1.60300.0", description="Debian's avrdude")
     # 3. tool-scons from this Python's SCons
     spec = importlib.util.find_spec("SCons")
     if spec is None or not spec.submodule_search_locations:
@@ -151,12 +161,12 @@ def prepare(core_dir: Path, project: Path, platform_dir: Path | None = None) -> 
     # 1. the platform, without its dependencies (they would come from the registry)
     if not (core_dir / "platforms" / "atmelavr").exists():
         _pio(["pkg", "install", "-g", "--skip-dependencies", "--platform", f"symlink://{platform_dir}"], core_dir)
-    overlay = core_dir / "overlay.ini"
+    overlay = core_dir / ("overlay.ini" if not env_options else "overlay-upload-pty.ini")
     overlay.write_text(
         "; written by host_ilc.firmware.pio: the project's platformio.ini, unchanged, with local packages\n"
         f"[platformio]\nextra_configs = {project / 'platformio.ini'}\n\n"
         f"[env]\nplatform_packages =\n    toolchain-atmelavr@symlink://{toolchain}\n"
-        f"    framework-arduino-avr@symlink://{framework}\n",
+        f"    framework-arduino-avr@symlink://{framework}\n    tool-avrdude@symlink://{avrdude}\n{env_options}",
         encoding="utf-8",
     )
     return overlay
@@ -207,3 +217,30 @@ def build(
     if not elf.exists():
         raise PioError(f"pio run -e {env_name} reported success but wrote no {elf}")
     return PioBuild(env_name, elf, hexfile, seconds, log)
+
+
+def upload(
+    port: str,
+    env_name: str = "uno",
+    project: Path = Path("."),
+    core_dir: Path | None = None,
+    platform_dir: Path | None = None,
+    robot_config: Path | None = None,
+) -> str:
+    """``pio run -e ENV -t upload --upload-port PORT`` offline (Debian's avrdude as ``tool-avrdude``); its log.
+
+    As ``pio run -t upload`` does on a networked machine: the pre-build script regenerates the firmware from
+    the configuration, PlatformIO builds it and avrdude uploads it through the board's bootloader.
+    """
+    if not AVRDUDE.exists():
+        raise PioError(f"{AVRDUDE} is missing: apt-get install avrdude (the uploader)")
+    project = Path(project).resolve()
+    core_dir = Path(core_dir or project / ".pio" / "offline-core")
+    # A pseudo-terminal (the emulated UNO's) has no DTR line: PlatformIO's pre-upload flush toggles DTR and
+    # fails there, so it is skipped; avrdude then opens the port, which resets the emulated UNO as DTR would
+    # (avrdude's own DTR toggle fails on it harmlessly). A real UNO's port keeps PlatformIO's default.
+    pty = Path(port).resolve().parent == Path("/dev/pts")
+    overlay = prepare(core_dir, project, platform_dir, "board_upload.disable_flushing = yes\n" if pty else "")
+    extra = {"HOST_ILC_ROBOT_CONFIG": str(Path(robot_config).resolve())} if robot_config is not None else {}
+    args = ["run", "-c", str(overlay), "-d", str(project), "-e", env_name, "-t", "upload", "--upload-port", port]
+    return _pio(args, core_dir, cwd=project, extra_env=extra)

@@ -10,6 +10,11 @@ records the amplifier output register, the port pins, resets and the
 output interrupt's timing with cycle timestamps (:class:`EmulatorLog`).
 Every host command works against :attr:`Emulator.port` unchanged.
 
+With ``bootloader=True`` it boots like a real UNO: Optiboot (:func:`build_optiboot`) in the boot section,
+started at every reset (BOOTRST), with the flash empty or holding an ELF; the bootloader writes the flash
+itself (SPM), so ``avrdude -c arduino`` (and ``pio run -t upload``) uploads through the pseudo-terminal,
+and after the reset the new firmware runs.
+
 Times in the log are AVR cycles since power-on (16 per µs).
 """
 
@@ -92,6 +97,75 @@ def build_harness(cache_dir: Path | None = None) -> Path:
         raise EmulatorError(f"compiling the emulator harness failed:\n{proc.stderr}")
     os.replace(tmp, exe)
     return exe
+
+
+#: Optiboot's source in Debian's arduino-core-avr (the UNO's bootloader).
+OPTIBOOT_SRC = Path("/usr/share/arduino/hardware/arduino/avr/bootloaders/optiboot/optiboot.c")
+#: The UNO's boot section (BOOTSZ = 256 words): Optiboot starts here at every reset (BOOTRST).
+BOOT_START = 0x7E00
+
+
+def build_optiboot(cache_dir: Path | None = None) -> Path:
+    """Optiboot for the UNO (115200 baud, 16 MHz) built from Debian's source, cached; returns its HEX.
+
+    Debian's prebuilt ``optiboot_atmega328.hex`` is 532 bytes (its avr-gcc makes larger code than the one the
+    Arduino hex was built with), so it does not fit the UNO's 512-byte boot section: it runs past the end of
+    the flash (data at 0x8000-0x8013). Built without the LED flashes at start (``LED_START_FLASHES=0``, the only
+    change; the protocol is the same) it is 496 bytes and fits.
+    """
+    if not OPTIBOOT_SRC.exists():
+        raise EmulatorError(f"{OPTIBOOT_SRC} is missing: apt-get install arduino-core-avr")
+    src = OPTIBOOT_SRC.read_bytes() + b"".join(p.read_bytes() for p in sorted(OPTIBOOT_SRC.parent.glob("*.h")))
+    key = hashlib.sha256(src).hexdigest()[:16]
+    out = build_cache("optiboot", cache_dir) / key
+    hexfile = out / "optiboot_atmega328.hex"
+    if hexfile.exists():
+        return hexfile
+    out.mkdir(parents=True, exist_ok=True)
+    tmp = out / f"ob.{os.getpid()}"
+    flags = ["-Os", "-fno-inline-small-functions", "-fno-split-wide-types", "-mrelax", "-mmcu=atmega328p",
+             "-DF_CPU=16000000L", "-DBAUD_RATE=115200", "-DLED_START_FLASHES=0"]  # fmt: skip
+    steps = [
+        ["avr-gcc", *flags, "-c", "-o", f"{tmp}.o", str(OPTIBOOT_SRC)],
+        [
+            "avr-gcc",
+            "-mmcu=atmega328p",
+            f"-Wl,--section-start=.text=0x{BOOT_START:x}",
+            "-Wl,--section-start=.version=0x7ffe",
+            "-Wl,--relax",
+            "-Wl,--gc-sections",
+            "-nostartfiles",
+            "-nostdlib",
+            "-o",
+            f"{tmp}.elf",
+            f"{tmp}.o",
+        ],  # fmt: skip
+        [
+            "avr-objcopy",
+            "-j",
+            ".text",
+            "-j",
+            ".data",
+            "-j",
+            ".version",
+            "--set-section-flags",
+            ".version=alloc,load",
+            "-O",
+            "ihex",
+            f"{tmp}.elf",
+            f"{tmp}.hex",
+        ],  # fmt: skip
+    ]
+    for cmd in steps:
+        proc = subprocess.run(cmd, capture_output=True, text=True)
+        if proc.returncode != 0:
+            raise EmulatorError(f"building Optiboot failed ({cmd[0]}):\n{proc.stderr}")
+    text = subprocess.run(["avr-size", "-A", f"{tmp}.elf"], capture_output=True, text=True).stdout
+    size = next((int(line.split()[1]) for line in text.splitlines() if line.startswith(".text")), None)
+    if size is None or size > 0x8000 - BOOT_START - 2:
+        raise EmulatorError(f"Optiboot built to {size} bytes of code, more than the UNO's 512-byte boot section")
+    os.replace(f"{tmp}.hex", hexfile)
+    return hexfile
 
 
 def static_data_end(elf: Path) -> int | None:
@@ -251,7 +325,8 @@ class Emulator:
     """
 
     def __init__(self, config: RobotConfig, speed: float = 1.0, clock_ppm: float = 0.0, reset_on_open: bool = True,
-                 log: Path | None = None, elf: Path | None = None, dac_address: int | None = None):  # fmt: skip
+                 log: Path | None = None, elf: Path | None = None, dac_address: int | None = None,
+                 bootloader: bool = False):  # fmt: skip
         missing = missing_tools()
         if missing:
             raise EmulatorError(
@@ -259,7 +334,9 @@ class Emulator:
                 "libsimavr-dev libelf-dev pkg-config"
             )
         self.config = config
-        self.elf = Path(elf) if elf else build_firmware(config)
+        # with the bootloader and no ELF the flash starts empty (as a fresh UNO's, for avrdude to fill)
+        self.elf = Path(elf) if elf else None if bootloader else build_firmware(config)
+        self.bootloader = build_optiboot() if bootloader else None
         self.exe = build_harness()
         self._tmp = None
         if log is None:
@@ -272,11 +349,13 @@ class Emulator:
             output = ["--pwm-pin", str(config.pwm_pin)]
         else:  # the modelled MCP4725 answers at the configured address (another one: a DAC that is not there)
             output = ["--dac-address", str(config.i2c_address if dac_address is None else dac_address)]
-        cmd = [str(self.exe), str(self.elf), "--speed", repr(float(speed)), "--clock-ppm", repr(float(clock_ppm)),
-               "--log", str(self.log_path), *output, "--control-fd", str(read_fd)]  # fmt: skip
+        cmd = [str(self.exe), *([str(self.elf)] if self.elf else []), "--speed", repr(float(speed)), "--clock-ppm",
+               repr(float(clock_ppm)), "--log", str(self.log_path), *output, "--control-fd", str(read_fd)]  # fmt: skip
+        if self.bootloader is not None:
+            cmd += ["--bootloader", str(self.bootloader)]
         if not reset_on_open:
             cmd.append("--no-reset-on-open")
-        end = static_data_end(self.elf)
+        end = static_data_end(self.elf) if self.elf else None
         if end is not None:
             cmd += ["--stack-paint-start", str(end)]
         self.proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, pass_fds=(read_fd,))

@@ -10,6 +10,9 @@
  *   the DAC register of an MCP4725 modelled on the I2C bus),
  *   every change of PORTB/C/D (feet and sync pins), the start of Timer0 (the origin of micros()),
  *   resets, and the pending/enter/exit cycles of the output-rate interrupt (`--log FILE`);
+ * - with `--bootloader FILE.hex` (Optiboot, as on an UNO), loads it at its address and starts there at
+ *   every reset (the BOOTRST fuse, a 512-byte boot section); the ELF is then optional (empty flash), and
+ *   the bootloader writes the flash itself (SPM), so avrdude can upload through the pseudo-terminal;
  * - takes commands, one per line, from `--control-fd N`: "reset" (external reset), "hang" (the CPU
  *   spins with interrupts off), "spin" (the main program spins, interrupts stay as they are),
  *   "stack" (record the stack's deepest use so far), "quit". End of file on the control fd quits
@@ -82,6 +85,7 @@ static volatile sig_atomic_t stop_requested;
 static const char *elf_path, *log_path;
 static double speed = 1.0, clock_ppm = 0.0;
 static int reset_on_open = 1, control_fd = -1, pwm_pin = 9;
+static const char *bootloader_path = NULL;
 static double max_seconds = 0.0;
 
 /* ---------------------------------------------------------------- log */
@@ -457,6 +461,58 @@ static double now_s(void) {
     return ts.tv_sec + ts.tv_nsec * 1e-9;
 }
 
+/* Intel HEX into flash (simavr 1.6's reader stops at record type 03, which avr-objcopy writes for Optiboot):
+   data (00), end (01), segment and linear base (02, 04); start addresses (03, 05) are ignored. *start is the
+   lowest address written. Returns 0, or 1 with a message naming the line. */
+static int load_ihex(const char *path, uint8_t *flash, uint32_t size, uint32_t *start) {
+    FILE *f = fopen(path, "r");
+    if (!f) { fprintf(stderr, "hilc-emu: cannot read %s: %s\n", path, strerror(errno)); return 1; }
+    char line[600];
+    uint32_t base = 0, lowest = 0xffffffffu;
+    int lineno = 0, ended = 0;
+    while (!ended && fgets(line, sizeof line, f)) {
+        lineno++;
+        size_t len = strcspn(line, "\r\n");
+        if (len == 0) continue;
+        uint8_t rec[300];
+        size_t n = 0;
+        if (line[0] != ':' || len % 2 == 0 || len < 11) goto bad;
+        for (size_t i = 1; i + 1 < len + 1 && n < sizeof rec; i += 2) {
+            unsigned v;
+            if (sscanf(line + i, "%2x", &v) != 1) goto bad;
+            rec[n++] = (uint8_t)v;
+        }
+        uint8_t sum = 0;
+        for (size_t i = 0; i < n; i++) sum += rec[i];
+        if (sum != 0 || n != (size_t)rec[0] + 5) goto bad;
+        uint32_t addr = base + ((uint32_t)rec[1] << 8 | rec[2]);
+        switch (rec[3]) {
+        case 0:
+            if (addr + rec[0] > size) {
+                fprintf(stderr, "hilc-emu: %s line %d: data at 0x%x is beyond the flash\n", path, lineno, addr);
+                fclose(f);
+                return 1;
+            }
+            memcpy(flash + addr, rec + 4, rec[0]);
+            if (addr < lowest) lowest = addr;
+            break;
+        case 1: ended = 1; break;
+        case 2: base = ((uint32_t)rec[4] << 8 | rec[5]) << 4; break;
+        case 4: base = ((uint32_t)rec[4] << 8 | rec[5]) << 16; break;
+        default: break; /* 03, 05: start addresses */
+        }
+        continue;
+    bad:
+        fprintf(stderr, "hilc-emu: %s line %d is not an Intel HEX record\n", path, lineno);
+        fclose(f);
+        return 1;
+    }
+    fclose(f);
+    if (lowest == 0xffffffffu) { fprintf(stderr, "hilc-emu: %s holds no data\n", path); return 1; }
+    *start = lowest;
+    return 0;
+}
+
 /* simavr's own sleep callback sleeps on the wall clock; the run loop paces instead */
 static void no_sleep(struct avr_t *a, avr_cycle_count_t how_long) { (void)a; (void)how_long; }
 
@@ -465,7 +521,9 @@ static void on_signal(int sig) { (void)sig; stop_requested = 1; }
 static void usage(void) {
     fprintf(stderr,
             "usage: hilc-emu FIRMWARE.elf [--speed X] [--clock-ppm P] [--log FILE] [--pwm-pin 9|10 | --dac-address A]\n"
-            "                [--no-reset-on-open] [--control-fd N] [--max-seconds S]\n"
+            "                [--no-reset-on-open] [--control-fd N] [--max-seconds S] [--bootloader FILE.hex]\n"
+            "  --bootloader F   load this bootloader (Optiboot) and start there at every reset (BOOTRST); the\n"
+            "                   FIRMWARE.elf is then optional (empty flash)\n"
             "  --speed X        run X times the wall clock (default 1; 0: as fast as the host can)\n"
             "  --clock-ppm P    the AVR's clock runs 1 + P*1e-6 times the host's (default 0)\n"
             "  --log FILE       record outputs, pins, resets and interrupt timing (see the source's header)\n"
@@ -488,15 +546,18 @@ int main(int argc, char **argv) {
         else if (!strcmp(a, "--control-fd") && v) { control_fd = atoi(v); i++; }
         else if (!strcmp(a, "--max-seconds") && v) { max_seconds = atof(v); i++; }
         else if (!strcmp(a, "--no-reset-on-open")) reset_on_open = 0;
+        else if (!strcmp(a, "--bootloader") && v) { bootloader_path = v; i++; }
         else if (a[0] == '-' ) usage();
         else if (!elf_path) elf_path = a;
         else usage();
     }
-    if (!elf_path || speed < 0 || (pwm_pin != 9 && pwm_pin != 10) || !(fabs(clock_ppm) < 1e5)) usage();
+    if ((!elf_path && !bootloader_path) || speed < 0 || (pwm_pin != 9 && pwm_pin != 10) || !(fabs(clock_ppm) < 1e5))
+        usage();
 
     elf_firmware_t fw;
     memset(&fw, 0, sizeof fw);
-    if (elf_read_firmware(elf_path, &fw) != 0) {
+    strcpy(fw.mmcu, "atmega328p");
+    if (elf_path && elf_read_firmware(elf_path, &fw) != 0) {
         fprintf(stderr, "hilc-emu: cannot read %s as an AVR ELF file (build it with host-ilc firmware build)\n", elf_path);
         return 1;
     }
@@ -505,7 +566,15 @@ int main(int argc, char **argv) {
     avr_init(avr);
     avr->log = LOG_ERROR;
     fw.frequency = (uint32_t)F_CPU_HZ;
-    avr_load_firmware(avr, &fw);
+    if (elf_path) avr_load_firmware(avr, &fw);
+    else memset(avr->flash, 0xff, avr->flashend + 1); /* erased flash */
+    if (bootloader_path) {
+        uint32_t start = 0;
+        if (load_ihex(bootloader_path, avr->flash, avr->flashend + 1, &start) != 0) return 1;
+        avr->reset_pc = start; /* BOOTRST: every reset starts the bootloader */
+        avr->pc = start;
+        avr->codeend = avr->flashend;
+    }
     avr->frequency = (uint32_t)F_CPU_HZ;
     avr->data[ADDR_MCUSR] |= 1u << 0; /* PORF */
 
@@ -513,7 +582,8 @@ int main(int argc, char **argv) {
         rec = fopen(log_path, "w");
         if (!rec) { fprintf(stderr, "hilc-emu: cannot write %s: %s\n", log_path, strerror(errno)); return 1; }
         setvbuf(rec, NULL, _IOFBF, 1 << 16);
-        logline("# host-ilc emulator log v1: %s at 16 MHz, speed %g, clock %+g ppm\n", elf_path, speed, clock_ppm);
+        logline("# host-ilc emulator log v1: %s%s at 16 MHz, speed %g, clock %+g ppm\n", elf_path ? elf_path : "empty flash",
+                bootloader_path ? " with a bootloader" : "", speed, clock_ppm);
         logline("B 0 power\n");
     }
     if (dac_address >= 0) {
@@ -546,7 +616,7 @@ int main(int argc, char **argv) {
     /* UART0 <-> pty */
     uint32_t flags = 0;
     avr_ioctl(avr, AVR_IOCTL_UART_GET_FLAGS('0'), &flags);
-    flags &= ~AVR_UART_FLAG_STDIO;
+    flags &= ~(AVR_UART_FLAG_STDIO | AVR_UART_FLAG_POLL_SLEEP); /* no usleep per poll: Optiboot polls the UART */
     avr_ioctl(avr, AVR_IOCTL_UART_SET_FLAGS('0'), &flags);
     avr_irq_register_notify(avr_io_getirq(avr, AVR_IOCTL_UART_GETIRQ('0'), UART_IRQ_OUTPUT), on_uart_out, NULL);
     avr_irq_register_notify(avr_io_getirq(avr, AVR_IOCTL_UART_GETIRQ('0'), UART_IRQ_OUT_XON), on_uart_xon, NULL);
