@@ -84,11 +84,12 @@ def test_offline_for_real_no_network_namespace(tmp_path):
     if shutil.which("unshare") is None or subprocess.run(["unshare", "-n", "true"]).returncode != 0:
         pytest.skip("unshare -n is not available here (needs root or user namespaces)")
     exe = Path(sys.executable).with_name("host-ilc")
-    cmd = ["unshare", "-n", str(exe), "firmware", "build", "--with", "pio", "--project", str(ROOT), "--config",
-           str(CONFIGS["uno"]), "--out", str(tmp_path / "b"), "--core-dir", str(tmp_path / "core")]  # fmt: skip
-    done = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
-    assert done.returncode == 0, done.stdout + done.stderr
-    assert (tmp_path / "b" / "uno" / "firmware.elf").exists() and "offline" in done.stdout
+    for env, config in CONFIGS.items():
+        cmd = ["unshare", "-n", str(exe), "firmware", "build", "--with", "pio", "--env", env, "--project", str(ROOT),
+               "--config", str(config), "--out", str(tmp_path / "b"), "--core-dir", str(tmp_path / "core")]  # fmt: skip
+        done = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
+        assert done.returncode == 0, done.stdout + done.stderr
+        assert (tmp_path / "b" / env / "firmware.elf").exists() and "offline" in done.stdout
 
 
 def test_the_pre_build_script_regenerates_from_the_configuration(tmp_path):
@@ -110,3 +111,21 @@ def test_the_pre_build_script_regenerates_from_the_configuration(tmp_path):
         check_identity(emu)  # its HELLO: the changed configuration's hash and Vmax code
     with Emulator(old, elf=done.elf) as emu, pytest.raises(HostILCError, match="another robot configuration"):
         check_identity(emu)  # and refused for the configuration it was not built from
+
+
+def test_emu_urls_and_emulate_take_a_prebuilt_elf_and_refuse_another_configurations(pio_elves, tmp_path):
+    from host_ilc.device.emulator import missing_tools
+    from host_ilc.device.link import Link
+
+    if missing_tools():
+        pytest.skip(f"the emulator needs {', '.join(missing_tools())}")
+    elf = pio_elves["uno"].elf
+    with Link.open(f"emu://?config={CONFIGS['uno']}&elf={elf}") as link:
+        link.check_config(RobotConfig.from_toml(CONFIGS["uno"]))
+        assert link.port.emulator.elf == elf
+    with pytest.raises(Exception, match="another robot configuration"):
+        Link.open(f"emu://?config={CONFIGS['uno-mcp4725']}&elf={elf}")
+    exe = Path(sys.executable).with_name("host-ilc")
+    done = subprocess.run([str(exe), "emulate", "--config", str(CONFIGS["uno-mcp4725"]), "--elf", str(elf),
+                           "--duration", "5"], capture_output=True, text=True, timeout=60)  # fmt: skip
+    assert done.returncode == 2 and "another robot configuration" in done.stderr and done.stdout == ""
