@@ -117,4 +117,6 @@ def pio_elves(tmp_path_factory):
     from host_ilc.firmware.pio import ENVS, build
 
     root = tmp_path_factory.mktemp("pio")
-    return {env: build(env, ROOT, core_dir=root / "core", build_dir=root / "build", verbose=True) for env in ENVS}
+    # a build directory per env: PlatformIO cleans a build directory whose project checksum changed, and the
+    # checksum counts src_dir's files, which the first build's pre-build script creates on a fresh clone
+    return {env: build(env, ROOT, core_dir=root / "core", build_dir=root / env, verbose=True) for env in ENVS}

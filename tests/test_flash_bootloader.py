@@ -98,8 +98,13 @@ def test_pio_upload_through_the_emulated_bootloader_then_the_new_firmware_answer
         assert first.returncode == 0, first.stdout + first.stderr
         m = re.search(r"(\d+) bytes of flash verified", first.stdout)
         assert m and int(m.group(1)) > 4000, first.stdout
-        with Link.open(port) as link:  # opening resets it: Optiboot, then the new firmware
-            link.check_config(RobotConfig.from_toml(ROBOT))
+        # what a user runs next: opening the port resets it (Optiboot, then the new firmware), which must report
+        # the configuration's hashes
+        info = subprocess.run([str(HOST_ILC), "info", "--port", port, "--config", str(ROBOT), "--json"],
+                              capture_output=True, text=True, timeout=60)  # fmt: skip
+        assert info.returncode == 0, info.stderr
+        config = RobotConfig.from_toml(ROBOT)
+        assert f"{config.config_hash:08x}" in info.stdout or str(config.config_hash) in info.stdout, info.stdout
         # flash another configuration over it: the board now reports that one, and refuses the first
         changed = tmp_path / "robot.toml"
         changed.write_text(ROBOT.read_text().replace("v_max = 3.4 ", "v_max = 3.0 "))

@@ -133,7 +133,9 @@ def test_a_mistyped_emu_option_names_the_near_one():
     with pytest.raises(serial.SerialException, match="unknown emu:// option 'clock_pm'; did you mean 'clock_ppm'"):
         parse_emu_url(f"emu://?config={ROBOT}&clock_pm=3")
     message = opening(f"emu://?config={ROBOT}&sped=2")  # refused before anything is built or emulated
-    assert "unknown emu:// option 'sped'; did you mean 'speed'?" in message and "clock_ppm, config, speed" in message
+    assert (
+        "unknown emu:// option 'sped'; did you mean 'speed'?" in message and "clock_ppm, config, elf, speed" in message
+    )
     assert not any(advice in message for advice in BOARD_ADVICE), message
 
 
