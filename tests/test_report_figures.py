@@ -162,3 +162,19 @@ def test_resume_redoes_the_report_and_a_clean_finish_leaves_no_lock(tmp_path):
     assert main(["learn", "--run-dir", str(run), "--resume", "--trials", "3", "--json"]) == 0  # port from run.json
     assert (run / "report" / "maer.png").stat().st_mtime_ns > before
     assert RunReport.load(run).maer_by_itn().keys() == {0, 1, 2}
+
+
+def test_a_run_stopped_in_its_first_trial_is_reported_without_a_crash(tmp_path, capsys):
+    """Interrupted during ITN 0: no successful trial, but the report (and its figures) still come."""
+    from host_ilc.firmware.robotconfig import RobotConfig
+    from host_ilc.lab.learn import LearnSettings, Plan, run_meta
+    from host_ilc.lab.rundir import RunDir
+    from host_ilc.robot.params import DEAParams
+
+    plan = Plan.build(LearnSettings(trajectory="S"), RobotConfig.from_toml(ROBOT), DEAParams.preset("default"))
+    run = RunDir.create(tmp_path / "r", run_meta(plan, "sim://", "sim", None), ROBOT.read_text(),
+                        plan.params.to_toml(), plan.t, plan.y_d, {"gait.toml": plan.gait.to_toml()})  # fmt: skip
+    run.unlock()
+    assert main(["report", str(run.path)]) == 0
+    out = capsys.readouterr().out
+    assert "0 trials played" in out and (run.path / "report" / "maer.png").stat().st_size > 1000

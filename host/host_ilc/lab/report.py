@@ -221,10 +221,12 @@ class RunReport:
         if floor:
             ax.axhline(floor, color="C1", lw=1.2, ls="-.", label=f"noise floor (σ / mean |y_d|) {floor:.2g} %")
             ax.axhline(alone, color="C4", lw=1.2, ls=":", label=f"MAER of noise alone {alone:.2g} %")
-        readable_log_axis(ax, [*values, *(v for v in (self.target, floor, alone) if v)])
-        ax.set(xlabel="ITN", ylabel="MAER (%)", title=f"{self.name}: MAER by ITN")
         if itns:
+            readable_log_axis(ax, [*values, *(v for v in (self.target, floor, alone) if v)])
             ax.xaxis.get_major_locator().set_params(integer=True)
+        else:  # a run stopped in its first trial: nothing to draw on a log axis
+            ax.text(0.5, 0.5, "no successful ITN yet", transform=ax.transAxes, ha="center", va="center")
+        ax.set(xlabel="ITN", ylabel="MAER (%)", title=f"{self.name}: MAER by ITN")
         ax.grid(True, which="both", alpha=0.3)
         ax.legend(fontsize=8)
         fig.tight_layout()
@@ -297,7 +299,9 @@ def compare_figures(reports: list[RunReport], out: Path) -> list[Path]:
             itns = sorted(by)
             ax.semilogy(itns, [by[k] for k in itns], "o-", ms=3, label=f"{rep.label} ({rep.meta['settings']['law']})")
             values += list(by.values())
-    readable_log_axis(ax, values)
+    if values:
+        readable_log_axis(ax, values)
+        ax.xaxis.get_major_locator().set_params(integer=True)
     ax.set(xlabel="ITN", ylabel="MAER (%)", title="MAER by ITN, by run")
     ax.grid(True, which="both", alpha=0.3)
     ax.legend(fontsize=8)
