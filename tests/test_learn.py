@@ -592,10 +592,24 @@ def test_clamping_is_reported_on_each_line_and_in_the_summary(tmp_path, capsys):
     summary = json.loads((run_dir / "summary.json").read_text())
     final = summary["final_clamp"]
     assert final["at_vmax"] > 0 and final["knots"] == 201
-    assert "ITN 2/2  MAER" in text and f"Vmax {final['at_vmax']:>3}  dead zone" in text
+    assert "ITN 2/2  MAER" in text and f"Vmax {final['at_vmax']:>3}  0 V" in text
     assert f"ITN 2 held {final['at_vmax']} of 201 knots at Vmax" in text and "lower its amplitude" in text
     rows = (run_dir / "summary.csv").read_text().splitlines()
     assert rows[-1].split(",")[4] == str(final["at_vmax"])
     # the count is the LUT's: knots whose commanded voltage reached Vmax
     v_cmd = np.loadtxt(run_dir / "trials" / "0002" / "input.csv", delimiter=",", skiprows=1)[:, 2]
     assert final["at_vmax"] == int(np.count_nonzero(v_cmd >= final["v_max_kv"] - 1e-12))
+
+
+def test_knots_the_law_asks_below_0_v_are_counted_and_explained(tmp_path, capsys):
+    """A reference below the robot's rest: the law asks for negative squared voltage, played at 0 V."""
+    ref = tmp_path / "below.csv"
+    ref.write_text("t,y\n0,0\n2,-0.02\n4,-0.02\n5,0\n")
+    run_dir = tmp_path / "run"
+    assert main(["learn", "--port", sim_url(speed=40), "--config", str(ROBOT), "--trajectory", str(ref),
+                 "--trials", "3", "--run-dir", str(run_dir)]) == 0  # fmt: skip
+    text = capsys.readouterr().out
+    final = json.loads((run_dir / "summary.json").read_text())["final_clamp"]
+    u = np.loadtxt(run_dir / "trials" / "0002" / "input.csv", delimiter=",", skiprows=1)[:, 1]
+    assert final["below_zero"] == int(np.count_nonzero(u < 0)) > 0
+    assert f"0 V {final['below_zero']:>3}" in text and "the law asked for less than 0 V" in text

@@ -71,7 +71,7 @@ def test_learn_in_a_terminal_shows_where_the_run_is(tmp_path):
     assert rests and rests[0] >= rests[-1]
     # one line per trial, then what the numbers mean
     lines = [s for s in states if re.match(r"ITN [01]/1  MAER +\d+\.\d{3} % \(true +\d+\.\d\d %\)  Vmax +\d+  "
-                                          r"dead zone +\d+/201  \d:\d\d$", s)]  # fmt: skip
+                                          r"0 V +\d+  <Vmin +\d+/201$", s)]  # fmt: skip
     assert len(lines) == 2, states
     assert any(s.startswith("true MAER (without the camera's noise): final") for s in states)
     assert any(s.startswith("final MAER") and "(ITN 1)" in s and "best" in s for s in states)

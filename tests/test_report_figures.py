@@ -178,3 +178,22 @@ def test_a_run_stopped_in_its_first_trial_is_reported_without_a_crash(tmp_path, 
     assert main(["report", str(run.path)]) == 0
     out = capsys.readouterr().out
     assert "0 trials played" in out and (run.path / "report" / "maer.png").stat().st_size > 1000
+
+
+def test_resume_from_elsewhere_uses_the_runs_port_and_redoes_a_report_it_was_asked_for(tmp_path, monkeypatch):
+    """run.json keeps the port with absolute paths and the --report wish: resume from another directory works,
+    and a run started with --report gets its report even if it was stopped before writing one."""
+    monkeypatch.chdir(ROOT)
+    run = tmp_path / "r"
+    url = "sim://?config=examples/robot.toml&speed=40"  # relative, as a user types it
+    assert main(["learn", "--port", url, "--config", "examples/robot.toml", "--trajectory", "S", "--trials", "1",
+                 "--run-dir", str(run), "--report", "--json"]) == 0  # fmt: skip
+    meta = json.loads((run / "run.json").read_text())
+    assert f"config={ROOT / 'examples' / 'robot.toml'}" in meta["port"] and meta["report"] is True
+    import shutil
+
+    shutil.rmtree(run / "report")  # as if it had been stopped before the report
+    monkeypatch.chdir(tmp_path)
+    assert main(["learn", "--resume", "--run-dir", str(run), "--trials", "2", "--json"]) == 0
+    assert (run / "report" / "maer.png").exists()
+    assert json.loads((run / "run.json").read_text())["resumes"][-1]["port"] == meta["port"]

@@ -48,8 +48,8 @@ def header(plan, port: str, firmware: str, run_path) -> list[str]:
         f"device {short_port(port)}, firmware {firmware}",
         "each ITN: MAER"
         + (" (true: without the camera's noise)" if port.startswith("sim:") else "")
-        + ", knots at Vmax",
-        f"  and in the dead zone (0 < V < v_min = {plan.config.v_min:g} kV), of the LUT's knots",
+        + "; the LUT's knots",
+        f"  at Vmax, asked below 0 V, and in the dead zone (<Vmin: 0 < V < {plan.config.v_min:g} kV)",
         f"run in {shorten(str(run_path), 70)}",
     ]
 
@@ -83,6 +83,12 @@ def closing_lines(out: dict) -> list[str]:
             f"({clamp['v_max_kv']:.3f} kV): the trajectory asks for more than the robot gives at Vmax; lower its "
             "amplitude or slow it down"
         )
+    if clamp.get("below_zero"):
+        lines.append(
+            f"ITN {out['final_itn']}: the law asked for less than 0 V at {clamp['below_zero']} of {clamp['knots']} "
+            "knots (played at 0 V): the DEA only expands, so a reference that must be pulled back faster than the "
+            "robot relaxes (or below its rest) is out of reach there"
+        )
     if clamp.get("below_vmin"):
         lines.append(
             f"ITN {out['final_itn']} played {clamp['below_vmin']} of {clamp['knots']} knots between 0 and v_min "
@@ -110,3 +116,32 @@ def port_noise_cm(port: str) -> float | None:
         return float(values[-1]) if values else 0.0
     except ValueError:
         return None  # the port itself reports the bad option
+
+
+def absolute_port(port: str) -> str:
+    """``port`` with the file paths in a ``sim://``/``emu://``/``native://`` query made absolute (``config=``,
+    ``elf=``, ``plant=``), so the run's ``run.json`` names a port that ``--resume`` can open from anywhere."""
+    from urllib.parse import parse_qsl, quote, urlsplit
+
+    parts = urlsplit(port)
+    if parts.scheme not in ("sim", "emu", "native") or not parts.query:
+        return port
+    pairs = []
+    for key, value in parse_qsl(parts.query, keep_blank_values=True):
+        if key in ("config", "elf", "plant") and value and Path(value).exists():
+            value = str(Path(value).resolve())
+        pairs.append(f"{key}={quote(value, safe='/:.,-_')}")
+    return f"{parts.scheme}://{parts.netloc}{parts.path}?{'&'.join(pairs)}"
+
+
+def resume_line(path, prog, trials: int, removed: list[str]) -> str:
+    """What a resumed run has and what comes next (or that it is complete)."""
+    failed = sum(1 for r in prog.rows if r["status"] != "ok")
+    saved = f"ITN 0 to {prog.iteration - 1} saved" if prog.iteration else "no ITN saved yet"
+    more = f" ({failed} failed attempts)" if failed else ""
+    if prog.iteration >= trials:
+        nxt = f"; the run is complete (--trials {trials}): give a larger --trials to go on"
+    else:
+        nxt = f"; next ITN {prog.iteration}, last ITN {trials - 1}"
+    partial = f" (removed the partial {', '.join(removed)})" if removed else ""
+    return f"resuming {path}: {saved}{more}{nxt}{partial}"

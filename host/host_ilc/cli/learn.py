@@ -154,13 +154,15 @@ def register(sub) -> None:
 def cmd_learn(args) -> int:
     # the first line before the slow imports (numpy, scipy: about a second), so the terminal is never silent
     say_early = (lambda line: print(line, file=sys.stderr, flush=True)) if args.json else print
+    if args.resume and args.run_dir is None:
+        raise HostILCError("--resume needs --run-dir DIR, the run to continue")
     what = f"resuming {args.run_dir}" if args.resume else f"trajectory {Path(str(args.trajectory)).name}"
     room = 79 - len(f"host-ilc learn: {what} on ; starting …")
     say_early(f"host-ilc learn: {what}" + (f" on {short_port(args.port, room)}" if args.port else "") + "; starting …")
 
     import time as _time
 
-    from host_ilc.cli.console import closing_lines, header, port_noise_cm
+    from host_ilc.cli.console import absolute_port, closing_lines, header, port_noise_cm, resume_line
     from host_ilc.cli.progress import StatusLine
     from host_ilc.device.link import Link, check_port
     from host_ilc.firmware.robotconfig import RobotConfig
@@ -235,19 +237,14 @@ def cmd_learn(args) -> int:
         link.check_config(config)
         if args.resume:
             prog = replay(plan, run)
-            failed = sum(1 for r in prog.rows if r["status"] != "ok")
-            say(
-                f"resuming {run.path}: ITN 0 to {prog.iteration - 1} saved"
-                + (f" ({failed} failed attempts)" if failed else "")
-                + f"; next ITN {prog.iteration}, last ITN {settings.trials - 1}"
-                + (f" (removed the partial {', '.join(removed)})" if removed else "")
-            )
+            run.note_resume(absolute_port(args.port), source.name, sys.argv[1:])
+            say(resume_line(run.path, prog, settings.trials, removed))
         else:
             run_dir = args.run_dir or Path("runs") / _time.strftime("learn-%Y%m%d-%H%M%S")
             robot_text = Path(args.config).read_text(encoding="utf-8")
             run = RunDir.create(
                 run_dir,
-                run_meta(plan, args.port, source.name, sys.argv[1:]),
+                {**run_meta(plan, absolute_port(args.port), source.name, sys.argv[1:]), "report": args.report},
                 robot_text,
                 params.to_toml(),
                 plan.t,
@@ -274,7 +271,7 @@ def cmd_learn(args) -> int:
         run.unlock(remove=clean)
     live.clear()
     out["run_dir"] = str(run.path)
-    if args.report or (args.resume and (run.path / "report").is_dir()):
+    if args.report or (args.resume and (run.meta.get("report") or (run.path / "report").is_dir())):
         from host_ilc.lab.report import RunReport
 
         out["figures"] = [str(p) for p in RunReport.load(run.path).figures(run.path / "report")]

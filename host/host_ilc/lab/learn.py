@@ -244,7 +244,8 @@ def reopen(path) -> Resumed:
     except HostILCError:
         run.unlock()
         raise
-    return Resumed(run, settings, config, params, gait, frozen, meta.get("noise_cm"), meta["port"], removed)
+    port = (meta.get("resumes") or [{}])[-1].get("port") or meta["port"]  # the port it was last resumed on
+    return Resumed(run, settings, config, params, gait, frozen, meta.get("noise_cm"), port, removed)
 
 
 @dataclass
@@ -321,13 +322,18 @@ def _check_target(plan: Plan, prog: Progress, score, itn) -> None:
         prog.itn_at_target = itn
 
 
-def clamping(plan: Plan, lut) -> dict:
-    """How much of the LUT the limits cut: knots held at Vmax, knots in the dead zone (0 < V < v_min) and knots
-    the law asked below 0 V, with the limits in kV."""
+def clamping(plan: Plan, lut, u=None) -> dict:
+    """How much of the LUT the limits cut: knots held at Vmax, knots the law asked below 0 V (played at 0: the
+    DEA only expands; ``v2`` and ``v`` domains, given the law's input ``u``), knots in the dead zone
+    (0 < V < v_min), and the limits in kV."""
     v_cmd, _codes, v_played = lut
+    below_zero = 0
+    if u is not None and plan.settings.domain in ("v2", "v"):
+        below_zero = int(np.count_nonzero(np.asarray(u, dtype=float) < 0))
     return {
         "knots": int(v_cmd.size),
         "at_vmax": int(np.count_nonzero(v_cmd >= plan.v_max - 1e-12)),
+        "below_zero": below_zero,
         "below_vmin": int(np.count_nonzero((v_played > 0) & (v_played < plan.config.v_min))),
         "v_max_kv": plan.v_max,
         "v_min_kv": plan.config.v_min,
@@ -456,7 +462,6 @@ def learn(
     last = s.trials - 1
     clock = TrialClock()
     clock.resets_seen = link.resets
-    start = time.monotonic()
     trial_times: list[float] = []
     stop = None
     if prog.itn_at_target is not None:
@@ -464,19 +469,23 @@ def learn(
     elif prog.iteration > last:
         stop = f"ITN {last} done ({s.trials} trials)"
 
-    def eta(now_in_trial: float = 0.0) -> float | None:
+    cycle_start = [time.monotonic()]
+
+    def eta() -> float | None:
+        """Wall seconds left: the last trials' mean cycle (rest, upload, play, save) for each ITN to come, less
+        the wall time the current cycle has run (the playing time is the device's, which speed= may scale)."""
         if not trial_times:
             return None
         per = float(np.mean(trial_times[-5:]))
-        return max(0.0, (last - prog.iteration + 1) * per - now_in_trial)
+        return max(0.0, (last - prog.iteration + 1) * per - (time.monotonic() - cycle_start[0]))
 
     def show(phase, elapsed=0.0, duration=0.0):
         if status is not None:
-            status(Status(prog.iteration, last, prog.attempt, phase, elapsed, duration, eta(elapsed)))
+            status(Status(prog.iteration, last, prog.attempt, phase, elapsed, duration, eta()))
 
     first = True
     while stop is None:
-        t0 = time.monotonic()
+        t0 = cycle_start[0] = time.monotonic()
         if not first and s.rest_s > 0:
             say(f"resting {s.rest_s:g} s (creep recovery)")
             end = t0 + s.rest_s
@@ -489,7 +498,7 @@ def learn(
         t_play = time.monotonic()
         show("preparing")
         lut = plan.lut(prog.u, prog.state)
-        clamp = clamping(plan, lut)
+        clamp = clamping(plan, lut, prog.u)
         res = run_trial(
             link,
             prog.iteration,
@@ -516,13 +525,10 @@ def learn(
             _check_target(plan, prog, score, itn)
         run.write_summary(summary(plan, prog, "running"))
         trial_times.append(time.monotonic() - t0)
-        elapsed = time.monotonic() - start
         if res.status == "ok":
             res.durations["overhead_s"] = time.monotonic() - t_play - res.durations.get("play_s", 0.0)
             true = "" if true_score is None else f" (true {true_score:6.2f} %)"
-            say(
-                f"ITN {itn:>{len(str(last))}}/{last}  MAER {score:7.3f} %{true}  {clamp_text(clamp)}  {_clock(elapsed)}"
-            )
+            say(f"ITN {itn:>{len(str(last))}}/{last}  MAER {score:7.3f} %{true}  {clamp_text(clamp)}")
         else:
             say(f"ITN {itn}/{last}  FAILED (saved as trials/{name}; the same input plays again): {res.reason}")
         if res.port_lost:
@@ -542,12 +548,11 @@ def learn(
 
 
 def clamp_text(clamp: dict | None) -> str:
-    """``Vmax  12  dead zone   3/501``: the knots the limits cut, of the LUT's (see :func:`clamping`)."""
+    """``Vmax  12  0 V   3  <Vmin  29/501``: the LUT's knots held at Vmax, asked below 0 V, and in the dead zone
+    (0 < V < v_min), of its knots (see :func:`clamping`)."""
     if not clamp:
         return ""
-    return f"Vmax {clamp['at_vmax']:>3}  dead zone {clamp['below_vmin']:>3}/{clamp['knots']}"
-
-
-def _clock(seconds: float) -> str:
-    m, s = divmod(int(round(seconds)), 60)
-    return f"{m}:{s:02d}"
+    return (
+        f"Vmax {clamp['at_vmax']:>3}  0 V {clamp.get('below_zero', 0):>3}  <Vmin {clamp['below_vmin']:>3}/"
+        f"{clamp['knots']}"
+    )

@@ -184,6 +184,15 @@ class RunDir:
             os.close(self._lock_fd)
             self._lock_fd = None
 
+    def note_resume(self, port: str, mocap: str, command: list[str] | None) -> None:
+        """Record in run.json that the run was resumed, on which port and with which measurement source (the
+        run's frozen settings stay as they were)."""
+        import time
+
+        meta = self.meta
+        meta.setdefault("resumes", []).append({"unix": time.time(), "port": port, "mocap": mocap, "command": command})
+        write_text(self.path / "run.json", json.dumps(meta, indent=2) + "\n")
+
     @property
     def format(self) -> str:
         return self.meta.get("format", "")
