@@ -59,7 +59,9 @@ def test_timed_gait_by_seconds_and_fractions(tmp_path):
     # the same gait on a 20 s trial: the fraction moves with it (knot 250), the time does not (knot 225), so the
     # switches are out of order there, and the error says which and where
     t2, y2 = grid("S", 25, 20.0)
-    with pytest.raises(GaitError, match="switches 2 and 3 fall on knots 250 and 225 of the 20 s trial"):
+    with pytest.raises(
+        GaitError, match=r"switches 2 \(fraction = 0.5\) and 3 \(at_s = 9\) fall on knots 250 and 225 of the 20 s trial"
+    ):
         g.events(t2, y2, trial="the 20 s trial")
 
 
@@ -101,7 +103,7 @@ def test_switches_on_the_same_knot_are_refused(tmp_path):
     path = tmp_path / "close.toml"
     path.write_text("[[switch]]\nat_s = 1.0\nfeet = [1]\n[[switch]]\nat_s = 1.01\nfeet = [2]\n")
     t, y = grid("S", 25, 10.0)
-    with pytest.raises(GaitError, match="switches 1 and 2 fall on knots 25 and 25"):
+    with pytest.raises(GaitError, match=r"switches 1 \(at_s = 1\) and 2 \(at_s = 1.01\) fall on knots 25 and 25"):
         gaits.load(path).events(t, y)
 
 

@@ -128,6 +128,7 @@ def test_voltage_draws_the_limits_and_marks_knots_held_at_vmax(tmp_path):
     assert any(e.startswith("v_max") for e in entries) and any(e.startswith("below v_min") for e in entries)
     marks = [ln for ln in ax.get_lines() if ln.get_marker() == "x"]
     assert marks and len(marks[0].get_xdata()) == clamp["at_vmax"]
+    assert f"{clamp['at_vmax']} held at Vmax" in rep.text()  # and the report's text says so
 
 
 def test_show_refuses_itns_the_run_does_not_have(run, capsys):

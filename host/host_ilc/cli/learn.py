@@ -189,17 +189,17 @@ def cmd_learn(args) -> int:
         removed, noise = resumed.removed, resumed.noise_cm
         args.port = args.port or resumed.port
     else:
-        if args.config is None or args.trajectory is None or args.port is None:
-            raise HostILCError(
-                "learn needs --port PORT, --config robot.toml and --trajectory {S,M,PATH.csv} (or --resume "
-                "--run-dir DIR)"
-            )
+        missing = [o for o, v in (("--port PORT", args.port), ("--config robot.toml", args.config),
+                                  ("--trajectory {S,M,PATH.csv}", args.trajectory)) if v is None]  # fmt: skip
+        if missing:
+            raise HostILCError(f"learn needs {' and '.join(missing)} (or --resume --run-dir DIR to continue a run)")
         config = RobotConfig.from_toml(args.config)
         params = DEAParams.load(args.plant or "default")
         trajectory = args.trajectory if args.trajectory in ("S", "M") else str(Path(args.trajectory).resolve())
         settings = LearnSettings(trajectory=trajectory, duration_s=args.duration)
         if args.gait is not None:
-            settings.gait = args.gait if args.gait in gaits.BUILTIN else str(Path(args.gait).resolve())
+            known = args.gait in gaits.BUILTIN or not Path(args.gait).exists()  # a name, or load() says what is wrong
+            settings.gait = args.gait if known else str(Path(args.gait).resolve())
         gait = gaits.load(settings.gait)
         frozen = None
         noise = args.mocap_noise if args.mocap_noise is not None else port_noise_cm(args.port)

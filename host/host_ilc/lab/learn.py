@@ -124,7 +124,7 @@ class Plan:
         feet = gait.events(t, y_d, trial=f"the trial of trajectory {name}")
         if len(feet) > FEET_CAPACITY:
             raise LearnError(
-                f"gait {gait.name!r} switches the feet {len(feet)} times in the trial of trajectory {name}; the "
+                f"{gait.source}: gait {gait.name!r} switches the feet {len(feet)} times in the trial of trajectory {name}; the "
                 f"firmware holds {FEET_CAPACITY} foot events: use a gait with fewer switches (a reference that turns "
                 "often makes a motion gait switch at every turning point)"
             )

@@ -162,6 +162,20 @@ class RunReport:
                     f"noise σ {d['noise_cm']:g} cm: noise floor {d['noise_floor_maer']:.3f} % (σ over mean |y_d|); "
                     f"noise alone gives a MAER of about {d['noise_maer']:.3f} %"
                 )
+            if self.target is not None:
+                hit = [k for k in sorted(by) if by[k] < self.target]
+                lines.append(
+                    f"target {self.target:g} %: reached at ITN {hit[0]}"
+                    if hit
+                    else f"target {self.target:g} %: not reached (best {by[best]:.3f} % at ITN {best})"
+                )
+            clamp = self.ok[-1].meta.get("clamp") if self.ok else None
+            if clamp and (clamp.get("at_vmax") or clamp.get("below_zero") or clamp.get("below_vmin")):
+                lines.append(
+                    f"limits at ITN {self.ok[-1].iteration}, of {clamp['knots']} knots: {clamp['at_vmax']} held at "
+                    f"Vmax ({clamp['v_max_kv']:.3f} kV), {clamp.get('below_zero', 0)} asked below 0 V, "
+                    f"{clamp['below_vmin']} in the dead zone (0 < V < {clamp['v_min_kv']:g} kV)"
+                )
         if d["table2"]:
             lines.append("Table 2 ITNs: " + "  ".join(f"ITN {k}: {v:.2f} %" for k, v in d["table2"].items()))
         for f in d["failed"]:

@@ -98,8 +98,8 @@ class Gait:
                     if sw.at_s > duration + 1e-9:
                         raise GaitError(
                             f"{self.source}: switch {i} ({sw.describe()} s) falls outside {trial}, which lasts "
-                            f"{duration:g} s ({n} knots at {1 / dt:g} Hz); give at_s below {duration:g} or a "
-                            f"fraction of the trial instead (fraction = {min(sw.at_s / max(duration, dt), 1):.2g} …)"
+                            f"{duration:g} s ({n} knots at {1 / dt:g} Hz); give at_s below {duration:g}, or a "
+                            "fraction of the trial (0 to 1) so that the switch moves with the trial's length"
                         )
                     knot = int(round(sw.at_s / dt))
                 else:
@@ -107,10 +107,11 @@ class Gait:
                 raw.append((knot, sw.feet, i))
             for (k0, _, i0), (k1, _, i1) in zip(raw, raw[1:], strict=False):
                 if k1 <= k0:
+                    a, b = self.switches[i0 - 1].describe(), self.switches[i1 - 1].describe()
                     raise GaitError(
-                        f"{self.source}: switches {i0} and {i1} fall on knots {k0} and {k1} of {trial} "
-                        f"({k0 * dt:g} s and {k1 * dt:g} s at {1 / dt:g} Hz); switches must be at least one knot "
-                        "apart and in increasing time"
+                        f"{self.source}: switches {i0} ({a}) and {i1} ({b}) fall on knots {k0} and {k1} of {trial} "
+                        f"(one knot is {dt:g} s at {1 / dt:g} Hz); switches must be at least one knot apart and in "
+                        "increasing time"
                     )
             events = [(k, m) for k, m, _ in raw]
         else:
