@@ -92,3 +92,16 @@ def test_the_first_line_comes_before_numpy_is_imported(tmp_path):
     numpy = next(i for i, line in enumerate(lines) if re.search(r"\|\s+numpy$", line))
     assert first < numpy
     assert done.returncode == 2 and "missing.toml" in done.stderr
+
+
+def test_closing_lines_say_what_the_noise_means():
+    from host_ilc.cli.console import closing_lines
+
+    base = {"final_maer": 6.3, "final_itn": 10, "best_maer": 4.9, "best_itn": 9, "final_clamp": None, "run_dir": "r"}
+    quiet = closing_lines({**base, "noise_cm": 0.0, "noise_floor_maer": 0.0, "noise_maer": 0.0})
+    assert any("noise-free" in line and "true one" in line for line in quiet)
+    noisy = "\n".join(closing_lines({**base, "noise_cm": 0.002, "noise_floor_maer": 2.78, "noise_maer": 5.4}))
+    assert "5.40 %" in noisy and "final ITN need not" in noisy.replace("\n  ", " ")
+    unknown = closing_lines({**base, "noise_cm": None, "noise_floor_maer": None, "noise_maer": None})
+    assert any("--mocap-noise" in line for line in unknown)
+    assert all(len(line) < 80 for line in quiet + noisy.splitlines() + unknown[:-1])

@@ -68,7 +68,9 @@ def closing_lines(out: dict) -> list[str]:
             f"{out['best_itn']} (the best measured) {out['best_true_maer']:.3f} %"
         )
     floor, alone = out.get("noise_floor_maer"), out.get("noise_maer")
-    if floor is not None:
+    if out.get("noise_cm") == 0:
+        lines.append("noise: none (a noise-free simulated camera): the measured MAER is the true one")
+    elif floor is not None:
         lines.append(
             f"noise: σ {out['noise_cm']:g} cm is {floor:.2f} % of mean |y_d| (the noise floor); noise alone gives a "
             f"perfect input a MAER of about {alone:.2f} %: MAERs near it differ by noise, so the final ITN need not "
