@@ -406,3 +406,36 @@ def test_learn_on_a_sim_device_measured_through_motive_exports(tmp_path):
     assert out["maer"][-1] < 0.6 * out["maer"][0]
     trial = json.loads((run_dir / "trials" / "0002" / "trial.json").read_text())
     assert trial["alignment"] == "sync" and trial["measurement"]["origin"].endswith("trial003.csv")
+
+
+def test_a_mocap_setting_that_does_not_fit_the_export_stops_learn_after_one_trial(tmp_path):
+    """An ambiguous column is no passing fault: retrying cannot help, so learn stops at once (the robot does not
+    play two more trials for nothing) and says to fix --mocap and resume."""
+    plain, motive = tmp_path / "takes", tmp_path / "motive"
+    motive.mkdir()
+    server = subprocess.Popen(
+        [sys.executable, "-m", "host_ilc.cli", "sim-device", "--options", f"config={ROBOT}&speed=20",
+         "--mocap-dir", str(plain), "--duration", "60"],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+    )  # fmt: skip
+    stop = threading.Event()
+    converter = threading.Thread(target=_motive_takes, args=(plain, motive, stop), daemon=True)
+    converter.start()
+    try:
+        port = server.stdout.readline().strip()
+        assert port.startswith("/dev/"), server.stderr.read()
+        mocap = f"csv:{motive}?time=Time (Seconds)&x=X&sync=Sync&wait=10"
+        done = subprocess.run(
+            [sys.executable, "-m", "host_ilc.cli", "learn", "--port", port, "--config", str(ROBOT), "--trajectory",
+             "S", "--trials", "3", "--mocap", mocap, "--run-dir", str(tmp_path / "run"), "--json"],
+            capture_output=True, text=True, timeout=120,
+        )  # fmt: skip
+    finally:
+        stop.set()
+        server.terminate()
+        server.wait(timeout=10)
+        converter.join(timeout=5)
+    assert done.returncode == 1, done.stderr
+    out = json.loads(done.stdout)
+    assert [r["status"] for r in out["trials"]] == ["failed"]
+    assert "x=X is ambiguous" in out["stop"] and "--resume --mocap" in out["stop"]

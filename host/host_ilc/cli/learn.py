@@ -287,4 +287,4 @@ def cmd_learn(args) -> int:
 
 
 def _stopped_badly(stop: str) -> bool:
-    return stop.startswith("the port is gone") or "failed in a row" in stop
+    return stop.startswith(("the port is gone", "the measurement source's options")) or "failed in a row" in stop

@@ -533,6 +533,11 @@ def learn(
             say(f"ITN {itn}/{last}  FAILED (saved as trials/{name}; the same input plays again): {res.reason}")
         if res.port_lost:
             stop = f"the port is gone ({res.reason}); reconnect the device and continue with --resume"
+        elif res.setting_error:
+            stop = (
+                f"the measurement source's options do not fit the export: {res.reason}. Fix them and continue "
+                "with --resume --mocap '...'"
+            )
         elif prog.failures_in_row >= s.max_failures:
             stop = (
                 f"{prog.failures_in_row} trials failed in a row; last: {res.reason}. Fix the cause, then continue "

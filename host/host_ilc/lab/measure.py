@@ -48,6 +48,11 @@ class MeasurementError(HostILCError, ValueError):
     """A trial's measurement is missing, malformed, or does not cover the trial."""
 
 
+class MeasurementSettingError(MeasurementError):
+    """The measurement source's options do not fit the export (a column that is not there or is ambiguous, a
+    scale that contradicts the file): no trial can succeed until they are fixed, so ``learn`` stops at once."""
+
+
 @dataclass
 class Measurement:
     """Displacement frames of one trial, in the source's clock.
@@ -515,7 +520,7 @@ class CsvSource:
         if self.scale is None:
             return cm
         if not math.isclose(abs(self.scale), cm, rel_tol=1e-9):
-            raise MeasurementError(
+            raise MeasurementSettingError(
                 f"{table.path}: scale={self.scale:g} contradicts the file, which declares Length Units {unit} "
                 f"({cm:g} cm each): drop scale= (the units are read from the file), or give scale=-{cm:g} to "
                 "flip the axis"

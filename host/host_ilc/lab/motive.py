@@ -39,7 +39,7 @@ from pathlib import Path
 
 import numpy as np
 
-from host_ilc.lab.measure import MeasurementError
+from host_ilc.lab.measure import MeasurementError, MeasurementSettingError
 
 #: Motive's time column.
 MOTIVE_TIME = "Time (Seconds)"
@@ -161,12 +161,14 @@ class Table:
         if len(found) == 1:
             width = max([len(self.columns)] + [len(row) for _n, row in self.data[:1]])
             if found[0] >= width:
-                raise MeasurementError(f"{self.path}: {option}={ref} is beyond the {width} columns of the export")
+                raise MeasurementSettingError(
+                    f"{self.path}: {option}={ref} is beyond the {width} columns of the export"
+                )
             return found[0]
         if not found:
-            raise MeasurementError(f"{self.path}: no column {ref!r} (option {option}=); {self.listing()}")
+            raise MeasurementSettingError(f"{self.path}: no column {ref!r} (option {option}=); {self.listing()}")
         cands = ", ".join(self.address(i) for i in found)
-        raise MeasurementError(
+        raise MeasurementSettingError(
             f"{self.path}: {option}={ref} is ambiguous: {len(found)} columns fit ({cands}); give one of them "
             f"in full (e.g. {option}={self.address(found[-1])})"
         )
@@ -283,7 +285,7 @@ class XSpec:
     def _column(self, table: Table, ref: str) -> int:
         i = table.resolve(ref, "x")
         if table.kind(i) == "Rotation":
-            raise MeasurementError(
+            raise MeasurementSettingError(
                 f"{table.path}: x= names {table.address(i)}, a rotation component (Motive's rotation comes "
                 "before the position): name a Position column, e.g. robot/Position/X"
             )
@@ -294,7 +296,7 @@ class XSpec:
             n = _ref_number(ref)
             return [table.resolve(f"#{n + 1 + k}", "x") for k in range(3)]
         if not any(c.path for c in table.columns):
-            raise MeasurementError(
+            raise MeasurementSettingError(
                 f"{table.path}: x={self.op}(...) takes points by their Motive names (the header rows with "
                 "Position X/Y/Z), which this export lacks: give the first of each point's X,Y,Z columns as #N"
             )

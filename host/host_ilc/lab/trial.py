@@ -19,6 +19,7 @@ from host_ilc.device.link import DeviceError, DeviceReset, DeviceTimeout, LinkEr
 from host_ilc.lab.measure import (
     Measurement,
     MeasurementError,
+    MeasurementSettingError,
     MeasurementSource,
     TrialTiming,
     align,
@@ -37,6 +38,7 @@ class TrialResult:
     reason: str | None = None
     fault: str | None = None  # the exception class of a failure
     port_lost: bool = False
+    setting_error: bool = False  # the measurement source's options do not fit the export (no retry can help)
     timing: TrialTiming | None = None
     events: list[dict] = field(default_factory=list)
     done: dict | None = None
@@ -217,6 +219,7 @@ def run_trial(
         result.reason = str(exc)
         result.fault = type(exc).__name__
         result.port_lost = isinstance(exc, PortError)
+        result.setting_error = isinstance(exc, MeasurementSettingError)
         result.events += [_event_dict(f) for f in link.events]  # what the device reported before the failure
         link.events.clear()
         if not result.port_lost:
