@@ -88,8 +88,7 @@ def closing_lines(out: dict) -> list[str]:
     if clamp.get("below_zero"):
         lines.append(
             f"ITN {out['final_itn']}: the law asked for less than 0 V at {clamp['below_zero']} of {clamp['knots']} "
-            "knots (played at 0 V): the DEA only expands, so a reference that must be pulled back faster than the "
-            "robot relaxes (or below its rest) is out of reach there"
+            "knots, played at 0 V (the DEA only pushes: there the robot can only relax towards its rest)"
         )
     if clamp.get("below_vmin"):
         lines.append(
