@@ -183,6 +183,26 @@ def _pio(args: list[str], core_dir: Path, cwd: Path | None = None, extra_env: di
     return log
 
 
+def _run(
+    project: Path,
+    core_dir: Path | None,
+    platform_dir: Path | None,
+    robot_config: Path | None,
+    args: list[str],
+    env_options: str = "",
+    extra_env: dict | None = None,
+) -> tuple[Path, str]:
+    """Prepare the offline core and run ``pio run -c OVERLAY -d PROJECT ARGS``; (the project, the log)."""
+    project = Path(project).resolve()
+    core_dir = Path(core_dir or project / ".pio" / "offline-core")
+    overlay = prepare(core_dir, project, platform_dir, env_options)
+    extra = dict(extra_env or {})
+    if robot_config is not None:
+        extra["HOST_ILC_ROBOT_CONFIG"] = str(Path(robot_config).resolve())
+    log = _pio(["run", "-c", str(overlay), "-d", str(project), *args], core_dir, cwd=project, extra_env=extra)
+    return project, log
+
+
 def build(
     env_name: str = "uno",
     project: Path = Path("."),
@@ -200,17 +220,10 @@ def build(
     """
     import time
 
-    project = Path(project).resolve()
-    core_dir = Path(core_dir or project / ".pio" / "offline-core")
-    overlay = prepare(core_dir, project, platform_dir)
-    extra = {}
-    if robot_config is not None:
-        extra["HOST_ILC_ROBOT_CONFIG"] = str(Path(robot_config).resolve())
-    if build_dir is not None:
-        extra["PLATFORMIO_BUILD_DIR"] = str(Path(build_dir).resolve())
+    extra = {} if build_dir is None else {"PLATFORMIO_BUILD_DIR": str(Path(build_dir).resolve())}
     t0 = time.monotonic()
-    args = ["run", "-c", str(overlay), "-d", str(project), "-e", env_name] + (["-v"] if verbose else [])
-    log = _pio(args, core_dir, cwd=project, extra_env=extra)
+    args = ["-e", env_name] + (["-v"] if verbose else [])
+    project, log = _run(project, core_dir, platform_dir, robot_config, args, extra_env=extra)
     seconds = time.monotonic() - t0
     out = Path(build_dir).resolve() if build_dir is not None else project / ".pio" / "build"
     elf, hexfile = out / env_name / "firmware.elf", out / env_name / "firmware.hex"
@@ -234,13 +247,10 @@ def upload(
     """
     if not AVRDUDE.exists():
         raise PioError(f"{AVRDUDE} is missing: apt-get install avrdude (the uploader)")
-    project = Path(project).resolve()
-    core_dir = Path(core_dir or project / ".pio" / "offline-core")
     # A pseudo-terminal (the emulated UNO's) has no DTR line: PlatformIO's pre-upload flush toggles DTR and
     # fails there, so it is skipped; avrdude then opens the port, which resets the emulated UNO as DTR would
     # (avrdude's own DTR toggle fails on it harmlessly). A real UNO's port keeps PlatformIO's default.
     pty = Path(port).resolve().parent == Path("/dev/pts")
-    overlay = prepare(core_dir, project, platform_dir, "board_upload.disable_flushing = yes\n" if pty else "")
-    extra = {"HOST_ILC_ROBOT_CONFIG": str(Path(robot_config).resolve())} if robot_config is not None else {}
-    args = ["run", "-c", str(overlay), "-d", str(project), "-e", env_name, "-t", "upload", "--upload-port", port]
-    return _pio(args, core_dir, cwd=project, extra_env=extra)
+    args = ["-e", env_name, "-t", "upload", "--upload-port", port]
+    options = "board_upload.disable_flushing = yes\n" if pty else ""
+    return _run(project, core_dir, platform_dir, robot_config, args, env_options=options)[1]

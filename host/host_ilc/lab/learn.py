@@ -29,7 +29,7 @@ from host_ilc.firmware.robotconfig import FEET_CAPACITY, RobotConfig
 from host_ilc.lab.rundir import RunDir, RunDirError, trial_dir_name
 from host_ilc.lab.trial import TrialClock, TrialResult, run_trial
 from host_ilc.learning.laws import make_law
-from host_ilc.learning.metrics import maer, noise_floor, noise_maer
+from host_ilc.learning.metrics import maer, noise_figures
 from host_ilc.protocol.spec import SPEC_HASH
 from host_ilc.robot import gait as gaits
 from host_ilc.robot.params import DEAParams
@@ -292,9 +292,15 @@ def _advance(plan: Plan, u, e, y):
     return plan.law.update(u, e), (y, measured_velocity(y, plan.dt))
 
 
+def _attempt(prog: Progress, status: str) -> int:
+    """The attempt number of a trial just played at ``prog.iteration``: 0 if it succeeded (its directory is
+    NNNN), else its failed attempts so far (NNNN-failedJ)."""
+    return 0 if status == "ok" else prog.attempt + 1
+
+
 def _account(prog: Progress, status, score, reason, clamp, true_score=None) -> dict:
     """Add the trial just played (or replayed) at ``prog.iteration`` to the rows; returns its row."""
-    attempt = 0 if status == "ok" else prog.attempt + 1
+    attempt = _attempt(prog, status)
     row = {
         "itn": prog.iteration,
         "attempt": attempt,
@@ -364,7 +370,7 @@ def save(run: RunDir, plan: Plan, res: TrialResult, prog: Progress, u, lut, scor
     """Save the trial just played at ``prog.iteration``; returns its directory's name."""
     v_cmd, codes, v_played = lut
     meta, csvs = res.files()
-    attempt = 0 if res.status == "ok" else prog.attempt + 1
+    attempt = _attempt(prog, res.status)
     meta.pop("trial", None)
     meta = {"itn": prog.iteration, "attempt": attempt, **meta}
     meta.update(
@@ -407,22 +413,10 @@ def summary(plan: Plan, prog: Progress, stop: str) -> dict:
         "best_maer": best["maer"] if best else None,
         "best_true_maer": best.get("true_maer") if best else None,
         "final_clamp": ok[-1]["clamp"] if ok else None,
-        **noise_figures(plan),
+        **noise_figures(plan.noise_cm, plan.y_d),
         "target_maer": plan.settings.target_maer,
         "itn_at_target": prog.itn_at_target,
         "stop": stop,
-    }
-
-
-def noise_figures(plan: Plan) -> dict:
-    """``noise_floor_maer`` (σ over mean |y_d|) and ``noise_maer`` (the MAER noise alone gives a perfect input),
-    percent, where the measurement's noise ``plan.noise_cm`` is known; else None (see :mod:`host_ilc.learning.metrics`)."""
-    if plan.noise_cm is None:
-        return {"noise_cm": None, "noise_floor_maer": None, "noise_maer": None}
-    return {
-        "noise_cm": plan.noise_cm,
-        "noise_floor_maer": noise_floor(plan.noise_cm, plan.y_d),
-        "noise_maer": noise_maer(plan.noise_cm, plan.y_d),
     }
 
 

@@ -72,16 +72,9 @@ class RunReport:
 
     def noise(self) -> dict:
         """The noise floor and the MAER noise alone gives (percent), from run.json's ``noise_cm`` where known."""
-        from host_ilc.learning.metrics import noise_floor, noise_maer
+        from host_ilc.learning.metrics import noise_figures
 
-        noise = self.meta.get("noise_cm")
-        if noise is None or not np.any(self.y_d):
-            return {"noise_cm": None, "noise_floor_maer": None, "noise_maer": None}
-        return {
-            "noise_cm": noise,
-            "noise_floor_maer": noise_floor(noise, self.y_d),
-            "noise_maer": noise_maer(noise, self.y_d),
-        }
+        return noise_figures(self.meta.get("noise_cm"), self.y_d)
 
     @property
     def target(self) -> float | None:

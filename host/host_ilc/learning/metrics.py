@@ -48,3 +48,16 @@ def noise_maer(noise_cm: float, y_d: np.ndarray) -> float:
     x = np.linspace(0.0, 12.0, 24_001)
     tail = 1.0 - (2.0 * ndtr(x) - 1.0) ** y_d.size
     return 100.0 * float(noise_cm) * float(np.trapezoid(tail, x)) / peak
+
+
+def noise_figures(noise_cm: float | None, y_d: np.ndarray) -> dict:
+    """``noise_cm`` with its :func:`noise_floor` (``noise_floor_maer``) and :func:`noise_maer`, percent; all None
+    where the noise is unknown (``noise_cm`` None) or the reference is zero everywhere."""
+    y_d = np.asarray(y_d, dtype=float)
+    if noise_cm is None or not np.any(y_d):
+        return {"noise_cm": None, "noise_floor_maer": None, "noise_maer": None}
+    return {
+        "noise_cm": noise_cm,
+        "noise_floor_maer": noise_floor(noise_cm, y_d),
+        "noise_maer": noise_maer(noise_cm, y_d),
+    }
