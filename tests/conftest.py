@@ -82,6 +82,17 @@ def pytest_collection_modifyitems(config, items):
             item.add_marker(skip)
 
 
+def require_emulator() -> None:
+    """Skip where the emulator's tools are missing; in CI (which installs them), fail."""
+    from host_ilc.device.emulator import missing_tools
+
+    missing = missing_tools()
+    if missing:
+        if os.environ.get("CI"):
+            pytest.fail(f"CI must run the emulator tests; missing {', '.join(missing)} (.ci/run installs them)")
+        pytest.skip(f"the emulator needs {', '.join(missing)}")
+
+
 # ---------------------------------------------------------------- PlatformIO, offline (host_ilc.firmware.pio)
 def pio_missing() -> str | None:
     """Why the offline PlatformIO build cannot run here, or None. CI installs PlatformIO (the flash extra) and

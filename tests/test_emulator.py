@@ -5,7 +5,6 @@ Everything here is measured on the harness's record (AVR cycles, 16 per µs), no
 
 from __future__ import annotations
 
-import os
 import subprocess
 import sys
 import time
@@ -14,7 +13,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from host_ilc.device.emulator import F_CPU, Emulator, EmulatorError, EmulatorLog, missing_tools
+from conftest import require_emulator
+from host_ilc.device.emulator import F_CPU, Emulator, EmulatorError, EmulatorLog
 from host_ilc.device.link import DeviceReset, Link
 from host_ilc.firmware.codegen import uno_port
 from host_ilc.firmware.robotconfig import RobotConfig
@@ -27,11 +27,7 @@ pytestmark = pytest.mark.emulator
 
 
 def _require_tools():
-    missing = missing_tools()
-    if missing:
-        if os.environ.get("CI"):
-            pytest.fail(f"CI must run the emulator tests; missing {', '.join(missing)} (.ci/run installs them)")
-        pytest.skip(f"the emulator needs {', '.join(missing)}")
+    require_emulator()
 
 
 @pytest.fixture(scope="module")

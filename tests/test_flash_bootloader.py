@@ -15,8 +15,8 @@ from pathlib import Path
 
 import pytest
 
-from conftest import ROOT, require_pio
-from host_ilc.device.emulator import BOOT_START, OPTIBOOT_SRC, Emulator, EmulatorError, build_optiboot, missing_tools
+from conftest import ROOT, require_emulator, require_pio
+from host_ilc.device.emulator import BOOT_START, OPTIBOOT_SRC, Emulator, EmulatorError, build_optiboot
 from host_ilc.device.link import Link
 from host_ilc.errors import HostILCError
 from host_ilc.firmware.robotconfig import RobotConfig
@@ -29,8 +29,7 @@ HOST_ILC = Path(sys.executable).with_name("host-ilc")
 
 def _require():
     require_pio()
-    if missing_tools():
-        pytest.skip(f"the emulator needs {', '.join(missing_tools())}")
+    require_emulator()
     if not Path("/usr/bin/avrdude").exists():
         pytest.skip("avrdude is not installed (apt-get install avrdude)")
 
@@ -48,8 +47,7 @@ def hex_extent(path: Path) -> tuple[int, int]:
 
 
 def test_optiboot_fits_the_boot_section_and_debians_prebuilt_one_does_not():
-    if missing_tools():
-        pytest.skip(f"the emulator needs {', '.join(missing_tools())}")
+    require_emulator()
     lo, hi = hex_extent(build_optiboot())
     assert lo == BOOT_START and hi <= 0x8000
     debian = OPTIBOOT_SRC.with_name("optiboot_atmega328.hex")
@@ -58,8 +56,7 @@ def test_optiboot_fits_the_boot_section_and_debians_prebuilt_one_does_not():
 
 
 def test_the_harness_refuses_a_bootloader_beyond_the_flash_naming_the_line(tmp_path):
-    if missing_tools():
-        pytest.skip(f"the emulator needs {', '.join(missing_tools())}")
+    require_emulator()
     from host_ilc.device.emulator import build_harness
 
     bad = tmp_path / "big.hex"
@@ -72,8 +69,7 @@ def test_the_harness_refuses_a_bootloader_beyond_the_flash_naming_the_line(tmp_p
 
 def test_an_empty_uno_with_optiboot_waits_for_an_upload():
     """Power-on with nothing flashed: Optiboot hands over to the empty flash, and no HELLO comes."""
-    if missing_tools():
-        pytest.skip(f"the emulator needs {', '.join(missing_tools())}")
+    require_emulator()
     with Emulator(RobotConfig.from_toml(ROBOT), bootloader=True) as emu:
         assert emu.elf is None
         with pytest.raises(HostILCError, match="no HELLO"):
@@ -121,7 +117,6 @@ def test_pio_upload_through_the_emulated_bootloader_then_the_new_firmware_answer
 
 
 def test_an_elf_that_is_not_there_is_named():
-    if missing_tools():
-        pytest.skip(f"the emulator needs {', '.join(missing_tools())}")
+    require_emulator()
     with pytest.raises((EmulatorError, HostILCError, OSError)):
         Emulator(RobotConfig.from_toml(ROBOT), elf=Path("/nonexistent/firmware.elf"))

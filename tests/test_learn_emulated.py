@@ -2,13 +2,12 @@
 
 from __future__ import annotations
 
-import os
 from pathlib import Path
 
 import numpy as np
 import pytest
 
-from host_ilc.device.emulator import missing_tools
+from conftest import require_emulator
 from host_ilc.device.link import Link
 from host_ilc.firmware.robotconfig import RobotConfig
 from host_ilc.lab.learn import LearnSettings, Plan, learn, run_meta
@@ -21,11 +20,7 @@ pytestmark = pytest.mark.emulator
 
 
 def test_three_trials_learn_on_the_emulated_firmware(tmp_path):
-    missing = missing_tools()
-    if missing:
-        if os.environ.get("CI"):
-            pytest.fail(f"CI must run the emulator tests; missing {', '.join(missing)}")
-        pytest.skip(f"the emulator needs {', '.join(missing)}")
+    require_emulator()
     robot = ROBOT
     config = RobotConfig.from_toml(robot)
     gait = tmp_path / "gait.toml"  # the feet step halfway through the 6 s trial (151 knots): knot 75

@@ -12,6 +12,7 @@ analog file (:func:`motive_analog`), as Motive writes NI-DAQ channels.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import subprocess
@@ -373,8 +374,10 @@ def _motive_takes(plain: Path, motive: Path, stop: threading.Event) -> None:
         stop.wait(0.05)
 
 
-def test_learn_on_a_sim_device_measured_through_motive_exports(tmp_path):
-    """Mirrors the plain-CSV end-to-end test: the takes in Motive's layout, the sync in their analog files."""
+@contextlib.contextmanager
+def motive_sim_device(tmp_path: Path):
+    """sim-device on a pseudo-terminal writing takes, converted as a Motive PC would export them; yields
+    ``(port, motive export directory)`` and stops both at the end."""
     plain, motive = tmp_path / "takes", tmp_path / "motive"
     motive.mkdir()
     server = subprocess.Popen(
@@ -388,6 +391,17 @@ def test_learn_on_a_sim_device_measured_through_motive_exports(tmp_path):
     try:
         port = server.stdout.readline().strip()
         assert port.startswith("/dev/"), server.stderr.read()
+        yield port, motive
+    finally:
+        stop.set()
+        server.terminate()
+        server.wait(timeout=10)
+        converter.join(timeout=5)
+
+
+def test_learn_on_a_sim_device_measured_through_motive_exports(tmp_path):
+    """Mirrors the plain-CSV end-to-end test: the takes in Motive's layout, the sync in their analog files."""
+    with motive_sim_device(tmp_path) as (port, motive):
         run_dir = tmp_path / "run"
         mocap = f"csv:{motive}?x=distance(robot:EA1,robot:EA3)&zero=1&sync=Sync&wait=10"
         done = subprocess.run(
@@ -395,11 +409,6 @@ def test_learn_on_a_sim_device_measured_through_motive_exports(tmp_path):
              "S", "--trials", "3", "--mocap", mocap, "--run-dir", str(run_dir), "--json"],
             capture_output=True, text=True, timeout=120,
         )  # fmt: skip
-    finally:
-        stop.set()
-        server.terminate()
-        server.wait(timeout=10)
-        converter.join(timeout=5)
     assert done.returncode == 0, done.stderr
     out = json.loads(done.stdout)
     assert [r["status"] for r in out["trials"]] == ["ok"] * 3, out["trials"]
@@ -411,30 +420,13 @@ def test_learn_on_a_sim_device_measured_through_motive_exports(tmp_path):
 def test_a_mocap_setting_that_does_not_fit_the_export_stops_learn_after_one_trial(tmp_path):
     """An ambiguous column is no passing fault: retrying cannot help, so learn stops at once (the robot does not
     play two more trials for nothing) and says to fix --mocap and resume."""
-    plain, motive = tmp_path / "takes", tmp_path / "motive"
-    motive.mkdir()
-    server = subprocess.Popen(
-        [sys.executable, "-m", "host_ilc.cli", "sim-device", "--options", f"config={ROBOT}&speed=20",
-         "--mocap-dir", str(plain), "--duration", "60"],
-        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-    )  # fmt: skip
-    stop = threading.Event()
-    converter = threading.Thread(target=_motive_takes, args=(plain, motive, stop), daemon=True)
-    converter.start()
-    try:
-        port = server.stdout.readline().strip()
-        assert port.startswith("/dev/"), server.stderr.read()
+    with motive_sim_device(tmp_path) as (port, motive):
         mocap = f"csv:{motive}?time=Time (Seconds)&x=X&sync=Sync&wait=10"
         done = subprocess.run(
             [sys.executable, "-m", "host_ilc.cli", "learn", "--port", port, "--config", str(ROBOT), "--trajectory",
              "S", "--trials", "3", "--mocap", mocap, "--run-dir", str(tmp_path / "run"), "--json"],
             capture_output=True, text=True, timeout=120,
         )  # fmt: skip
-    finally:
-        stop.set()
-        server.terminate()
-        server.wait(timeout=10)
-        converter.join(timeout=5)
     assert done.returncode == 1, done.stderr
     out = json.loads(done.stdout)
     assert [r["status"] for r in out["trials"]] == ["failed"]

@@ -13,7 +13,7 @@ from pathlib import Path
 
 import pytest
 
-from conftest import ROOT, require_pio
+from conftest import ROOT, require_emulator, require_pio
 from host_ilc.firmware.build import FLASH_BYTES, OWN_WARNINGS, build, size
 from host_ilc.firmware.robotconfig import SRAM_BYTES, RobotConfig
 
@@ -95,12 +95,11 @@ def test_offline_for_real_no_network_namespace(tmp_path):
 def test_the_pre_build_script_regenerates_from_the_configuration(tmp_path):
     """Change a value in the configuration, rebuild with pio: the ELF reports the new configuration."""
     require_pio()
-    from host_ilc.device.emulator import Emulator, check_identity, missing_tools
+    from host_ilc.device.emulator import Emulator, check_identity
     from host_ilc.errors import HostILCError
     from host_ilc.firmware.pio import build as pio_build
 
-    if missing_tools():
-        pytest.skip(f"the emulator needs {', '.join(missing_tools())}")
+    require_emulator()
     changed = tmp_path / "robot.toml"
     changed.write_text(CONFIGS["uno"].read_text().replace("v_max = 3.4 ", "v_max = 2.9 "))
     new = RobotConfig.from_toml(changed)
@@ -114,11 +113,9 @@ def test_the_pre_build_script_regenerates_from_the_configuration(tmp_path):
 
 
 def test_emu_urls_and_emulate_take_a_prebuilt_elf_and_refuse_another_configurations(pio_elves, tmp_path):
-    from host_ilc.device.emulator import missing_tools
     from host_ilc.device.link import Link
 
-    if missing_tools():
-        pytest.skip(f"the emulator needs {', '.join(missing_tools())}")
+    require_emulator()
     elf = pio_elves["uno"].elf
     with Link.open(f"emu://?config={CONFIGS['uno']}&elf={elf}") as link:
         link.check_config(RobotConfig.from_toml(CONFIGS["uno"]))
