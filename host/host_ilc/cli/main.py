@@ -26,6 +26,7 @@ COMMANDS: tuple[tuple[str, str, str], ...] = (
     ("info", "info", "handshake with a device and print what it reports (and its clock offset and drift)"),
     ("ports", "ports", "list the serial ports, marking the likely UNOs and possible clones"),
     ("sim-device", "sim_device", "serve the simulated UNO and robot on a pseudo-terminal"),
+    ("plan", "plan", "the best LUT for a trajectory on a plant: the floor no learning can beat, and why"),
     ("learn", "learn", "learn the voltage trial by trial on a device (hardware in the loop)"),
     ("identify", "identify", "fit the DEA model to recorded trials (system identification)"),
     ("report", "report", "MAER table and figures of a learning run"),

@@ -4,6 +4,7 @@
 - :mod:`~host_ilc.robot.params`: plant parameters (Table 1 and the default robot, ``presets/``), checked;
 - :mod:`~host_ilc.robot.model`: the linear state space of eq. 6–12 and its sampled form;
 - :mod:`~host_ilc.robot.plant`: the nonlinear voltage-driven plant (eq. 3–5: friction, dead zone, Vmax);
+- :mod:`~host_ilc.robot.playback`: how the firmware plays a LUT (knot interpolation, codes, Vmax) into the plant;
 - :mod:`~host_ilc.robot.voltage`: eq. 14 and 16, between the virtual input u and the voltage;
 - :mod:`~host_ilc.robot.trajectory`: the paper's S (eq. 28) and M (eq. 29) and CSV references;
 - :mod:`~host_ilc.robot.gait`: which feet hold during a trial, chosen per run, in trial time.

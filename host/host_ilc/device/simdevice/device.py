@@ -40,6 +40,7 @@ from host_ilc.protocol.spec import (
 )
 from host_ilc.robot.params import DEAParams
 from host_ilc.robot.plant import VoltagePlant
+from host_ilc.robot.playback import slot_codes  # the firmware's interpolation; re-exported for the device's tests
 
 US = 1_000_000
 WRAP = 1 << 32
@@ -548,23 +549,3 @@ class SimDevice:
     def outputs(self) -> tuple[int, int]:
         """(output code, feet bitmask) being written now."""
         return self.output_code, self.feet
-
-
-def slot_codes(lut: np.ndarray, output_rate_hz: int, knot_rate_hz: int, t_out: np.ndarray, t_knot: np.ndarray):
-    """The output code of every slot, as the firmware computes it (templates/hilc_playback.c.j2).
-
-    With a whole number of output steps per knot, the code at step s of knot k is
-    a + sign(d) * floor((|d| * s + STEPS // 2) / STEPS), d = b - a: exact integers, rounded half away from
-    zero. Otherwise (a rate the firmware refuses, kept for the simulated device's own tests) the linear
-    interpolation at the slot times, rounded half away from zero.
-    """
-    lut = np.asarray(lut, dtype=np.int64)
-    if output_rate_hz % knot_rate_hz == 0:
-        steps = output_rate_hz // knot_rate_hz
-        a = np.repeat(lut[:-1], steps)
-        d = np.repeat(np.diff(lut), steps)
-        s = np.tile(np.arange(steps), lut.size - 1)
-        codes = a + np.sign(d) * ((np.abs(d) * s + steps // 2) // steps)
-        return np.append(codes, lut[-1])[: t_out.size]
-    x = np.interp(t_out, t_knot, lut.astype(float))
-    return np.floor(x + 0.5).astype(np.int64)

@@ -1,0 +1,503 @@
+"""The best lookup table for a trajectory on a given plant, and what limits it (pure: arrays in, arrays out).
+
+The problem: choose the LUT's knot codes ``c`` (integers in ``[0, top]``) so
+that the robot's displacement at the knots, as the device plays the table
+(:class:`~host_ilc.robot.playback.Playback`: integer interpolation to the
+output rate, the Vmax code, the stick–slip plant), follows ``y_d`` with the
+smallest MAER.  Its optimum is the *floor*: no input, learned or not, does
+better on that plant.
+
+Method
+------
+1. **Start** from the model's inverse along ``y_d`` (eq. 3–5 solved for the
+   voltage with the reference's own displacement, velocity, acceleration
+   and creep states), clamped to ``[0, Vmax]``.
+2. **Sequential linear programming on real-valued codes**: at each step the
+   error is linearised, ``e − J δ``, and the step ``δ`` that minimises its
+   largest magnitude (what MAER measures) within a trust region and the
+   code bounds ``[0, top]`` is a small linear programme (HiGHS, through
+   :func:`scipy.optimize.linprog`).  A step is kept only if the exact plant
+   confirms that the largest error fell; the trust region then doubles,
+   otherwise it shrinks.
+3. **The Jacobian** ``∂x(knot k)/∂c_l`` comes from the plant's sensitivity
+   equations along its exact trajectory (not finite differences): while the
+   robot slides, the linearisation of the zero-order-hold step including the
+   ``α·x·V²`` coupling; while it sticks and stays stuck, displacement and
+   velocity are frozen and only the creep springs relax.  Friction itself
+   has zero derivative in both modes.  The sensitivities are propagated
+   over each knot interval for all intervals at once (a loop over the
+   ``steps`` slots of an interval, vectorised over the intervals), then
+   chained knot to knot.  Events (the instants the robot sticks or breaks
+   free) are not differentiated; every step is checked on the exact plant.
+4. **Rounding to integer codes** knot by knot in time order, each knot
+   rounded down or up by which keeps the error the Jacobian predicts for the
+   next knots smaller (error feedback, as a noise shaper does), then scored
+   on the exact plant.
+
+The floor is only as true as the plant: on a robot whose friction or creep
+differs from the model, so does its floor (:func:`describe` says so).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+import scipy.interpolate
+import scipy.optimize
+import scipy.signal
+import scipy.sparse
+
+from host_ilc.learning.metrics import maer
+from host_ilc.robot.params import DEAParams
+from host_ilc.robot.plant import PlantRun, VoltagePlant
+from host_ilc.robot.playback import Playback
+
+#: Most linearised minimax steps, and the trust region (codes) of the first; it doubles after a step that
+#: lowers the largest error on the exact plant and shrinks fourfold after one that does not.
+MAX_ITERATIONS = 12
+START_RADIUS = 30.0
+MIN_RADIUS = 0.05
+#: Stop when a step promises less than this fraction of the largest error.
+TOLERANCE = 5e-3
+#: A step's programme holds the knots whose error is at least this fraction of the largest.
+ROW_FRACTION = 0.5
+#: At most about this many knots in a step's programme (thinned evenly beyond).
+MAX_ROWS = 300
+#: Steps that then lower the mean error within the largest one (plus this fraction), and their trust region.
+POLISH_STEPS = 2
+POLISH_SLACK = 2e-3
+POLISH_RADIUS = 20.0
+#: Knots ahead that the rounding looks at.
+ROUNDING_HORIZON = 3
+#: A stretch of knots counts as limiting where |e| is at least this fraction of the largest error.
+STRETCH_FRACTION = 0.5
+#: Predicted floors above this MAER (percent) make a trajectory out of reach (``learn`` refuses it without --force).
+OUT_OF_REACH_PERCENT = 50.0
+
+
+@dataclass(frozen=True)
+class Stretch:
+    """A stretch of the trial where the floor's error is large, and why (times in s, error in cm)."""
+
+    start_s: float
+    end_s: float
+    max_error_cm: float
+    cause: str  # "vmax" | "friction" | "dead-zone" | "resolution" | "trade-off"
+
+    @property
+    def words(self) -> str:
+        return {
+            "vmax": "Vmax: the robot cannot follow even at full voltage",
+            "friction": "friction on the way back: at 0 V the robot sticks before it returns",
+            "dead-zone": "the dead zone: the robot sticks below the voltage that breaks it free",
+            "resolution": "the output resolution (one code step) and the knot spacing",
+            "trade-off": "given up on purpose: the table leads or lags here to lower a limited stretch's error",
+        }[self.cause]
+
+    def to_dict(self) -> dict:
+        return {
+            "start_s": self.start_s,
+            "end_s": self.end_s,
+            "max_error_cm": self.max_error_cm,
+            "cause": self.cause,
+            "why": self.words,
+        }
+
+
+@dataclass
+class BestInput:
+    """The solver's answer.
+
+    Attributes
+    ----------
+    codes : ndarray of int
+        The LUT, one code per knot.
+    volts : ndarray
+        Its knot voltages, kV.
+    x : ndarray
+        The plant's displacement at the knots when the device plays it, cm.
+    maer : float
+        Its MAER, percent: the floor on this plant.
+    continuous_maer : float
+        The MAER of the best real-valued codes (before rounding), percent.
+    stretches : list of Stretch
+        Where the error is large and why.
+    iterations : int
+        Gauss–Newton iterations run.
+    seconds : float
+        Wall time of the solve.
+    """
+
+    codes: np.ndarray
+    volts: np.ndarray
+    x: np.ndarray
+    maer: float
+    continuous_maer: float
+    stretches: list[Stretch] = field(default_factory=list)
+    iterations: int = 0
+    seconds: float = 0.0
+
+    @property
+    def v2(self) -> np.ndarray:
+        """The table as a ``v2``-domain input (kV² per knot)."""
+        return self.volts**2
+
+    def to_dict(self) -> dict:
+        return {
+            "floor_maer_percent": self.maer,
+            "continuous_maer_percent": self.continuous_maer,
+            "iterations": self.iterations,
+            "seconds": self.seconds,
+            "stretches": [s.to_dict() for s in self.stretches],
+            "codes": [int(c) for c in self.codes],
+        }
+
+
+# --------------------------------------------------------------------------- the pipeline on real-valued codes
+def run_codes(plant: VoltagePlant, pb: Playback, codes: np.ndarray, integer: bool) -> PlantRun:
+    """The plant's run for knot codes: exactly as the device plays integers, or the interpolation unrounded."""
+    if integer:
+        return pb.play(plant, np.asarray(codes, dtype=np.int64))
+    return plant.run(pb.slot_volts(codes))
+
+
+def inverse_codes(params: DEAParams, pb: Playback, y_d: np.ndarray) -> np.ndarray:
+    """Real-valued knot codes from the model's inverse along ``y_d`` (cm at the knots), within ``[0, top]``."""
+    n = y_d.size
+    t_k = np.arange(n) / pb.knot_rate_hz
+    t_s = np.arange((n - 1) * pb.steps + 1) * pb.dt_out
+    spline = scipy.interpolate.CubicSpline(t_k, y_d)
+    x, xd, xdd = spline(t_s), spline(t_s, 1), spline(t_s, 2)
+    dt = pb.dt_out
+    creep = np.zeros_like(x)
+    for kh, ch in zip(params.spring_stiffness, params.dashpot_damping, strict=True):
+        r = math.exp(-kh * dt / ch)
+        drive = np.concatenate([[0.0], (1.0 - r) * (ch / kh) * np.diff(x) / dt])
+        creep += kh * scipy.signal.lfilter([1.0], [1.0, -r], drive)  # x_h[j] = r x_h[j-1] + drive[j]
+    spring = params.k * x + creep
+    moving = np.abs(xd) > 1e-6
+    force = params.mass_model * xdd + spring + params.zeta * np.sign(xd) * moving
+    force = np.where(moving, force, np.clip(spring, 0.0, None))
+    den = params.alpha * x + params.beta
+    v2 = np.where(den > 0, np.clip(force, 0.0, None) / np.where(den > 0, den, 1.0), 0.0)
+    volts = np.sqrt(v2[:: pb.steps])
+    return np.clip(volts / pb.kv_per_code, 0.0, pb.top_code)
+
+
+def jacobian(plant: VoltagePlant, pb: Playback, run: PlantRun) -> np.ndarray:
+    """``∂x(knot k)/∂c_l`` (cm per code) of the run of real-valued codes, from the sensitivity equations.
+
+    See the module docstring (step 3).  ``run`` must be at the output rate with one plant step per slot.
+    """
+    if plant.substeps != 1:
+        raise ValueError("the Jacobian needs one plant step per output slot (output rate ≥ 1 kHz)")
+    p = plant.params
+    ad = np.array(plant._ad)
+    bd = np.array(plant._bd)
+    relax = np.array([*plant._relax, 1.0, 0.0])
+    steps = pb.steps
+    n_slots = run.x.size
+    n = (n_slots - 1) // steps + 1
+    m = n - 1  # knot intervals
+    j_all = np.arange(m * steps).reshape(m, steps)
+    x = run.x[j_all]
+    volts = run.volts[j_all]
+    w = volts**2
+    den = p.alpha * x + p.beta
+    push = den * w > 0.0
+    coupling = np.where(push, p.alpha * w / p.mass_model, 0.0)
+    gain_in = np.where(push & (volts < p.v_max), den * 2.0 * volts * pb.kv_per_code / p.mass_model, 0.0)
+    stuck_next = np.append(run.stuck[1:], run.stuck[-1])[j_all]
+    frozen = run.stuck[j_all] & stuck_next & (np.append(run.x[1:], run.x[-1])[j_all] == x)
+
+    phi = np.broadcast_to(np.eye(5), (m, 5, 5)).copy()
+    ga = np.zeros((m, 5))
+    gb = np.zeros((m, 5))
+    for s in range(steps):
+        a = coupling[:, s]
+        fz = frozen[:, s]
+        g = gain_in[:, s]
+        tau = s / steps
+        for arr, kind in ((phi, "m"), (ga, "a"), (gb, "b")):
+            if kind == "m":
+                moved = ad @ arr + bd[None, :, None] * (a[:, None, None] * arr[:, 3:4, :])
+                arr[:] = np.where(fz[:, None, None], arr * relax[None, :, None], moved)
+            else:
+                moved = arr @ ad.T + bd[None, :] * (a * arr[:, 3])[:, None]
+                moved += bd[None, :] * (g * ((1.0 - tau) if kind == "a" else tau))[:, None]
+                arr[:] = np.where(fz[:, None], arr * relax[None, :], moved)
+    jac = np.zeros((n, n))
+    state = np.zeros((5, n))
+    for i in range(m):
+        hi = i + 2
+        st = phi[i] @ state[:, :hi]
+        st[:, i] += ga[i]
+        st[:, i + 1] += gb[i]
+        state[:, :hi] = st
+        jac[i + 1, :hi] = st[3]
+    return jac
+
+
+# --------------------------------------------------------------------------- the solver
+def minimax_step(jac: np.ndarray, e: np.ndarray, codes: np.ndarray, top: float, radius: float, rows: np.ndarray):
+    """The linearised minimax step: ``δ`` minimising ``max_k |e_k − (J δ)_k|`` over ``rows``, each
+    ``|δ_l| ≤ radius`` and ``0 ≤ c + δ ≤ top`` (a linear programme, HiGHS).  Returns ``(δ, predicted max)``,
+    or ``None`` when the programme fails."""
+    n = codes.size
+    ja = scipy.sparse.csr_matrix(jac[rows])
+    one = scipy.sparse.csr_matrix(-np.ones((rows.size, 1)))
+    a_ub = scipy.sparse.vstack([scipy.sparse.hstack([-ja, one]), scipy.sparse.hstack([ja, one])]).tocsc()
+    b_ub = np.concatenate([-e[rows], e[rows]])
+    res = scipy.optimize.linprog(
+        np.append(np.zeros(n), 1.0),
+        A_ub=a_ub,
+        b_ub=b_ub,
+        bounds=_bounds(codes, top, radius, [(0.0, np.inf)]),
+        method="highs",
+    )
+    if res.status != 0 or res.x is None:
+        return None
+    return res.x[:n], float(res.x[-1])
+
+
+def polish_step(jac: np.ndarray, e: np.ndarray, codes: np.ndarray, top: float, radius: float, cap: float):
+    """The linearised step that lowers the mean error ``mean_k |e_k − (J δ)_k|`` while keeping every knot's
+    within ``cap`` (cm): among the tables with the floor's largest error, one that tracks well elsewhere too.
+    Jacobian entries below 1e-3 of the largest are dropped for speed (the exact plant checks the step).
+    Returns ``δ`` or ``None``."""
+    n = codes.size
+    ja = scipy.sparse.csr_matrix(np.where(np.abs(jac) > 1e-3 * np.abs(jac).max(), jac, 0.0))
+    eye = scipy.sparse.identity(n, format="csr")
+    # variables: δ (n), s (n);  |e − J δ| ≤ s ≤ cap
+    a_ub = scipy.sparse.vstack([scipy.sparse.hstack([-ja, -eye]), scipy.sparse.hstack([ja, -eye])]).tocsc()
+    b_ub = np.concatenate([-e, e])
+    res = scipy.optimize.linprog(
+        np.append(np.zeros(n), np.full(n, 1.0 / n)),
+        A_ub=a_ub,
+        b_ub=b_ub,
+        bounds=_bounds(codes, top, radius, [(0.0, cap)] * n),
+        method="highs-ds",
+    )
+    if res.status != 0 or res.x is None:
+        return None
+    return res.x[:n]
+
+
+def _bounds(codes, top, radius, extra):
+    lo = np.maximum(-radius, -codes)
+    hi = np.minimum(radius, top - codes)
+    return [*zip(lo, hi, strict=True), *extra]
+
+
+def _round(codes, jac, e_cont, top):
+    """Integer codes, each knot rounded in time order down or up by the error the Jacobian predicts next."""
+    n = codes.size
+    out = np.floor(codes)
+    pred = e_cont.copy()  # predicted error after the roundings chosen so far
+    for i in range(n):
+        lo, hi = math.floor(codes[i]), math.ceil(codes[i])
+        if lo == hi:
+            out[i] = lo
+            continue
+        ahead = slice(i + 1, min(n, i + 1 + ROUNDING_HORIZON))
+        col = jac[ahead, i]
+        best = None
+        for cand in (lo, hi):
+            if cand < 0 or cand > top:
+                continue
+            trial = pred[ahead] - col * (cand - codes[i])
+            score = float(np.max(np.abs(trial))) if trial.size else abs(cand - codes[i])
+            if best is None or score < best[0]:
+                best = (score, cand)
+        out[i] = best[1]
+        pred -= jac[:, i] * (out[i] - codes[i])
+    return np.clip(out, 0, top).astype(np.int64)
+
+
+def best_input(
+    params: DEAParams,
+    y_d: np.ndarray,
+    playback: Playback,
+    start: np.ndarray | None = None,
+    max_iterations: int = MAX_ITERATIONS,
+    tolerance: float = TOLERANCE,
+    row_fraction: float = ROW_FRACTION,
+) -> BestInput:
+    """The LUT codes that track ``y_d`` (cm at the knots) best on the plant ``params`` through ``playback``.
+
+    Parameters
+    ----------
+    params : DEAParams
+        The plant (a nominal, an identified or a true one).
+    y_d : ndarray
+        Desired displacement at the knot times ``k / knot_rate_hz``, cm.
+    playback : Playback
+        The device's pipeline (knot and output rates, code step, top code).
+    start : ndarray, optional
+        Real-valued knot codes to start from (a previous solution: a warm
+        start); the model's inverse along ``y_d`` by default.
+    max_iterations : int
+        Most linearised steps.
+    tolerance : float
+        Stop when a step is predicted to lower the largest error by less than
+        this fraction of it.
+    row_fraction : float
+        Knots whose error is below this fraction of the largest are left out
+        of a step's programme (each step is checked on every knot).
+    """
+    t0 = time.perf_counter()
+    y_d = np.asarray(y_d, dtype=float)
+    if y_d.ndim != 1 or y_d.size < 2:
+        raise ValueError("y_d must hold at least two knots")
+    pb = playback
+    plant = pb.plant(params)
+    top = float(pb.top_code)
+    codes = inverse_codes(params, pb, y_d) if start is None else np.clip(np.asarray(start, float), 0.0, top)
+    run = run_codes(plant, pb, codes, integer=False)
+    x = pb.at_knots(run.x)
+    emax = float(np.max(np.abs(y_d - x)))
+    radius = START_RADIUS
+    its = 0
+    jac = jacobian(plant, pb, run)
+    resolution_cm = float(np.max(np.abs(jac).sum(axis=1)))  # what one code step on every knot moves the robot
+    while its < max_iterations and radius > MIN_RADIUS and emax > 0.1 * resolution_cm:
+        e = y_d - x
+        rows = np.flatnonzero(np.abs(e) >= row_fraction * emax)
+        if rows.size > MAX_ROWS:  # neighbouring knots' errors move together: every other one, and the largest
+            rows = np.union1d(rows[:: math.ceil(rows.size / MAX_ROWS)], [int(np.argmax(np.abs(e)))])
+        its += 1
+        step = minimax_step(jac, e, codes, top, radius, rows)
+        if step is None:
+            radius /= 4.0
+            continue
+        delta, predicted = step
+        cand = codes + delta
+        run_c = run_codes(plant, pb, cand, integer=False)
+        x_c = pb.at_knots(run_c.x)
+        e_c = float(np.max(np.abs(y_d - x_c)))
+        if e_c < emax:
+            gain = (emax - predicted) / emax
+            codes, run, x, emax = cand, run_c, x_c, e_c
+            radius *= 2.0
+            if gain < tolerance:
+                break
+            jac = jacobian(plant, pb, run)
+        else:
+            radius /= 4.0
+    cap = emax * (1.0 + POLISH_SLACK)
+    mean = float(np.mean(np.abs(y_d - x)))
+    for _ in range(POLISH_STEPS if emax > 0 else 0):
+        jac = jacobian(plant, pb, run)
+        delta = polish_step(jac, y_d - x, codes, top, max(radius, POLISH_RADIUS), cap)
+        if delta is None:
+            break
+        cand = codes + delta
+        run_c = run_codes(plant, pb, cand, integer=False)
+        x_c = pb.at_knots(run_c.x)
+        e_c = np.abs(y_d - x_c)
+        if float(np.max(e_c)) <= cap * (1.0 + POLISH_SLACK) and float(np.mean(e_c)) < mean:
+            codes, run, x, mean = cand, run_c, x_c, float(np.mean(e_c))
+            emax = float(np.max(e_c))
+    y_max = float(np.max(np.abs(y_d)))
+    cont = 100.0 * emax / y_max if y_max > 0 else float("nan")
+    jac = jacobian(plant, pb, run)
+    ints = _round(codes, jac, y_d - x, pb.top_code)
+    run_i = run_codes(plant, pb, ints, integer=True)
+    x_i = pb.at_knots(run_i.x)
+    # rounding to nearest as a check: keep whichever the exact plant prefers
+    near = np.clip(np.round(codes), 0, pb.top_code).astype(np.int64)
+    run_n = run_codes(plant, pb, near, integer=True)
+    x_n = pb.at_knots(run_n.x)
+    if np.max(np.abs(y_d - x_n)) < np.max(np.abs(y_d - x_i)):
+        ints, run_i, x_i = near, run_n, x_n
+    result = BestInput(
+        codes=ints,
+        volts=ints * pb.kv_per_code,
+        x=x_i,
+        maer=maer(y_d, x_i),
+        continuous_maer=cont,
+        iterations=its,
+    )
+    result.stretches = stretches(params, pb, y_d, ints, run_i, resolution_cm)
+    result.seconds = time.perf_counter() - t0
+    return result
+
+
+# --------------------------------------------------------------------------- why the floor is what it is
+def stretches(
+    params: DEAParams, pb: Playback, y_d: np.ndarray, codes: np.ndarray, run: PlantRun, resolution_cm: float
+) -> list[Stretch]:
+    """The stretches of knots whose error is at least :data:`STRETCH_FRACTION` of the largest, each with its cause.
+
+    Causes, by what the plant does on the stretch: the robot behind the
+    reference with its knots at the top code (``vmax``); ahead of it with the
+    voltage at 0 (``friction``: it cannot come back faster); behind it,
+    stuck, with a voltage between 0 and the one that breaks it free
+    (``dead-zone``); an error within ``resolution_cm`` (what one code step on
+    every knot moves the robot) is ``resolution``; any other is a
+    ``trade-off``: a minimax optimum spreads the error of its limited
+    stretches over the knots that can carry it.
+    """
+    x = pb.at_knots(run.x)
+    e = y_d - x
+    emax = float(np.max(np.abs(e)))
+    if emax <= 0:
+        return []
+    big = np.abs(e) >= STRETCH_FRACTION * emax
+    sign = np.sign(e)
+    stuck = pb.at_knots(run.stuck)
+    lookback = pb.knot_rate_hz  # a knot held at Vmax up to 1 s before a stretch still explains its lag
+    out = []
+    k = 0
+    n = e.size
+    while k < n:
+        if not big[k]:
+            k += 1
+            continue
+        j = k
+        while j + 1 < n and big[j + 1] and sign[j + 1] == sign[k]:
+            j += 1
+        worst = float(np.max(np.abs(e[k : j + 1])))
+        behind = sign[k] > 0
+        at_top = bool(np.any(codes[max(0, k - lookback) : j + 1] >= pb.top_code))
+        at_zero = bool(np.any(codes[max(0, k - 1) : j + 1] == 0))
+        dead = np.mean(stuck[k : j + 1] & (codes[k : j + 1] > 0)) >= 0.5
+        if behind and at_top:
+            cause = "vmax"
+        elif not behind and at_zero:
+            cause = "friction"
+        elif behind and dead:
+            cause = "dead-zone"
+        elif worst <= resolution_cm:
+            cause = "resolution"
+        else:
+            cause = "trade-off"
+        out.append(Stretch(k / pb.knot_rate_hz, j / pb.knot_rate_hz, worst, cause))
+        k = j + 1
+    return merge(out)
+
+
+def merge(items: list[Stretch], gap_s: float = 0.5) -> list[Stretch]:
+    """Neighbouring stretches of the same cause, less than ``gap_s`` apart, as one."""
+    out: list[Stretch] = []
+    for s in items:
+        if out and out[-1].cause == s.cause and s.start_s - out[-1].end_s <= gap_s:
+            last = out[-1]
+            out[-1] = Stretch(last.start_s, s.end_s, max(last.max_error_cm, s.max_error_cm), s.cause)
+        else:
+            out.append(s)
+    return out
+
+
+def describe(result: BestInput, plant_label: str, limit: int = 3) -> list[str]:
+    """Lines for a console: the floor, its biggest stretches and why, and the caveat that it is the model's."""
+    lines = [
+        f"predicted floor {result.maer:.3f} % MAER on plant {plant_label} (the best any table can do there; "
+        "only as true as the plant: a real robot's friction or creep moves it)"
+    ]
+    for s in sorted(result.stretches, key=lambda s: -s.max_error_cm)[:limit]:
+        lines.append(f"  {s.start_s:6.2f}–{s.end_s:6.2f} s  error up to {s.max_error_cm:.4f} cm: {s.words}")
+    return lines
