@@ -46,7 +46,7 @@ MOVED: dict[str, str] = {
     "learn": "lab.learn",
     "rundir": "lab.rundir",
     "idrun": "lab.idrun",
-    "identify": "lab.identify",
+    "identify": "learning.identify",
     "excitation": "lab.excitation",
     "report": "lab.report",
     "plotting": "lab.plotting",

@@ -6,8 +6,8 @@
   column addresses, ``x=`` expressions);
 - :mod:`~host_ilc.lab.learn`: ``learn``, the ILC loop on a device; :mod:`~host_ilc.lab.reach`: the predicted
   floor before trial 1, and the refusal of a trajectory out of reach;
-- :mod:`~host_ilc.lab.excitation`, :mod:`~host_ilc.lab.identify`, :mod:`~host_ilc.lab.idrun`: system
-  identification (signals, the fit, recording it);
+- :mod:`~host_ilc.lab.excitation`, :mod:`~host_ilc.lab.idrun`: system identification's signals and its
+  recording (the fit is :mod:`host_ilc.learning.identify`);
 - :mod:`~host_ilc.lab.rundir`: run directories, written atomically and resumable;
 - :mod:`~host_ilc.lab.report`, :mod:`~host_ilc.lab.plotting`: tables and figures.
 

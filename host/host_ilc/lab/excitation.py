@@ -24,7 +24,7 @@ from host_ilc.errors import HostILCError
 SIGNALS = ("sweep", "sine", "triangle")
 SWEEP_F0_HZ, SWEEP_F1_HZ = 0.2, 1.0
 AMPLITUDE_KV, OFFSET_KV = 0.36, 3.0
-#: Shortest excitation, s (as :data:`host_ilc.lab.identify.MIN_DURATION_S`).
+#: Shortest excitation, s (as :data:`host_ilc.learning.identify.MIN_DURATION_S`).
 MIN_DURATION_S = 2.0
 
 

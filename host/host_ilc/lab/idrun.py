@@ -7,7 +7,7 @@ measure, align; the feet stay off) and saved in a run directory
 whose ``trial.json`` files name each trial's ``role`` (estimation or
 validation) and ``signal``.  :func:`records_from_run` reads such a run, or a
 ``learn`` run (every successful trial, the last one for validation), back
-into :class:`~host_ilc.lab.identify.Record` objects for :func:`~host_ilc.lab.identify.fit`.
+into :class:`~host_ilc.learning.identify.Record` objects for :func:`~host_ilc.learning.identify.fit`.
 """
 
 from __future__ import annotations
@@ -18,7 +18,7 @@ import numpy as np
 
 from host_ilc._version import __version__
 from host_ilc.lab.excitation import Excitation
-from host_ilc.lab.identify import IdentificationError, Record
+from host_ilc.learning.identify import IdentificationError, Record
 from host_ilc.lab.rundir import RunDir
 from host_ilc.lab.trial import TrialClock, run_trial
 

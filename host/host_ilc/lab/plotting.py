@@ -56,7 +56,7 @@ def plot_maer(result: SimulationResult, path: Path, title: str) -> None:
 
 def plot_identification(result, estimation: list, validation: list, path: Path) -> None:
     """Measured against model output for every record, with its fit % (like the paper's Figure 9)."""
-    from host_ilc.lab.identify import model_output
+    from host_ilc.learning.identify import model_output
 
     plt = _pyplot()
     recs = [*estimation, *validation]

@@ -2,6 +2,7 @@
 
 - :mod:`~host_ilc.learning.laws`: the paper's D²-type law (eq. 17) and the better ones (P, PD, inverse,
   gradient, norm-optimal, adaptive), made by name with :func:`~host_ilc.learning.laws.make_law`;
+- :mod:`~host_ilc.learning.identify`: system identification, the model fitted to recorded trials;
 - :mod:`~host_ilc.learning.best_input`: the best LUT on a plant (the floor) and what limits it;
 - :mod:`~host_ilc.learning.lifted`: lifted (Toeplitz) forms of a sampled model;
 - :mod:`~host_ilc.learning.analysis`: convergence of a law on a plant before any trial;
