@@ -12,7 +12,15 @@ import pytest
 from host_ilc.cli import main
 from host_ilc.lab import excitation
 from host_ilc.lab.excitation import ExcitationError
-from host_ilc.learning.identify import DEFAULT_FREE, IdentificationError, Record, fit, fit_percent, model_output, parse_free
+from host_ilc.learning.identify import (
+    DEFAULT_FREE,
+    IdentificationError,
+    Record,
+    fit,
+    fit_percent,
+    model_output,
+    parse_free,
+)
 from host_ilc.robot.params import DEAParams
 from host_ilc.robot.plant import VoltagePlant
 

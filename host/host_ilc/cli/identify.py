@@ -139,9 +139,9 @@ def cmd_identify(args) -> int:
     import time as _time
 
     from host_ilc.lab import excitation
-    from host_ilc.learning.identify import fit, parse_free
     from host_ilc.lab.idrun import identify_meta, record_signals, records_from_run
     from host_ilc.lab.rundir import RunDir
+    from host_ilc.learning.identify import fit, parse_free
     from host_ilc.robot.params import DEAParams
 
     free = parse_free(args.free)

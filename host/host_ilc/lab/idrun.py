@@ -18,9 +18,9 @@ import numpy as np
 
 from host_ilc._version import __version__
 from host_ilc.lab.excitation import Excitation
-from host_ilc.learning.identify import IdentificationError, Record
 from host_ilc.lab.rundir import RunDir
 from host_ilc.lab.trial import TrialClock, run_trial
+from host_ilc.learning.identify import IdentificationError, Record
 
 
 def codes_for(exc: Excitation, config, v_max: float | None = None) -> tuple[np.ndarray, np.ndarray]:
