@@ -568,7 +568,10 @@ def test_sigterm_mid_trial_aborts_at_once(tmp_path):
              "S", "--mocap", f"csv:{tmp_path}?sync=sync", "--run-dir", str(tmp_path / "run")],
             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
         )  # fmt: skip
-        time.sleep(3.0)  # inside the 20 s trial
+        for line in proc.stdout:  # the header ends with the run directory; the first trial starts right after it
+            if line.startswith("run in"):
+                break
+        time.sleep(2.0)  # inside the 20 s trial
         proc.send_signal(signal.SIGTERM)
         _out, err = proc.communicate(timeout=10)
         assert proc.returncode == 130 and "--resume" in err
@@ -586,8 +589,13 @@ def test_clamping_is_reported_on_each_line_and_in_the_summary(tmp_path, capsys):
     ref = tmp_path / "far.csv"
     ref.write_text("t,y\n0,0\n4,1.0\n8,1.5\n")
     run_dir = tmp_path / "run"
+    # out of reach: refused before any trial, with the floor and its cause, unless --force
     assert main(["learn", "--port", sim_url(speed=40), "--config", str(ROBOT), "--trajectory", str(ref),
-                 "--trials", "3", "--run-dir", str(run_dir)]) == 0  # fmt: skip
+                 "--trials", "3", "--run-dir", str(run_dir)]) == 2  # fmt: skip
+    err = capsys.readouterr().err
+    assert "far.csv is out of reach" in err and "Vmax" in err and "--force" in err and not run_dir.exists()
+    assert main(["learn", "--port", sim_url(speed=40), "--config", str(ROBOT), "--trajectory", str(ref),
+                 "--trials", "3", "--run-dir", str(run_dir), "--force"]) == 0  # fmt: skip
     text = capsys.readouterr().out
     summary = json.loads((run_dir / "summary.json").read_text())
     final = summary["final_clamp"]
@@ -607,7 +615,7 @@ def test_knots_the_law_asks_below_0_v_are_counted_and_explained(tmp_path, capsys
     ref.write_text("t,y\n0,0\n2,-0.02\n4,-0.02\n5,0\n")
     run_dir = tmp_path / "run"
     assert main(["learn", "--port", sim_url(speed=40), "--config", str(ROBOT), "--trajectory", str(ref),
-                 "--trials", "3", "--run-dir", str(run_dir)]) == 0  # fmt: skip
+                 "--trials", "3", "--run-dir", str(run_dir), "--force"]) == 0  # fmt: skip
     text = capsys.readouterr().out
     final = json.loads((run_dir / "summary.json").read_text())["final_clamp"]
     u = np.loadtxt(run_dir / "trials" / "0002" / "input.csv", delimiter=",", skiprows=1)[:, 1]

@@ -46,12 +46,25 @@ def header(plan, port: str, firmware: str, run_path) -> list[str]:
         f"trajectory {name}: {plan.t[-1]:g} s, {plan.t.size} knots at {plan.config.knot_rate_hz} Hz",
         f"law {s.law} ({s.domain} domain), gait {plan.gait.name}, ITN 0 to {s.trials - 1}",
         f"device {short_port(port)}, firmware {firmware}",
+        *floor_lines(plan),
         "each ITN: MAER"
-        + (" (true: without the camera's noise)" if port.startswith("sim:") else "")
+        + (" (true: without the camera's noise)" if port.startswith("sim:") else " (denoised: the error below 1 Hz)")
         + "; the LUT's knots",
         f"  at Vmax, asked below 0 V, and in the dead zone (<Vmin: 0 < V < {plan.config.v_min:g} kV)",
         f"run in {shorten(str(run_path), 70)}",
     ]
+
+
+def floor_lines(plan) -> list[str]:
+    """The predicted floor on the nominal plant and its two largest limits, in short lines."""
+    floor = plan.floor
+    lines = [
+        f"predicted floor {floor.maer:.2f} % MAER on plant {shorten(plan.params.label, 24)}: the best any LUT does",
+        "  there (only as true as the plant: fit yours with host-ilc identify)",
+    ]
+    for s in sorted(floor.stretches, key=lambda s: -s.max_error_cm)[:2]:
+        lines.append(f"  {s.start_s:5.1f}–{s.end_s:5.1f} s  {s.max_error_cm:.4f} cm  {s.brief}")
+    return lines
 
 
 def closing_lines(out: dict) -> list[str]:
@@ -66,6 +79,18 @@ def closing_lines(out: dict) -> list[str]:
         lines.append(
             f"true MAER (without the camera's noise): final {out['final_true_maer']:.3f} %, at ITN "
             f"{out['best_itn']} (the best measured) {out['best_true_maer']:.3f} %"
+        )
+    if out.get("final_denoised_maer") is not None:
+        sigma = out.get("noise_sigma_estimated_cm")
+        lines.append(
+            f"denoised MAER (the error below 1 Hz): final {out['final_denoised_maer']:.3f} %, best ITN "
+            f"{out['best_denoised_maer']:.3f} %"
+            + (f"; noise σ estimated from the frames {sigma:.2g} cm" if sigma else "")
+        )
+    if out.get("final_over_floor") is not None:
+        lines.append(
+            f"final / predicted floor: {out['final_over_floor']:.2f}× (floor {out['floor_maer']:.3f} % on plant "
+            f"{out['floor_plant']})"
         )
     floor, alone = out.get("noise_floor_maer"), out.get("noise_maer")
     if out.get("noise_cm") == 0:

@@ -147,6 +147,11 @@ def register(sub) -> None:
         action="store_true",
         help="at the end, write the report's figures into RUN_DIR/report (host-ilc report)",
     )
+    lrn.add_argument(
+        "--force",
+        action="store_true",
+        help="play a trajectory whose predicted floor is above 50 %% MAER (out of reach: refused by default)",
+    )
     lrn.add_argument("--json", action="store_true", help="print the summary as one JSON object")
     lrn.set_defaults(func=cmd_learn)
 
@@ -222,6 +227,11 @@ def cmd_learn(args) -> int:
         raise HostILCError("--prompt asks the operator before each trial and needs a terminal on stdin")
     plan = Plan.build(settings, config, params, frozen, gait)
     plan.noise_cm = noise
+    if not args.resume:
+        from host_ilc.lab.reach import check_reach
+
+        say_early(f"predicting the floor of {Path(settings.trajectory).name} on plant {params.label} …")
+        check_reach(plan.floor, Path(settings.trajectory).name, params.label, args.force)
     check_port(args.port)  # a missing port or a mistyped sim:// option is named before the measurement source
     source = open_source(settings.mocap, args.port)
     say = (

@@ -116,6 +116,13 @@ def cmd_simulate(args) -> int:
     from host_ilc.robot.params import DEAParams
 
     params = DEAParams.load(args.plant)
+    if args.law == "model-update":
+        if args.model != "voltage":
+            raise HostILCError(
+                "--law model-update plans the device's lookup table on the voltage-driven plant: add --model voltage"
+            )
+        args.dt = 1.0 / 25  # it plays its tables as the device does: on the 25 Hz knots
+        args.domain = "v2"
     traj, t, y_d = trial_grid(args)
     law = law_from_args(args, params)
     if args.model == "voltage":
@@ -130,6 +137,10 @@ def cmd_simulate(args) -> int:
     truth = draw_mismatch(params, args.mismatch, rng) if args.mismatch else None
     shown = args.show or default_shown(args.iterations)
     keep = None if args.out is not None else (lambda k: k in shown)
+    floors = _floors(args, traj, params, truth) if args.model == "voltage" else None
+    if floors and not args.json:
+        for line in floors["lines"]:
+            print(line)
     progress = ProgressLine(args.iterations, enabled=None if not args.json else False)
     result = simulate(
         params,
@@ -172,6 +183,10 @@ def cmd_simulate(args) -> int:
         "table2": row,
         "out": str(args.out) if args.out is not None else None,
     }
+    if floors:
+        summary["floor_maer_nominal"] = floors["nominal"]
+        summary["floor_maer_true"] = floors["true"]
+        summary["final_over_floor"] = maer[-1] / floors["true"] if floors["true"] > 0 else None
     if args.target_maer is not None:
         summary["trials_to_target"] = result.trials_to_target
     if len(maer) < args.iterations and result.trials_to_target is None:
@@ -194,6 +209,8 @@ def cmd_simulate(args) -> int:
             print("ITN    " + "".join(f"{k:>10}" for k in row))
             print("MAER % " + "".join(f"{v:>10.2f}" for v in row.values()))
         print(f"final MAER after {len(maer)} iterations: {maer[-1]:.3f} %")
+        if floors and summary["final_over_floor"] is not None:
+            print(f"final / floor of the simulated robot: {summary['final_over_floor']:.2f}×")
         if "stopped" in summary:
             print(summary["stopped"])
         if args.out is not None:
@@ -223,3 +240,20 @@ def _write_simulation(args, result, summary, shown) -> None:
         plot_maer(result, out / "maer.png", title)
         summary["figures"] = ["tracking.png", "maer.png"]
     write_text(out / "summary.json", json.dumps(summary, indent=2) + "\n")
+
+
+def _floors(args, traj, params, truth) -> dict:
+    """The predicted floor on the nominal plant (what a lab knows before trial 1) and, in a simulation, the
+    simulated robot's own, both on the device's 25 Hz knots; with lines that say why."""
+    from host_ilc.lab.reach import playback_for, predict_floor
+    from host_ilc.learning.best_input import describe
+
+    pb = playback_for(None, params)
+    _t, y_k = traj.sample(1.0 / pb.knot_rate_hz)
+    nominal = predict_floor(params, y_k, pb)
+    lines = describe(nominal, params.label)
+    true = nominal
+    if truth is not None:
+        true = predict_floor(truth, y_k, playback_for(None, truth))
+        lines.append(f"the simulated robot's own floor: {true.maer:.3f} % (its draw differs from the nominal plant)")
+    return {"nominal": nominal.maer, "true": true.maer, "lines": lines}

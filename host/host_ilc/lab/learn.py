@@ -20,20 +20,24 @@ import math
 import time
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
+from functools import cached_property
 
 import numpy as np
 
 from host_ilc._version import __version__
 from host_ilc.errors import HostILCError
 from host_ilc.firmware.robotconfig import FEET_CAPACITY, RobotConfig
+from host_ilc.lab.reach import predict_floor
 from host_ilc.lab.rundir import RunDir, RunDirError, trial_dir_name
 from host_ilc.lab.trial import TrialClock, TrialResult, run_trial
+from host_ilc.learning.best_input import BestInput
 from host_ilc.learning.laws import make_law
-from host_ilc.learning.metrics import maer, noise_figures
+from host_ilc.learning.metrics import denoised_maer, maer, noise_figures, noise_sigma
 from host_ilc.protocol.spec import SPEC_HASH
 from host_ilc.robot import gait as gaits
 from host_ilc.robot.params import DEAParams
 from host_ilc.robot.plant import measured_velocity
+from host_ilc.robot.playback import Playback
 from host_ilc.robot.trajectory import load as load_trajectory
 from host_ilc.robot.voltage import virtual_to_voltage
 
@@ -139,12 +143,18 @@ class Plan:
             s_rel=settings.s_rel,
             r_rel=settings.r_rel,
             domain=settings.domain,
+            playback=Playback.of(config, params.v_max),
         )
         return cls(settings, config, params, t, y_d, feet, law, gait)
 
     @property
     def dt(self) -> float:
         return 1.0 / self.config.knot_rate_hz
+
+    @cached_property
+    def floor(self) -> BestInput:
+        """The best table on the nominal plant, as the device plays it: its MAER is the predicted floor."""
+        return predict_floor(self.params, self.y_d, Playback.of(self.config, self.params.v_max))
 
     @property
     def v_max(self) -> float:
@@ -274,8 +284,9 @@ def replay(plan: Plan, run: RunDir) -> Progress:
                 f"{where}: the saved input differs from the law's replay (another host-ilc version or edited files); "
                 "start a new run"
             )
+        extra = {k: saved.meta[k] for k in ("noise_sigma_cm", "denoised_maer") if k in saved.meta}
         _account(prog, saved.meta["status"], saved.maer, saved.meta.get("reason"), saved.meta.get("clamp"),
-                 saved.meta.get("true_maer"))  # fmt: skip
+                 saved.meta.get("true_maer"), extra)  # fmt: skip
         if saved.ok:
             if saved.y is None or saved.e is None or saved.y.shape != prog.u.shape:
                 raise RunDirError(
@@ -298,7 +309,15 @@ def _attempt(prog: Progress, status: str) -> int:
     return 0 if status == "ok" else prog.attempt + 1
 
 
-def _account(prog: Progress, status, score, reason, clamp, true_score=None) -> dict:
+def noise_estimate(plan: Plan, res) -> dict:
+    """A successful trial's noise, estimated from its own frames (:func:`~host_ilc.learning.metrics.noise_sigma`;
+    the knots where there are no frames), and its MAER with the noise filtered out
+    (:func:`~host_ilc.learning.metrics.denoised_maer`)."""
+    samples = res.frames[1] if res.frames is not None and len(res.frames[1]) >= 5 else res.y
+    return {"noise_sigma_cm": noise_sigma(samples), "denoised_maer": denoised_maer(plan.y_d, res.y, plan.dt)}
+
+
+def _account(prog: Progress, status, score, reason, clamp, true_score=None, extra=None) -> dict:
     """Add the trial just played (or replayed) at ``prog.iteration`` to the rows; returns its row."""
     attempt = _attempt(prog, status)
     row = {
@@ -310,6 +329,7 @@ def _account(prog: Progress, status, score, reason, clamp, true_score=None) -> d
         "true_maer": true_score,
         "reason": reason,
         "clamp": clamp,
+        **(extra or {}),
     }
     prog.rows.append(row)
     if status == "ok":
@@ -366,7 +386,9 @@ def run_meta(plan: Plan, port: str, source_name: str, command: list[str] | None)
     }
 
 
-def save(run: RunDir, plan: Plan, res: TrialResult, prog: Progress, u, lut, score, clamp, true_score=None) -> str:
+def save(
+    run: RunDir, plan: Plan, res: TrialResult, prog: Progress, u, lut, score, clamp, true_score=None, extra=None
+) -> str:
     """Save the trial just played at ``prog.iteration``; returns its directory's name."""
     v_cmd, codes, v_played = lut
     meta, csvs = res.files()
@@ -377,6 +399,7 @@ def save(run: RunDir, plan: Plan, res: TrialResult, prog: Progress, u, lut, scor
         maer=score,
         true_maer=true_score,
         clamp=clamp,
+        **(extra or {}),
         lut={
             "knots": int(codes.size),
             "max_code": int(codes.max()),
@@ -413,11 +436,25 @@ def summary(plan: Plan, prog: Progress, stop: str) -> dict:
         "best_maer": best["maer"] if best else None,
         "best_true_maer": best.get("true_maer") if best else None,
         "final_clamp": ok[-1]["clamp"] if ok else None,
+        "final_denoised_maer": ok[-1].get("denoised_maer") if ok else None,
+        "best_denoised_maer": best.get("denoised_maer") if best else None,
+        "noise_sigma_estimated_cm": float(np.median([r["noise_sigma_cm"] for r in ok]))
+        if ok and all("noise_sigma_cm" in r for r in ok)
+        else None,
+        "floor_maer": plan.floor.maer,
+        "floor_plant": plan.params.label,
+        "final_over_floor": _over_floor(plan, ok[-1]) if ok else None,
         **noise_figures(plan.noise_cm, plan.y_d),
         "target_maer": plan.settings.target_maer,
         "itn_at_target": prog.itn_at_target,
         "stop": stop,
     }
+
+
+def _over_floor(plan: Plan, row: dict) -> float | None:
+    """The final ITN's MAER over the predicted floor: the true MAER where the source knows it, else the denoised."""
+    value = row.get("true_maer") if row.get("true_maer") is not None else row.get("denoised_maer")
+    return None if value is None or plan.floor.maer <= 0 else value / plan.floor.maer
 
 
 @dataclass
@@ -504,16 +541,17 @@ def learn(
             s.sync_pings,
             on_playing=lambda el, du: show("playing", el, du),
         )
-        score = true_score = None
+        score = true_score = extra = None
         t_update = time.monotonic()
         if res.status == "ok":
+            extra = noise_estimate(plan, res)
             score = maer(plan.y_d, res.y)
             true_score = None if res.y_true is None else maer(plan.y_d, res.y_true)
             u_next, state_next = _advance(plan, prog.u, plan.y_d - res.y, res.y)
         res.durations["update_s"] = time.monotonic() - t_update
-        name = save(run, plan, res, prog, prog.u, lut, score, clamp, true_score)
+        name = save(run, plan, res, prog, prog.u, lut, score, clamp, true_score, extra)
         itn = prog.iteration
-        _account(prog, res.status, score, res.reason, clamp, true_score)
+        _account(prog, res.status, score, res.reason, clamp, true_score, extra)
         if res.status == "ok":
             prog.u, prog.state = u_next, state_next
             _check_target(plan, prog, score, itn)
@@ -521,8 +559,13 @@ def learn(
         trial_times.append(time.monotonic() - t0)
         if res.status == "ok":
             res.durations["overhead_s"] = time.monotonic() - t_play - res.durations.get("play_s", 0.0)
-            true = "" if true_score is None else f" (true {true_score:6.2f} %)"
-            say(f"ITN {itn:>{len(str(last))}}/{last}  MAER {score:7.3f} %{true}  {clamp_text(clamp)}")
+            # beside the measured MAER: the true one where the source knows it (a simulation), else the denoised
+            beside = (
+                f"(true {true_score:6.2f} %)"
+                if true_score is not None
+                else f"(denoised {extra['denoised_maer']:6.2f} %)"
+            )
+            say(f"ITN {itn:>{len(str(last))}}/{last}  MAER {score:7.3f} % {beside}  {clamp_text(clamp)}")
         else:
             say(f"ITN {itn}/{last}  FAILED (saved as trials/{name}; the same input plays again): {res.reason}")
         if res.port_lost:

@@ -40,6 +40,7 @@ differs from the model, so does its floor (:func:`describe` says so).
 
 from __future__ import annotations
 
+import copy
 import math
 import time
 from dataclasses import dataclass, field
@@ -61,7 +62,7 @@ MAX_ITERATIONS = 12
 START_RADIUS = 30.0
 MIN_RADIUS = 0.05
 #: Stop when a step promises less than this fraction of the largest error.
-TOLERANCE = 5e-3
+TOLERANCE = 1e-3
 #: A step's programme holds the knots whose error is at least this fraction of the largest.
 ROW_FRACTION = 0.5
 #: At most about this many knots in a step's programme (thinned evenly beyond).
@@ -95,6 +96,17 @@ class Stretch:
             "dead-zone": "the dead zone: the robot sticks below the voltage that breaks it free",
             "resolution": "the output resolution (one code step) and the knot spacing",
             "trade-off": "given up on purpose: the table leads or lags here to lower a limited stretch's error",
+        }[self.cause]
+
+    @property
+    def brief(self) -> str:
+        """The cause in at most 46 characters (a console line)."""
+        return {
+            "vmax": "Vmax: too far or too fast even at full voltage",
+            "friction": "friction: at 0 V it cannot come back faster",
+            "dead-zone": "dead zone: stuck below its breakaway voltage",
+            "resolution": "resolution: one code step, the knot spacing",
+            "trade-off": "trade-off: spread from a limited stretch",
         }[self.cause]
 
     def to_dict(self) -> dict:
@@ -338,7 +350,8 @@ def best_input(
         The device's pipeline (knot and output rates, code step, top code).
     start : ndarray, optional
         Real-valued knot codes to start from (a previous solution: a warm
-        start); the model's inverse along ``y_d`` by default.
+        start) where they track better than the model's inverse along
+        ``y_d``, the default start.
     max_iterations : int
         Most linearised steps.
     tolerance : float
@@ -348,17 +361,41 @@ def best_input(
         Knots whose error is below this fraction of the largest are left out
         of a step's programme (each step is checked on every knot).
     """
-    t0 = time.perf_counter()
     y_d = np.asarray(y_d, dtype=float)
     if y_d.ndim != 1 or y_d.size < 2:
         raise ValueError("y_d must hold at least two knots")
+    key = None
+    if start is None:  # the same cold problem twice (the floor, then a law's first trial) is solved once
+        key = (repr(params), y_d.tobytes(), playback, max_iterations, tolerance, row_fraction)
+        if key in _SOLVED:
+            return copy.deepcopy(_SOLVED[key])
+    result = _solve(params, y_d, playback, start, max_iterations, tolerance, row_fraction)
+    if key is not None:
+        _SOLVED[key] = copy.deepcopy(result)
+        while len(_SOLVED) > 4:
+            _SOLVED.pop(next(iter(_SOLVED)))
+    return result
+
+
+_SOLVED: dict = {}
+
+
+def _solve(params, y_d, playback, start, max_iterations, tolerance, row_fraction) -> BestInput:
+    t0 = time.perf_counter()
     pb = playback
     plant = pb.plant(params)
     top = float(pb.top_code)
-    codes = inverse_codes(params, pb, y_d) if start is None else np.clip(np.asarray(start, float), 0.0, top)
+    codes = inverse_codes(params, pb, y_d)
     run = run_codes(plant, pb, codes, integer=False)
     x = pb.at_knots(run.x)
     emax = float(np.max(np.abs(y_d - x)))
+    if start is not None:  # a warm start, unless the model's inverse is already better (a start far off sticks)
+        warm = np.clip(np.asarray(start, float), 0.0, top)
+        run_w = run_codes(plant, pb, warm, integer=False)
+        x_w = pb.at_knots(run_w.x)
+        e_w = float(np.max(np.abs(y_d - x_w)))
+        if e_w < emax:
+            codes, run, x, emax = warm, run_w, x_w, e_w
     radius = START_RADIUS
     its = 0
     jac = jacobian(plant, pb, run)

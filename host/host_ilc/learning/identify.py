@@ -38,6 +38,7 @@ import numpy as np
 from scipy.optimize import least_squares
 
 from host_ilc.errors import HostILCError
+from host_ilc.learning.metrics import noise_sigma
 from host_ilc.robot.params import DEAParams
 from host_ilc.robot.plant import VoltagePlant
 
@@ -73,7 +74,10 @@ class Record:
     def knots(self) -> np.ndarray:
         return self.t if self.t_volts is None else self.t_volts
 
-    def check(self, v_max: float) -> None:
+    def check(self, v_max: float, allow_vmax: bool = False) -> None:
+        """Refuse a record that cannot be fitted (the message names it and says why); ``allow_vmax`` accepts
+        knots at Vmax, for records whose voltage is the one played (a learning law's trials), not a command
+        the amplifier may have clipped."""
         t, v, y, tk = (np.asarray(a, dtype=float) for a in (self.t, self.volts, self.y, self.knots))
         if t.ndim != 1 or y.ndim != 1 or tk.ndim != 1 or v.ndim != 1:
             raise IdentificationError(f"{self.name}: time, voltage and displacement must be one-dimensional")
@@ -100,7 +104,7 @@ class Record:
                 i = int(np.flatnonzero(np.diff(a) <= 0)[0])
                 raise IdentificationError(f"{self.name}: {what} does not increase at t = {a[i + 1]:.4f} s")
         at_max = np.count_nonzero(v >= v_max - 1e-9)
-        if at_max > 0.05 * v.size:
+        if at_max > 0.05 * v.size and not allow_vmax:
             raise IdentificationError(
                 f"{self.name}: the voltage is saturated at Vmax = {v_max:g} kV for {100 * at_max / v.size:.0f} % of the "
                 "record; the model cannot be told apart from the clamp there. Lower the amplitude or the offset"
@@ -189,8 +193,23 @@ def fit(
     sim_dt: float = 0.005,
     seed: int = 0,
     v_max: float | None = None,
+    allow_vmax: bool = False,
+    drop_weak: bool = False,
+    prior_rel: float | None = None,
+    warm: DEAParams | None = None,
 ) -> FitResult:
     """Fit the free parameters of ``base`` to the estimation ``records`` (see the module docstring).
+
+    ``drop_weak`` fits again without the parameters the data does not determine (at the edge of their range
+    or too uncertain), keeping them at ``base``'s values, instead of raising (a learning law's refit, whose
+    trials excite what they excite); it raises only when no free parameter is left.
+
+    ``prior_rel`` makes the fit a maximum a posteriori estimate: each free parameter's logarithm gets a
+    Gaussian prior about ``base``'s value with standard deviation ``log(1 + prior_rel)`` (0.2: base is known
+    to about ±20 %), weighed against the data by the records' noise (:func:`~host_ilc.learning.metrics.
+    noise_sigma`).  A parameter the data barely determines then stays near ``base`` instead of wandering,
+    and none is refused as weak.  ``warm`` starts the search there (a previous estimate) instead of at
+    ``base``.
 
     Raises
     ------
@@ -203,12 +222,18 @@ def fit(
         raise IdentificationError("no estimation records to fit")
     ceiling = base.v_max if v_max is None else min(v_max, base.v_max)  # the highest voltage the device can play
     for rec in [*records, *(validation or [])]:
-        rec.check(ceiling)
+        rec.check(ceiling, allow_vmax)
     free = tuple(free)
     start = np.log([getattr(base, k) for k in free])
     lo, hi = start - math.log(BOUND_FACTOR), start + math.log(BOUND_FACTOR)
     scale = max(float(np.std(np.concatenate([r.y for r in records]))), 1e-6)
     n_data = sum(r.y.size for r in records)
+    if prior_rel is not None:
+        if not (prior_rel > 0 and math.isfinite(prior_rel)):
+            raise IdentificationError(f"prior_rel {prior_rel!r} must be a positive fraction, e.g. 0.2")
+        noise = max(float(np.median([noise_sigma(r.y) for r in records])), 1e-3 * scale)
+        prior_w = (noise / scale) / math.log(1.0 + prior_rel)
+    z_warm = start if warm is None else np.clip(np.log([getattr(warm, k) for k in free]), lo + 1e-9, hi - 1e-9)
 
     def relabelled(z) -> tuple[DEAParams, dict[int, int]]:
         """The parameters for ``z`` and where each creep element's label went (old index -> new index)."""
@@ -229,27 +254,33 @@ def fit(
         try:
             p = params_of(z)
         except HostILCError:
-            return np.full(n_data, 1e3)
+            return np.full(n_data + (0 if prior_rel is None else len(free)), 1e3)
         res = np.concatenate([(model_output(p, r, sim_dt) - r.y) / scale for r in records])
+        if prior_rel is not None:
+            res = np.concatenate([res, prior_w * (z - start)])
         return np.where(np.isfinite(res), res, 1e3)
 
     rng = np.random.default_rng(seed)
     best = None
     nfev = 0
     for i in range(starts):
-        z0 = start if i == 0 else np.clip(start + rng.uniform(-0.7, 0.7, start.size), lo + 1e-9, hi - 1e-9)
+        z0 = z_warm if i == 0 else np.clip(start + rng.uniform(-0.7, 0.7, start.size), lo + 1e-9, hi - 1e-9)
         sol = least_squares(residual, z0, bounds=(lo, hi), x_scale=1.0, diff_step=1e-3, max_nfev=60 * (start.size + 1))
         nfev += sol.nfev
         if best is None or sol.cost < best.cost:
             best = sol
     p, moved = relabelled(best.x)
-    jac = best.jac[:n_data]
+    jac = best.jac if prior_rel is not None else best.jac[:n_data]  # a prior's rows count as information
     dof = max(n_data - len(free), 1)
     s2 = float(np.sum(best.fun[:n_data] ** 2)) / dof
     # pseudo-inverse: a direction the data does not determine shows up as a huge or non-positive variance
     var = np.diag(s2 * np.linalg.pinv(jac.T @ jac))
     rel = np.where(var > 0, np.sqrt(np.abs(var)), np.inf)
     at_bound = [k for k, z, a, b in zip(free, best.x, lo, hi, strict=True) if min(z - a, b - z) < 1e-3]
+    weak_now = [k for k, r in zip(free, rel, strict=True) if not r <= MAX_REL_STD and prior_rel is None]
+    if drop_weak and (at_bound or weak_now) and len(set(at_bound + weak_now)) < len(free):
+        keep = tuple(k for k in free if k not in at_bound and k not in weak_now)
+        return fit(records, base, keep, validation, starts, sim_dt, seed, v_max, allow_vmax, drop_weak, prior_rel, warm)
     if at_bound:
         raise IdentificationError(
             f"the fit pushed {', '.join(at_bound)} to the edge of its range (×{BOUND_FACTOR:g} of the start): the "
@@ -263,7 +294,7 @@ def fit(
     free_out = tuple(label(k) for k in free)
     rel_std = {label(k): float(v) for k, v in zip(free, rel, strict=True)}
     free = free_out
-    weak = [k for k in free if not rel_std[k] <= MAX_REL_STD]
+    weak = [k for k in free if not rel_std[k] <= MAX_REL_STD and prior_rel is None]
     if weak:
         detail = ", ".join(f"{k} (±{100 * rel_std[k]:.0f} %)" if math.isfinite(rel_std[k]) else k for k in weak)
         raise IdentificationError(

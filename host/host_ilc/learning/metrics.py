@@ -61,3 +61,40 @@ def noise_figures(noise_cm: float | None, y_d: np.ndarray) -> dict:
         "noise_floor_maer": noise_floor(noise_cm, y_d),
         "noise_maer": noise_maer(noise_cm, y_d),
     }
+
+
+def noise_sigma(y: np.ndarray) -> float:
+    """The measurement noise's standard deviation (cm) estimated from one trial's samples ``y`` (cm).
+
+    Estimator: the second differences ``Δ²y_k = y_{k+1} − 2y_k + y_{k−1}`` of white noise of deviation σ have
+    deviation ``√6·σ``, while those of a smooth motion sampled at 25 Hz or faster are far smaller; the median
+    absolute deviation makes the few kinks of a stick–slip motion (and lost-marker spikes) harmless:
+    ``σ̂ = 1.4826 · median |Δ²y − median Δ²y| / √6``.  Zero for fewer than five samples.
+    """
+    y = np.asarray(y, dtype=float)
+    if y.size < 5:
+        return 0.0
+    d2 = np.diff(y, 2)
+    return float(1.4826 * np.median(np.abs(d2 - np.median(d2))) / np.sqrt(6.0))
+
+
+#: The error's band kept by :func:`denoised_maer`, Hz.
+DENOISE_CUTOFF_HZ = 1.0
+
+
+def denoised_maer(y_d: np.ndarray, y: np.ndarray, dt: float, cutoff_hz: float = DENOISE_CUTOFF_HZ) -> float:
+    """The MAER (percent) of the tracking error with the measurement's noise filtered out.
+
+    Estimator: the error ``e = y_d − y`` on the knot grid (spacing ``dt`` s) through the zero-phase low-pass
+    of the learning laws (:func:`~host_ilc.learning.filters.qfilter`, ``cutoff_hz``), then the MAER of
+    what is left.  A robot's tracking error moves at the reference's pace (the paper's references change
+    over seconds), white noise spreads over every frequency up to the knot rate: the filter keeps the first
+    and about a quarter of the second's deviation at 25 Hz knots and 1 Hz (its noise gain, printed beside).
+    Errors faster than the cutoff (a sharp corner of the reference) are underestimated.
+    """
+    from host_ilc.learning.filters import qfilter
+
+    e = np.asarray(y_d, dtype=float) - np.asarray(y, dtype=float)
+    smooth = qfilter(e, cutoff_hz, dt)
+    smooth[0] = e[0]
+    return maer(y_d, np.asarray(y_d, dtype=float) - smooth)

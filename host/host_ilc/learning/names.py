@@ -3,5 +3,5 @@
 The command line builds its parsers from these: ``host-ilc learn --help`` must not pay for numpy.
 """
 
-LAW_NAMES = ("d2", "p", "pd", "inverse", "gradient", "norm-optimal", "adaptive")
+LAW_NAMES = ("d2", "p", "pd", "inverse", "gradient", "norm-optimal", "adaptive", "model-update")
 DOMAINS = ("u", "v2", "v")

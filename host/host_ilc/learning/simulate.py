@@ -7,7 +7,10 @@ Two plants:
     virtual-input system (eq. 13) directly.  Only ``m``, ``k``, ``k_h`` and
     ``c_h`` enter; ``alpha``, ``beta`` and ``zeta`` do not.
 ``voltage``
-    The nonlinear voltage-driven plant (:mod:`host_ilc.robot.plant`).  A law in the
+    The nonlinear voltage-driven plant (:mod:`host_ilc.robot.plant`), sampled at the knots with
+    the voltage held between them; a law that plans through the device's pipeline (``model-update``,
+    which has a ``playback``) is played through it instead: 10-bit codes, interpolated to the output rate
+    (:class:`~host_ilc.robot.playback.Playback`), as the simulated device plays them.  A law in the
     ``u`` domain learns the virtual input and each trial's voltage comes from
     eq. 16 using the previous trial's measured displacement and velocity,
     clamped to ``[0, v_max]`` -- what ``learn`` does on hardware; a law in
@@ -143,6 +146,17 @@ def simulate(
     if model == "linear":
         disc = StateSpace.from_params(truth).discretize(dt)
         step = lambda u_k, _state: (disc.simulate(u_k), None, None)  # noqa: E731
+    elif getattr(law, "playback", None) is not None:  # a law that plans through the device's pipeline: play it so
+        pb = law.playback
+        plant_out = pb.plant(truth, require_drivable=true_params is None)
+
+        def step(u_k, _state):
+            raw = np.sqrt(np.clip(u_k, 0.0, pb.v_top**2))
+            volts = raw if limits is None else limits.project(raw, dt)
+            codes = pb.codes_of(volts)
+            x = pb.at_knots(pb.play(plant_out, codes).x)
+            return x, codes * pb.kv_per_code, x
+
     else:
         plant = VoltagePlant(truth, dt, require_drivable=true_params is None)
 

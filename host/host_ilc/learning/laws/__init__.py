@@ -12,19 +12,25 @@ trial k+1.  Laws with a Toeplitz lifted form also expose it, so that
 ``gradient``       steepest descent on the nominal model
 ``norm-optimal``   norm-optimal ILC (O(n) Riccati form)
 ``adaptive``       norm-optimal with the nominal gain corrected every trial
+``model-update``   re-identify the plant after every trial, play the best
+                   input on it, learn what the model misses (always ``v2``)
 =================  =======================================================
 """
 
 from __future__ import annotations
+
+import math
 
 from host_ilc.errors import LawError
 from host_ilc.learning.laws.adaptive import AdaptiveNormOptimalLaw
 from host_ilc.learning.laws.base import LearningLaw
 from host_ilc.learning.laws.d2 import D2Law, second_difference
 from host_ilc.learning.laws.model_based import GradientLaw, InverseLaw, NormOptimalLaw, PDLaw, PLaw
+from host_ilc.learning.laws.model_update import ModelUpdateLaw
 from host_ilc.learning.names import DOMAINS, LAW_NAMES  # re-exported
 from host_ilc.robot.model import DiscreteModel, StateSpace
 from host_ilc.robot.params import DEAParams
+from host_ilc.robot.playback import Playback
 
 #: Operating point (cm) about which the V² and V domains are linearised.
 DOMAIN_X_REF = 0.1
@@ -36,6 +42,7 @@ DEFAULT_GAINS = {
     "gradient": 1.0,
     "norm-optimal": 1.0,
     "adaptive": 0.5,
+    "model-update": 0.5,
 }
 LAWS = dict.fromkeys(LAW_NAMES)  # kept for the CLI's choices
 
@@ -47,6 +54,7 @@ __all__ = [
     "GradientLaw",
     "InverseLaw",
     "LearningLaw",
+    "ModelUpdateLaw",
     "NormOptimalLaw",
     "PDLaw",
     "PLaw",
@@ -66,6 +74,7 @@ def make_law(
     r_rel: float = 0.0,
     derivative_time: float = 0.1,
     domain: str = "u",
+    playback: Playback | None = None,
 ) -> LearningLaw:
     """Build a law by its CLI name; model-based laws use ``params`` as the nominal model.
 
@@ -73,7 +82,9 @@ def make_law(
     the u domain and rescaled for the others).  ``domain`` is what the law
     learns (see :func:`domain_gain`): ``u``, the paper's virtual acceleration
     (voltage from eq. 16); ``v2``, the squared voltage (kV², proportional to
-    the Maxwell force); ``v``, the voltage itself (kV).
+    the Maxwell force); ``v``, the voltage itself (kV).  ``model-update`` always learns ``v2`` (whatever
+    ``domain`` says) and plays its tables through ``playback``, the device's pipeline (default: 25 Hz knots,
+    1 kHz output, 10 bits over 5 kV, the plant's Vmax).
     """
     if name not in LAW_NAMES:
         raise LawError(f"unknown law {name!r}; choose one of: {', '.join(LAW_NAMES)}.")
@@ -81,6 +92,19 @@ def make_law(
         raise LawError(f"unknown learning domain {domain!r}; choose u, v2 or v")
     if domain != "u" and params is None:
         raise LawError(f"the {domain} domain needs the nominal plant to linearise about")
+    if name == "model-update":
+        if params is None:
+            raise LawError("the model-update law is model-based and needs the nominal plant")
+        if playback is None:
+            kv = 5.0 / 1023
+            playback = Playback(25, 1000, kv, math.floor(params.v_max / kv + 1e-9))
+        if abs(1.0 / playback.knot_rate_hz - dt) > 1e-9 * dt:
+            raise LawError(
+                f"the model-update law's knots are {1 / playback.knot_rate_hz:g} s apart, the grid's {dt:g} s"
+            )
+        return ModelUpdateLaw(
+            params, dt, playback, gain=DEFAULT_GAINS[name] if gain is None else gain, q_cutoff_hz=q_cutoff_hz or 1.0
+        )
     scale = 1.0 if domain == "u" else domain_gain(params, domain)
     if gain is None:
         gain = DEFAULT_GAINS[name] / (scale if name in ("d2", "p", "pd") else 1.0)

@@ -1,0 +1,127 @@
+"""The model-updating law, the noise estimates beside the MAER, and learn's predicted floor
+(host_ilc.learning.laws.model_update, learning.metrics, lab.learn)."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from host_ilc.cli.main import main
+from host_ilc.learning import best_input as bi
+from host_ilc.learning.identify import Record, fit
+from host_ilc.learning.laws import make_law
+from host_ilc.learning.laws.model_update import ModelUpdateLaw
+from host_ilc.learning.metrics import denoised_maer, maer, noise_sigma
+from host_ilc.learning.robustness import draw_mismatch
+from host_ilc.learning.simulate import simulate
+from host_ilc.robot.params import DEAParams
+from host_ilc.robot.playback import Playback
+from host_ilc.robot.trajectory import y_m
+
+ROOT = Path(__file__).resolve().parents[1]
+ROBOT = ROOT / "examples" / "robot.toml"
+P = DEAParams.preset("default")
+PB = Playback()
+DT = 1.0 / 25
+
+
+def short_m(t):
+    """M's first rise and its return to 0 in 8 s."""
+    return np.where(t <= 4, y_m(t * 2.5), y_m(30 + (t - 4) * 2.5))
+
+
+def grid(duration=8.0):
+    t = np.arange(int(round(duration / DT)) + 1) * DT
+    return t, short_m(t)
+
+
+def test_noise_sigma_estimates_the_noise_of_a_moving_robot():
+    t, y = grid(40.0)
+    rng = np.random.default_rng(0)
+    for sigma in (0.001, 0.005):
+        est = noise_sigma(y + sigma * rng.standard_normal(y.size))
+        assert est == pytest.approx(sigma, rel=0.1)
+    assert noise_sigma(y) < 1e-4  # the motion itself is not taken for noise
+
+
+def test_denoised_maer_is_nearer_the_true_one_than_the_measured():
+    t, y_d = grid(40.0)
+    y_true = y_d + 0.01 * np.sin(2 * np.pi * t / 10.0)  # a slow tracking error
+    measured = y_true + 0.005 * np.random.default_rng(1).standard_normal(t.size)
+    true = maer(y_d, y_true)
+    assert abs(denoised_maer(y_d, measured, DT) - true) < 0.3 * abs(maer(y_d, measured) - true)
+
+
+def test_identify_with_a_prior_keeps_what_the_data_does_not_excite():
+    """A 20 % prior: a parameter the record barely depends on (c3 over 8 s) stays near the base, the others fit."""
+    t, y_d = grid()
+    true = P.replace(zeta=P.zeta * 1.15, beta=P.beta * 0.9)
+    codes = bi.best_input(true, y_d, PB).codes
+    x = PB.at_knots(PB.play(PB.plant(true), codes).x) + 0.002 * np.random.default_rng(2).standard_normal(t.size)
+    res = fit([Record(t, codes * PB.kv_per_code, x)], P, ("zeta", "beta", "c3"), starts=1, allow_vmax=True,
+              prior_rel=0.2)  # fmt: skip
+    assert res.params.zeta == pytest.approx(true.zeta, rel=0.05)
+    assert res.params.beta == pytest.approx(true.beta, rel=0.05)
+    assert res.params.c3 == pytest.approx(P.c3, rel=0.2)
+    with pytest.raises(Exception, match="prior_rel"):
+        fit([Record(t, codes * PB.kv_per_code, x)], P, ("zeta",), allow_vmax=True, prior_rel=-1)
+
+
+@pytest.mark.parametrize("seed", [1, 2])
+def test_model_update_reaches_the_true_robots_floor_in_simulation(seed):
+    t, y_d = grid()
+    truth = draw_mismatch(P, 0.2, np.random.default_rng(seed))
+    floor = bi.best_input(truth, y_d, PB).maer
+    law = make_law("model-update", None, DT, P, playback=PB)
+    res = simulate(P, law, t, y_d, 3, model="voltage", true_params=truth, noise_cm=0.002)
+    assert law.domain == "v2"
+    assert min(res.maer[1:]) <= 1.2 * floor, (res.maer, floor)
+    # the tables it played are the device's: integer codes no higher than the top code
+    assert all(np.all(it.volts <= PB.v_top + 1e-12) for it in res.iterations)
+
+
+def test_a_trial_worse_than_the_best_by_more_than_the_noise_halves_the_step():
+    t, y_d = grid()
+    law = ModelUpdateLaw(P, DT, PB)
+    u0 = law.initial_input(y_d)
+    x0 = PB.at_knots(PB.play(PB.plant(P), PB.codes_of(np.sqrt(u0))).x)
+    u1 = law.update(u0, y_d - x0)
+    assert law.state.step == 1.0
+    bad = y_d - (x0 + 0.1 * np.sin(np.pi * t / 16.0))  # a much worse trial (well beyond its noise)
+    u2 = law.update(u1, bad)
+    assert maer(y_d, y_d - bad) > law.state.best_maer + 10
+    assert law.state.step == 0.5
+    assert np.array_equal(law.state.best_u, u0)  # the next input lies halfway from the best towards the new plan
+    assert np.all(np.minimum(u0, u2) >= 0) and np.max(u2) <= PB.v_top**2 + 1e-12
+
+
+def test_model_update_has_no_lifted_form_and_says_so():
+    law = make_law("model-update", None, DT, P)
+    with pytest.raises(Exception, match="no lifted form"):
+        law.learning_column(10)
+
+
+def test_learn_with_model_update_prints_the_floor_and_resumes(tmp_path, capsys):
+    ref = tmp_path / "short-m.csv"
+    t, y_d = grid()
+    ref.write_text("t,y\n" + "".join(f"{a:.2f},{b:.9f}\n" for a, b in zip(t, y_d, strict=True)))
+    run_dir = tmp_path / "run"
+    port = f"sim://?config={ROBOT}&speed=40&mocap_noise_cm=0.002"
+    args = ["learn", "--port", port, "--config", str(ROBOT), "--trajectory", str(ref), "--law", "model-update",
+            "--run-dir", str(run_dir)]  # fmt: skip
+    assert main([*args, "--trials", "2"]) == 0
+    text = capsys.readouterr().out
+    assert "predicted floor" in text and "on plant default" in text
+    summary = json.loads((run_dir / "summary.json").read_text())
+    assert summary["floor_maer"] == pytest.approx(bi.best_input(P, y_d, PB).maer)
+    assert summary["final_over_floor"] == pytest.approx(summary["final_true_maer"] / summary["floor_maer"])
+    assert "final / predicted floor" in text
+    row = summary["trials"][-1]
+    assert row["noise_sigma_cm"] == pytest.approx(0.002, rel=0.25) and row["denoised_maer"] > 0
+    # resume replays the law's refits and solves bit for bit and plays on
+    assert main(["learn", "--resume", "--run-dir", str(run_dir), "--trials", "3"]) == 0
+    summary = json.loads((run_dir / "summary.json").read_text())
+    assert summary["trials_played"] == 3
