@@ -20,6 +20,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+import scipy.signal
 
 from host_ilc.robot.params import DEAParams
 from host_ilc.robot.plant import PlantRun, VoltagePlant
@@ -46,6 +47,27 @@ def slot_codes(lut: np.ndarray, output_rate_hz: int, knot_rate_hz: int, t_out: n
 
 
 @dataclass(frozen=True)
+class Amplifier:
+    """The analogue chain between the output pin and the DEA, as README's wiring has it: the PWM's RC
+    low-pass (corner ``rc_hz``, e.g. 10 kΩ / 1 µF: 16 Hz) and the HV amplifier's own first-order lag
+    (``lag_s``).  Zero switches a stage off.  Outside host-ilc's model (the laws assume the voltage follows
+    the code at once): a simulated robot with it tests what the model misses."""
+
+    rc_hz: float = 0.0
+    lag_s: float = 0.0
+
+    def apply(self, volts: np.ndarray, dt: float) -> np.ndarray:
+        """The DEA's voltage (kV) for the output's ``volts`` (kV per slot of ``dt`` s), from rest at 0 V: each
+        stage's exact response to a held input, ``y[j+1] = a·y[j] + (1 − a)·u[j]`` with ``a = exp(−dt/τ)``."""
+        out = np.asarray(volts, dtype=float)
+        for tau in (1.0 / (2.0 * math.pi * self.rc_hz) if self.rc_hz > 0 else 0.0, self.lag_s):
+            if tau > 0:
+                a = math.exp(-dt / tau)
+                out = scipy.signal.lfilter([0.0, 1.0 - a], [1.0, -a], out)
+        return out
+
+
+@dataclass(frozen=True)
 class Playback:
     """The device's playback of a LUT (units in the names).
 
@@ -59,12 +81,15 @@ class Playback:
     top_code : int
         Highest code the table may hold: the firmware's Vmax code, and never
         above the plant's (or the user's) Vmax.
+    amplifier : Amplifier, optional
+        The analogue chain after the output (none: the voltage is the code's).
     """
 
     knot_rate_hz: int = 25
     output_rate_hz: int = 1000
     kv_per_code: float = 5.0 / 1023
     top_code: int = 695
+    amplifier: Amplifier | None = None
 
     def __post_init__(self) -> None:
         if self.knot_rate_hz < 1 or self.output_rate_hz % self.knot_rate_hz:
@@ -114,11 +139,15 @@ class Playback:
         c = np.clip(np.asarray(knot_codes, dtype=float), 0.0, self.top_code)
         frac = np.arange(self.steps) / self.steps
         a, b = c[:-1, None], c[1:, None]
-        return np.append((a + (b - a) * frac).ravel(), c[-1]) * self.kv_per_code
+        return self.analogue(np.append((a + (b - a) * frac).ravel(), c[-1]) * self.kv_per_code)
+
+    def analogue(self, volts: np.ndarray) -> np.ndarray:
+        """The output's slot voltages (kV) as they reach the DEA (through :attr:`amplifier`, if any)."""
+        return volts if self.amplifier is None else self.amplifier.apply(volts, self.dt_out)
 
     def play(self, plant: VoltagePlant, codes: np.ndarray) -> PlantRun:
         """The robot's run for a table of integer codes, at the output rate."""
-        return plant.run(self.slots(codes) * self.kv_per_code)
+        return plant.run(self.analogue(self.slots(codes) * self.kv_per_code))
 
     def at_knots(self, run_x: np.ndarray) -> np.ndarray:
         """Displacement at the knot times from a run at the output rate."""

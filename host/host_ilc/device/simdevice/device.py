@@ -40,7 +40,7 @@ from host_ilc.protocol.spec import (
 )
 from host_ilc.robot.params import DEAParams
 from host_ilc.robot.plant import VoltagePlant
-from host_ilc.robot.playback import slot_codes  # the firmware's interpolation; re-exported for the device's tests
+from host_ilc.robot.playback import Amplifier, slot_codes  # slot_codes: re-exported for the device's tests
 
 US = 1_000_000
 WRAP = 1 << 32
@@ -78,6 +78,8 @@ class SimConfig:
     mocap_rate_hz: float = 120.0
     mocap_noise_cm: float = 0.0
     mocap_offset_s: float = 0.0  # mocap clock minus host clock
+    amp_rc_hz: float = 0.0  # the analogue chain after the output (robot.playback.Amplifier): RC corner, Hz (0: none)
+    amp_lag_ms: float = 0.0  # and the HV amplifier's first-order lag, ms (0: none)
     seed: int = 0
 
     @property
@@ -528,7 +530,10 @@ class SimDevice:
         # the robot (and the camera) go on after the last knot: the post-roll at 0 V
         post = np.arange(1, int(round(MOCAP_POST_ROLL_S * c.output_rate_hz)) + 1) / c.output_rate_hz
         t_robot = np.concatenate([t_out, t_out[-1] + post])
-        run = self._plant.run(np.concatenate([codes, np.zeros(post.size, dtype=int)]) * c.kv_per_code)
+        volts = np.concatenate([codes, np.zeros(post.size, dtype=int)]) * c.kv_per_code
+        if c.amp_rc_hz > 0 or c.amp_lag_ms > 0:
+            volts = Amplifier(c.amp_rc_hz, c.amp_lag_ms / 1000.0).apply(volts, 1.0 / c.output_rate_hz)
+        run = self._plant.run(volts)
         frame_dt = 1.0 / c.mocap_rate_hz
         t_mocap = np.arange(0.0, t_robot[-1] + 1e-12, frame_dt)
         x = np.interp(t_mocap, t_robot, run.x)

@@ -19,6 +19,9 @@ other end is a :class:`~host_ilc.device.simdevice.device.SimDevice`.  Options:
 ``mocap_rate_hz``  motion-capture frame rate (default 120)
 ``mocap_offset_s`` motion-capture clock minus host clock (default 0)
 ``seed``           random seed (default 0)
+``amp_rc_hz``      the analogue chain after the output, outside host-ilc's model: the PWM's RC
+                   low-pass corner, Hz (default 0: none; README's wiring: 16)
+``amp_lag_ms``     and the HV amplifier's first-order lag, ms (default 0: none)
 ``plant``          robot preset or plant TOML path (default ``default``)
 ``config``         robot configuration TOML: the device takes its capabilities, Vmax, host
                    silence and config hash from it, as firmware generated from it would
@@ -51,6 +54,8 @@ FLOAT_OPTIONS = {
     "kv_full_scale": "kv_full_scale",
     "mocap_offset_s": "mocap_offset_s",
     "mocap_rate_hz": "mocap_rate_hz",
+    "amp_rc_hz": "amp_rc_hz",
+    "amp_lag_ms": "amp_lag_ms",
 }
 INT_OPTIONS = {
     "clock_offset_us": "clock_offset_us",
