@@ -438,7 +438,8 @@ def test_learn_on_a_sim_device_pty_with_csv_takes(tmp_path):
     assert done.returncode == 0, done.stderr
     out = json.loads(done.stdout)
     assert [r["status"] for r in out["trials"]] == ["ok"] * 3, out["trials"]
-    assert out["maer"][-1] < 0.6 * out["maer"][0]
+    assert out["law"] == "model-update"  # learn's default: it plans ITN 0 on the nominal plant, at its floor
+    assert out["maer"][-1] <= 1.5 * out["floor_maer"]
     assert sorted(p.name for p in takes.iterdir()) == ["take-0001.csv", "take-0002.csv", "take-0003.csv"]
     trial = json.loads((run_dir / "trials" / "0002" / "trial.json").read_text())
     assert trial["alignment"] == "sync" and trial["measurement"]["origin"].endswith("take-0003.csv")
@@ -615,7 +616,7 @@ def test_knots_the_law_asks_below_0_v_are_counted_and_explained(tmp_path, capsys
     ref.write_text("t,y\n0,0\n2,-0.02\n4,-0.02\n5,0\n")
     run_dir = tmp_path / "run"
     assert main(["learn", "--port", sim_url(speed=40), "--config", str(ROBOT), "--trajectory", str(ref),
-                 "--trials", "3", "--run-dir", str(run_dir), "--force"]) == 0  # fmt: skip
+                 "--trials", "3", "--run-dir", str(run_dir), "--force", "--law", "norm-optimal"]) == 0  # fmt: skip
     text = capsys.readouterr().out
     final = json.loads((run_dir / "summary.json").read_text())["final_clamp"]
     u = np.loadtxt(run_dir / "trials" / "0002" / "input.csv", delimiter=",", skiprows=1)[:, 1]

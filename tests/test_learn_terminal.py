@@ -61,7 +61,7 @@ def test_learn_in_a_terminal_shows_where_the_run_is(tmp_path):
     # nothing wraps in 80 columns: not the header (the long port URL is shortened), not the status line
     assert all(len(s) < 80 for s in states if not s.startswith("report:")), [s for s in states if len(s) >= 80]
     assert states[0].startswith("host-ilc learn: trajectory S on sim://?config=…/robot.toml&…")
-    assert any(s.startswith("law norm-optimal (v2 domain), gait default, ITN 0 to 1") for s in states)
+    assert any(s.startswith("law model-update (v2 domain), gait default, ITN 0 to 1") for s in states)
     # while a trial plays: its ITN, the playing time, and (from the second trial) the run's time left
     playing = [s for s in states if re.match(r"ITN [01]/1\s+playing\s+\d+\.\d / 8\.0 s", s)]
     assert playing, states

@@ -405,8 +405,8 @@ def test_learn_on_a_sim_device_measured_through_motive_exports(tmp_path):
         run_dir = tmp_path / "run"
         mocap = f"csv:{motive}?x=distance(robot:EA1,robot:EA3)&zero=1&sync=Sync&wait=10"
         done = subprocess.run(
-            [sys.executable, "-m", "host_ilc.cli", "learn", "--port", port, "--config", str(ROBOT), "--trajectory",
-             "S", "--trials", "3", "--mocap", mocap, "--run-dir", str(run_dir), "--json"],
+            [sys.executable, "-m", "host_ilc.cli", "learn", "--law", "norm-optimal", "--port", port, "--config",
+             str(ROBOT), "--trajectory", "S", "--trials", "3", "--mocap", mocap, "--run-dir", str(run_dir), "--json"],
             capture_output=True, text=True, timeout=120,
         )  # fmt: skip
     assert done.returncode == 0, done.stderr

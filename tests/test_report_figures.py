@@ -22,7 +22,7 @@ NOISE = 0.002
 
 def _learn(run_dir, *extra, noise=NOISE, trials=4):
     url = f"sim://?config={ROBOT}&speed=40&mocap_noise_cm={noise}"
-    args = ["learn", "--port", url, "--config", str(ROBOT), "--trajectory", "S", "--trials", str(trials),
+    args = ["learn", "--law", "norm-optimal", "--port", url, "--config", str(ROBOT), "--trajectory", "S", "--trials", str(trials),
             "--run-dir", str(run_dir), "--target-maer", "2", "--json", *extra]  # fmt: skip
     assert main(args) == 0
     return run_dir
@@ -67,7 +67,7 @@ def test_the_title_names_the_trajectory_file_not_its_path(tmp_path):
     ref.parent.mkdir(parents=True)
     ref.write_text("t,y\n0,0\n2,0.05\n4,0.05\n")
     url = f"sim://?config={ROBOT}&speed=40"
-    assert main(["learn", "--port", url, "--config", str(ROBOT), "--trajectory", str(ref), "--trials", "2",
+    assert main(["learn", "--law", "norm-optimal", "--port", url, "--config", str(ROBOT), "--trajectory", str(ref), "--trials", "2",
                  "--run-dir", str(tmp_path / "r"), "--json"]) == 0  # fmt: skip
     rep = RunReport.load(tmp_path / "r")
     assert rep.tracking_figure(rep.default_shown()).axes[0].get_title().startswith("my-step.csv:")
@@ -118,8 +118,8 @@ def test_voltage_draws_the_limits_and_marks_knots_held_at_vmax(tmp_path):
     ref = tmp_path / "big.csv"
     ref.write_text("t,y\n0,0\n5,1.0\n10,1.5\n")  # far more than Vmax can give: clamped
     url = f"sim://?config={ROBOT}&speed=40"
-    assert main(["learn", "--port", url, "--config", str(ROBOT), "--trajectory", str(ref), "--trials", "2",
-                 "--run-dir", str(run), "--json"]) == 0  # fmt: skip
+    assert main(["learn", "--law", "norm-optimal", "--port", url, "--config", str(ROBOT), "--trajectory", str(ref),
+                 "--trials", "2", "--run-dir", str(run), "--json", "--force"]) == 0  # fmt: skip
     rep = RunReport.load(run)
     clamp = rep.ok[-1].meta["clamp"]
     assert clamp["at_vmax"] > 0
@@ -156,7 +156,7 @@ def test_report_overlays_runs(run, other, tmp_path, capsys):
 def test_resume_redoes_the_report_and_a_clean_finish_leaves_no_lock(tmp_path):
     run = tmp_path / "r"
     url = f"sim://?config={ROBOT}&speed=40"
-    assert main(["learn", "--port", url, "--config", str(ROBOT), "--trajectory", "S", "--trials", "2",
+    assert main(["learn", "--law", "norm-optimal", "--port", url, "--config", str(ROBOT), "--trajectory", "S", "--trials", "2",
                  "--run-dir", str(run), "--report", "--json"]) == 0  # fmt: skip
     assert not (run / ".lock").exists()
     before = (run / "report" / "maer.png").stat().st_mtime_ns
@@ -187,7 +187,7 @@ def test_resume_from_elsewhere_uses_the_runs_port_and_redoes_a_report_it_was_ask
     monkeypatch.chdir(ROOT)
     run = tmp_path / "r"
     url = "sim://?config=examples/robot.toml&speed=40"  # relative, as a user types it
-    assert main(["learn", "--port", url, "--config", "examples/robot.toml", "--trajectory", "S", "--trials", "1",
+    assert main(["learn", "--law", "norm-optimal", "--port", url, "--config", "examples/robot.toml", "--trajectory", "S", "--trials", "1",
                  "--run-dir", str(run), "--report", "--json"]) == 0  # fmt: skip
     meta = json.loads((run / "run.json").read_text())
     assert f"config={ROOT / 'examples' / 'robot.toml'}" in meta["port"] and meta["report"] is True

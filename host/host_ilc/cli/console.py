@@ -38,6 +38,19 @@ units: time s, displacement cm, voltage kV.
 """
 
 
+#: ``learn``'s law when --law is not given (bench/learn_model_update.py decided it).
+LEARN_DEFAULT_LAW = "model-update"
+
+
+def check_floor(plan, force: bool, say) -> None:
+    """Predict the floor before trial 1 (saying so: it takes seconds) and refuse an out-of-reach trajectory."""
+    from host_ilc.lab.reach import check_reach
+
+    name = Path(plan.settings.trajectory).name
+    say(f"predicting the floor of {name} on plant {plan.params.label} …")
+    check_reach(plan.floor, name, plan.params.label, force)
+
+
 def header(plan, port: str, firmware: str, run_path) -> list[str]:
     """The run's header: short lines (an 80-column terminal does not wrap them)."""
     s = plan.settings

@@ -8,7 +8,7 @@ import sys
 from pathlib import Path
 
 from host_ilc.cli.common import nonnegative_float, positive_float, positive_int, short_port, signals_interrupt
-from host_ilc.cli.console import LEARN_EPILOG
+from host_ilc.cli.console import LEARN_DEFAULT_LAW, LEARN_EPILOG, check_floor
 from host_ilc.errors import HostILCError
 
 
@@ -55,9 +55,10 @@ def register(sub) -> None:
         "--law",
         default=None,
         choices=LAW_NAMES,
-        help="learning law (default norm-optimal with gain 0.7 and a 1 Hz Q-filter, learning the squared voltage: "
-        "the most robust on the voltage-driven robot with noise in bench/learn_voltage.py); simulate defaults to "
-        "adaptive in u instead, as its default linear model is driven by the virtual acceleration u",
+        help="learning law (default model-update: re-identify the plant after every trial and play the best LUT on "
+        "it, within 1.2x of the robot's floor from the second trial on M-like trajectories in "
+        "bench/learn_model_update.py; norm-optimal, the previous default, gets gain 0.7 and a 1 Hz Q-filter); "
+        "simulate defaults to adaptive in u, as its default linear model is driven by the virtual acceleration u",
     )
     lrn.add_argument(
         "--gain", type=positive_float, default=None, metavar="G", help="learning gain (default 0.7 for the default law)"
@@ -212,7 +213,9 @@ def cmd_learn(args) -> int:
                           ("r_rel", "r_rel"), ("domain", "domain")):  # fmt: skip
             if getattr(args, key) is not None:
                 setattr(settings, attr, getattr(args, key))
-        if args.law is not None and args.law != "norm-optimal":
+        if args.law is None:  # the command's default law (bench/learn_model_update.py decided it)
+            settings.law = LEARN_DEFAULT_LAW
+        if settings.law != "norm-optimal":
             # another law: its own defaults, not the norm-optimal ones
             settings.gain = args.gain
             settings.q_cutoff_hz = args.q_cutoff
@@ -228,10 +231,7 @@ def cmd_learn(args) -> int:
     plan = Plan.build(settings, config, params, frozen, gait)
     plan.noise_cm = noise
     if not args.resume:
-        from host_ilc.lab.reach import check_reach
-
-        say_early(f"predicting the floor of {Path(settings.trajectory).name} on plant {params.label} …")
-        check_reach(plan.floor, Path(settings.trajectory).name, params.label, args.force)
+        check_floor(plan, args.force, say_early)
     check_port(args.port)  # a missing port or a mistyped sim:// option is named before the measurement source
     source = open_source(settings.mocap, args.port)
     say = (
