@@ -32,7 +32,9 @@ Method
 4. **Rounding to integer codes** knot by knot in time order, each knot
    rounded down or up by which keeps the error the Jacobian predicts for the
    next knots smaller (error feedback, as a noise shaper does), then scored
-   on the exact plant.
+   on the exact plant; then single codes near the worst errors moved by one
+   step where the Jacobian predicts a smaller largest error, each round
+   kept only if the exact plant agrees.
 
 The floor is only as true as the plant: on a robot whose friction or creep
 differs from the model, so does its floor (:func:`describe` says so).
@@ -71,6 +73,10 @@ MAX_ROWS = 300
 POLISH_STEPS = 2
 POLISH_SLACK = 2e-3
 POLISH_RADIUS = 20.0
+#: After rounding: rounds of single-step moves of integer codes (each checked on the exact plant), and the
+#: moves per round.
+INTEGER_ROUNDS = 3
+INTEGER_MOVES = 40
 #: Knots ahead that the rounding looks at.
 ROUNDING_HORIZON = 3
 #: A stretch of knots counts as limiting where |e| is at least this fraction of the largest error.
@@ -329,6 +335,32 @@ def _round(codes, jac, e_cont, top):
     return np.clip(out, 0, top).astype(np.int64)
 
 
+def _integer_search(codes, jac, e, top, window, moves=INTEGER_MOVES):
+    """Integer codes changed by ±1 at single knots, in the second before the worst errors, while the error the
+    Jacobian predicts (``e − J δ``) has a smaller maximum; None when no move helps."""
+    codes = codes.copy()
+    pred = e.copy()
+    changed = False
+    for _ in range(moves):
+        worst = float(np.max(np.abs(pred)))
+        best = None
+        for w in np.argsort(-np.abs(pred))[:3]:
+            for k in range(max(0, int(w) - window), int(w) + 1):
+                for step in (1, -1):
+                    if not 0 <= codes[k] + step <= top:
+                        continue
+                    score = float(np.max(np.abs(pred - jac[:, k] * step)))
+                    if score < worst - 1e-15 and (best is None or score < best[0]):
+                        best = (score, k, step)
+        if best is None:
+            break
+        _score, k, step = best
+        codes[k] += step
+        pred -= jac[:, k] * step
+        changed = True
+    return codes if changed else None
+
+
 def best_input(
     params: DEAParams,
     y_d: np.ndarray,
@@ -450,6 +482,15 @@ def _solve(params, y_d, playback, start, max_iterations, tolerance, row_fraction
     x_n = pb.at_knots(run_n.x)
     if np.max(np.abs(y_d - x_n)) < np.max(np.abs(y_d - x_i)):
         ints, run_i, x_i = near, run_n, x_n
+    for _ in range(INTEGER_ROUNDS):  # codes moved one step where the Jacobian says the largest error falls
+        cand = _integer_search(ints, jac, y_d - x_i, pb.top_code, pb.knot_rate_hz)
+        if cand is None:
+            break
+        run_c = run_codes(plant, pb, cand, integer=True)
+        x_c = pb.at_knots(run_c.x)
+        if not np.max(np.abs(y_d - x_c)) < np.max(np.abs(y_d - x_i)):
+            break
+        ints, run_i, x_i = cand, run_c, x_c
     result = BestInput(
         codes=ints,
         volts=ints * pb.kv_per_code,
