@@ -515,7 +515,8 @@ def stretches(
     voltage at 0 (``friction``: it cannot come back faster); behind it,
     stuck, with a voltage between 0 and the one that breaks it free
     (``dead-zone``); an error within ``resolution_cm`` (what one code step on
-    every knot moves the robot) is ``resolution``; any other is a
+    every knot moves the robot) is ``resolution`` whatever the plant does
+    there; any other is a
     ``trade-off``: a minimax optimum spreads the error of its limited
     stretches over the knots that can carry it.
     """
@@ -543,14 +544,14 @@ def stretches(
         at_top = bool(np.any(codes[max(0, k - lookback) : j + 1] >= pb.top_code))
         at_zero = bool(np.any(codes[max(0, k - 1) : j + 1] == 0))
         dead = np.mean(stuck[k : j + 1] & (codes[k : j + 1] > 0)) >= 0.5
-        if behind and at_top:
+        if worst <= resolution_cm:  # one code step everywhere would move it more: nothing else limits it
+            cause = "resolution"
+        elif behind and at_top:
             cause = "vmax"
         elif not behind and at_zero:
             cause = "friction"
         elif behind and dead:
             cause = "dead-zone"
-        elif worst <= resolution_cm:
-            cause = "resolution"
         else:
             cause = "trade-off"
         out.append(Stretch(k / pb.knot_rate_hz, j / pb.knot_rate_hz, worst, cause))
