@@ -125,3 +125,33 @@ def test_learn_with_model_update_prints_the_floor_and_resumes(tmp_path, capsys):
     assert main(["learn", "--resume", "--run-dir", str(run_dir), "--trials", "3"]) == 0
     summary = json.loads((run_dir / "summary.json").read_text())
     assert summary["trials_played"] == 3
+
+
+def test_evidence_is_one_for_noise_and_grows_with_a_repeating_model_error():
+    from host_ilc.learning.filters import qfilter
+    from host_ilc.learning.laws.model_update import evidence
+
+    rng = np.random.default_rng(5)
+    law = ModelUpdateLaw(P, DT, PB)
+    gain = law._filter_noise_gain()
+
+    def smooth(x):
+        return qfilter(x, 1.0, DT)
+
+    t, _ = grid(20.0)
+    noise_only = [0.002 * rng.standard_normal(t.size) for _ in range(3)]
+    assert 0.5 < evidence(noise_only, 0.002, smooth, gain) < 1.6
+    error = 0.002 * np.sin(np.pi * t / 20.0)  # a model error as large as the noise, the same in every trial
+    biased = [error + 0.002 * rng.standard_normal(t.size) for _ in range(3)]
+    assert evidence(biased, 0.002, smooth, gain) > 5
+    assert evidence([np.zeros(t.size)], 0.0, smooth, gain) == 0.0
+
+
+def test_a_right_model_is_not_pulled_around_by_noise():
+    """The nominal robot, noisy trials: the law keeps playing at the floor (the refits barely move the model)."""
+    t, y_d = grid()
+    law = make_law("model-update", None, DT, P, playback=PB)
+    res = simulate(P, law, t, y_d, 3, model="voltage", noise_cm=0.005)
+    floor = bi.best_input(P, y_d, PB).maer
+    assert max(res.maer) <= 1.05 * floor
+    assert max(h["refit_weight"] for h in law.state.history) < 0.6  # noise alone moves the model little, if at all

@@ -11,10 +11,13 @@ Trial 1 (``initial_input``)
 After each trial (``update``)
     1. **Re-identify.**  The played table (the input quantised as the device plays it) and the measured
        displacement at the knots become a :class:`~host_ilc.learning.identify.Record`; the parameters of
-       :data:`FREE` are fitted to the latest trials (up to :data:`FIT_SECONDS` of record), warm-started from the previous
-       estimate, as a maximum a posteriori estimate with the nominal plant as prior (±:data:`PRIOR_REL`): a
-       parameter the trials barely excite stays near its nominal value.  A fit that fails keeps the previous
-       estimate.
+       :data:`FREE` are fitted to the latest trials (up to :data:`FIT_SECONDS` of record), warm-started
+       from the previous estimate, as a maximum a posteriori estimate with the nominal plant as prior
+       (±:data:`PRIOR_REL`): a parameter the trials barely excite stays near its nominal value.  The model
+       then moves to the fit by the weight ``1 − 1/E``, where ``E`` (:func:`evidence`) says how far the
+       trials' residuals against the current model stand out of their noise (1: noise alone; then the
+       model stays): a right model is not pulled around by noise, a wrong one moves at once.  A fit that
+       fails keeps the previous estimate.
     2. **Residual.**  What the identified model does not explain, ``d = y − ŷ`` (the measured displacement
        minus the model's for the same table), zero-phase low-pass filtered (``q_cutoff_hz``) and averaged
        over trials with weight ``gain``: ``r̄ ← (1 − gain)·r̄ + gain·Q(d)``; then shrunk towards zero by
@@ -77,7 +80,32 @@ class ModelUpdateState:
     best_u: np.ndarray | None = None
     step: float = 1.0
     fit_error: str | None = None
+    evidence: float = 0.0  # how far the trials' residuals stood out of their noise at the last update (1: noise)
+    weight: float = 0.0  # how far the last refit moved the model (0: kept, 1: the refit's estimate)
     history: list[dict] = field(default_factory=list)
+
+
+def evidence(residuals: list[np.ndarray], sigma: float, smooth, noise_gain: float) -> float:
+    """How far the residuals of the trials against the model (cm at the knots, one array per trial) stand out
+    of noise of deviation ``sigma``: 1 for noise alone, more for a model error.
+
+    What repeats is what counts: the residuals' mean over the trials, low-pass filtered (``smooth``, whose
+    white-noise gain is ``noise_gain``), has mean square ``σ_q² = (σ·gain)²/k`` from noise alone; the
+    evidence is its mean square over ``σ_q²`` (a chi-square statistic per degree of freedom).  A model error
+    the noise hides in one trial stands out after a few; noise does not.  Noise-free trials (σ = 0): 0 for
+    a residual of exactly zero, else infinite.
+    """
+    mean = np.mean(np.asarray(residuals, dtype=float), axis=0)
+    if sigma <= 0 or mean.size < 5:
+        return math.inf if np.any(mean) else 0.0
+    sigma_q2 = (sigma * noise_gain) ** 2 / len(residuals)
+    return float(np.mean(smooth(mean) ** 2)) / sigma_q2
+
+
+def shrink(old: DEAParams, new: DEAParams, names, weight: float) -> DEAParams:
+    """``old`` moved towards ``new`` by ``weight`` (0: old, 1: new) in the logarithms of ``names``."""
+    return old.replace(**{k: math.exp((1 - weight) * math.log(getattr(old, k)) + weight * math.log(getattr(new, k)))
+                          for k in names})  # fmt: skip
 
 
 class ModelUpdateLaw:
@@ -149,7 +177,8 @@ class ModelUpdateLaw:
         st.records.append(Record(t, codes * pb.kv_per_code, y, name=f"trial {len(st.records) + 1}"))
         while len(st.records) > 1 and sum(r.t[-1] - r.t[0] for r in st.records) > FIT_SECONDS:
             st.records.pop(0)
-        # 1. re-identify
+        # 1. re-identify, unless the current model already explains this trial to within its noise
+        st.evidence = self._evidence(st.params)
         try:
             res = fit(
                 st.records,
@@ -163,7 +192,11 @@ class ModelUpdateLaw:
                 prior_rel=PRIOR_REL,
                 warm=st.params,
             )
-            st.params, st.fit_error = res.params, None
+            # a model error that barely stands out of the noise moves the model only a little (noise alone: not at
+            # all), so that the refit does not copy noise into a right model
+            weight = 1.0 - 1.0 / st.evidence if st.evidence > 1.0 else 0.0
+            st.params, st.fit_error = shrink(st.params, res.params, self.free, weight), None
+            st.weight = weight
         except HostILCError as exc:  # the trials do not determine a parameter: keep the previous estimate
             st.fit_error = str(exc)
         # 2. what the identified model does not explain
@@ -196,10 +229,20 @@ class ModelUpdateLaw:
                 "model_maer": sol.maer,
                 "step": st.step,
                 "fit_error": st.fit_error,
+                "evidence": st.evidence,
+                "refit_weight": st.weight,
                 "params": {k: getattr(st.params, k) for k in self.free},
             }
         )
         return np.clip(nxt, 0.0, pb.v_top**2)
+
+    def _evidence(self, params: DEAParams) -> float:
+        """How far the trials the refit uses stand out of their noise under ``params`` (see :func:`evidence`)."""
+        pb = self.playback
+        plant = pb.plant(params)
+        res = [r.y - pb.at_knots(pb.play(plant, pb.codes_of(r.volts)).x) for r in self.state.records]
+        sigma = float(np.median([noise_sigma(r.y) for r in self.state.records]))
+        return evidence(res, sigma, lambda x: qfilter(x, self.q_cutoff_hz, self.dt), self._filter_noise_gain())
 
     def _filter_noise_gain(self) -> float:
         """How much of white noise's deviation the residual's zero-phase low-pass lets through."""
