@@ -155,3 +155,22 @@ def test_a_right_model_is_not_pulled_around_by_noise():
     floor = bi.best_input(P, y_d, PB).maer
     assert max(res.maer) <= 1.05 * floor
     assert max(h["refit_weight"] for h in law.state.history) < 0.6  # noise alone moves the model little, if at all
+
+
+def test_identify_estimates_zeta_from_the_return_phases_of_a_learn_run(tmp_path, capsys):
+    """The floor on M-like trajectories is friction on the way back: identify --from a learn run recovers ζ from
+    those return phases (the knots the run held at Vmax are the voltage as played, so they are accepted)."""
+    true = tmp_path / "true.toml"
+    true.write_text(P.replace(zeta=P.zeta * 1.3, name="true").to_toml())
+    ref = tmp_path / "rise-and-return.csv"
+    t, y_d = grid()
+    ref.write_text("t,y\n" + "".join(f"{a:.2f},{b:.9f}\n" for a, b in zip(t, y_d, strict=True)))
+    run_dir = tmp_path / "run"
+    port = f"sim://?config={ROBOT}&speed=40&mocap_noise_cm=0.002&plant={true}"
+    assert main(["learn", "--port", port, "--config", str(ROBOT), "--trajectory", str(ref), "--trials", "3",
+                 "--run-dir", str(run_dir), "--json"]) == 0  # fmt: skip
+    out = tmp_path / "identified.toml"
+    assert main(["identify", "--from", str(run_dir), "--free", "zeta,alpha,beta", "--no-plot", "--out", str(out),
+                 "--json"]) == 0  # fmt: skip
+    capsys.readouterr()
+    assert DEAParams.from_toml(out).zeta == pytest.approx(P.zeta * 1.3, rel=0.05)

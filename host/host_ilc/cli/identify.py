@@ -197,7 +197,9 @@ def cmd_identify(args) -> int:
             finally:
                 run.unlock()
         est, val, _how = records_from_run(run)
-    result = fit(est, base, free, validation=val, starts=args.starts, v_max=v_top)
+    # a learn run's trials record the voltage as played: knots held at Vmax are exact, not a clipped command
+    played = run.meta.get("kind") != "identify"
+    result = fit(est, base, free, validation=val, starts=args.starts, v_max=v_top, allow_vmax=played)
     out = args.out or run.path / "plant-identified.toml"
     write_text(out, result.params.to_toml())
     summary = {**result.to_dict(), "run_dir": str(run.path), "plant_toml": str(out)}
