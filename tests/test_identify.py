@@ -217,7 +217,7 @@ def test_identify_on_the_simulated_device_writes_a_plant_every_command_accepts(t
 def test_identify_from_a_learn_run_and_errors(tmp_path, capsys):
     run = tmp_path / "learn"
     url = f"sim://?config={ROBOT}&speed=40"
-    assert main(["learn", "--port", url, "--config", str(ROBOT), "--trajectory", "S", "--trials", "4",
+    assert main(["learn", "--law", "norm-optimal", "--port", url, "--config", str(ROBOT), "--trajectory", "S", "--trials", "4",
                  "--run-dir", str(run)]) == 0  # fmt: skip
     capsys.readouterr()
     rc = main(["identify", "--from", str(run), "--free", "alpha,beta", "--no-plot", "--json"])

@@ -439,7 +439,9 @@ def test_learn_on_a_sim_device_pty_with_csv_takes(tmp_path):
     out = json.loads(done.stdout)
     assert [r["status"] for r in out["trials"]] == ["ok"] * 3, out["trials"]
     assert out["law"] == "model-update"  # learn's default: it plans ITN 0 on the nominal plant, at its floor
-    assert out["maer"][-1] <= 1.5 * out["floor_maer"]
+    # measured through the takes (frames interpolated to the knots), noise-free: near the floor (the old default
+    # law, from u0 = 0, is above 50 % after three trials)
+    assert out["maer"][-1] <= 2.5 * out["floor_maer"]
     assert sorted(p.name for p in takes.iterdir()) == ["take-0001.csv", "take-0002.csv", "take-0003.csv"]
     trial = json.loads((run_dir / "trials" / "0002" / "trial.json").read_text())
     assert trial["alignment"] == "sync" and trial["measurement"]["origin"].endswith("take-0003.csv")
