@@ -174,3 +174,20 @@ def test_identify_estimates_zeta_from_the_return_phases_of_a_learn_run(tmp_path,
                  "--json"]) == 0  # fmt: skip
     capsys.readouterr()
     assert DEAParams.from_toml(out).zeta == pytest.approx(P.zeta * 1.3, rel=0.05)
+
+
+def test_simulate_prints_both_floors_and_refuses_an_out_of_reach_trajectory(tmp_path, capsys):
+    far = tmp_path / "far.csv"
+    far.write_text("t,y\n0,0\n4,1.0\n8,1.5\n")
+    assert main(["simulate", "--trajectory", str(far), "--model", "voltage", "--iterations", "1", "--no-plot"]) == 2
+    assert "out of reach" in capsys.readouterr().err
+    ref = tmp_path / "short-m.csv"
+    t, y_d = grid()
+    ref.write_text("t,y\n" + "".join(f"{a:.2f},{b:.9f}\n" for a, b in zip(t, y_d, strict=True)))
+    assert main(["simulate", "--trajectory", str(ref), "--model", "voltage", "--law", "model-update", "--iterations",
+                 "2", "--mismatch", "0.2", "--seed", "1", "--json"]) == 0  # fmt: skip
+    out = json.loads(capsys.readouterr().out)
+    truth = draw_mismatch(P, 0.2, np.random.default_rng(1))
+    assert out["floor_maer_nominal"] == pytest.approx(bi.best_input(P, y_d, PB).maer)
+    assert out["floor_maer_true"] == pytest.approx(bi.best_input(truth, y_d, PB).maer, rel=1e-6)
+    assert out["final_over_floor"] == pytest.approx(out["maer"][-1] / out["floor_maer_true"])

@@ -94,6 +94,11 @@ def register(sub) -> None:
         help="iterations drawn in the tracking figure, e.g. 1,5,10 (default: 1,5,10,20,50 up to N)",
     )
     sim.add_argument("--no-plot", action="store_true", help="write no figures (they need matplotlib)")
+    sim.add_argument(
+        "--force",
+        action="store_true",
+        help="simulate a trajectory whose predicted floor (--model voltage) is above 50 %% MAER (refused by default)",
+    )
     sim.set_defaults(func=cmd_simulate)
 
 
@@ -245,12 +250,13 @@ def _write_simulation(args, result, summary, shown) -> None:
 def _floors(args, traj, params, truth) -> dict:
     """The predicted floor on the nominal plant (what a lab knows before trial 1) and, in a simulation, the
     simulated robot's own, both on the device's 25 Hz knots; with lines that say why."""
-    from host_ilc.lab.reach import playback_for, predict_floor
+    from host_ilc.lab.reach import check_reach, playback_for, predict_floor
     from host_ilc.learning.best_input import describe
 
     pb = playback_for(None, params)
     _t, y_k = traj.sample(1.0 / pb.knot_rate_hz)
     nominal = predict_floor(params, y_k, pb)
+    check_reach(nominal, traj.name, params.label, args.force)
     lines = describe(nominal, params.label)
     true = nominal
     if truth is not None:
