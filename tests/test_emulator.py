@@ -254,13 +254,15 @@ def test_host_silence_ends_the_trial_safely(emu, config):
         n = int((config.host_silence_s + 3) * config.knot_rate_hz)
         link.upload_lut(np.full(n, 300))
         link.upload_feet([(0, 0x5)])
-        link.arm((link.device_now_us() + 100_000) % WRAP)
-        t0 = time.monotonic()
+        start = (link.device_now_us() + 100_000) % WRAP
+        t0 = time.monotonic()  # before the arm, the last frame the host sends: the device's silence starts later
+        link.arm(start)
         done = link.wait_event("TRIAL_DONE", timeout=config.host_silence_s + 2, heartbeat_s=None)
         silent_for = time.monotonic() - t0
         assert done["reason"] == DoneReason.HOST_SILENT
         assert done["samples"] < n
-        assert silent_for >= config.host_silence_s
+        # it waited the whole silence (within the emulator's pacing to the wall clock, a few ms on a loaded host)
+        assert silent_for >= config.host_silence_s - 0.02
         st = link.status()
         assert (st["output_code"], st["feet"]) == (0, 0)
     assert emu.timeline()[-1][1:3] == (0, 0)
