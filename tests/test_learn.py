@@ -345,7 +345,9 @@ def _learn_cmd(run_dir, *extra):
 
 def test_resume_after_kill_mid_trial_loses_and_duplicates_nothing(tmp_path):
     run_dir = tmp_path / "run"
-    args = ["--config", str(ROBOT), "--trajectory", "S", "--trials", "4"]
+    # norm-optimal: its inputs move continuously with the data, so a clean run's can be compared with a resumed
+    # one's (model-update's tables are linear programmes' vertices; its exact replay is checked by --resume itself)
+    args = ["--config", str(ROBOT), "--trajectory", "S", "--trials", "4", "--law", "norm-optimal"]
     env = {**os.environ, "PYTHONUNBUFFERED": "1"}
     proc = subprocess.Popen(_learn_cmd(run_dir, *args), stdout=subprocess.PIPE, stderr=subprocess.STDOUT, env=env)
     deadline = time.monotonic() + 60
@@ -439,9 +441,9 @@ def test_learn_on_a_sim_device_pty_with_csv_takes(tmp_path):
     out = json.loads(done.stdout)
     assert [r["status"] for r in out["trials"]] == ["ok"] * 3, out["trials"]
     assert out["law"] == "model-update"  # learn's default: it plans ITN 0 on the nominal plant, at its floor
-    # measured through the takes (frames interpolated to the knots), noise-free: near the floor (the old default
-    # law, from u0 = 0, is above 50 % after three trials)
-    assert out["maer"][-1] <= 2.5 * out["floor_maer"]
+    # measured through the takes (frames interpolated to the knots, aligned by the sync column): every trial
+    # tracks from the first (the old default law, from u0 = 0, is above 30 % after three trials)
+    assert max(out["maer"]) < 2.0
     assert sorted(p.name for p in takes.iterdir()) == ["take-0001.csv", "take-0002.csv", "take-0003.csv"]
     trial = json.loads((run_dir / "trials" / "0002" / "trial.json").read_text())
     assert trial["alignment"] == "sync" and trial["measurement"]["origin"].endswith("take-0003.csv")
