@@ -133,7 +133,7 @@ def test_evidence_is_one_for_noise_and_grows_with_a_repeating_model_error():
 
     rng = np.random.default_rng(5)
     law = ModelUpdateLaw(P, DT, PB)
-    gain = law._filter_noise_gain()
+    gain = law.noise_gain
 
     def smooth(x):
         return qfilter(x, 1.0, DT)

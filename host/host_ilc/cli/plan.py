@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import argparse
 import json
 from pathlib import Path
 
@@ -29,7 +30,7 @@ def register(sub) -> None:
         "your robot's from host-ilc identify) and print its MAER, the floor no learning law can beat there, and "
         "which stretches of the trial limit it and why.",
         epilog=EPILOG,
-        formatter_class=__import__("argparse").RawDescriptionHelpFormatter,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     p.add_argument("--trajectory", required=True, metavar="{S,M,PATH.csv}", help="reference: S, M or a 't,y' CSV")
     p.add_argument(

@@ -3,18 +3,12 @@ one that is clearly out of reach (:mod:`host_ilc.learning.best_input` does the s
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 
 from host_ilc.errors import HostILCError
 from host_ilc.learning.best_input import OUT_OF_REACH_PERCENT, BestInput, best_input
 from host_ilc.robot.params import DEAParams
 from host_ilc.robot.playback import Playback
-
-#: The resolution of the default amplifier: 10 bits over 5 kV.
-DEFAULT_RESOLUTION_BITS = 10
-DEFAULT_FULL_SCALE_KV = 5.0
 
 
 class OutOfReachError(HostILCError, ValueError):
@@ -23,10 +17,7 @@ class OutOfReachError(HostILCError, ValueError):
 
 def playback_for(config, params: DEAParams) -> Playback:
     """The device's playback for a robot configuration (None: the defaults), capped at the plant's Vmax."""
-    if config is None:
-        kv = DEFAULT_FULL_SCALE_KV / ((1 << DEFAULT_RESOLUTION_BITS) - 1)
-        return Playback(25, 1000, kv, math.floor(params.v_max / kv + 1e-9))
-    return Playback.of(config, params.v_max)
+    return Playback.default(params.v_max) if config is None else Playback.of(config, params.v_max)
 
 
 def predict_floor(params: DEAParams, y_d: np.ndarray, playback: Playback) -> BestInput:

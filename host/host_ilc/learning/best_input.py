@@ -85,6 +85,28 @@ STRETCH_FRACTION = 0.5
 OUT_OF_REACH_PERCENT = 50.0
 
 
+#: Each cause of a limited stretch: (what it means, the same in at most 46 characters).
+CAUSES = {
+    "vmax": ("Vmax: the robot cannot follow even at full voltage", "Vmax: too far or too fast even at full voltage"),
+    "friction": (
+        "friction on the way back: at 0 V the robot sticks before it returns",
+        "friction: at 0 V it cannot come back faster",
+    ),
+    "dead-zone": (
+        "the dead zone: the robot sticks below the voltage that breaks it free",
+        "dead zone: stuck below its breakaway voltage",
+    ),
+    "resolution": (
+        "the output resolution (one code step) and the knot spacing",
+        "resolution: one code step, the knot spacing",
+    ),
+    "trade-off": (
+        "given up on purpose: the table leads or lags here to lower a limited stretch's error",
+        "trade-off: spread from a limited stretch",
+    ),
+}
+
+
 @dataclass(frozen=True)
 class Stretch:
     """A stretch of the trial where the floor's error is large, and why (times in s, error in cm)."""
@@ -96,24 +118,12 @@ class Stretch:
 
     @property
     def words(self) -> str:
-        return {
-            "vmax": "Vmax: the robot cannot follow even at full voltage",
-            "friction": "friction on the way back: at 0 V the robot sticks before it returns",
-            "dead-zone": "the dead zone: the robot sticks below the voltage that breaks it free",
-            "resolution": "the output resolution (one code step) and the knot spacing",
-            "trade-off": "given up on purpose: the table leads or lags here to lower a limited stretch's error",
-        }[self.cause]
+        return CAUSES[self.cause][0]
 
     @property
     def brief(self) -> str:
         """The cause in at most 46 characters (a console line)."""
-        return {
-            "vmax": "Vmax: too far or too fast even at full voltage",
-            "friction": "friction: at 0 V it cannot come back faster",
-            "dead-zone": "dead zone: stuck below its breakaway voltage",
-            "resolution": "resolution: one code step, the knot spacing",
-            "trade-off": "trade-off: spread from a limited stretch",
-        }[self.cause]
+        return CAUSES[self.cause][1]
 
     def to_dict(self) -> dict:
         return {
@@ -144,7 +154,7 @@ class BestInput:
     stretches : list of Stretch
         Where the error is large and why.
     iterations : int
-        Gauss–Newton iterations run.
+        Linearised minimax steps run.
     seconds : float
         Wall time of the solve.
     """
@@ -157,11 +167,6 @@ class BestInput:
     stretches: list[Stretch] = field(default_factory=list)
     iterations: int = 0
     seconds: float = 0.0
-
-    @property
-    def v2(self) -> np.ndarray:
-        """The table as a ``v2``-domain input (kV² per knot)."""
-        return self.volts**2
 
     def to_dict(self) -> dict:
         return {
@@ -417,14 +422,17 @@ def _solve(params, y_d, playback, start, max_iterations, tolerance, row_fraction
     pb = playback
     plant = pb.plant(params)
     top = float(pb.top_code)
+
+    def play(c, integer=False):
+        run = run_codes(plant, pb, c, integer)
+        return run, pb.at_knots(run.x)
+
     codes = inverse_codes(params, pb, y_d)
-    run = run_codes(plant, pb, codes, integer=False)
-    x = pb.at_knots(run.x)
+    run, x = play(codes)
     emax = float(np.max(np.abs(y_d - x)))
     if start is not None:  # a warm start, unless the model's inverse is already better (a start far off sticks)
         warm = np.clip(np.asarray(start, float), 0.0, top)
-        run_w = run_codes(plant, pb, warm, integer=False)
-        x_w = pb.at_knots(run_w.x)
+        run_w, x_w = play(warm)
         e_w = float(np.max(np.abs(y_d - x_w)))
         if e_w < emax:
             codes, run, x, emax = warm, run_w, x_w, e_w
@@ -444,8 +452,7 @@ def _solve(params, y_d, playback, start, max_iterations, tolerance, row_fraction
             continue
         delta, predicted = step
         cand = codes + delta
-        run_c = run_codes(plant, pb, cand, integer=False)
-        x_c = pb.at_knots(run_c.x)
+        run_c, x_c = play(cand)
         e_c = float(np.max(np.abs(y_d - x_c)))
         if e_c < emax:
             gain = (emax - predicted) / emax
@@ -464,8 +471,7 @@ def _solve(params, y_d, playback, start, max_iterations, tolerance, row_fraction
         if delta is None:
             break
         cand = codes + delta
-        run_c = run_codes(plant, pb, cand, integer=False)
-        x_c = pb.at_knots(run_c.x)
+        run_c, x_c = play(cand)
         e_c = np.abs(y_d - x_c)
         if float(np.max(e_c)) <= cap * (1.0 + POLISH_SLACK) and float(np.mean(e_c)) < mean:
             codes, run, x, mean = cand, run_c, x_c, float(np.mean(e_c))
@@ -474,20 +480,17 @@ def _solve(params, y_d, playback, start, max_iterations, tolerance, row_fraction
     cont = 100.0 * emax / y_max if y_max > 0 else float("nan")
     jac = jacobian(plant, pb, run)
     ints = _round(codes, jac, y_d - x, pb.top_code)
-    run_i = run_codes(plant, pb, ints, integer=True)
-    x_i = pb.at_knots(run_i.x)
+    run_i, x_i = play(ints, integer=True)
     # rounding to nearest as a check: keep whichever the exact plant prefers
     near = np.clip(np.round(codes), 0, pb.top_code).astype(np.int64)
-    run_n = run_codes(plant, pb, near, integer=True)
-    x_n = pb.at_knots(run_n.x)
+    run_n, x_n = play(near, integer=True)
     if np.max(np.abs(y_d - x_n)) < np.max(np.abs(y_d - x_i)):
         ints, run_i, x_i = near, run_n, x_n
     for _ in range(INTEGER_ROUNDS):  # codes moved one step where the Jacobian says the largest error falls
         cand = _integer_search(ints, jac, y_d - x_i, pb.top_code, pb.knot_rate_hz)
         if cand is None:
             break
-        run_c = run_codes(plant, pb, cand, integer=True)
-        x_c = pb.at_knots(run_c.x)
+        run_c, x_c = play(cand, integer=True)
         if not np.max(np.abs(y_d - x_c)) < np.max(np.abs(y_d - x_i)):
             break
         ints, run_i, x_i = cand, run_c, x_c
@@ -499,15 +502,13 @@ def _solve(params, y_d, playback, start, max_iterations, tolerance, row_fraction
         continuous_maer=cont,
         iterations=its,
     )
-    result.stretches = stretches(params, pb, y_d, ints, run_i, resolution_cm)
+    result.stretches = stretches(pb, y_d, ints, run_i, resolution_cm)
     result.seconds = time.perf_counter() - t0
     return result
 
 
 # --------------------------------------------------------------------------- why the floor is what it is
-def stretches(
-    params: DEAParams, pb: Playback, y_d: np.ndarray, codes: np.ndarray, run: PlantRun, resolution_cm: float
-) -> list[Stretch]:
+def stretches(pb: Playback, y_d: np.ndarray, codes: np.ndarray, run: PlantRun, resolution_cm: float) -> list[Stretch]:
     """The stretches of knots whose error is at least :data:`STRETCH_FRACTION` of the largest, each with its cause.
 
     Causes, by what the plant does on the stretch: the robot behind the

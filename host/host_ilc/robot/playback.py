@@ -100,6 +100,12 @@ class Playback:
             raise ValueError(f"kv_per_code = {self.kv_per_code} kV and top_code = {self.top_code} must be positive")
 
     @classmethod
+    def default(cls, v_max_kv: float) -> Playback:
+        """The default device (25 Hz knots, 1 kHz output, 10 bits over 5 kV), capped at ``v_max_kv``."""
+        kv = cls.kv_per_code
+        return cls(top_code=math.floor(v_max_kv / kv + 1e-9))
+
+    @classmethod
     def of(cls, config, v_max_kv: float | None = None) -> Playback:
         """The playback of a :class:`~host_ilc.firmware.robotconfig.RobotConfig` (or anything with its
         ``knot_rate_hz``, ``output_rate_hz``, ``kv_per_code`` and ``vmax_code``), capped at ``v_max_kv``."""

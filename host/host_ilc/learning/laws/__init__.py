@@ -19,8 +19,6 @@ trial k+1.  Laws with a Toeplitz lifted form also expose it, so that
 
 from __future__ import annotations
 
-import math
-
 from host_ilc.errors import LawError
 from host_ilc.learning.laws.adaptive import AdaptiveNormOptimalLaw
 from host_ilc.learning.laws.base import LearningLaw
@@ -96,8 +94,7 @@ def make_law(
         if params is None:
             raise LawError("the model-update law is model-based and needs the nominal plant")
         if playback is None:
-            kv = 5.0 / 1023
-            playback = Playback(25, 1000, kv, math.floor(params.v_max / kv + 1e-9))
+            playback = Playback.default(params.v_max)
         if abs(1.0 / playback.knot_rate_hz - dt) > 1e-9 * dt:
             raise LawError(
                 f"the model-update law's knots are {1 / playback.knot_rate_hz:g} s apart, the grid's {dt:g} s"

@@ -149,6 +149,9 @@ class ModelUpdateLaw:
         self.free = tuple(free)
         self.y_d: np.ndarray | None = None
         self.state = ModelUpdateState(params)
+        # how much of white noise's deviation the residual's zero-phase low-pass lets through
+        white = np.random.default_rng(0).standard_normal(4096)
+        self.noise_gain = float(np.std(qfilter(white, self.q_cutoff_hz, self.dt)[512:-512]))
 
     # ------------------------------------------------------------------ the LearningLaw interface
     def initial_input(self, y_d: np.ndarray) -> np.ndarray:
@@ -198,7 +201,7 @@ class ModelUpdateLaw:
             st.params, st.fit_error = shrink(st.params, res.params, self.free, weight), None
             st.weight = weight
         except HostILCError as exc:  # the trials do not determine a parameter: keep the previous estimate
-            st.fit_error = str(exc)
+            st.fit_error, st.weight = str(exc), 0.0
         # 2. what the identified model does not explain
         plant = pb.plant(st.params)
         y_hat = pb.at_knots(pb.play(plant, codes).x)
@@ -208,7 +211,7 @@ class ModelUpdateLaw:
         st.residual_raw = avg
         # keep only what stands out of the noise: the average's noise σ is the trial's, times the filter's noise
         # gain, times the running average's; the residual is shrunk by RESIDUAL_SIGMAS of it (soft threshold)
-        sigma = noise_sigma(y) * self._filter_noise_gain() * math.sqrt(self.gain / (2.0 - self.gain))
+        sigma = noise_sigma(y) * self.noise_gain * math.sqrt(self.gain / (2.0 - self.gain))
         st.residual = np.sign(avg) * np.maximum(np.abs(avg) - RESIDUAL_SIGMAS * sigma, 0.0)
         # 3. solve on the identified plant
         sol = best_input(st.params, y_d - st.residual, pb, start=st.codes)
@@ -242,15 +245,7 @@ class ModelUpdateLaw:
         plant = pb.plant(params)
         res = [r.y - pb.at_knots(pb.play(plant, pb.codes_of(r.volts)).x) for r in self.state.records]
         sigma = float(np.median([noise_sigma(r.y) for r in self.state.records]))
-        return evidence(res, sigma, lambda x: qfilter(x, self.q_cutoff_hz, self.dt), self._filter_noise_gain())
-
-    def _filter_noise_gain(self) -> float:
-        """How much of white noise's deviation the residual's zero-phase low-pass lets through."""
-        if not hasattr(self, "_noise_gain"):
-            n = 4096
-            white = np.random.default_rng(0).standard_normal(n)
-            self._noise_gain = float(np.std(qfilter(white, self.q_cutoff_hz, self.dt)[n // 8 : -n // 8]))
-        return self._noise_gain
+        return evidence(res, sigma, lambda x: qfilter(x, self.q_cutoff_hz, self.dt), self.noise_gain)
 
     def learning_column(self, n: int) -> np.ndarray:
         raise HostILCError(
