@@ -33,19 +33,7 @@ from host_ilc.learning.robustness import draw_mismatch  # noqa: E402
 from host_ilc.robot.params import DEAParams  # noqa: E402
 from host_ilc.robot.playback import Playback  # noqa: E402
 from host_ilc.robot.trajectory import builtin  # noqa: E402
-
-
-def own(name: str) -> np.ndarray:
-    if name == "bump":
-        t = np.arange(0.0, 30.0 + 1e-9, 0.04)
-        return 0.15 * np.sin(np.pi * t / 15.0) ** 2
-    s = np.arange(0.0, 24.0 + 1e-9, 0.04)
-
-    def step(a, t0, t1):
-        x = np.clip((s - t0) / (t1 - t0), 0.0, 1.0)
-        return a * x * x * (3 - 2 * x)
-
-    return step(0.08, 0, 4) + step(0.12, 8, 12) + step(-0.08, 16, 20)
+from learn_model_update import references  # noqa: E402  (bench/ is the script's folder: its own trajectories)
 
 
 def coordinate_search(params, pb, y_d, codes, max_sweeps=4):
@@ -90,13 +78,13 @@ def main() -> None:
     args = parser.parse_args()
     nominal = DEAParams.preset("default")
     plants = {"default": nominal, "draw A": draw_mismatch(nominal, 0.2, np.random.default_rng(1))}
-    refs = {"S": builtin("S").sample(0.04)[1], "M": builtin("M").sample(0.04)[1], "bump": own("bump"),
-            "stairs": own("stairs")}  # fmt: skip
+    refs = {"S": builtin("S").sample(0.04)[1], "M": builtin("M").sample(0.04)[1],
+            **{name: y for name, (_t, y) in references().items()}}  # fmt: skip
     cases = [("M", "default")] if args.quick else [(r, p) for p in plants for r in refs]
     print(f"{'trajectory':<10} {'plant':<8} {'knots':>5}  {'solver %':>9}  {'time s':>6}  {'reference %':>11}  ratio")
     for rname, pname in cases:
         params, y_d = plants[pname], refs[rname]
-        pb = Playback(top_code=int(np.floor(params.v_max / Playback().kv_per_code + 1e-9)))
+        pb = Playback.default(params.v_max)
         bi._SOLVED.clear()
         t0 = time.perf_counter()
         sol = bi.best_input(params, y_d, pb)

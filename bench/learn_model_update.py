@@ -53,19 +53,25 @@ NOISES = (0.002, 0.005)
 LAWS = ("model-update", "norm-optimal")
 
 
-def own_trajectories(folder: Path) -> dict[str, str]:
-    """This bench's two references, written as CSV files (t in s, y in cm)."""
+def references() -> dict[str, tuple[np.ndarray, np.ndarray]]:
+    """This bench's two references (also bench/best_input.py's): name -> (t in s, y in cm) on the 25 Hz knots."""
     t = np.arange(0.0, 30.0 + 1e-9, 0.04)
-    bump = 0.15 * np.sin(np.pi * t / 15.0) ** 2
     s = np.arange(0.0, 24.0 + 1e-9, 0.04)
 
-    def smoothstep(a, b, t0, t1):
+    def step(a, t0, t1):
         x = np.clip((s - t0) / (t1 - t0), 0.0, 1.0)
-        return (b - a) * x * x * (3 - 2 * x)
+        return a * x * x * (3 - 2 * x)
 
-    stairs = smoothstep(0, 0.08, 0, 4) + smoothstep(0, 0.12, 8, 12) + smoothstep(0, -0.08, 16, 20)
+    return {
+        "bump": (t, 0.15 * np.sin(np.pi * t / 15.0) ** 2),
+        "stairs": (s, step(0.08, 0, 4) + step(0.12, 8, 12) + step(-0.08, 16, 20)),
+    }
+
+
+def own_trajectories(folder: Path) -> dict[str, str]:
+    """:func:`references` written as CSV files (t in s, y in cm) for ``learn``."""
     out = {}
-    for name, tt, yy in (("bump", t, bump), ("stairs", s, stairs)):
+    for name, (tt, yy) in references().items():
         path = folder / f"{name}.csv"
         path.write_text("t,y\n" + "".join(f"{a:.2f},{b:.9f}\n" for a, b in zip(tt, yy, strict=True)))
         out[name] = str(path)
