@@ -39,6 +39,7 @@ def noise_maer(noise_cm: float, y_d: np.ndarray) -> float:
     the measurement can tell; two such trials differ by noise. (Knots interpolated between frames carry a
     little less noise than a frame, so this is an upper estimate.)
     """
+    from scipy.integrate import trapezoid  # numpy's own is numpy >= 2 only; pyproject allows numpy 1.24
     from scipy.special import ndtr
 
     y_d = np.asarray(y_d, dtype=float)
@@ -47,7 +48,7 @@ def noise_maer(noise_cm: float, y_d: np.ndarray) -> float:
         raise ValueError("MAER is undefined for a trajectory that is zero everywhere")
     x = np.linspace(0.0, 12.0, 24_001)
     tail = 1.0 - (2.0 * ndtr(x) - 1.0) ** y_d.size
-    return 100.0 * float(noise_cm) * float(np.trapezoid(tail, x)) / peak
+    return 100.0 * float(noise_cm) * float(trapezoid(tail, x)) / peak
 
 
 def noise_figures(noise_cm: float | None, y_d: np.ndarray) -> dict:
