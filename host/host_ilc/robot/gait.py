@@ -74,6 +74,9 @@ class Gait:
     contract: int | None = None
     switches: tuple[Switch, ...] = ()
     source: str = "<gait>"
+    #: The direction one cycle moves the body centre, body frame, degrees (0: towards foot 1); None when the
+    #: gait is not a step (``docs/crawling.md``).
+    heading_deg: float | None = None
 
     @property
     def timed(self) -> bool:
@@ -131,6 +134,8 @@ class Gait:
         lines.append(f"name = {_quote(self.name)}")
         if self.description:
             lines.append(f"description = {_quote(self.description)}")
+        if self.heading_deg is not None:
+            lines.append(f"heading_deg = {self.heading_deg!r}")
         if self.timed:
             for sw in self.switches:
                 lines += ["", "[[switch]]"]
@@ -149,6 +154,8 @@ class Gait:
             ]
         else:
             out.update(expand=feet_list(self.expand), contract=feet_list(self.contract))
+        if self.heading_deg is not None:
+            out["heading_deg"] = self.heading_deg
         return out
 
 
@@ -198,7 +205,7 @@ def feet_list(mask: int) -> list[int]:
 
 def from_mapping(data: dict, source: str = "<gait>") -> Gait:
     """A gait from a parsed TOML table (see the module docstring); every key is checked."""
-    known = {"name", "description", "expand", "contract", "switch"}
+    known = {"name", "description", "expand", "contract", "switch", "heading_deg"}
     unknown = sorted(set(data) - known)
     if unknown:
         raise GaitError(f"{source}: unknown key {unknown[0]!r}; a gait has {', '.join(sorted(known))}")
@@ -206,6 +213,10 @@ def from_mapping(data: dict, source: str = "<gait>") -> Gait:
     description = data.get("description", "")
     if not isinstance(name, str) or not isinstance(description, str):
         raise GaitError(f"{source}: name and description must be strings")
+    heading = data.get("heading_deg")
+    if heading is not None and (isinstance(heading, bool) or not isinstance(heading, (int, float)) or not math.isfinite(heading)):
+        raise GaitError(f"{source}: heading_deg = {heading!r} must be a number of degrees (0: towards foot 1)")
+    heading = None if heading is None else float(heading)
     has_motion = "expand" in data or "contract" in data
     if has_motion and "switch" in data:
         raise GaitError(
@@ -221,6 +232,7 @@ def from_mapping(data: dict, source: str = "<gait>") -> Gait:
             expand=feet_mask(data["expand"], f"{source}: expand"),
             contract=feet_mask(data["contract"], f"{source}: contract"),
             source=source,
+            heading_deg=heading,
         )
     switches = data.get("switch")
     if not isinstance(switches, list) or not switches:
@@ -250,7 +262,7 @@ def from_mapping(data: dict, source: str = "<gait>") -> Gait:
             raise GaitError(f"{where}: fraction = {value} must lie in 0 to 1 (of the trial's length)")
         mask = feet_mask(sw["feet"], f"{where}: feet")
         out.append(Switch(mask, at_s=float(value)) if key == "at_s" else Switch(mask, fraction=float(value)))
-    return Gait(name, description, switches=tuple(out), source=source)
+    return Gait(name, description, switches=tuple(out), source=source, heading_deg=heading)
 
 
 BUILTIN: dict[str, Gait] = {
@@ -268,15 +280,50 @@ BUILTIN: dict[str, Gait] = {
 }
 
 
+#: The gait library that ships with host-ilc: the paper's periodic movement and one gait per step heading.
+LIBRARY_PATH = Path(__file__).with_name("gaits.toml")
+
+
+def load_library(path: str | Path = LIBRARY_PATH) -> dict[str, Gait]:
+    """The gaits of a library file (``[gait.NAME]`` tables, the format of :data:`LIBRARY_PATH`), by name."""
+    path = Path(path)
+    text = read_text(path, GaitError, "gait library")
+    data = parse_toml(text, path, GaitError, "gait library")
+    extra = sorted(set(data) - {"gait"})
+    if extra or not isinstance(data.get("gait"), dict) or not data["gait"]:
+        raise GaitError(
+            f"{path}: a gait library holds [gait.NAME] tables only (found {extra[0] if extra else 'no [gait.NAME]'}); "
+            f"see {LIBRARY_PATH.name} in host-ilc for the format"
+        )
+    out = {}
+    for name, table in data["gait"].items():
+        if not isinstance(table, dict):
+            raise GaitError(f"{path}: gait.{name} must be a table ([gait.{name}])")
+        if "name" in table:
+            raise GaitError(f"{path}: [gait.{name}] names itself by its table; drop its name = key")
+        out[name] = from_mapping({"name": name, **table}, f"{path} [gait.{name}]")
+    return out
+
+
+def library() -> dict[str, Gait]:
+    """The shipped library (:data:`LIBRARY_PATH`)."""
+    return load_library(LIBRARY_PATH)
+
+
 def load(spec: str | Path) -> Gait:
-    """A built-in gait by name (:data:`BUILTIN`) or a gait TOML file."""
+    """A built-in gait by name (:data:`BUILTIN`), one of the shipped library's (:func:`library`), or a gait
+    TOML file."""
     if isinstance(spec, str) and spec in BUILTIN:
         return BUILTIN[spec]
+    lib = library()
+    if isinstance(spec, str) and spec in lib:
+        return lib[spec]
     path = Path(spec)
     if not path.exists():
         raise GaitError(
-            f"gait {str(spec)!r} is neither a built-in gait ({', '.join(BUILTIN)}) nor an existing TOML file; give "
-            "one of those names or a path (the format is in docs/learn.md, section 'Gaits')"
+            f"gait {str(spec)!r} is neither a built-in gait ({', '.join(BUILTIN)}), one of the library's "
+            f"({', '.join(lib)}) nor an existing TOML file; give one of those names or a path (the format is in "
+            "docs/learn.md, section 'Gaits')"
         )
     text = read_text(path, GaitError, "gait")
     return from_mapping(parse_toml(text, path, GaitError, "gait"), str(path))

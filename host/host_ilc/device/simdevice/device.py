@@ -39,6 +39,7 @@ from host_ilc.protocol.spec import (
     ProtocolError,
 )
 from host_ilc.robot.params import DEAParams
+from host_ilc.robot.planar import PlanarParams, integrate, masks_at
 from host_ilc.robot.plant import VoltagePlant
 from host_ilc.robot.playback import Amplifier, slot_codes  # slot_codes: re-exported for the device's tests
 
@@ -81,6 +82,9 @@ class SimConfig:
     amp_rc_hz: float = 0.0  # the analogue chain after the output (robot.playback.Amplifier): RC corner, Hz (0: none)
     amp_lag_ms: float = 0.0  # and the HV amplifier's first-order lag, ms (0: none)
     seed: int = 0
+    #: The planar robot (host_ilc.robot.planar): its geometry and imperfections, and where it starts.
+    planar: PlanarParams = field(default_factory=PlanarParams)
+    start_pose: tuple[float, float, float] = (0.0, 0.0, 0.0)  # x cm, y cm, heading rad
 
     @property
     def kv_per_code(self) -> float:
@@ -113,14 +117,23 @@ class MocapStream:
         #: The latest trial's true displacement at its knots, cm: the simulated robot without the camera's noise
         #: (what a measurement is compared with to tell its error from the tracking error).
         self.truth_at_knots: np.ndarray | None = None
+        #: The planar pose at every frame of the latest trial (see :meth:`pose_frames`), or None for a 1D robot.
+        self._pose: dict[str, np.ndarray] | None = None
 
-    def publish(self, t_host: np.ndarray, x: np.ndarray, sync_host: float, offset_s: float) -> None:
+    def publish(
+        self, t_host: np.ndarray, x: np.ndarray, sync_host: float | None, offset_s: float, pose: dict | None = None
+    ) -> None:
+        """A trial's frames (host times, displacement cm); ``pose``, for a planar robot: arrays ``x``, ``y``
+        (body centre, cm), ``heading`` (rad), ``feet`` (n, 4, 2) cm, as the camera sees them, and the same keys
+        prefixed ``true_`` without its noise."""
         with self._lock:
             self.offset_s = offset_s
             self._frame0 += self._t.size
             self._t = np.asarray(t_host) + offset_s
             self._x = np.asarray(x)
-            self.sync_times.append(sync_host + offset_s)
+            self._pose = None if pose is None else {k: np.asarray(v) for k, v in pose.items()}
+            if sync_host is not None:  # None: frames of the robot at rest, no trial
+                self.sync_times.append(sync_host + offset_s)
 
     @property
     def end_host(self) -> float:
@@ -134,6 +147,49 @@ class MocapStream:
             ready = self._t <= now_host + self.offset_s
             n = int(np.count_nonzero(ready))
             return np.arange(self._frame0, self._frame0 + n), self._t[:n].copy(), self._x[:n].copy()
+
+    def pose_frames(self, now_host: float) -> tuple[np.ndarray, np.ndarray, dict[str, np.ndarray]] | None:
+        """(frame numbers, mocap times s, pose arrays as given to :meth:`publish`) of the latest trial's frames
+        whose time has passed by host time ``now_host``; None when the robot is not planar."""
+        with self._lock:
+            if self._pose is None:
+                return None
+            n = int(np.count_nonzero(self._t <= now_host + self.offset_s))
+            return (
+                np.arange(self._frame0, self._frame0 + n),
+                self._t[:n].copy(),
+                {k: v[:n].copy() for k, v in self._pose.items()},
+            )
+
+    def freeze_pose_after(self, t_host: float) -> None:
+        """The robot stopped at host time ``t_host`` (a trial ended early): later frames show it there."""
+        with self._lock:
+            if self._pose is None or not self._t.size:
+                return
+            i = max(int(np.searchsorted(self._t, t_host + self.offset_s, side="right")) - 1, 0)
+            for key, v in self._pose.items():
+                v[i + 1 :] = v[i]
+
+    def latest_pose(self, now_host: float):
+        """``(host time s, x cm, y cm, heading rad, feet (4, 2) cm, truth)`` of the latest frame taken by
+        ``now_host`` (``truth``: ``(x, y, heading, feet)`` without the camera's noise); None before any."""
+        with self._lock:
+            if self._pose is None or not self._t.size:
+                return None
+            n = int(np.count_nonzero(self._t <= now_host + self.offset_s))
+            if n == 0:
+                return None
+            i = n - 1
+            p = self._pose
+            truth = (float(p["true_x"][i]), float(p["true_y"][i]), float(p["true_heading"][i]), p["true_feet"][i].copy())
+            return (
+                float(self._t[i] - self.offset_s),
+                float(p["x"][i]),
+                float(p["y"][i]),
+                float(p["heading"][i]),
+                p["feet"][i].copy(),
+                truth,
+            )
 
 
 @dataclass
@@ -164,7 +220,11 @@ class SimDevice:
         self.boot_count = 0
         self.rx_errors = 0
         self._out = bytearray()
+        #: The planar robot's true pose (x cm, y cm, heading rad): it stays where it is through resets.
+        self.pose = tuple(float(v) for v in self.config.start_pose)
+        self._track: dict | None = None  # the latest trial's planar motion at its frames (true, host times)
         self.boot(0.0, BootReason.POWER_ON)
+        self._publish_rest(0.0)
 
     # ------------------------------------------------------------ clock
     def device_us(self, now: float) -> int:
@@ -304,6 +364,7 @@ class SimDevice:
         assert trial is not None
         played = int(np.searchsorted(trial.knot_host, when, side="right")) if trial.started_sent else 0
         self.safe(when)
+        self._stop_robot(when, trial)
         self.state = DeviceState.READY if self.lut_state == LutState.VERIFIED else DeviceState.IDLE
         self.trial = None
         self._event("TRIAL_DONE", when, reason=int(reason), samples=played, overruns=0, worst_latency_us=0)
@@ -540,7 +601,13 @@ class SimDevice:
         self.mocap.truth_at_knots = np.interp(t_knot, t_robot, run.x)
         if c.mocap_noise_cm > 0:
             x = x + c.mocap_noise_cm * self.rng.standard_normal(x.size)
-        self.mocap.publish(start + t_mocap * per_host, x, start, c.mocap_offset_s)
+        # the planar robot: the feet the firmware switches at their knots, off after the last knot
+        masks = masks_at(t_robot.size, self.feet_events, c.output_rate_hz / c.knot_rate_hz)
+        masks[t_out.size :] = 0
+        track = integrate(run.x, masks, c.planar, self.pose)
+        pose = self._frames_of(track, t_robot, t_mocap)
+        self._track = {"t_host": start + t_mocap * per_host, **{k[5:]: v for k, v in pose.items() if k[:5] == "true_"}}
+        self.mocap.publish(start + t_mocap * per_host, x, start, c.mocap_offset_s, pose=pose)
         return Trial(
             start_host=start,
             knot_host=start + t_knot * per_host,
@@ -549,6 +616,50 @@ class SimDevice:
             feet_events=list(self.feet_events),
             end_host=start + t_out[-1] * per_host,
         )
+
+    # ------------------------------------------------------------ the planar robot
+    def _frames_of(self, track, t_robot: np.ndarray, t_frames: np.ndarray) -> dict[str, np.ndarray]:
+        """The planar motion at the camera's frames: true and as filmed (the camera's noise on every marker)."""
+        true = {
+            "x": np.interp(t_frames, t_robot, track.x),
+            "y": np.interp(t_frames, t_robot, track.y),
+            "heading": np.interp(t_frames, t_robot, track.heading),
+            "feet": np.stack(
+                [np.stack([np.interp(t_frames, t_robot, track.feet[:, f, a]) for a in (0, 1)], -1) for f in range(4)],
+                1,
+            ),
+        }
+        out = {"true_" + k: v for k, v in true.items()}
+        sigma = self.config.mocap_noise_cm
+        noise = (lambda shape: sigma * self.rng.standard_normal(shape)) if sigma > 0 else (lambda shape: 0.0)
+        out["x"] = true["x"] + noise(t_frames.shape)
+        out["y"] = true["y"] + noise(t_frames.shape)
+        # the heading of a rigid body whose markers sit at the feet' radius
+        out["heading"] = true["heading"] + noise(t_frames.shape) / self.config.planar.radius_cm
+        out["feet"] = true["feet"] + noise(true["feet"].shape)
+        return out
+
+    def _publish_rest(self, now: float) -> None:
+        """The camera sees the robot at rest (before any trial; after a reset it keeps its last frames)."""
+        c = self.config
+        t_frames = np.arange(0.0, 0.05 + 1e-12, 1.0 / c.mocap_rate_hz)
+        t_robot = np.array([0.0, 1.0])
+        track = integrate(np.zeros(2), np.zeros(2, dtype=int), c.planar, self.pose)
+        pose = self._frames_of(track, t_robot, t_frames)
+        self._track = None
+        self.mocap.publish(now + t_frames, np.zeros(t_frames.size), None, c.mocap_offset_s, pose=pose)
+
+    def _stop_robot(self, when: float, trial: Trial) -> None:
+        """The trial ended at host time ``when``: the robot's pose from then on (feet off: it stays there)."""
+        track = self._track
+        if track is None:
+            return
+        if when >= trial.end_host - 1e-9:
+            i = -1  # complete: where the post-roll leaves it (the feet are off then; it does not move)
+        else:  # ended early: the feet let go, the robot stops where it was
+            i = max(int(np.searchsorted(track["t_host"], when, side="right")) - 1, 0)
+            self.mocap.freeze_pose_after(when)
+        self.pose = (float(track["x"][i]), float(track["y"][i]), float(track["heading"][i]))
 
     # ------------------------------------------------------------ introspection
     def outputs(self) -> tuple[int, int]:

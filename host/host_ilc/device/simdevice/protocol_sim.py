@@ -19,12 +19,22 @@ other end is a :class:`~host_ilc.device.simdevice.device.SimDevice`.  Options:
 ``mocap_rate_hz``  motion-capture frame rate (default 120)
 ``mocap_offset_s`` motion-capture clock minus host clock (default 0)
 ``seed``           random seed (default 0)
+``natnet``         ``HOST:PORT``: stream the motion capture as NatNet frames, as Motive does
+                   (:mod:`.natnet_tx`; default: none)
 ``amp_rc_hz``      the analogue chain after the output, outside host-ilc's model: the PWM's RC
                    low-pass corner, Hz (default 0: none; README's wiring: 16)
 ``amp_lag_ms``     and the HV amplifier's first-order lag, ms (default 0: none)
 ``plant``          robot preset or plant TOML path (default ``default``)
 ``config``         robot configuration TOML: the device takes its capabilities, Vmax, host
                    silence and config hash from it, as firmware generated from it would
+``slip``           the planar robot (host_ilc.robot.planar, docs/crawling.md): fraction of grip
+                   each foot loses, ``a,b,c,d`` for feet 1-4 (default 0.05,0.05,0.3,0.05)
+``heading_bias_deg`` every step's direction turned by this, degrees CCW (default 6)
+``yaw_deg_per_cm`` the body turns by this per cm it travels, degrees CCW (default 1.5)
+``floor_drag``     fraction of the motion along the floor's x and y lost, ``x,y`` (default 0,0.08)
+``radius_cm``      body centre to each foot at rest, cm (default 5)
+``ideal``          1: every planar imperfection off (slip, bias, yaw, drag), before the options above
+``start_x_cm``, ``start_y_cm``, ``start_heading_deg``: where the robot stands at power-on (default 0)
 ``lut_capacity``, ``knot_rate_hz``, ``output_rate_hz``, ``vmax_kv``, ``kv_full_scale``,
 ``resolution_bits``, ``feet_capacity``: device capabilities
 =================  =======================================================
@@ -66,7 +76,7 @@ INT_OPTIONS = {
     "resolution_bits": "resolution_bits",
     "feet_capacity": "feet_capacity",
 }
-LINK_OPTIONS = ("latency_ms", "jitter_ms", "corrupt", "drop", "reset_on_open", "boot_ms")
+LINK_OPTIONS = ("latency_ms", "jitter_ms", "corrupt", "drop", "reset_on_open", "boot_ms", "natnet")
 
 
 class SimURLError(HostILCError, ValueError):
@@ -89,11 +99,15 @@ def parse_url(url: str, baud: int = 250_000) -> tuple[SimConfig, dict]:
         raise SimURLError(f"{url!r} is not a sim:// URL")
     config = SimConfig(baud=baud)
     link = {"latency_s": 0.0, "jitter_s": 0.0, "corrupt": 0.0, "drop": 0.0, "reset_on_open": True}
-    allowed = sorted([*FLOAT_OPTIONS, *INT_OPTIONS, *LINK_OPTIONS, "plant", "config"])
-    for key, values in urllib.parse.parse_qs(parts.query, keep_blank_values=True, strict_parsing=False).items():
+    allowed = sorted([*FLOAT_OPTIONS, *INT_OPTIONS, *LINK_OPTIONS, *PLANAR_OPTIONS, "plant", "config"])
+    query = urllib.parse.parse_qs(parts.query, keep_blank_values=True, strict_parsing=False)
+    planar: dict = {}
+    for key, values in query.items():
         value = values[-1]
         try:
-            if key in FLOAT_OPTIONS:
+            if key in PLANAR_OPTIONS:
+                planar[key] = value
+            elif key in FLOAT_OPTIONS:
                 setattr(config, FLOAT_OPTIONS[key], float(value))
             elif key in INT_OPTIONS:
                 setattr(config, INT_OPTIONS[key], int(value))
@@ -111,6 +125,13 @@ def parse_url(url: str, baud: int = 250_000) -> tuple[SimConfig, dict]:
                 link["reset_on_open"] = value not in ("0", "false", "no")
             elif key == "boot_ms":
                 config.boot_s = float(value) / 1000
+            elif key == "natnet":  # the motion capture as an OptiTrack NatNet stream (natnet_tx)
+                from host_ilc.device.simdevice.natnet_tx import parse_dest
+
+                try:
+                    link["natnet"] = parse_dest(value)
+                except ValueError as exc:
+                    raise SimURLError(f"{url}: option {exc}") from None
             else:
                 raise SimURLError(unknown_option(url, "sim", key, allowed))
         except ValueError as exc:
@@ -118,7 +139,47 @@ def parse_url(url: str, baud: int = 250_000) -> tuple[SimConfig, dict]:
                 raise
             raise SimURLError(f"{url}: option {key}={value!r} is not a number") from None
     _check_options(url, config, link)
+    _apply_planar(config, planar, url)
     return config, link
+
+
+#: The planar robot's options (host_ilc.robot.planar.PlanarParams and the start pose).
+PLANAR_OPTIONS = (
+    "slip", "heading_bias_deg", "yaw_deg_per_cm", "floor_drag", "radius_cm", "ideal",
+    "start_x_cm", "start_y_cm", "start_heading_deg",
+)  # fmt: skip
+
+
+def _apply_planar(config: SimConfig, options: dict, url: str) -> None:
+    from host_ilc.robot.planar import PlanarParams
+
+    def numbers(key: str, count: int) -> tuple[float, ...]:
+        parts = options[key].split(",")
+        try:
+            values = tuple(float(v) for v in parts)
+        except ValueError:
+            values = ()
+        if len(values) != count or not all(math.isfinite(v) for v in values):
+            example = {"slip": "0.05,0.05,0.3,0.05", "floor_drag": "0,0.08"}.get(key, "0")
+            raise SimURLError(f"{url}: option {key}={options[key]!r} must be {count} number(s), e.g. {key}={example}")
+        return values
+
+    ideal = options.get("ideal", "0") not in ("0", "false", "no", "")
+    base = PlanarParams.ideal() if ideal else PlanarParams()
+    changes: dict = {}
+    if "slip" in options:
+        changes["slip"] = numbers("slip", 4)
+    if "floor_drag" in options:
+        changes["floor_drag"] = numbers("floor_drag", 2)
+    for key in ("heading_bias_deg", "yaw_deg_per_cm", "radius_cm"):
+        if key in options:
+            changes[key] = numbers(key, 1)[0]
+    try:
+        config.planar = base.with_(**changes)
+    except ValueError as exc:
+        raise SimURLError(f"{url}: {exc}") from None
+    start = [numbers(k, 1)[0] if k in options else 0.0 for k in ("start_x_cm", "start_y_cm", "start_heading_deg")]
+    config.start_pose = (start[0], start[1], math.radians(start[2]))
 
 
 #: option -> (lowest, highest) it may take, both included; every value must also be finite.

@@ -1,0 +1,205 @@
+"""Step-level control of a crawling robot: which step to take next, and learning from run to run.
+
+Pure functions (arrays in, arrays out); ``host_ilc.lab.crawl`` does the I/O.  ``docs/crawling.md`` states the
+rules; in short:
+
+* **A step** (:class:`Step`) is one expand/contract cycle at a stroke level ``l`` (a LUT whose stroke is
+  ``L_l`` cm) with a *blend* of two gaits of adjacent headings ``a`` and ``b``: gait ``a``'s feet hold for the
+  first fraction ``λ`` of the expansion and of the contraction, gait ``b``'s for the rest.  Each phase moves
+  the centre in proportion to the stroke made in it (:mod:`host_ilc.robot.planar`), so the blend moves it
+  by ``L_l·(λ·f_a·ĝ_a + (1 - λ)·f_b·ĝ_b)`` in the body frame (complex numbers x + iy): any heading between
+  the library's, not only its 8.  ``ĝ`` is a gait's ideal unit step (``1/√2`` long on a diagonal,
+  :func:`ideal_step`), ``f`` its complex factor (:class:`StepModel`; 1 for the ideal robot: its modulus is how
+  much of the stroke the gait turns into travel, which a slipping foot lowers, its argument the gait's
+  heading error).
+* **The pursuit** (:func:`choose`).  Every cycle, from the measured pose, every candidate step's predicted
+  landing point ``p'`` is scored by ``J = (e(p') - c(σ'))² + w·(σ* - σ')²``: ``e`` the signed cross-track
+  error and ``σ'`` the arc length of ``p'`` on the path, ``c`` the learned lateral offset at that station,
+  ``σ* = min(σ + L_max, length)`` one full stroke of progress ahead.  The smallest ``J`` wins: with
+  :data:`PROGRESS_WEIGHT` = 0.1 a cm off the path weighs as much as 3.2 cm of progress lost.
+* **Learning from run to run.**  After each run, (1) :meth:`StepModel.refit` re-estimates every gait's
+  factor by least squares from all the measured cycles so far (what each step really did, in the body
+  frame); (2) :func:`update_offsets` corrects the lateral offsets ``c`` along the path by the run's measured
+  cross-track error, ``c ← c - γ·e`` (γ = :data:`LEARNING_GAIN`), so what the step model cannot express (a
+  floor that drags more in one direction, the body's turning) is learned away too.  Nothing is learned
+  within a run: each run is one trial of the step-level ILC, with the camera's feedback every cycle.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+#: Weight of lost progress against cross-track error in the pursuit's cost (both in cm²).
+PROGRESS_WEIGHT = 0.1
+#: The run-to-run gain of the lateral offsets.
+LEARNING_GAIN = 0.5
+
+
+def ideal_step(heading_deg: float) -> complex:
+    """The ideal robot's step per cm of stroke along body heading ``heading_deg`` (axis: 1, diagonal: 1/√2)."""
+    h = round(heading_deg) % 360
+    scale = 1.0 if h % 90 == 0 else 1.0 / math.sqrt(2.0)
+    return scale * complex(math.cos(math.radians(h)), math.sin(math.radians(h)))
+
+
+#: The blend fractions the pursuit considers (the feet switch at a knot, so finer ones would not play).
+BLENDS = np.linspace(0.0, 1.0, 21)
+#: Ridge weight pulling a gait's factor towards the others' mean where its cycles say little.
+RIDGE = 1e-3
+
+
+@dataclass(frozen=True)
+class Step:
+    """One cycle: gaits ``a`` and ``b`` blended ``lam : 1 - lam``, stroke level ``level``."""
+
+    a: str
+    b: str
+    lam: float
+    level: int
+
+    def to_dict(self) -> dict:
+        return {"a": self.a, "b": self.b, "lam": self.lam, "level": self.level}
+
+
+@dataclass
+class StepModel:
+    """Each gait's complex factor (see the module docstring); gaits not yet seen use ``default``."""
+
+    factors: dict[str, complex] = field(default_factory=dict)
+    default: complex = 1.0 + 0.0j
+
+    def factor(self, gait: str) -> complex:
+        return self.factors.get(gait, self.default)
+
+    def body_step(self, step: Step, headings: dict[str, float], stroke_cm: float) -> complex:
+        """The predicted displacement of the centre in the body frame, cm (complex)."""
+        za = self.factor(step.a) * ideal_step(headings[step.a])
+        zb = self.factor(step.b) * ideal_step(headings[step.b])
+        return stroke_cm * (step.lam * za + (1.0 - step.lam) * zb)
+
+    @staticmethod
+    def refit(cycles: list[dict], headings: dict[str, float]) -> StepModel:
+        """Least-squares factors from measured cycles: each a dict with ``step`` (:meth:`Step.to_dict`),
+        ``stroke_cm``, ``heading_before`` (rad) and ``moved`` (the centre's measured displacement, floor
+        frame, cm), for gaits named in ``headings``."""
+        names = sorted(headings)
+        col = {g: i for i, g in enumerate(names)}
+        rows, rhs = [], []
+        for c in cycles:
+            st = c["step"]
+            if st["a"] not in col or st["b"] not in col:
+                continue
+            row = np.zeros(len(names), dtype=complex)
+            row[col[st["a"]]] += c["stroke_cm"] * st["lam"] * ideal_step(headings[st["a"]])
+            row[col[st["b"]]] += c["stroke_cm"] * (1.0 - st["lam"]) * ideal_step(headings[st["b"]])
+            rows.append(row)
+            rhs.append(complex(*c["moved"]) * complex(math.cos(-c["heading_before"]), math.sin(-c["heading_before"])))
+        if not rows:
+            return StepModel()
+        a = np.array(rows)
+        b = np.array(rhs)
+        default = complex(np.vdot(a.sum(1), b) / max(np.vdot(a.sum(1), a.sum(1)).real, 1e-30))
+        scale = math.sqrt(RIDGE) * float(np.abs(a).max())
+        a = np.vstack([a, scale * np.eye(len(names))])
+        b = np.concatenate([b, scale * np.full(len(names), default)])
+        z, *_ = np.linalg.lstsq(a, b, rcond=None)
+        seen = np.abs(np.array(rows)).sum(0) > 0
+        return StepModel({g: complex(z[i]) for g, i in col.items() if seen[i]}, default)
+
+    def to_dict(self) -> dict:
+        return {
+            "factors": {g: [z.real, z.imag] for g, z in sorted(self.factors.items())},
+            "default": [self.default.real, self.default.imag],
+        }
+
+    @classmethod
+    def from_dict(cls, d: dict) -> StepModel:
+        return cls({g: complex(*v) for g, v in d["factors"].items()}, complex(*d["default"]))
+
+
+@dataclass(frozen=True)
+class Choice:
+    """The step the pursuit chose, its predicted landing point (cm), arc length, cross-track and cost."""
+
+    step: Step
+    predicted: tuple[float, float]
+    sigma: float
+    cross_track: float
+    cost: float
+
+
+def offset_at(grid: np.ndarray, offsets: np.ndarray, sigma):
+    return np.interp(sigma, grid, offsets) if grid.size else np.zeros_like(np.asarray(sigma, dtype=float))
+
+
+def adjacent_pairs(headings: dict[str, float]) -> list[tuple[str, str]]:
+    """Gaits in heading order, each with the next (circularly): the pairs a blend may join."""
+    order = sorted(headings, key=lambda g: headings[g] % 360)
+    return [(order[i], order[(i + 1) % len(order)]) for i in range(len(order))]
+
+
+def choose(
+    path,
+    xy: np.ndarray,
+    body_heading: float,
+    sigma: float,
+    headings: dict[str, float],
+    strokes: list[float],
+    model: StepModel,
+    grid: np.ndarray,
+    offsets: np.ndarray,
+    weight: float = PROGRESS_WEIGHT,
+    blends: np.ndarray = BLENDS,
+) -> Choice:
+    """The step (gaits from ``headings``, name → body heading in degrees; levels by their strokes, cm)
+    whose predicted landing point scores the lowest cost (module docstring) from position ``xy`` (cm) at
+    arc length ``sigma`` with the body at heading ``body_heading`` (rad)."""
+    reach = max(strokes)
+    goal = min(sigma + reach, path.length)
+    steps, vecs = [], []
+    turn = complex(math.cos(body_heading), math.sin(body_heading))
+    for a, b in adjacent_pairs(headings):
+        za = model.factor(a) * ideal_step(headings[a])
+        zb = model.factor(b) * ideal_step(headings[b])
+        for level, stroke in enumerate(strokes):
+            z = stroke * (blends * za + (1.0 - blends) * zb) * turn
+            vecs.append(z)
+            steps += [Step(a, b, float(lam), level) for lam in blends]
+    z = np.concatenate(vecs)
+    pts = np.asarray(xy, dtype=float) + np.stack([z.real, z.imag], -1)
+    s, e = path.project_many(pts, lo=sigma - reach, hi=sigma + 3 * reach)
+    cost = (e - offset_at(grid, offsets, s)) ** 2 + weight * (goal - s) ** 2
+    i = int(np.argmin(cost))
+    return Choice(steps[i], (float(pts[i, 0]), float(pts[i, 1])), float(s[i]), float(e[i]), float(cost[i]))
+
+
+def update_offsets(grid: np.ndarray, offsets: np.ndarray, sigmas, errors, gain: float = LEARNING_GAIN) -> np.ndarray:
+    """The lateral offsets after a run: ``c ← c - γ·e``, the run's cross-track errors ``errors`` (cm, at arc
+    lengths ``sigmas``) interpolated onto ``grid`` and smoothed over three stations."""
+    sigmas = np.asarray(sigmas, dtype=float)
+    errors = np.asarray(errors, dtype=float)
+    if sigmas.size == 0:
+        return offsets.copy()
+    order = np.argsort(sigmas)
+    e = np.interp(grid, sigmas[order], errors[order])
+    if e.size >= 3:
+        e = np.convolve(np.pad(e, 1, mode="edge"), np.ones(3) / 3, mode="valid")
+    return offsets - gain * e
+
+
+__all__ = [
+    "BLENDS",
+    "LEARNING_GAIN",
+    "Step",
+    "adjacent_pairs",
+    "PROGRESS_WEIGHT",
+    "Choice",
+    "StepModel",
+    "choose",
+    "ideal_step",
+    "offset_at",
+    "update_offsets",
+]
