@@ -28,6 +28,7 @@ COMMANDS: tuple[tuple[str, str, str], ...] = (
     ("sim-device", "sim_device", "serve the simulated UNO and robot on a pseudo-terminal"),
     ("plan", "plan", "the best LUT for a trajectory on a plant: the floor no learning can beat, and why"),
     ("learn", "learn", "learn the voltage trial by trial on a device (hardware in the loop)"),
+    ("crawl", "crawl", "walk a path on the floor with the learned step, learning it from run to run"),
     ("identify", "identify", "fit the DEA model to recorded trials (system identification)"),
     ("report", "report", "MAER table and figures of a learning run"),
     ("emulate", "emulate", "run the generated firmware cycle-accurately in simavr on a pseudo-terminal"),
