@@ -1,0 +1,314 @@
+"""Crawling: the planar model's geometry, the simulated device's pose, the pursuit, and ``host-ilc crawl``."""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from host_ilc.lab.paths import FloorPath, PathError
+from host_ilc.lab.paths import load as load_path
+from host_ilc.learning.stepping import Step, StepModel, choose, ideal_step, update_offsets
+from host_ilc.robot import gait as gaits
+from host_ilc.robot.planar import PlanarParams, heading_gait, integrate, masks_at, step_vector
+
+ROOT = Path(__file__).resolve().parents[1]
+CONFIG = ROOT / "examples" / "robot.toml"
+S = 0.1  # stroke, cm
+
+
+def cycle(n: int = 601, stroke: float = S):
+    t = np.linspace(0.0, 6.0, n)
+    return t, stroke * np.sin(np.pi * t / 6.0) ** 2
+
+
+def walk(g: gaits.Gait, params: PlanarParams, pose0=(0.0, 0.0, 0.0)):
+    """One cycle of gait ``g``: its knot events turned into per-sample masks, integrated."""
+    t, x = cycle()
+    events = g.events(t, x)
+    return integrate(x, masks_at(t.size, events, 1.0), params, pose0)
+
+
+# --------------------------------------------------------------------------------------------- geometry
+@pytest.mark.parametrize("name", [n for n in gaits.library() if n.startswith("heading-")])
+def test_one_cycle_of_each_library_gait_moves_the_expected_vector_on_an_ideal_floor(name):
+    g = gaits.library()[name]
+    track = walk(g, PlanarParams.ideal())
+    h = math.radians(g.heading_deg)
+    # axis: the foot behind holds while the radius grows by S/2, the foot ahead while it shrinks by S/2: S in all;
+    # diagonal: two adjacent feet hold, the centre moves along their bisector by (S/2)/sqrt(2) in each phase
+    length = S if g.heading_deg % 90 == 0 else S / math.sqrt(2)
+    assert track.final[0] == pytest.approx(length * math.cos(h), abs=1e-9)
+    assert track.final[1] == pytest.approx(length * math.sin(h), abs=1e-9)
+    assert track.final[2] == 0.0
+    # the feet that hold through the contraction never moved in it; the free ones end on the body's circle
+    t, x = cycle()
+    turn = int(np.argmax(x))
+    r = 5.0 + 0.5 * x
+    for f in range(4):
+        if g.contract & (1 << f):
+            assert np.ptp(track.feet[turn:, f], axis=0) == pytest.approx([0.0, 0.0], abs=1e-12)
+        else:
+            d = np.hypot(track.feet[-1, f, 0] - track.final[0], track.feet[-1, f, 1] - track.final[1])
+            assert d == pytest.approx(r[-1], abs=1e-9)
+
+
+def test_the_papers_periodic_movement_is_the_step_towards_foot_1():
+    lib = gaits.library()
+    assert (lib["periodic"].expand, lib["periodic"].contract) == (lib["heading-0"].expand, lib["heading-0"].contract)
+    assert walk(lib["periodic"], PlanarParams.ideal()).final[:2] == pytest.approx((S, 0.0), abs=1e-12)
+
+
+def test_opposite_feet_holding_block_the_stroke_and_no_foot_holding_does_not_move():
+    p = PlanarParams.ideal()
+    for mask in (0b0101, 0b1010, 0b1111, 0):
+        track = integrate(cycle()[1], np.full(601, mask), p)
+        assert np.hypot(track.final[0], track.final[1]) < 1e-12
+
+
+def test_rotating_the_feet_by_one_rotates_the_step_by_90_degrees_and_mirroring_mirrors_it():
+    rng = np.random.default_rng(3)
+    p = PlanarParams.ideal()
+
+    def turn(mask):  # foot i -> foot i+1: the same gait turned by 90°
+        return ((mask << 1) | (mask >> 3)) & 0xF
+
+    def mirror(mask):  # feet 2 <-> 4: mirrored about the body's x axis
+        return (mask & 0b0101) | ((mask & 0b0010) << 2) | ((mask & 0b1000) >> 2)
+
+    for _ in range(60):
+        e, c = (int(v) for v in rng.integers(0, 16, 2))
+        v = step_vector(e, c, S, p)
+        assert step_vector(turn(e), turn(c), S, p) == pytest.approx([-v[1], v[0]], abs=1e-12)
+        assert step_vector(mirror(e), mirror(c), S, p) == pytest.approx([v[0], -v[1]], abs=1e-12)
+        assert step_vector(c, e, S, p) == pytest.approx(-v, abs=1e-12)  # swapped phases walk back
+
+
+def test_each_imperfection_acts_as_documented_and_switches_off():
+    g = gaits.library()["heading-0"]  # foot 3 holds while expanding, foot 1 while contracting
+    ideal = PlanarParams.ideal()
+    slip = walk(g, ideal.with_(slip=(0.0, 0.0, 0.4, 0.0))).final
+    assert slip[0] == pytest.approx(S / 2 * (1 - 0.4) + S / 2, abs=1e-9)  # the expansion loses 40 %
+    bias = walk(g, ideal.with_(heading_bias_deg=10.0)).final
+    assert math.degrees(math.atan2(bias[1], bias[0])) == pytest.approx(10.0, abs=1e-9)
+    yaw = walk(g, ideal.with_(yaw_deg_per_cm=20.0)).final
+    assert math.degrees(yaw[2]) == pytest.approx(20.0 * S, rel=1e-9)
+    drag = walk(gaits.library()["heading-90"], ideal.with_(floor_drag=(0.0, 0.25))).final
+    assert drag[1] == pytest.approx(0.75 * S, abs=1e-9)
+    with pytest.raises(ValueError, match="slip"):
+        PlanarParams(slip=(0.1, 0.2))
+
+
+def test_heading_gait_rejects_a_heading_between_the_eight():
+    with pytest.raises(ValueError, match="multiples of 45"):
+        heading_gait(30)
+
+
+def test_gait_library_errors_name_the_file_and_table(tmp_path):
+    bad = tmp_path / "lib.toml"
+    bad.write_text('[gait.left]\nexpand = [5]\ncontract = [1]\nheading_deg = 90\n')
+    with pytest.raises(gaits.GaitError, match=r"lib.toml \[gait.left\]: expand"):
+        gaits.load_library(bad)
+    bad.write_text('name = "x"\n')
+    with pytest.raises(gaits.GaitError, match="holds \\[gait.NAME\\] tables only"):
+        gaits.load_library(bad)
+
+
+# --------------------------------------------------------------------------------------------- paths, pursuit
+def test_path_projection_and_csv_errors(tmp_path):
+    line = FloorPath("l", np.array([[0.0, 0.0], [1.0, 0.0]]))
+    assert line.project([0.5, 0.2]) == pytest.approx((0.5, 0.2))
+    assert line.project([0.5, -0.2]) == pytest.approx((0.5, -0.2))
+    c = load_path("C", 1.0)
+    assert c.length == pytest.approx(1.5 * math.pi, rel=1e-3)
+    f = tmp_path / "p.csv"
+    f.write_text("x,y\n0,0\n1,oops\n")
+    with pytest.raises(PathError, match=r"p.csv: line 3"):
+        load_path(str(f))
+    with pytest.raises(PathError, match="neither a built-in path"):
+        load_path("Z")
+
+
+def test_the_pursuit_lands_on_the_path_and_the_blend_reaches_between_the_library_headings():
+    heads = {n: g.heading_deg for n, g in gaits.library().items() if n.startswith("heading-")}
+    path = FloorPath("d", np.array([[0.0, 0.0], [1.0, math.tan(math.radians(20))]]))  # 20°: between 0 and 45
+    ch = choose(path, np.zeros(2), 0.0, 0.0, heads, [S, S / 2], StepModel(), np.zeros(0), np.zeros(0))
+    assert {ch.step.a, ch.step.b} == {"heading-0", "heading-45"}
+    assert 0.0 < ch.step.lam < 1.0
+    assert abs(ch.cross_track) < 0.05 * S
+    assert ch.sigma > 0.5 * S
+
+
+def test_step_model_refit_recovers_a_gait_factor_and_offsets_move_against_the_error():
+    heads = {"a": 0.0, "b": 45.0, "c": 90.0}
+    true = {"a": 0.8 * complex(math.cos(0.1), math.sin(0.1)), "b": 0.9, "c": 1.1}
+    rng = np.random.default_rng(1)
+    cycles = []
+    for _ in range(40):
+        a, b = ["a", "b", "c"][rng.integers(3)], ["a", "b", "c"][rng.integers(3)]
+        lam, th = float(rng.random()), float(rng.random())
+        z = S * (lam * true[a] * ideal_step(heads[a]) + (1 - lam) * true[b] * ideal_step(heads[b]))
+        z *= complex(math.cos(th), math.sin(th))
+        cycles.append({"step": Step(a, b, lam, 0).to_dict(), "stroke_cm": S, "heading_before": th,
+                       "moved": [z.real, z.imag]})  # fmt: skip
+    model = StepModel.refit(cycles, heads)
+    for g, z in true.items():
+        assert abs(model.factor(g) - z) < 1e-3
+    grid = np.linspace(0, 1, 5)
+    new = update_offsets(grid, np.zeros(5), [0.0, 1.0], [0.02, 0.02], gain=0.5)
+    assert new == pytest.approx(np.full(5, -0.01))
+
+
+# --------------------------------------------------------------------------------------------- the device
+def test_the_simulated_device_walks_as_the_model_says_it_should():
+    """One cycle on sim://: the device's true pose against the planar model run on the plant's own output."""
+    from host_ilc.device.link import Link
+    from host_ilc.lab.crawl import _crc, play_cycle
+    from host_ilc.lab.pose import SimPoseSource
+    from host_ilc.lab.trial import TrialClock
+    from host_ilc.robot.params import DEAParams
+    from host_ilc.robot.playback import Playback
+
+    codes = np.round(np.sin(np.linspace(0, np.pi, 76)) ** 2 * 690).astype(int)
+    events = [(0, 0b0100), (38, 0b0001)]
+    url = f"sim://?config={CONFIG}&speed=50&slip=0,0,0.3,0&heading_bias_deg=5&yaw_deg_per_cm=0&floor_drag=0,0"
+    with Link.open(url) as link:
+        before = SimPoseSource().pose(link)
+        timing = play_cycle(link, TrialClock(), (codes.size, _crc(codes)), codes, events)
+        after = SimPoseSource().pose(link, after_host=timing["end_host_s"])
+        params = link.port.sim.device.config.planar
+    pb = Playback.default(3.4)
+    slots = pb.slots(codes)
+    # the device plays the table, then films 0.1 s more at 0 V with the feet off (they switch off at the end)
+    volts = np.concatenate([slots, np.zeros(100)]) * pb.kv_per_code
+    run = pb.plant(DEAParams.load("default")).run(volts)
+    masks = masks_at(run.x.size, events, pb.steps)
+    masks[slots.size :] = 0
+    model = integrate(run.x, masks, params, (before.x, before.y, before.heading))
+    assert after.truth is not None
+    assert after.truth.x == pytest.approx(model.final[0], abs=1e-12)
+    assert after.truth.y == pytest.approx(model.final[1], abs=1e-12)
+    assert np.hypot(after.x - before.x, after.y - before.y) > 0.01  # it did walk
+
+
+def _crawl(args, cwd, **kw):
+    return subprocess.run([sys.executable, "-m", "host_ilc", "crawl", *args], cwd=cwd, capture_output=True,
+                          text=True, timeout=600, **kw)  # fmt: skip
+
+
+@pytest.fixture(scope="module")
+def learned_step(tmp_path_factory):
+    """A learned step (host-ilc learn on the built-in step reference, 2 trials)."""
+    from host_ilc.lab.crawl_step import write_step_reference
+
+    d = tmp_path_factory.mktemp("step")
+    ref = write_step_reference(d / "step.csv")
+    out = subprocess.run(
+        [sys.executable, "-m", "host_ilc", "learn", "--port", f"sim://?config={CONFIG}&speed=200", "--config",
+         str(CONFIG), "--trajectory", str(ref), "--trials", "2", "--law", "norm-optimal", "--run-dir",
+         str(d / "learn"), "--gait", "periodic"],
+        capture_output=True, text=True, timeout=600,
+    )  # fmt: skip
+    assert out.returncode == 0, out.stderr
+    return d / "learn"
+
+
+def test_crawl_walks_a_line_and_learns_it_from_run_to_run(tmp_path, learned_step):
+    port = f"sim://?config={CONFIG}&speed=200"
+    out = _crawl(["--port", port, "--config", str(CONFIG), "--path", "line", "--from-run", str(learned_step),
+                  "--runs", "3", "--run-dir", str(tmp_path / "c"), "--json"], tmp_path)  # fmt: skip
+    assert out.returncode == 0, out.stderr
+    summary = json.loads(out.stdout)
+    runs = summary["runs"]
+    assert [r["run"] for r in runs] == [1, 2, 3]
+    assert all(r["reached_end"] for r in runs)
+    assert runs[-1]["mean_cross_track_cm"] < runs[0]["mean_cross_track_cm"]
+    assert runs[-1]["mean_over_step"] < 0.2
+    cyc = json.loads((tmp_path / "c" / "runs" / "01" / "cycles" / "0002.json").read_text())
+    assert {"before", "after", "step", "feet", "events", "gap_s"} <= set(cyc)
+    # the device confirmed the feet it was given, as FOOT events with the uploaded masks
+    foot = [(e["sample"], e["state"]) for e in cyc["events"] if e["name"] == "FOOT"]
+    assert foot == [tuple(f) for f in cyc["feet"]]
+
+
+@pytest.mark.slow
+def test_crawl_c_path_with_slip_and_heading_bias_meets_the_goal(tmp_path, learned_step):
+    """The issue's goal: the C path's mean cross-track error falls >= 5x from run 1 to run 5, below 20 % of a step,
+    on the simulated device's default imperfections (slip on foot 3, heading bias, yaw, floor drag)."""
+    port = f"sim://?config={CONFIG}&speed=100"
+    out = _crawl(["--port", port, "--config", str(CONFIG), "--path", "C", "--from-run", str(learned_step),
+                  "--runs", "5", "--run-dir", str(tmp_path / "c"), "--json", "--report"], tmp_path)  # fmt: skip
+    assert out.returncode == 0, out.stderr
+    s = json.loads(out.stdout)
+    first, last = s["runs"][0], s["runs"][-1]
+    assert first["mean_cross_track_cm"] >= 5 * last["mean_cross_track_cm"]
+    assert last["true_mean_over_step"] < 0.2
+    assert Path(s["figure"]).stat().st_size > 10_000
+
+
+def test_crawl_resumes_after_a_kill_without_losing_or_repeating_a_cycle(tmp_path, learned_step):
+    port = f"sim://?config={CONFIG}&speed=100"
+    run_dir = tmp_path / "c"
+    args = ["--port", port, "--config", str(CONFIG), "--path", "line", "--from-run", str(learned_step), "--runs",
+            "2", "--run-dir", str(run_dir)]  # fmt: skip
+    proc = subprocess.Popen([sys.executable, "-m", "host_ilc", "crawl", *args], cwd=tmp_path,
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)  # fmt: skip
+    cycles = run_dir / "runs" / "01" / "cycles"
+    deadline = time.monotonic() + 120
+    while time.monotonic() < deadline and len(list(cycles.glob("*.json"))) < 5:
+        time.sleep(0.05)
+    os.kill(proc.pid, signal.SIGKILL)  # a crash, not a Ctrl-C
+    proc.wait()
+    saved = len(list(cycles.glob("*.json")))
+    assert saved >= 5
+    assert not (run_dir / "summary.json").exists()
+    out = _crawl(["--resume", "--run-dir", str(run_dir), "--json"], tmp_path)
+    assert out.returncode == 0, out.stderr
+    s = json.loads(out.stdout)
+    assert [r["run"] for r in s["runs"]] == [1, 2] and all(r["reached_end"] for r in s["runs"])
+    names = sorted(p.name for p in cycles.glob("*.json"))
+    assert names == [f"{i:04d}.json" for i in range(1, len(names) + 1)]
+    assert len(names) > saved
+
+
+def test_ctrl_c_during_a_crawl_aborts_the_device_and_leaves_it_resumable(tmp_path, learned_step):
+    from host_ilc.cli.crawl import _create
+    from host_ilc.device.link import Link
+    from host_ilc.lab.crawl import CrawlDir, CrawlInterrupted, crawl
+    from host_ilc.lab.pose import SimPoseSource
+
+    port = f"sim://?config={CONFIG}&speed=100"
+
+    class Args:
+        pass
+
+    a = Args()
+    a.port, a.config, a.path, a.size, a.from_run, a.runs, a.steps = port, CONFIG, "line", None, learned_step, 1, None
+    a.gaits, a.mocap, a.gain, a.run_dir, a.report = None, "auto", None, tmp_path / "c", False
+    walking = {n: g for n, g in gaits.library().items() if n.startswith("heading-")}
+    cdir = _create(a, __import__("host_ilc.firmware.robotconfig", fromlist=["x"]).RobotConfig.from_toml(CONFIG),
+                   walking, lambda line: None)  # fmt: skip
+
+    class Interrupting(SimPoseSource):
+        calls = 0
+
+        def pose(self, link, after_host=None):
+            self.calls += 1
+            if self.calls == 4:
+                # Ctrl-C while the next cycle plays: arm one, then interrupt
+                raise KeyboardInterrupt
+            return super().pose(link, after_host)
+
+    with Link.open(port) as link:
+        with pytest.raises(CrawlInterrupted):
+            crawl(link, Interrupting(), CrawlDir(cdir.path), walking)
+        assert link.port.sim.device.outputs() == (0, 0)
+    assert len(list((cdir.path / "runs" / "01" / "cycles").glob("*.json"))) == 2
