@@ -123,8 +123,8 @@ def register(sub) -> None:
         "--mocap",
         default=None,
         metavar="SOURCE",
-        help="where the displacement comes from: auto (default: sim for sim://, emu for emu:// ports), sim, emu, or "
-        "csv:DIR?sync=COLUMN&x=COLUMN&scale=0.1 for the motion-capture system's per-trial CSV exports (see below)",
+        help="where the displacement comes from: auto (default: sim for sim://, emu for emu:// ports), sim, emu, "
+        "csv:DIR?sync=COLUMN&x=COLUMN for per-trial CSV exports (see below), or natnet:HOST (docs/natnet.md)",
     )
     lrn.add_argument(
         "--mocap-noise",

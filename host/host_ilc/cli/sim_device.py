@@ -41,6 +41,16 @@ def register(sub) -> None:
         "written)",
     )
     simdev.add_argument(
+        "--natnet",
+        default=None,
+        metavar="HOST:PORT",
+        help="stream the motion capture as OptiTrack Motive does: NatNet 4.1 frames (UDP, unicast to HOST:PORT, "
+        "e.g. 127.0.0.1:1511) at the frame rate, rigid body 1 the robot's body (heading as a yaw), labeled "
+        "markers 1-4 its feet; metres, Motive's Y-up axes (floor x -> X, floor y -> -Z, height -> Y); NatNet "
+        "time = the mocap clock. Answers NAT_CONNECT on PORT-1. learn/crawl read it with --mocap "
+        "natnet:HOST:PORT (default: none sent)",
+    )
+    simdev.add_argument(
         "--duration",
         type=positive_float,
         default=None,
@@ -62,7 +72,15 @@ def cmd_sim_device(args) -> int:
         if not host or not port.isdigit():
             raise HostILCError(f"--mocap-udp {args.mocap_udp!r} must be HOST:PORT, e.g. 127.0.0.1:5005")
         udp = (host, int(port))
-    server = PtyServer(SimTransport(config, **link), mocap_udp=udp, mocap_dir=args.mocap_dir)
+    natnet = None
+    if args.natnet:
+        from host_ilc.device.simdevice.natnet_tx import parse_dest
+
+        try:
+            natnet = parse_dest(args.natnet, "--natnet")
+        except ValueError as exc:
+            raise HostILCError(str(exc)) from None
+    server = PtyServer(SimTransport(config, **link), mocap_udp=udp, mocap_dir=args.mocap_dir, natnet=natnet)
     print(server.path, flush=True)
     try:
         server.serve(args.duration)

@@ -3,7 +3,8 @@
 - :mod:`~host_ilc.lab.trial`: one trial over a link (upload, sync, arm, play, events);
 - :mod:`~host_ilc.lab.measure`: measurement sources (simulated, emulated, motion-capture CSV) and alignment
   to the knot grid; :mod:`~host_ilc.lab.motive`: the CSV exports' tables (OptiTrack Motive's header rows,
-  column addresses, ``x=`` expressions);
+  column addresses, ``x=`` expressions); :mod:`~host_ilc.lab.natnet`: OptiTrack's live NatNet stream (its
+  decoder, and the displacement and pose sources on it);
 - :mod:`~host_ilc.lab.learn`: ``learn``, the ILC loop on a device; :mod:`~host_ilc.lab.reach`: the predicted
   floor before trial 1, and the refusal of a trajectory out of reach;
 - :mod:`~host_ilc.lab.excitation`, :mod:`~host_ilc.lab.idrun`: system identification's signals and its

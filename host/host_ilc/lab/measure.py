@@ -20,9 +20,11 @@ Sources (:func:`open_source` builds one from a ``--mocap`` spec):
 ``sim``      the in-process simulated device's motion-capture stream (``sim://`` ports)
 ``emu``      the simulated robot driven by the emulated firmware's output (``emu://`` ports)
 ``csv:...``  a CSV export per trial from a motion-capture system (see :class:`CsvSource`)
+``natnet:...`` OptiTrack Motive's live NatNet stream (:class:`host_ilc.lab.natnet.NatNetSource`;
+             ``docs/natnet.md``)
 
-A live source (e.g. OptiTrack NatNet) implements the same two methods; see
-``docs/learn.md`` for the interface and an example.
+Another live source implements the same two methods; see ``docs/learn.md``
+for the interface.
 """
 
 from __future__ import annotations
@@ -631,7 +633,13 @@ def open_source(spec: str, port: str, **emu_options) -> MeasurementSource:
         return EmulatedRobotSource(**emu_options)
     if spec.startswith("csv:"):
         return CsvSource(spec)
-    raise MeasurementError(f"--mocap {spec!r}: unknown source; use auto, sim, emu or csv:DIR[?options]")
+    if spec.startswith("natnet:"):
+        from host_ilc.lab.natnet import NatNetSource
+
+        return NatNetSource(spec)
+    raise MeasurementError(
+        f"--mocap {spec!r}: unknown source; use auto, sim, emu, csv:DIR[?options] or natnet:HOST[:PORT][?options]"
+    )
 
 
 def unix_minus_monotonic() -> float:

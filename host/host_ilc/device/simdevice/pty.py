@@ -7,7 +7,8 @@ one line per frame: ``frame,time_s,x_cm``, or written after each trial as
 a CSV export ``take-NNNN.csv`` into a directory (``--mocap-dir DIR``) with
 columns ``time,x,sync`` (s, cm, the device's sync output 0/1), as a
 motion-capture system with a sync input exports a take; ``learn --mocap
-csv:DIR?sync=sync`` reads it.
+csv:DIR?sync=sync`` reads it.  ``--natnet HOST:PORT`` streams it as OptiTrack Motive does, NatNet frames
+(:mod:`.natnet_tx`), which ``learn``/``crawl --mocap natnet:HOST:PORT`` read.
 """
 
 from __future__ import annotations
@@ -33,9 +34,20 @@ class PtyServer:
     """Bridges a pseudo-terminal to a :class:`SimTransport`."""
 
     def __init__(
-        self, transport: SimTransport, mocap_udp: tuple[str, int] | None = None, mocap_dir: str | Path | None = None
+        self,
+        transport: SimTransport,
+        mocap_udp: tuple[str, int] | None = None,
+        mocap_dir: str | Path | None = None,
+        natnet: tuple[str, int] | None = None,
     ):
         self.transport = transport
+        self.natnet = None
+        if natnet is not None:
+            from host_ilc.device.simdevice.natnet_tx import NatNetSender
+
+            self.natnet = NatNetSender(
+                transport.device.mocap, natnet, rate_hz=transport.config.mocap_rate_hz, clock=transport.clock
+            )
         self.master, self.slave = os.openpty()
         tty.setraw(self.slave, termios.TCSANOW)
         self.path = os.ttyname(self.slave)
@@ -65,6 +77,8 @@ class PtyServer:
                     os.write(self.master, out)
                 self._publish_mocap()
                 self._write_take()
+                if self.natnet is not None:
+                    self.natnet.pump()
         finally:
             self.close()
 
@@ -104,6 +118,8 @@ class PtyServer:
 
     def close(self) -> None:
         self.transport.close()
+        if self.natnet is not None:
+            self.natnet.close()
         for fd in (self.master, self.slave):
             try:
                 os.close(fd)

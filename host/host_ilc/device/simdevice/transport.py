@@ -95,6 +95,7 @@ class SimTransport:
         reset_on_open: bool = True,
         clock=time.monotonic,
         device=None,
+        natnet: tuple[str, int] | None = None,
     ):
         self.config = config or SimConfig()
         self.clock = clock
@@ -115,6 +116,16 @@ class SimTransport:
             self.device.take_output()
         self._thread = threading.Thread(target=self._run, name="sim-device", daemon=True)
         self._thread.start()
+        self.natnet = None  # natnet=(HOST, PORT): the motion capture as a NatNet stream, from a thread of its own
+        if natnet is not None:
+            from host_ilc.device.simdevice.natnet_tx import NatNetSender
+
+            try:
+                sender = NatNetSender(self.device.mocap, natnet, rate_hz=self.config.mocap_rate_hz, clock=clock)
+            except BaseException:
+                self.close()
+                raise
+            self.natnet = sender.start()
 
     # ---------------------------------------------------------------- host side
     def host_write(self, data: bytes) -> int:
@@ -172,6 +183,8 @@ class SimTransport:
             self._closed = True
             self._cond.notify_all()
         self._thread.join(timeout=2)
+        if getattr(self, "natnet", None) is not None:
+            self.natnet.close()
 
     def _check(self) -> None:
         if self._unplugged:
