@@ -74,8 +74,14 @@ class FloorPath:
     def project_many(self, pts, lo: float = 0.0, hi: float = math.inf) -> tuple[np.ndarray, np.ndarray]:
         """:meth:`project` for many points (m, 2) at once: arrays of arc length and signed cross-track."""
         pts = np.asarray(pts, dtype=float)
-        s = self.s
-        a, d = self.points[:-1], np.diff(self.points, axis=0)
+        s_all = self.s
+        # only the segments that reach into [lo, hi] (all of them if none does)
+        near = np.flatnonzero((s_all[1:] >= lo - 1e-12) & (s_all[:-1] <= hi + 1e-12))
+        if near.size == 0:
+            near = np.arange(s_all.size - 1)
+        s = s_all[near[0] : near[-1] + 2]
+        a = self.points[near[0] : near[-1] + 1]
+        d = np.diff(self.points[near[0] : near[-1] + 2], axis=0)
         seg_len2 = np.maximum((d**2).sum(1), 1e-18)
         rel = pts[:, None, :] - a[None]
         u = np.clip((rel * d[None]).sum(2) / seg_len2, 0.0, 1.0)
