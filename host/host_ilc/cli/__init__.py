@@ -1,7 +1,7 @@
 """The ``host-ilc`` command line: a thin layer over the library, one module per command.
 
 :mod:`~host_ilc.cli.main` holds the top-level parser and the list of commands; each command module
-(``simulate``, ``analyze``, ``info``, ``ports``, ``plan``, ``sim_device``, ``learn``, ``identify``, ``report``, ``emulate``,
+(``simulate``, ``analyze``, ``info``, ``ports``, ``plan``, ``sim_device``, ``learn``, ``crawl``, ``identify``, ``report``, ``emulate``,
 ``firmware``, ``config``, ``protocol``, ``plant``) holds that command's parser and handler; :mod:`~host_ilc.cli.common`
 what they share; :mod:`~host_ilc.cli.progress` the terminal's progress and status lines;
 :mod:`~host_ilc.cli.console` what ``learn`` prints around its trials.

@@ -44,13 +44,13 @@ def register(sub) -> None:
         epilog=EPILOG,
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    p.add_argument("--port", metavar="PORT", help="serial port or URL (sim://?..., emu://?..., /dev/ttyACM0)")
-    p.add_argument("--config", type=Path, metavar="PATH", help="robot configuration TOML the firmware was made from")
+    p.add_argument("--port", metavar="PORT", help="serial port or URL: /dev/ttyACM0, sim://?..., emu://?... (required; with --resume, default: the crawl's port)")
+    p.add_argument("--config", type=Path, metavar="PATH", help="robot configuration TOML the firmware was made from (required)")
     p.add_argument(
         "--path",
         metavar="{C,line,square,PATH.csv}",
         help="the path: C (the paper's C shape, Figure 6C: 3/4 of a circle of radius --size), line (3 x --size), "
-        "square (side 1.5 x --size), or a CSV with columns x,y in cm; it starts where the robot stands",
+        "square (side 1.5 x --size), or a CSV with columns x,y in cm; it starts where the robot stands (required)",
     )
     p.add_argument(
         "--size",
@@ -66,7 +66,7 @@ def register(sub) -> None:
         help="a finished 'host-ilc learn' run whose best trial is the step (default: learn the step first, on the "
         "built-in step reference, into RUN_DIR/step-learn)",
     )
-    p.add_argument("--runs", type=positive_int, default=None, help="times the path is walked (default 5)")
+    p.add_argument("--runs", type=positive_int, default=None, metavar="N", help="times the path is walked (default 5)")
     p.add_argument(
         "--steps",
         type=positive_int,
@@ -74,15 +74,15 @@ def register(sub) -> None:
         metavar="N",
         help="most cycles per run (default: 3 x the path's length in strokes + 20); a run that needs more stops there",
     )
-    p.add_argument("--gaits", type=Path, default=None, metavar="FILE.toml", help="a gait library of your own")
+    p.add_argument("--gaits", type=Path, default=None, metavar="PATH", help="a gait library TOML of your own (default: the shipped one, host_ilc/robot/gaits.toml)")
     p.add_argument(
         "--mocap",
         default="auto",
         metavar="SOURCE",
-        help="where the pose comes from: auto (sim for sim://, emu for emu://), natnet:HOST[?options] (OptiTrack)",
+        help="where the pose comes from: auto (sim for sim://, emu for emu://), natnet:HOST[?options] (OptiTrack; docs/natnet.md) (default: auto)",
     )
-    p.add_argument("--gain", type=positive_float, default=None, help="run-to-run gain of the lateral offsets (default 0.5)")
-    p.add_argument("--run-dir", type=Path, default=None, metavar="DIR", help="where the crawl is saved")
+    p.add_argument("--gain", type=positive_float, default=None, metavar="G", help="run-to-run gain of the lateral offsets (default 0.5)")
+    p.add_argument("--run-dir", type=Path, default=None, metavar="DIR", help="where the crawl is saved (default: runs/crawl-YYYYmmdd-HHMMSS)")
     p.add_argument("--resume", action="store_true", help="continue the crawl in --run-dir after its last saved cycle")
     p.add_argument("--report", action="store_true", help="draw report/crawl.png: the paths, the feet, the error by run")
     p.add_argument("--json", action="store_true", help="print the summary as JSON (progress goes to stderr)")

@@ -9,6 +9,10 @@
   floor before trial 1, and the refusal of a trajectory out of reach;
 - :mod:`~host_ilc.lab.excitation`, :mod:`~host_ilc.lab.idrun`: system identification's signals and its
   recording (the fit is :mod:`host_ilc.learning.identify`);
+- :mod:`~host_ilc.lab.crawl`: ``crawl``, walking a path cycle by cycle and learning it from run to run;
+  :mod:`~host_ilc.lab.pose`: the pose sources it reads (:mod:`~host_ilc.lab.crawl_emu` on the emulated
+  firmware's pins); :mod:`~host_ilc.lab.paths`: the floor paths; :mod:`~host_ilc.lab.crawl_step`: the built-in
+  step reference; :mod:`~host_ilc.lab.crawl_report`: its figure;
 - :mod:`~host_ilc.lab.rundir`: run directories, written atomically and resumable;
 - :mod:`~host_ilc.lab.report`, :mod:`~host_ilc.lab.plotting`: tables and figures.
 

@@ -10,6 +10,7 @@
 - :mod:`~host_ilc.learning.constraints`: the voltage limits every input is projected onto;
 - :mod:`~host_ilc.learning.filters`: the zero-phase Q-filter;
 - :mod:`~host_ilc.learning.simulate`: trial-by-trial learning on the simulated robot;
+- :mod:`~host_ilc.learning.stepping`: step-level control of a crawl: the pursuit and run-to-run learning;
 - :mod:`~host_ilc.learning.metrics`: the paper's MAER, and the floor measurement noise puts under it;
 - :mod:`~host_ilc.learning.names`: the laws' and domains' names (standard library only, for the parsers).
 

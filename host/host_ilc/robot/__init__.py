@@ -7,7 +7,9 @@
 - :mod:`~host_ilc.robot.playback`: how the firmware plays a LUT (knot interpolation, codes, Vmax) into the plant;
 - :mod:`~host_ilc.robot.voltage`: eq. 14 and 16, between the virtual input u and the voltage;
 - :mod:`~host_ilc.robot.trajectory`: the paper's S (eq. 28) and M (eq. 29) and CSV references;
-- :mod:`~host_ilc.robot.gait`: which feet hold during a trial, chosen per run, in trial time.
+- :mod:`~host_ilc.robot.gait`: which feet hold during a trial, chosen per run, in trial time; ``gaits.toml``, the
+  gait library (the paper's periodic movement and one gait per step heading);
+- :mod:`~host_ilc.robot.planar`: the planar crawling model: how the stroke and the holding feet move the robot.
 
 Imports only the base (:mod:`host_ilc.errors`, :mod:`host_ilc.atomic`). Pure functions and values: no I/O
 but reading parameter, trajectory and gait files.

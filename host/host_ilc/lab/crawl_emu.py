@@ -1,0 +1,70 @@
+"""The planar robot on the emulated firmware's pins (``emu://`` ports): the pose source of ``crawl --mocap emu``.
+
+The harness records every write of the amplifier output, the feet and the sync pin in AVR cycles.  After each
+trial (a new sync pulse), the output code and the feet are sampled once per output slot from the pulse on, the
+codes are played into the 1D plant and the stroke and feet into the planar model
+(:func:`host_ilc.robot.planar.integrate`), from where the robot stood.  The pose is what the firmware's pins
+made the robot do: no host-side knowledge of what was asked enters it.
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from host_ilc.lab.measure import MeasurementError
+from host_ilc.lab.pose import Pose
+from host_ilc.robot.planar import PlanarParams, integrate
+
+
+class EmulatedPoseSource:
+    """Pose of the simulated planar robot driven by the emulated firmware's output and feet pins."""
+
+    name = "emu"
+
+    def __init__(self, plant: str = "default", planar: PlanarParams | None = None, start=(0.0, 0.0, 0.0)):
+        from host_ilc.robot.params import DEAParams
+
+        self.params = DEAParams.load(plant)
+        self.planar = planar or PlanarParams()
+        self.state = tuple(float(v) for v in start)
+        self._feet = None
+        self._done_edges = 0
+
+    def pose(self, link, after_host: float | None = None) -> Pose:
+        from host_ilc.device.emulator import F_CPU
+        from host_ilc.robot.plant import VoltagePlant
+
+        emu = getattr(link.port, "emulator", None)
+        if emu is None:
+            raise MeasurementError("--mocap emu needs an emu:// port (the emulated firmware run in-process)")
+        config = emu.config
+        time.sleep(0.005)  # the harness flushes its log every 250 µs of AVR time
+        timeline = emu.timeline()
+        rising = [c for (c, _o, _f, s), prev in zip(timeline[1:], timeline[:-1], strict=True) if s and not prev[3]]
+        if len(rising) > self._done_edges and link.table is not None:
+            c0 = rising[-1]
+            self._done_edges = len(rising)
+            n_knots = int(link.table[0])
+            slot = F_CPU // config.output_rate_hz
+            n_out = (n_knots - 1) * config.output_rate_hz // config.knot_rate_hz + 1
+            cycles = np.array([c for c, *_ in timeline])
+            at = c0 + slot // 2 + slot * np.arange(n_out + 1)  # mid-slot; one more: the feet are off after the end
+            idx = np.searchsorted(cycles, at, side="right") - 1
+            codes = np.array([timeline[i][1] for i in idx])
+            feet = np.array([timeline[i][2] for i in idx], dtype=int)
+            run = VoltagePlant(self.params, 1.0 / config.output_rate_hz, require_drivable=False).run(
+                codes * config.kv_per_code
+            )
+            track = integrate(run.x, feet, self.planar, self.state)
+            self.state = track.final
+            self._feet = track.feet[-1]
+        if self._feet is None:
+            self._feet = integrate(np.zeros(2), np.zeros(2, dtype=int), self.planar, self.state).feet[-1]
+        t = time.monotonic() if after_host is None else max(after_host, time.monotonic())
+        truth = Pose(t, *self.state, self._feet.copy())
+        return Pose(t, *self.state, self._feet.copy(), truth)
+
+
+__all__ = ["EmulatedPoseSource"]
