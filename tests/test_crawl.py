@@ -114,7 +114,7 @@ def test_heading_gait_rejects_a_heading_between_the_eight():
 
 def test_gait_library_errors_name_the_file_and_table(tmp_path):
     bad = tmp_path / "lib.toml"
-    bad.write_text('[gait.left]\nexpand = [5]\ncontract = [1]\nheading_deg = 90\n')
+    bad.write_text("[gait.left]\nexpand = [5]\ncontract = [1]\nheading_deg = 90\n")
     with pytest.raises(gaits.GaitError, match=r"lib.toml \[gait.left\]: expand"):
         gaits.load_library(bad)
     bad.write_text('name = "x"\n')
@@ -312,3 +312,24 @@ def test_ctrl_c_during_a_crawl_aborts_the_device_and_leaves_it_resumable(tmp_pat
             crawl(link, Interrupting(), CrawlDir(cdir.path), walking)
         assert link.port.sim.device.outputs() == (0, 0)
     assert len(list((cdir.path / "runs" / "01" / "cycles").glob("*.json"))) == 2
+
+
+@pytest.mark.emulator
+def test_crawl_walks_a_short_path_on_the_emulated_firmware(tmp_path, learned_step):
+    """The generated firmware's ELF in simavr plays the cycles; the pose comes from its own output and feet pins."""
+    from conftest import require_emulator
+
+    require_emulator()
+    out = _crawl(["--port", f"emu://?config={CONFIG}", "--config", str(CONFIG), "--path", "line", "--size", "0.02",
+                  "--from-run", str(learned_step), "--runs", "1", "--steps", "4", "--run-dir", str(tmp_path / "c"),
+                  "--json"], tmp_path)  # fmt: skip
+    assert out.returncode == 0, out.stderr
+    run = json.loads(out.stdout)["runs"][0]
+    assert run["reached_end"] and run["cycles"] >= 1
+    cyc = json.loads((tmp_path / "c" / "runs" / "01" / "cycles" / "0001.json").read_text())
+    # the firmware switched the feet the crawl asked for, and the robot moved by the step it predicted (the pose
+    # comes from the pins alone: the output codes into the plant, the foot pins into the planar model)
+    assert [(e["sample"], e["state"]) for e in cyc["events"] if e["name"] == "FOOT"] == [tuple(f) for f in cyc["feet"]]
+    moved = np.hypot(*cyc["moved"])
+    predicted = np.hypot(cyc["predicted_cm"][0] - cyc["before"]["x_cm"], cyc["predicted_cm"][1] - cyc["before"]["y_cm"])
+    assert moved == pytest.approx(predicted, rel=0.35)

@@ -8,7 +8,6 @@ import sys
 import time as _time
 from pathlib import Path
 
-
 from host_ilc.cli.common import positive_float, positive_int, signals_interrupt
 from host_ilc.errors import HostILCError
 
@@ -44,8 +43,14 @@ def register(sub) -> None:
         epilog=EPILOG,
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    p.add_argument("--port", metavar="PORT", help="serial port or URL: /dev/ttyACM0, sim://?..., emu://?... (required; with --resume, default: the crawl's port)")
-    p.add_argument("--config", type=Path, metavar="PATH", help="robot configuration TOML the firmware was made from (required)")
+    p.add_argument(
+        "--port",
+        metavar="PORT",
+        help="serial port or URL: /dev/ttyACM0, sim://?..., emu://?... (required; with --resume, default: the crawl's port)",
+    )
+    p.add_argument(
+        "--config", type=Path, metavar="PATH", help="robot configuration TOML the firmware was made from (required)"
+    )
     p.add_argument(
         "--path",
         metavar="{C,line,square,PATH.csv}",
@@ -74,15 +79,33 @@ def register(sub) -> None:
         metavar="N",
         help="most cycles per run (default: 3 x the path's length in strokes + 20); a run that needs more stops there",
     )
-    p.add_argument("--gaits", type=Path, default=None, metavar="PATH", help="a gait library TOML of your own (default: the shipped one, host_ilc/robot/gaits.toml)")
+    p.add_argument(
+        "--gaits",
+        type=Path,
+        default=None,
+        metavar="PATH",
+        help="a gait library TOML of your own (default: the shipped one, host_ilc/robot/gaits.toml)",
+    )
     p.add_argument(
         "--mocap",
         default="auto",
         metavar="SOURCE",
         help="where the pose comes from: auto (sim for sim://, emu for emu://), natnet:HOST[?options] (OptiTrack; docs/natnet.md) (default: auto)",
     )
-    p.add_argument("--gain", type=positive_float, default=None, metavar="G", help="run-to-run gain of the lateral offsets (default 0.5)")
-    p.add_argument("--run-dir", type=Path, default=None, metavar="DIR", help="where the crawl is saved (default: runs/crawl-YYYYmmdd-HHMMSS)")
+    p.add_argument(
+        "--gain",
+        type=positive_float,
+        default=None,
+        metavar="G",
+        help="run-to-run gain of the lateral offsets (default 0.5)",
+    )
+    p.add_argument(
+        "--run-dir",
+        type=Path,
+        default=None,
+        metavar="DIR",
+        help="where the crawl is saved (default: runs/crawl-YYYYmmdd-HHMMSS)",
+    )
     p.add_argument("--resume", action="store_true", help="continue the crawl in --run-dir after its last saved cycle")
     p.add_argument("--report", action="store_true", help="draw report/crawl.png: the paths, the feet, the error by run")
     p.add_argument("--json", action="store_true", help="print the summary as JSON (progress goes to stderr)")
@@ -96,7 +119,9 @@ def run(args) -> int:
     from host_ilc.lab.pose import open_pose_source
     from host_ilc.robot import gait as gaits
 
-    say = (lambda line: print(line, file=sys.stderr, flush=True)) if args.json else (lambda line: print(line, flush=True))
+    say = (
+        (lambda line: print(line, file=sys.stderr, flush=True)) if args.json else (lambda line: print(line, flush=True))
+    )
     if args.resume:
         if args.run_dir is None:
             raise HostILCError("--resume needs --run-dir DIR, the crawl to continue")

@@ -22,7 +22,6 @@ Run directory (every file written atomically; ``--resume`` continues after the l
 from __future__ import annotations
 
 import json
-import math
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -36,7 +35,7 @@ from host_ilc.lab.paths import FloorPath
 from host_ilc.lab.pose import Pose
 from host_ilc.lab.rundir import read_csv
 from host_ilc.lab.trial import TrialClock
-from host_ilc.learning.stepping import StepModel, Step, choose, update_offsets
+from host_ilc.learning.stepping import Step, StepModel, choose, update_offsets
 from host_ilc.protocol.spec import DoneReason
 from host_ilc.robot.gait import Gait, turning_points
 
@@ -183,7 +182,9 @@ class CrawlDir:
 
     def create(self, meta: dict, path: FloorPath, levels: list[Level]) -> None:
         if self.exists():
-            raise CrawlError(f"{self.path} already holds a crawl; continue it with --resume, or choose another --run-dir")
+            raise CrawlError(
+                f"{self.path} already holds a crawl; continue it with --resume, or choose another --run-dir"
+            )
         if self.path.exists() and any(p.name not in LEARNED_HERE for p in self.path.iterdir()):
             raise CrawlError(f"{self.path} exists and is not empty; choose another --run-dir or remove it")
         (self.path / "levels").mkdir(parents=True, exist_ok=True)
@@ -331,7 +332,9 @@ def crawl(
                 back = FloorPath("return", np.array([pose.xy, start])) if run > 1 else None
                 while back is not None and np.hypot(*(pose.xy - start)) > END_TOLERANCE * step_cm:
                     if sum(c["phase"] == "return" for c in cycles) >= settings["max_cycles"]:
-                        raise CrawlError(f"run {run}: the robot did not get back to the start in {settings['max_cycles']} cycles")
+                        raise CrawlError(
+                            f"run {run}: the robot did not get back to the start in {settings['max_cycles']} cycles"
+                        )
                     back = FloorPath("return", np.array([pose.xy, start]))
                     pose, last_end, rec = _cycle(link, clock, source, crawl_dir, run, cycles, "return", back, 0.0,
                                                  pose, model, np.zeros(0), np.zeros(0), levels, tables, gaits,

@@ -214,7 +214,9 @@ def from_mapping(data: dict, source: str = "<gait>") -> Gait:
     if not isinstance(name, str) or not isinstance(description, str):
         raise GaitError(f"{source}: name and description must be strings")
     heading = data.get("heading_deg")
-    if heading is not None and (isinstance(heading, bool) or not isinstance(heading, (int, float)) or not math.isfinite(heading)):
+    if heading is not None and (
+        isinstance(heading, bool) or not isinstance(heading, (int, float)) or not math.isfinite(heading)
+    ):
         raise GaitError(f"{source}: heading_deg = {heading!r} must be a number of degrees (0: towards foot 1)")
     heading = None if heading is None else float(heading)
     has_motion = "expand" in data or "contract" in data

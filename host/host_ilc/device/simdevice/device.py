@@ -167,7 +167,7 @@ class MocapStream:
             if self._pose is None or not self._t.size:
                 return
             i = max(int(np.searchsorted(self._t, t_host + self.offset_s, side="right")) - 1, 0)
-            for key, v in self._pose.items():
+            for v in self._pose.values():
                 v[i + 1 :] = v[i]
 
     def latest_pose(self, now_host: float):
@@ -181,7 +181,12 @@ class MocapStream:
                 return None
             i = n - 1
             p = self._pose
-            truth = (float(p["true_x"][i]), float(p["true_y"][i]), float(p["true_heading"][i]), p["true_feet"][i].copy())
+            truth = (
+                float(p["true_x"][i]),
+                float(p["true_y"][i]),
+                float(p["true_heading"][i]),
+                p["true_feet"][i].copy(),
+            )
             return (
                 float(self._t[i] - self.offset_s),
                 float(p["x"][i]),
