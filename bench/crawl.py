@@ -88,7 +88,7 @@ def main() -> None:
               f"(medians); the ARM lead is 30 ms (goal: <= 0.1 s)")  # fmt: skip
         if args.realtime_cycles:
             out = host_ilc("crawl", "--port", f"sim://?config={CONFIG}&speed=1", "--config", str(CONFIG), "--path",
-                           "line", "--size", "0.02", "--from-run", str(tmp / "step"), "--runs", "1", "--steps",
+                           "line", "--size", "0.15", "--from-run", str(tmp / "step"), "--runs", "1", "--steps",
                            str(args.realtime_cycles), "--run-dir", str(tmp / "rt"), "--json")  # fmt: skip
             g = gaps(tmp / "rt")
             print(f"time between cycles in real time (speed 1, {g['cycles']} gaps, 6 s cycles): median "
