@@ -295,7 +295,7 @@ def test_ctrl_c_during_a_crawl_aborts_the_device_and_leaves_it_resumable(tmp_pat
     a.gaits, a.mocap, a.gain, a.run_dir, a.report = None, "auto", None, tmp_path / "c", False
     walking = {n: g for n, g in gaits.library().items() if n.startswith("heading-")}
     cdir = _create(a, __import__("host_ilc.firmware.robotconfig", fromlist=["x"]).RobotConfig.from_toml(CONFIG),
-                   walking, lambda line: None)  # fmt: skip
+                   walking, lambda line: None, SimPoseSource())  # fmt: skip
 
     class Interrupting(SimPoseSource):
         calls = 0
@@ -333,3 +333,63 @@ def test_crawl_walks_a_short_path_on_the_emulated_firmware(tmp_path, learned_ste
     moved = np.hypot(*cyc["moved"])
     predicted = np.hypot(cyc["predicted_cm"][0] - cyc["before"]["x_cm"], cyc["predicted_cm"][1] - cyc["before"]["y_cm"])
     assert moved == pytest.approx(predicted, rel=0.35)
+
+
+def test_crawl_on_a_sim_device_pty_over_natnet_with_pose_lines_and_takes(tmp_path, learned_step):
+    """The simulated device on a pseudo-terminal: crawl reads the pose from its NatNet stream (bytes on the loopback);
+    the same frames go out as UDP pose lines and as CSV takes with the pose columns."""
+    import socket
+
+    def free_port() -> int:
+        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+            s.bind(("127.0.0.1", 0))
+            return s.getsockname()[1]
+
+    natnet, lines = free_port(), socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    lines.bind(("127.0.0.1", 0))
+    lines.settimeout(0.2)
+    takes = tmp_path / "takes"
+    server = subprocess.Popen(
+        [sys.executable, "-m", "host_ilc", "sim-device", "--options", f"config={CONFIG}&speed=50", "--natnet",
+         f"127.0.0.1:{natnet}", "--pose-udp", f"127.0.0.1:{lines.getsockname()[1]}", "--mocap-dir", str(takes),
+         "--duration", "120"],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+    )  # fmt: skip
+    import threading
+
+    got: list[str] = []
+    stop = threading.Event()
+
+    def read_lines() -> None:  # as they come: a crawl's frames would overflow the socket's buffer
+        while not stop.is_set():
+            try:
+                got.extend(lines.recv(65536).decode().split())
+            except TimeoutError:
+                pass
+
+    reader = threading.Thread(target=read_lines, daemon=True)
+    reader.start()
+    try:
+        port = server.stdout.readline().strip()
+        assert port.startswith("/dev/"), server.stderr.read()
+        out = _crawl(["--port", port, "--config", str(CONFIG), "--mocap", f"natnet:127.0.0.1:{natnet}", "--path",
+                      "line", "--size", "0.03", "--from-run", str(learned_step), "--runs", "1", "--steps", "10",
+                      "--run-dir", str(tmp_path / "c"), "--json"], tmp_path)  # fmt: skip
+        time.sleep(0.5)
+    finally:
+        stop.set()
+        reader.join(timeout=5)
+        server.terminate()
+        server.wait(timeout=10)
+        lines.close()
+    assert out.returncode == 0, out.stderr
+    run = json.loads(out.stdout)["runs"][0]
+    assert run["cycles"] >= 1 and run["reached_end"]
+    last = json.loads(sorted((tmp_path / "c" / "runs" / "01" / "cycles").glob("*.json"))[-1].read_text())
+    fields = [float(v) for v in got[-1].split(",")]
+    assert len(fields) == 13  # frame, t, x, y, heading, 4 feet x 2
+    # the last pose line is the robot where it stopped; NatNet's pose (float32 metres) agrees with it
+    assert fields[2] == pytest.approx(last["after"]["x_cm"], abs=1e-4)
+    assert fields[3] == pytest.approx(last["after"]["y_cm"], abs=1e-4)
+    take = (takes / "take-0001.csv").read_text().splitlines()
+    assert take[0].split(",")[:4] == ["time", "x", "sync", "body_x"] and "foot4_y" in take[0]

@@ -148,7 +148,7 @@ def run(args) -> int:
     check_port(args.port)
     source = open_pose_source(args.mocap, args.port)
     if cdir is None:
-        cdir = _create(args, config, walking, say)
+        cdir = _create(args, config, walking, say, source)
     with Link.open(args.port, baud=config.baud) as link:
         link.check_config(config)
         meta = cdir.meta
@@ -182,7 +182,7 @@ def run(args) -> int:
     return 0
 
 
-def _create(args, config, walking, say):
+def _create(args, config, walking, say, source):
     """A new crawl directory: the step (learned or taken from a learn run), its levels, the start."""
     import numpy as np
 
@@ -227,10 +227,9 @@ def _create(args, config, walking, say):
     }
     # where the robot stands now is the start of every run
     from host_ilc.device.link import Link
-    from host_ilc.lab.pose import open_pose_source
 
     with Link.open(args.port, baud=config.baud) as link:
-        start = open_pose_source(args.mocap, args.port).pose(link)
+        start = source.pose(link)
     fpath = fpath.shifted(start.xy)
     meta["path"]["length_cm"] = fpath.length
     meta["start"] = {"xy_cm": start.xy.tolist(), "heading_rad": start.heading}

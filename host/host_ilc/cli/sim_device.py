@@ -32,11 +32,19 @@ def register(sub) -> None:
         help="send motion-capture frames as UDP lines 'frame,t,x' (default: none sent)",
     )
     simdev.add_argument(
+        "--pose-udp",
+        default=None,
+        metavar="HOST:PORT",
+        help="send the planar robot's pose as UDP lines 'frame,t,x,y,heading,foot1_x,foot1_y,...,foot4_y' (cm, rad; "
+        "default: none sent)",
+    )
+    simdev.add_argument(
         "--mocap-dir",
         default=None,
         type=Path,
         metavar="DIR",
-        help="after each trial write its motion capture as DIR/take-NNNN.csv (columns time,x,sync), as a "
+        help="after each trial write its motion capture as DIR/take-NNNN.csv (columns time,x,sync, then the pose: "
+        "body_x,body_y,heading,foot1_x..foot4_y), as a "
         "motion-capture system exports a take; learn reads them with --mocap csv:DIR?sync=sync (default: none "
         "written)",
     )
@@ -80,7 +88,15 @@ def cmd_sim_device(args) -> int:
             natnet = parse_dest(args.natnet, "--natnet")
         except ValueError as exc:
             raise HostILCError(str(exc)) from None
-    server = PtyServer(SimTransport(config, **link), mocap_udp=udp, mocap_dir=args.mocap_dir, natnet=natnet)
+    pose_udp = None
+    if args.pose_udp:
+        host, _, port = args.pose_udp.rpartition(":")
+        if not host or not port.isdigit():
+            raise HostILCError(f"--pose-udp {args.pose_udp!r} must be HOST:PORT, e.g. 127.0.0.1:5006")
+        pose_udp = (host, int(port))
+    server = PtyServer(
+        SimTransport(config, **link), mocap_udp=udp, mocap_dir=args.mocap_dir, natnet=natnet, pose_udp=pose_udp
+    )
     print(server.path, flush=True)
     try:
         server.serve(args.duration)

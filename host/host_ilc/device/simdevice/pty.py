@@ -7,7 +7,10 @@ one line per frame: ``frame,time_s,x_cm``, or written after each trial as
 a CSV export ``take-NNNN.csv`` into a directory (``--mocap-dir DIR``) with
 columns ``time,x,sync`` (s, cm, the device's sync output 0/1), as a
 motion-capture system with a sync input exports a take; ``learn --mocap
-csv:DIR?sync=sync`` reads it.  ``--natnet HOST:PORT`` streams it as OptiTrack Motive does, NatNet frames
+csv:DIR?sync=sync`` reads it.  For a planar robot, ``--pose-udp HOST:PORT`` sends the body's pose as lines
+``frame,time_s,x_cm,y_cm,heading_rad,foot1_x_cm,foot1_y_cm,...,foot4_y_cm``, and the CSV takes carry the same
+as columns ``body_x,body_y,heading,foot1_x,...,foot4_y`` after ``time,x,sync`` (which stay as they were).
+``--natnet HOST:PORT`` streams it as OptiTrack Motive does, NatNet frames
 (:mod:`.natnet_tx`), which ``learn``/``crawl --mocap natnet:HOST:PORT`` read.
 """
 
@@ -39,6 +42,7 @@ class PtyServer:
         mocap_udp: tuple[str, int] | None = None,
         mocap_dir: str | Path | None = None,
         natnet: tuple[str, int] | None = None,
+        pose_udp: tuple[str, int] | None = None,
     ):
         self.transport = transport
         self.natnet = None
@@ -54,6 +58,9 @@ class PtyServer:
         self.mocap_udp = mocap_udp
         self._sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM) if mocap_udp else None
         self._sent_frames = -1
+        self.pose_udp = pose_udp
+        self._pose_sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM) if pose_udp else None
+        self._sent_pose = -1
         self.mocap_dir = Path(mocap_dir) if mocap_dir is not None else None
         if self.mocap_dir is not None:
             self.mocap_dir.mkdir(parents=True, exist_ok=True)
@@ -82,7 +89,28 @@ class PtyServer:
         finally:
             self.close()
 
+    def _publish_pose(self) -> None:
+        if self._pose_sock is None:
+            return
+        got = self.transport.device.mocap.pose_frames(time.monotonic())
+        if got is None:
+            return
+        frames, t, pose = got
+        new = frames > self._sent_pose
+        if not new.any():
+            return
+        lines = []
+        for i in np.flatnonzero(new):
+            feet = ",".join(f"{v:.6f}" for v in pose["feet"][i].ravel())
+            lines.append(
+                f"{int(frames[i])},{t[i]:.6f},{pose['x'][i]:.6f},{pose['y'][i]:.6f},{pose['heading'][i]:.6f},{feet}"
+            )
+        for i in range(0, len(lines), 20):
+            self._pose_sock.sendto(("\n".join(lines[i : i + 20]) + "\n").encode(), self.pose_udp)
+        self._sent_pose = int(frames[new][-1])
+
     def _publish_mocap(self) -> None:
+        self._publish_pose()
         if self._sock is None:
             return
         frames, t, x = self.transport.device.mocap.frames(time.monotonic())
@@ -104,6 +132,7 @@ class PtyServer:
             if len(mocap.sync_times) <= self._takes or device.trial is not None or time.monotonic() < mocap.end_host:
                 return  # no new trial, or still playing (or filming its post-roll)
             _frames, t, x = mocap.frames(time.monotonic())
+            planar = mocap.pose_frames(time.monotonic())
             sync_t = mocap.sync_times[-1]
             takes = len(mocap.sync_times)
         if t.size < 2:
@@ -114,7 +143,16 @@ class PtyServer:
         pulse_s = 0.010 / device.config.speed
         times = np.concatenate([pre, t])
         sync = ((times >= sync_t - 1e-9) & (times < sync_t + max(pulse_s, step))).astype(float)
-        write_take(self.mocap_dir / f"take-{self._takes:04d}.csv", times, np.concatenate([np.zeros(pre.size), x]), sync)
+        pose = None
+        if planar is not None and planar[1].size == t.size:
+            p = planar[2]
+            pose = {"body_x": p["x"], "body_y": p["y"], "heading": p["heading"]}
+            for f in range(4):
+                pose[f"foot{f + 1}_x"], pose[f"foot{f + 1}_y"] = p["feet"][:, f, 0], p["feet"][:, f, 1]
+            pose = {k: np.concatenate([np.full(pre.size, v[0]), v]) for k, v in pose.items()}  # at rest before
+        write_take(
+            self.mocap_dir / f"take-{self._takes:04d}.csv", times, np.concatenate([np.zeros(pre.size), x]), sync, pose
+        )
 
     def close(self) -> None:
         self.transport.close()
@@ -125,14 +163,15 @@ class PtyServer:
                 os.close(fd)
             except OSError:
                 pass
-        if self._sock is not None:
-            self._sock.close()
+        for sock in (self._sock, self._pose_sock):
+            if sock is not None:
+                sock.close()
 
 
-def write_take(path: Path, t: np.ndarray, x_cm: np.ndarray, sync: np.ndarray) -> None:
+def write_take(path: Path, t: np.ndarray, x_cm: np.ndarray, sync: np.ndarray, pose: dict | None = None) -> None:
     """Write frames as a motion-capture take (columns ``time,x,sync``; s, cm, 0/1), atomically.
 
     The columns are the defaults of ``host_ilc.lab.measure.CsvSource``, so ``learn --mocap csv:DIR?sync=sync``
     reads these takes as it reads a real system's exports.
     """
-    write_csv(path, {"time": t, "x": x_cm, "sync": sync}, fmt="%.12g")
+    write_csv(path, {"time": t, "x": x_cm, "sync": sync, **(pose or {})}, fmt="%.12g")
