@@ -393,3 +393,15 @@ def test_crawl_on_a_sim_device_pty_over_natnet_with_pose_lines_and_takes(tmp_pat
     assert fields[3] == pytest.approx(last["after"]["y_cm"], abs=1e-4)
     take = (takes / "take-0001.csv").read_text().splitlines()
     assert take[0].split(",")[:4] == ["time", "x", "sync", "body_x"] and "foot4_y" in take[0]
+
+
+@pytest.mark.slow
+def test_crawl_without_a_learn_run_learns_the_step_first(tmp_path):
+    port = f"sim://?config={CONFIG}&speed=200"
+    out = _crawl(["--port", port, "--config", str(CONFIG), "--path", "line", "--size", "0.03", "--runs", "1",
+                  "--run-dir", str(tmp_path / "c"), "--json"], tmp_path)  # fmt: skip
+    assert out.returncode == 0, out.stderr
+    meta = json.loads((tmp_path / "c" / "crawl.json").read_text())
+    learned = json.loads((tmp_path / "c" / "step-learn" / "summary.json").read_text())
+    assert meta["step_from"]["run"].endswith("step-learn") and meta["step_from"]["trial"] == learned["best_itn"]
+    assert json.loads(out.stdout)["runs"][0]["reached_end"]
