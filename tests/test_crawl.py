@@ -405,3 +405,21 @@ def test_crawl_without_a_learn_run_learns_the_step_first(tmp_path):
     learned = json.loads((tmp_path / "c" / "step-learn" / "summary.json").read_text())
     assert meta["step_from"]["run"].endswith("step-learn") and meta["step_from"]["trial"] == learned["best_itn"]
     assert json.loads(out.stdout)["runs"][0]["reached_end"]
+
+
+def test_a_crawl_directory_in_use_is_refused_with_its_name(tmp_path):
+    import fcntl
+
+    from host_ilc.lab.crawl import CrawlDir, CrawlError
+
+    (tmp_path / "c").mkdir()
+    fd = os.open(tmp_path / "c" / ".lock", os.O_CREAT | os.O_RDWR)
+    fcntl.flock(fd, fcntl.LOCK_EX)
+    try:
+        with pytest.raises(CrawlError, match=r"c is in use by another host-ilc crawl"):
+            with CrawlDir(tmp_path / "c").locked():
+                pass
+    finally:
+        os.close(fd)
+    with CrawlDir(tmp_path / "c").locked():  # free again
+        pass

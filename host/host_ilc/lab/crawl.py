@@ -21,7 +21,10 @@ Run directory (every file written atomically; ``--resume`` continues after the l
 
 from __future__ import annotations
 
+import contextlib
+import fcntl
 import json
+import os
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -173,6 +176,20 @@ class CrawlDir:
     def exists(self) -> bool:
         return (self.path / "crawl.json").exists()
 
+    @contextlib.contextmanager
+    def locked(self):
+        """Hold the crawl's lock (one crawl process per directory) while the body runs."""
+        fd = os.open(self.path / ".lock", os.O_CREAT | os.O_RDWR, 0o644)
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            os.close(fd)
+            raise CrawlError(f"{self.path} is in use by another host-ilc crawl; wait for it or stop it") from None
+        try:
+            yield self
+        finally:
+            os.close(fd)
+
     @property
     def meta(self) -> dict:
         try:
@@ -308,6 +325,11 @@ def crawl(
     Raises :class:`CrawlInterrupted` on Ctrl-C (after the device aborted) and :class:`LinkError` when the
     device cannot go on (the run directory stays resumable).
     """
+    with crawl_dir.locked():
+        return _crawl(link, source, crawl_dir, gaits, on_run, on_cycle)
+
+
+def _crawl(link, source, crawl_dir: CrawlDir, gaits, on_run, on_cycle) -> dict:
     meta = crawl_dir.open()
     settings = meta["settings"]
     floor_path = crawl_dir.path_points()
