@@ -4,7 +4,8 @@
 (``simulate``, ``analyze``, ``info``, ``ports``, ``plan``, ``sim_device``, ``learn``, ``crawl``, ``identify``, ``report``, ``emulate``,
 ``firmware``, ``config``, ``protocol``, ``plant``) holds that command's parser and handler; :mod:`~host_ilc.cli.common`
 what they share; :mod:`~host_ilc.cli.progress` the terminal's progress and status lines;
-:mod:`~host_ilc.cli.console` what ``learn`` prints around its trials.
+:mod:`~host_ilc.cli.console` what ``learn`` prints around its trials; :mod:`~host_ilc.cli.live` the ``--live``
+options and the live view served while a command runs.
 
 May import every room of host_ilc; nothing imports it. Command modules import only the standard library at
 module level, and the library where a command runs.

@@ -33,13 +33,19 @@ run directory: run.json, robot.toml, plant.toml, gait.toml, trajectory.csv, tria
 input.csv, measured.csv, aligned.csv, aligned_frames.csv), summary.json, summary.csv. host-ilc report RUN_DIR
 draws it (learn --report and learn --resume redo RUN_DIR/report).
 
-exit status: 0 done (target or trial count), 1 stopped by failures or a lost port, 2 bad input, 130 Ctrl-C.
+exit status: 0 done (target or trial count), 1 stopped by failures or a lost port, 2 bad input, 130 Ctrl-C (or
+Abort on the --live page).
 units: time s, displacement cm, voltage kV.
 """
 
 
 #: ``learn``'s law when --law is not given (bench/learn_model_update.py decided it).
 LEARN_DEFAULT_LAW = "model-update"
+
+
+def stopped_badly(stop: str) -> bool:
+    """Whether ``learn`` stopped for a failure (exit status 1), not at its target or trial count."""
+    return stop.startswith(("the port is gone", "the measurement source's options")) or "failed in a row" in stop
 
 
 def check_floor(plan, force: bool, say) -> None:

@@ -9,6 +9,7 @@ from pathlib import Path
 
 from host_ilc.atomic import write_text
 from host_ilc.cli.common import nonnegative_float, positive_float, positive_int, signals_interrupt
+from host_ilc.cli.live import add_live_options, live_view
 from host_ilc.errors import HostILCError
 
 IDENTIFY_EPILOG = """\
@@ -132,6 +133,7 @@ def register(sub) -> None:
     )
     ident.add_argument("--no-plot", action="store_true", help="write no figure")
     ident.add_argument("--json", action="store_true", help="print the fit's summary as one JSON object")
+    add_live_options(ident)
     ident.set_defaults(func=cmd_identify)
 
 
@@ -187,13 +189,13 @@ def cmd_identify(args) -> int:
                 )
         source = open_source(args.mocap, args.port)
         run_dir = args.run_dir or Path("runs") / _time.strftime("identify-%Y%m%d-%H%M%S")
-        with Link.open(args.port, baud=config.baud) as link:
+        with live_view(args, say) as hub, Link.open(args.port, baud=config.baud) as link:
             link.check_config(config)
             run = RunDir.create(run_dir, identify_meta(args.port, signals, free, base.label),
                                 Path(args.config).read_text(encoding="utf-8"), base.to_toml(), None, None)  # fmt: skip
             try:
                 with signals_interrupt():
-                    record_signals(link, config, signals, source, run, say=say, rest_s=args.rest, v_max=v_max)
+                    record_signals(link, config, signals, source, run, say, args.rest, v_max, live=hub)
             finally:
                 run.unlock()
         est, val, _how = records_from_run(run)

@@ -8,7 +8,8 @@ import sys
 from pathlib import Path
 
 from host_ilc.cli.common import nonnegative_float, positive_float, positive_int, short_port, signals_interrupt
-from host_ilc.cli.console import LEARN_DEFAULT_LAW, LEARN_EPILOG, check_floor
+from host_ilc.cli.console import LEARN_DEFAULT_LAW, LEARN_EPILOG, check_floor, stopped_badly
+from host_ilc.cli.live import abortable_ask, add_live_options, live_view
 from host_ilc.errors import HostILCError
 
 
@@ -154,6 +155,7 @@ def register(sub) -> None:
         help="play a trajectory whose predicted floor is above 50 %% MAER (out of reach: refused by default)",
     )
     lrn.add_argument("--json", action="store_true", help="print the summary as one JSON object")
+    add_live_options(lrn)
     lrn.set_defaults(func=cmd_learn)
 
 
@@ -237,13 +239,13 @@ def cmd_learn(args) -> int:
     say = (
         (lambda line: print(line, file=sys.stderr, flush=True)) if args.json else (lambda line: print(line, flush=True))
     )
-    live = StatusLine(enabled=None if not args.json else False)
+    status_line = StatusLine(enabled=None if not args.json else False)
 
     def report_line(line):
-        live.clear()
+        status_line.clear()
         say(line)
 
-    with Link.open(args.port, baud=args.baud or config.baud) as link:
+    with live_view(args, say) as hub, Link.open(args.port, baud=args.baud or config.baud) as link:
         link.check_config(config)
         if args.resume:
             prog = replay(plan, run)
@@ -266,9 +268,9 @@ def cmd_learn(args) -> int:
                 say(line)
         try:
             with signals_interrupt():
-                out = learn(link, source, plan, run, prog, say=report_line, status=live)
+                out = learn(link, source, plan, run, prog, report_line, status_line, abortable_ask(hub), live=hub)
         except KeyboardInterrupt:
-            live.clear()
+            status_line.clear()
             print(
                 f"interrupted: the device aborts the trial (output 0, feet off); the saved trials are in {run.path}. "
                 f"Continue with: host-ilc learn --resume --run-dir {run.path}",
@@ -277,9 +279,9 @@ def cmd_learn(args) -> int:
             )
             run.unlock()
             raise
-        clean = not _stopped_badly(out["stop"])
+        clean = not stopped_badly(out["stop"])
         run.unlock(remove=clean)
-    live.clear()
+    status_line.clear()
     out["run_dir"] = str(run.path)
     if args.report or (args.resume and (run.meta.get("report") or (run.path / "report").is_dir())):
         from host_ilc.lab.report import RunReport
@@ -294,7 +296,3 @@ def cmd_learn(args) -> int:
         for p in out.get("figures", []):
             print(f"wrote {p}")
     return 0 if clean else 1
-
-
-def _stopped_badly(stop: str) -> bool:
-    return stop.startswith(("the port is gone", "the measurement source's options")) or "failed in a row" in stop

@@ -37,6 +37,12 @@ def register(sub) -> None:
         help="figure directory (default: RUN_DIR/report; with several runs, ./compare)",
     )
     rep.add_argument("--no-plot", action="store_true", help="print only (figures need matplotlib)")
+    rep.add_argument(
+        "--html",
+        action="store_true",
+        help="also write report.html beside the figures: the live view's page of the run (trial by trial, MAER by "
+        "ITN, failed attempts) as one self-contained file to mail or archive (no server, no network)",
+    )
     rep.add_argument("--json", action="store_true", help="print one JSON object instead of text")
     rep.set_defaults(func=cmd_report)
 
@@ -46,10 +52,11 @@ def cmd_report(args) -> int:
 
     reports = [RunReport.load(path) for path in args.run_dir]
     if len(reports) > 1:
-        if args.show is not None:
+        if args.show is not None or args.html:
             from host_ilc.errors import HostILCError
 
-            raise HostILCError("--show picks ITNs of one run; drop it when comparing runs")
+            given = "--show picks ITNs of one run" if args.show is not None else "--html draws one run"
+            raise HostILCError(f"{given}; drop it when comparing runs")
         figures = [] if args.no_plot else compare_figures(reports, args.out or Path("compare"))
         if args.json:
             print(json.dumps({"runs": [r.to_dict() for r in reports], "figures": [str(p) for p in figures]}))
@@ -61,6 +68,10 @@ def cmd_report(args) -> int:
     rep = reports[0]
     shown = rep.check_shown(args.show)  # before any figure: a bad --show is an error, not a silent drop
     figures = [] if args.no_plot else rep.figures(args.out or rep.run.path / "report", shown)
+    if args.html:
+        from host_ilc.lab.report_html import write_html
+
+        figures.append(write_html(rep.run.path, args.out or rep.run.path / "report"))
     if args.json:
         print(json.dumps({**rep.to_dict(), "figures": [str(p) for p in figures]}))
     else:

@@ -14,7 +14,11 @@
   firmware's pins); :mod:`~host_ilc.lab.paths`: the floor paths; :mod:`~host_ilc.lab.crawl_step`: the built-in
   step reference; :mod:`~host_ilc.lab.crawl_report`: its figure;
 - :mod:`~host_ilc.lab.rundir`: run directories, written atomically and resumable;
-- :mod:`~host_ilc.lab.report`, :mod:`~host_ilc.lab.plotting`: tables and figures.
+- :mod:`~host_ilc.lab.report`, :mod:`~host_ilc.lab.plotting`: tables and figures;
+  :mod:`~host_ilc.lab.report_html`: a finished run as one self-contained HTML page (``report --html``);
+- :mod:`~host_ilc.lab.live`: the live view while a run goes on (the hub the loops feed, its web server with
+  server-sent events, the Abort that stops a run as Ctrl-C does); its page and the vendored uPlot are the
+  package data in ``live_page/``.
 
 May import every room but the command line.
 """

@@ -31,22 +31,72 @@ def codes_for(exc: Excitation, config, v_max: float | None = None) -> tuple[np.n
 
 
 def record_signals(
-    link, config, signals: list[tuple[str, Excitation]], source, run: RunDir, say=print, rest_s=0.0, v_max=None
+    link,
+    config,
+    signals: list[tuple[str, Excitation]],
+    source,
+    run: RunDir,
+    say=print,
+    rest_s=0.0,
+    v_max=None,
+    live=None,
 ):
-    """Play each ``(role, excitation)`` as one trial and save it; returns the trial results (failed ones raise)."""
+    """Play each ``(role, excitation)`` as one trial and save it; returns the trial results (failed ones raise).
+    ``live``, a :class:`~host_ilc.lab.live.LiveHub`, is fed each trial as it plays; its Abort raises
+    :class:`~host_ilc.lab.live.LiveAbort` (a :class:`KeyboardInterrupt`) here."""
+    if live is None:
+        return _play_signals(link, config, signals, source, run, say, rest_s, v_max, None)
+    live.run_started(_live_header(config, signals, run, link, v_max))
+    try:
+        done = _play_signals(link, config, signals, source, run, say, rest_s, v_max, live)
+    except KeyboardInterrupt:
+        live.stopped(f"interrupted: the device aborts the trial (output 0, feet off); the trials so far are in "
+                     f"{run.path}", interrupted=True)  # fmt: skip
+        raise
+    except IdentificationError as exc:
+        live.stopped(f"stopped: {exc}")
+        raise
+    live.stopped(f"recorded {len(done)} trials in {run.path}; fitting the model")
+    return done
+
+
+def _play_signals(link, config, signals, source, run: RunDir, say, rest_s, v_max, live) -> list:
     clock = TrialClock()
     clock.resets_seen = link.resets
     done = []
     for number, (role, exc) in enumerate(signals):
         if number and rest_s > 0:
-            time.sleep(rest_s)
+            end = time.monotonic() + rest_s
+            while (left := end - time.monotonic()) > 0:
+                if live is not None:
+                    live.status("resting", itn=number, last_itn=len(signals) - 1, attempt=0, elapsed_s=rest_s - left,
+                                duration_s=rest_s, eta_s=None)  # fmt: skip
+                    live.check_abort()
+                time.sleep(min(0.2, left))
         if exc.t.size > config.lut_capacity:
             raise IdentificationError(
                 f"excitation {exc.name} needs {exc.t.size} knots; the device holds {config.lut_capacity}: shorten it "
                 "(--duration)"
             )
         codes, played = codes_for(exc, config, v_max)
-        res = run_trial(link, number, codes, [], source, clock)
+        watch = on_playing = None
+        if live is not None:
+            from host_ilc.lab.live import TrialWatch
+
+            live.check_abort()
+            live.trial_started(number, 0, exc.t, played, [], label=f"{role} {exc.name}")
+            watch = TrialWatch(live, source, link)
+
+            def on_playing(elapsed, duration, number=number):
+                live.status("playing", itn=number, last_itn=len(signals) - 1, attempt=0, elapsed_s=elapsed,
+                            duration_s=duration, eta_s=None)  # fmt: skip
+                live.check_abort()
+
+        res = run_trial(link, number, codes, [], source, clock, on_playing=on_playing, watch=watch)
+        if watch is not None:
+            row = {"itn": number, "attempt": 0, "status": res.status, "maer": None, "true_maer": None,
+                   "reason": res.reason, "role": role, "signal": exc.name}  # fmt: skip
+            watch.trial_ended(res, row)
         meta, csvs = res.files()
         meta.update(role=role, signal=exc.name, iteration=number)
         csvs["input.csv"] = {"t_s": exc.t, "v_cmd_kv": exc.volts, "code": codes, "v_played_kv": played}
@@ -61,6 +111,25 @@ def record_signals(
         say(f"trial {number}/{len(signals) - 1}  {role:<10} {exc.name}: recorded (trials/{number:04d})")
         done.append(res)
     return done
+
+
+def _live_header(config, signals, run: RunDir, link, v_max) -> dict:
+    """What the live view shows of an identification run (see :mod:`host_ilc.lab.live`): no desired displacement
+    and no MAER, the trials by role."""
+    return {
+        "kind": "identify",
+        "title": "identify: " + ", ".join(dict.fromkeys(exc.name for _role, exc in signals)),
+        "t": None,
+        "y_d": None,
+        "v_min_kv": config.v_min,
+        "v_max_kv": v_max if v_max is not None else config.vmax_code * config.kv_per_code,
+        "trials": len(signals),
+        "knot_rate_hz": config.knot_rate_hz,
+        "run_dir": str(run.path),
+        "port": run.meta.get("port"),
+        "firmware": getattr(getattr(link, "info", None), "firmware", None),
+        "rows": [],
+    }
 
 
 def identify_meta(port: str, signals, free, base_label: str) -> dict:

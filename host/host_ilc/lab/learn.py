@@ -21,6 +21,7 @@ import time
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
 from functools import cached_property
+from pathlib import Path
 
 import numpy as np
 
@@ -482,14 +483,68 @@ def learn(
     say: Reporter = print,
     status: Callable[[Status], None] | None = None,
     ask: Callable[[str], str] = input,
+    live=None,
 ) -> dict:
     """Run trials until the target MAER or the trial count; returns the summary (also in the run directory).
 
     ``prog`` continues a resumed run (:func:`replay`).  ``say`` gets one line per trial; ``status(Status)`` is
-    called while a trial plays and each second of a rest (a progress display).
+    called while a trial plays and each second of a rest (a progress display).  ``live``, a
+    :class:`~host_ilc.lab.live.LiveHub`, is fed the run as it goes (the live view); its Abort raises
+    :class:`~host_ilc.lab.live.LiveAbort`, a :class:`KeyboardInterrupt`, here, as Ctrl-C would.
     """
-    s = plan.settings
     prog = prog or Progress(plan.initial_input(), plan.initial_state())
+    if live is not None:
+        live.run_started(live_header(plan, run, prog, link))
+    try:
+        out = _trials(link, source, plan, run, prog, say, status, ask, live)
+    except KeyboardInterrupt as exc:
+        if live is not None:
+            from host_ilc.lab.live import LiveAbort
+
+            how = "Abort on the live view" if isinstance(exc, LiveAbort) else "Ctrl-C"
+            live.stopped(
+                f"interrupted ({how}): the device aborts the trial (output 0, feet off); the saved trials are in "
+                f"{run.path}; continue with host-ilc learn --resume --run-dir {run.path}",
+                interrupted=True,
+            )
+        raise
+    if live is not None:
+        live.stopped(f"stopped: {out['stop']}", {k: v for k, v in out.items() if k != "trials"})
+    return out
+
+
+def live_header(plan: Plan, run: RunDir, prog: Progress, link) -> dict:
+    """What the live view shows of a learning run before its first trial (see :mod:`host_ilc.lab.live`)."""
+    from host_ilc.lab.live import numbers
+
+    s = plan.settings
+    info = getattr(link, "info", None)
+    return {
+        "kind": "learn",
+        "title": f"learn {Path(str(s.trajectory)).name}",
+        "trajectory": Path(str(s.trajectory)).name,
+        "t": numbers(plan.t, 5),
+        "y_d": numbers(plan.y_d, 6),
+        "floor_maer": plan.floor.maer,
+        "floor_plant": plan.params.label,
+        "target_maer": s.target_maer,
+        **noise_figures(plan.noise_cm, plan.y_d),
+        "v_min_kv": plan.config.v_min,
+        "v_max_kv": plan.v_max,
+        "trials": s.trials,
+        "law": s.law,
+        "domain": s.domain,
+        "gait": plan.gait.name if plan.gait else None,
+        "knot_rate_hz": plan.config.knot_rate_hz,
+        "run_dir": str(run.path),
+        "port": run.meta.get("port"),
+        "firmware": getattr(info, "firmware", None),
+        "rows": list(prog.rows),
+    }
+
+
+def _trials(link, source, plan: Plan, run: RunDir, prog: Progress, say, status, ask, live) -> dict:
+    s = plan.settings
     last = s.trials - 1
     clock = TrialClock()
     clock.resets_seen = link.resets
@@ -511,8 +566,13 @@ def learn(
         return max(0.0, (last - prog.iteration + 1) * per - (time.monotonic() - cycle_start[0]))
 
     def show(phase, elapsed=0.0, duration=0.0):
-        if status is not None:
-            status(Status(prog.iteration, last, prog.attempt, phase, elapsed, duration, eta()))
+        if status is not None or live is not None:
+            st = Status(prog.iteration, last, prog.attempt, phase, elapsed, duration, eta())
+            if status is not None:
+                status(st)
+            if live is not None:
+                live.status(**asdict(st))
+                live.check_abort()  # Abort pressed: stop here as Ctrl-C would
 
     first = True
     while stop is None:
@@ -522,7 +582,7 @@ def learn(
             end = t0 + s.rest_s
             while (left := end - time.monotonic()) > 0:
                 show("resting", s.rest_s - left, s.rest_s)
-                time.sleep(min(1.0, left))
+                time.sleep(min(1.0 if live is None else 0.2, left))
         first = False
         if s.prompt:
             ask(f"ITN {prog.iteration}: reset the robot to its start, then press Enter ")
@@ -530,6 +590,12 @@ def learn(
         show("preparing")
         lut = plan.lut(prog.u, prog.state)
         clamp = clamping(plan, lut, prog.u)
+        watch = None
+        if live is not None:
+            from host_ilc.lab.live import TrialWatch
+
+            live.trial_started(prog.iteration, prog.attempt, plan.t, lut[2], plan.feet)
+            watch = TrialWatch(live, source, link)
         res = run_trial(
             link,
             prog.iteration,
@@ -540,6 +606,7 @@ def learn(
             s.lead_s,
             s.sync_pings,
             on_playing=lambda el, du: show("playing", el, du),
+            watch=watch,
         )
         score = true_score = extra = None
         t_update = time.monotonic()
@@ -551,11 +618,13 @@ def learn(
         res.durations["update_s"] = time.monotonic() - t_update
         name = save(run, plan, res, prog, prog.u, lut, score, clamp, true_score, extra)
         itn = prog.iteration
-        _account(prog, res.status, score, res.reason, clamp, true_score, extra)
+        row = _account(prog, res.status, score, res.reason, clamp, true_score, extra)
         if res.status == "ok":
             prog.u, prog.state = u_next, state_next
             _check_target(plan, prog, score, itn)
         run.write_summary(summary(plan, prog, "running"))
+        if watch is not None:
+            watch.trial_ended(res, row)
         trial_times.append(time.monotonic() - t0)
         if res.status == "ok":
             res.durations["overhead_s"] = time.monotonic() - t_play - res.durations.get("play_s", 0.0)
@@ -584,6 +653,8 @@ def learn(
             stop = f"the target MAER {s.target_maer:g} % was reached at ITN {prog.itn_at_target}"
         elif prog.iteration > last:
             stop = f"ITN {last} done ({s.trials} trials)"
+        if stop is None and live is not None:
+            live.check_abort()
     out = summary(plan, prog, stop)
     run.write_summary(out)
     return out

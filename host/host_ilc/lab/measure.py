@@ -208,6 +208,16 @@ class SimMocapSource:
     def before_trial(self, trial: int) -> None:
         pass
 
+    def live_frames(self, link) -> Measurement | None:
+        """The frames of the trial playing taken so far (a live view's; :func:`host_ilc.lab.live.trial_watch`)."""
+        sim = getattr(link.port, "sim", None)
+        if sim is None or not sim.device.mocap.sync_times:
+            return None
+        mocap = sim.device.mocap
+        sync = mocap.sync_times[-1]
+        _frames, t, x = mocap.frames(link.clock())
+        return Measurement(t, x, sync, "host", origin="sim mocap")
+
     def collect(self, timing: TrialTiming, link) -> Measurement:
         sim = getattr(link.port, "sim", None)
         if sim is None:

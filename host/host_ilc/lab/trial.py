@@ -123,6 +123,7 @@ def run_trial(
     sync_pings: int = 6,
     beat_s: float = 0.25,
     on_playing=None,
+    watch=None,
 ) -> TrialResult:
     """Play ``codes`` (the LUT, output codes) with the foot sequence ``feet`` and measure the trial.
 
@@ -135,7 +136,12 @@ def run_trial(
     beat_s : float
         Ping period while the trial plays (heartbeat and clock sync in one).
     on_playing : callable, optional
-        ``on_playing(elapsed_device_s, duration_device_s)`` while the trial plays (progress display).
+        ``on_playing(elapsed_device_s, duration_device_s)`` while the trial plays (progress display); what it
+        raises (a :class:`KeyboardInterrupt`: Ctrl-C, the live view's Abort) ends the trial as Ctrl-C does.
+    watch : callable, optional
+        ``watch(timing, fit)`` each beat while the trial plays, with the trial's planned
+        :class:`~host_ilc.lab.measure.TrialTiming` and the clock fit it was armed with (a live view reads the
+        frames so far: :func:`host_ilc.lab.live.trial_watch`).
     """
     result = TrialResult(trial, "failed")
     info = link.info
@@ -170,6 +176,8 @@ def run_trial(
         while True:
             if on_playing is not None:
                 on_playing((time.monotonic() - knot_host[0]) * fit.rate, duration_host * fit.rate)
+            if watch is not None:
+                watch(result.timing, fit)
             left = deadline - time.monotonic()
             if left <= 0:
                 raise DeviceTimeout(f"no TRIAL_DONE within 2 s of the end of trial {trial}")

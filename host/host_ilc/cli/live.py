@@ -1,0 +1,71 @@
+"""``--live``: the options that serve a run's live view (``learn``, ``identify``; ``crawl`` can add them the same
+way), and the context that serves it while the run goes on (:mod:`host_ilc.lab.live`).
+
+Standard library only at import time (see :mod:`host_ilc.cli.common`).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import sys
+
+DEFAULT_ADDRESS = "127.0.0.1:8765"  # host_ilc.lab.live.DEFAULT_ADDRESS (not imported: the parser stays light)
+
+
+def add_live_options(parser) -> None:
+    """``--live [HOST:PORT]`` and ``--live-allow-remote``."""
+    parser.add_argument(
+        "--live",
+        nargs="?",
+        const=DEFAULT_ADDRESS,
+        default=None,
+        metavar="HOST:PORT",
+        help=f"serve a live view of the run on a local web page (the trial as it plays, the MAER by ITN, an Abort "
+        f"button that does what Ctrl-C does); the terminal prints its URL with the run's token (default: off; "
+        f"--live alone serves {DEFAULT_ADDRESS}; port 0 takes a free one)",
+    )
+    parser.add_argument(
+        "--live-allow-remote",
+        action="store_true",
+        help="let --live listen on an address other than the loopback (a warning says what that exposes)",
+    )
+
+
+@contextlib.contextmanager
+def live_view(args, say):
+    """The hub to feed while the run goes on, served at ``args.live``; None without ``--live``."""
+    if getattr(args, "live", None) is None:
+        yield None
+        return
+    from host_ilc.lab.live import LiveHub, LiveServer, parse_address
+
+    host, port = parse_address(args.live)
+    hub = LiveHub()
+    server = LiveServer(hub, host, port, allow_remote=args.live_allow_remote)
+    if server.warning:
+        print(server.warning, file=sys.stderr, flush=True)
+    say(f"live view: {server.url}")
+    say("  (its Abort button does what Ctrl-C does here)")
+    try:
+        yield hub
+    finally:
+        server.close()
+
+
+def abortable_ask(hub, ask=input):
+    """``ask`` (the operator's Enter before a trial, ``--prompt``) that the live view's Abort also ends: it
+    polls stdin and the hub's abort flag instead of blocking on ``input()``."""
+    if hub is None:
+        return ask
+
+    def prompt(text: str) -> str:
+        import select
+
+        print(text, end="", flush=True)
+        while True:
+            hub.check_abort()
+            ready, _w, _x = select.select([sys.stdin], [], [], 0.2)
+            if ready:
+                return sys.stdin.readline()
+
+    return prompt
