@@ -261,6 +261,12 @@ def _learn_step(args, learn_dir: Path, say) -> None:
             "--run-dir", str(learn_dir), "--gait", "periodic"]  # fmt: skip
     if args.mocap != "auto":
         argv += ["--mocap", args.mocap]
-    code = cli_main(argv)
+    if args.json:  # stdout is for crawl's JSON alone: learn's lines go to stderr with the progress
+        import contextlib
+
+        with contextlib.redirect_stdout(sys.stderr):
+            code = cli_main(argv)
+    else:
+        code = cli_main(argv)
     if code not in (0, None):
         raise HostILCError(f"learning the step failed (exit {code}); see {learn_dir}, or give --from-run")

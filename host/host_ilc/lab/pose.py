@@ -99,7 +99,9 @@ class SimPoseSource:
         while True:
             now = link.clock()
             latest = mocap.latest_pose(now)
-            if latest is not None and (after_host is None or latest[0] >= after_host):
+            # a frame at or after the time asked for; or the last of the trial's, once the camera has stopped
+            # filming (it films the trial and a short post-roll, during which the robot, its feet off, stays put)
+            if latest is not None and (after_host is None or latest[0] >= after_host or now >= mocap.end_host):
                 break
             if time.monotonic() > deadline:
                 raise MeasurementError(
