@@ -430,3 +430,20 @@ def test_report_html_is_one_self_contained_file_with_the_runs_data(tmp_path, cap
     assert len(data["trials"][-1]["frames_t"]) > 100 and len(data["trials"][-1]["y"]) == len(state["header"]["t"])
     assert main(["report", str(run_dir), str(run_dir), "--html"]) == 2
     assert "--html draws one run" in capsys.readouterr().err
+
+
+def test_the_prompt_before_a_trial_is_ended_by_abort_too(monkeypatch):
+    from host_ilc.cli.live import abortable_ask
+
+    hub = LiveHub()
+    assert abortable_ask(None) is input
+    read, write = os.pipe()
+    with os.fdopen(read) as stdin, os.fdopen(write, "w") as feed_in:
+        monkeypatch.setattr(sys, "stdin", stdin)
+        ask = abortable_ask(hub)
+        feed_in.write("\n")
+        feed_in.flush()
+        assert ask("ITN 0: reset the robot, then press Enter ") == "\n"  # Enter, as input() would
+        hub.request_abort("test")
+        with pytest.raises(LiveAbort):
+            ask("ITN 1: reset the robot, then press Enter ")  # no Enter: Abort ends the wait

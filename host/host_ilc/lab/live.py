@@ -227,6 +227,8 @@ class LiveHub:
             s["banner"] = data.get("banner")
         elif kind == "stop":
             s["stop"] = data
+            if s["trial"] is not None and s["trial"].get("status") == "playing":
+                s["trial"]["status"] = "aborted" if data.get("interrupted") else "stopped"
         elif kind == "abort":
             s["abort"] = data
 

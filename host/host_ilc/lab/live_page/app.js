@@ -5,7 +5,8 @@
 (function () {
   "use strict";
   var $ = function (id) { return document.getElementById(id); };
-  var view = { state: blank(), renders: 0, messages: 0, errors: [], mode: "live", connected: false, abort: null };
+  var view = { state: blank(), renders: 0, messages: 0, errors: [], mode: "live", connected: false, abort: null,
+               renderMs: [] };  // the last renders' durations (bench/learn_overhead.py --live prints them)
   window.hilcLive = view;
   window.addEventListener("error", function (e) { view.errors.push(String(e.message)); });
 
@@ -43,7 +44,10 @@
         s.banner = m.banner || (s.banner && s.banner.level === "fault" ? s.banner : null);
         return ["history", "trial", "status", "banner"];
       case "banner": s.banner = m.banner; return ["banner"];
-      case "stop": s.stop = strip(m); return ["banner", "status", "abort"];
+      case "stop":
+        s.stop = strip(m);
+        if (s.trial && s.trial.status === "playing") s.trial.status = m.interrupted ? "aborted" : "stopped";
+        return ["banner", "status", "abort", "cursor"];
       case "abort": s.abort = strip(m); return ["banner", "abort"];
     }
     return [];
@@ -286,7 +290,7 @@
       if (st.phase === "playing") where += "  " + fmt(Math.min(st.elapsed_s, st.duration_s), 1) + " / " + fmt(st.duration_s, 1) + " s";
       if (st.phase === "resting") where += ", " + fmt(Math.max(0, st.duration_s - st.elapsed_s), 0) + " s to go";
     }
-    if (s.stop) where = s.stop.text;
+    if (s.stop) where = s.stop.text.split(":")[0] + (tr ? " (last: ITN " + tr.itn + ", " + tr.status + ")" : "");
     var rows = [
       ["run", runState(s)],
       ["now", where],
@@ -375,7 +379,7 @@
   function render() {
     pending = false;
     lastDraw = Date.now();
-    var d = dirty, all = d.all;
+    var d = dirty, all = d.all, t0 = window.performance ? performance.now() : Date.now();
     dirty = {};
     try {
       if (all || d.trial) drawTrial();
@@ -389,6 +393,8 @@
       drawConn();
       if (d.cursor) redrawCursor(all, d);
       view.renders++;
+      view.renderMs.push((window.performance ? performance.now() : Date.now()) - t0);
+      if (view.renderMs.length > 200) view.renderMs.shift();
     } catch (e) {
       view.errors.push(String(e && e.stack || e));
     }
