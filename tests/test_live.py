@@ -406,6 +406,13 @@ def test_identify_live_shows_each_trial_by_role(tmp_path):
     assert [(r["role"], r["status"]) for r in state["rows"]] == [("estimation", "ok"), ("validation", "ok")]
     assert state["trial"]["label"].startswith("validation") and len(state["trial"]["frames_t"]) > 10
     assert state["stop"]["text"].startswith("recorded 2 trials")
+    # and its report page: the trials by role, no MAER
+    from host_ilc.lab.report_html import run_data
+
+    data = run_data(run.path)
+    assert data["state"]["header"]["kind"] == "identify" and data["state"]["header"]["t"] is None
+    assert [(r["role"], r["maer"]) for r in data["state"]["rows"]] == [("estimation", None), ("validation", None)]
+    assert data["trials"][1]["label"] == "validation sine 0.5 Hz" and len(data["trials"][1]["frames_t"]) > 10
 
 
 # ---------------------------------------------------------------- report --html

@@ -32,13 +32,14 @@ s, cm, kV; arrays are anything numpy can read):
 - ``trial_started(itn, attempt, t, volts, feet=(), label=None)``: the trial about to play (its LUT in kV and the
   foot events ``(knot, mask)``);
 - ``frames(t, x)``: frames of the trial playing, on trial time (device s after knot 0), as they arrive;
-- ``status(phase, **fields)``: where the run stands (``itn``, ``last_itn``, ``elapsed_s``, ``duration_s``,
-  ``eta_s``, ``device``, ``clock``: offset_s, drift_ppm, residual_rms_s, rtt_min_s);
+- ``status(phase, **fields)``: where the run stands (``phase``: ``"preparing"``, ``"playing"``, ``"resting"``;
+  ``itn``, ``last_itn``, ``attempt``, ``elapsed_s``, ``duration_s``, ``eta_s``);
+- ``clock(fit)``: the clock sync's figures (offset_s, drift_ppm, residual_rms_s, rtt_min_s, samples_used);
 - ``device_event(name, **fields)``: what the device reported (FOOT, TRIAL_DONE, a reset);
 - ``trial_ended(row, y=None, banner=None)``: the trial's row (``itn``, ``attempt``, ``status``, ``maer``,
   ``true_maer``, ``reason``, …) and its aligned displacement on the knot grid;
 - ``banner(level, text)``: a banner on the page (``"fault"``, ``"warning"``, ``"info"``; None clears it);
-- ``stopped(text, summary=None)``: the run is over (or interrupted);
+- ``stopped(text, summary=None, interrupted=False)``: the run is over, or was interrupted (Ctrl-C, Abort);
 - ``check_abort()``: raise :class:`LiveAbort` if Abort was pressed; call it at least every 0.25 s while a trial
   plays and between trials.
 

@@ -5,8 +5,9 @@ and the run's data inline, so it opens from a mail or an archive with no server 
 (chosen in a list; the last one first) with the desired and measured displacement, the voltage played and the
 feet, the MAER by ITN with the predicted floor, the target and the best ITN, every failed attempt with its
 reason.  The data is what the live view's snapshot holds (:class:`host_ilc.lab.live.LiveHub`), read back from
-the run directory alone; motion-capture frames are kept for the last and the best trial (the others show their
-displacement on the knot grid), so a 50-trial run stays a few hundred kB.
+the run directory alone; motion-capture frames are kept for the last and the best trial, failed attempts and
+every identify trial (the others show their displacement on the knot grid), so a 50-trial run stays a few hundred
+kB.
 """
 
 from __future__ import annotations
@@ -92,7 +93,7 @@ def run_data(path) -> dict:
             "frames_t": [],
             "frames_x": [],
         }
-        if (tr is best or tr is last_ok or not tr.ok) and (d / "aligned_frames.csv").exists():
+        if (kind == "identify" or tr is best or tr is last_ok or not tr.ok) and (d / "aligned_frames.csv").exists():
             frames = read_csv(d / "aligned_frames.csv")
             if {"t_s", "x_cm"} <= set(frames):
                 item["frames_t"], item["frames_x"] = numbers(frames["t_s"], 4), numbers(frames["x_cm"], 6)
