@@ -201,3 +201,16 @@ def test_the_report_html_page_draws_the_run_from_its_file_alone(browser, tmp_pat
     assert [o.text.split()[1] for o in options] == ["0", "1", "2"]
     assert browser.execute_script("return window.hilcLive.errors") == []
     save_screenshot(browser, tmp_path, "report-html.png")
+
+
+def test_the_page_says_when_its_address_lacks_the_runs_token(browser):
+    with LiveServer(LiveHub(), "127.0.0.1", 0) as server:
+        base = server.url.split("?")[0]
+        browser.get(base)
+        assert "has no token" in wait_for(browser, "document.getElementById('banner').textContent", "a banner")
+        browser.get(base + "?token=not-this-runs")
+        text = wait_for(
+            browser, "window.hilcLive.refused && document.getElementById('banner').textContent", "a refusal"
+        )
+        assert "refused this page" in text and not browser.find_element("id", "abort").is_enabled()
+        assert server.refused.get(403, 0) >= 1

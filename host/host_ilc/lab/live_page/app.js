@@ -8,6 +8,7 @@
   var view = { state: blank(), renders: 0, messages: 0, errors: [], mode: "live", connected: false, abort: null,
                renderMs: [] };  // the last renders' durations (bench/learn_overhead.py --live prints them)
   window.hilcLive = view;
+  var token = new URLSearchParams(location.search).get("token") || "";
   window.addEventListener("error", function (e) { view.errors.push(String(e.message)); });
 
   function blank() {
@@ -344,6 +345,11 @@
     if (s.banner) lines.push([s.banner.level, s.banner.text]);
     if (s.abort && !s.stop) lines.push(["info", "Abort requested from the live view: the trial is being aborted…"]);
     if (s.stop) lines.push([s.stop.interrupted ? "fault" : "info", s.stop.text]);
+    else if (view.mode === "live" && !token)
+      lines.push(["warning", "this address has no token: open the one host-ilc printed (…/?token=…) to see the run"]);
+    else if (view.mode === "live" && !view.everConnected && view.refused)
+      lines.push(["warning", "the run's stream refused this page: its token is not this run's (open the address " +
+                             "host-ilc printed), or the run is over"]);
     else if (view.mode === "live" && s.header && !view.connected)
       lines.push(["warning", "lost the connection to host-ilc; retrying (the run goes on without this page)"]);
     box.textContent = "";
@@ -407,20 +413,21 @@
   });
 
   // ---------------------------------------------------------------- the stream and the abort
-  var token = new URLSearchParams(location.search).get("token") || "";
   function connect() {
+    if (!token) { mark(["banner"]); return; }
     var es = new EventSource("events?token=" + encodeURIComponent(token));
-    es.onopen = function () { view.connected = true; mark(["banner"]); };
+    es.onopen = function () { view.connected = view.everConnected = true; mark(["banner", "abort"]); };
     es.onmessage = function (e) {
       var m = JSON.parse(e.data);
       view.messages++;
-      view.connected = true;
+      view.connected = view.everConnected = true;
       if (m.kind === "snapshot") { view.state = Object.assign(blank(), m.state); mark(["all"]); return; }
       mark(apply(view.state, m));
       if (m.kind === "stop") es.close();
     };
     es.onerror = function () {
       view.connected = false;
+      if (es.readyState === 2 && !view.everConnected) view.refused = true;  // closed for good: a 403, not a retry
       if (view.state.stop) es.close();
       mark(["banner"]);
     };
