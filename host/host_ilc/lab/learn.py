@@ -501,7 +501,7 @@ def learn(
         if live is not None:
             from host_ilc.lab.live import LiveAbort
 
-            how = "Abort on the live view" if isinstance(exc, LiveAbort) else "Ctrl-C"
+            how = "Abort on the live view" if isinstance(exc, LiveAbort) else str(exc) or "Ctrl-C"  # or "signal 15"
             live.stopped(
                 f"interrupted ({how}): the device aborts the trial (output 0, feet off); the saved trials are in "
                 f"{run.path}; continue with host-ilc learn --resume --run-dir {run.path}",
