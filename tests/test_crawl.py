@@ -423,3 +423,44 @@ def test_a_crawl_directory_in_use_is_refused_with_its_name(tmp_path):
         os.close(fd)
     with CrawlDir(tmp_path / "c").locked():  # free again
         pass
+
+
+def test_the_live_view_shows_each_cycle_and_its_abort_stops_the_crawl_as_ctrl_c(tmp_path, learned_step):
+    import threading
+
+    from host_ilc.cli.crawl import _create
+    from host_ilc.device.link import Link
+    from host_ilc.firmware.robotconfig import RobotConfig
+    from host_ilc.lab.crawl import CrawlDir, CrawlInterrupted, crawl
+    from host_ilc.lab.live import LiveHub
+    from host_ilc.lab.pose import SimPoseSource
+
+    port = f"sim://?config={CONFIG}&speed=20"
+
+    class Args:
+        pass
+
+    a = Args()
+    a.port, a.config, a.path, a.size, a.from_run, a.runs, a.steps = port, CONFIG, "line", None, learned_step, 1, None
+    a.gaits, a.mocap, a.gain, a.run_dir, a.report = None, "auto", None, tmp_path / "c", False
+    walking = {n: g for n, g in gaits.library().items() if n.startswith("heading-")}
+    cdir = _create(a, RobotConfig.from_toml(CONFIG), walking, lambda line: None, SimPoseSource())
+    hub = LiveHub()
+
+    def press_abort():  # once two cycles are in the table, while the third plays
+        while len(hub.state["rows"]) < 2:
+            time.sleep(0.01)
+        hub.request_abort()
+
+    presser = threading.Thread(target=press_abort, daemon=True)
+    presser.start()
+    with Link.open(port) as link:
+        with pytest.raises(CrawlInterrupted):
+            crawl(link, SimPoseSource(), CrawlDir(cdir.path), walking, live=hub)
+        assert link.port.sim.device.outputs() == (0, 0)
+    presser.join(timeout=5)
+    rows = hub.state["rows"]
+    assert [r["itn"] for r in rows[:2]] == [1, 2] and "cross-track" in rows[0]["note"]
+    assert hub.state["header"]["kind"] == "crawl" and hub.state["stop"]["interrupted"]
+    saved = sorted(p.name for p in (cdir.path / "runs" / "01" / "cycles").glob("*.json"))
+    assert saved[:2] == ["0001.json", "0002.json"]

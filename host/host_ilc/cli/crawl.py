@@ -9,6 +9,7 @@ import time as _time
 from pathlib import Path
 
 from host_ilc.cli.common import positive_float, positive_int, signals_interrupt
+from host_ilc.cli.live import add_live_options, live_view
 from host_ilc.errors import HostILCError
 
 EPILOG = """\
@@ -109,6 +110,7 @@ def register(sub) -> None:
     p.add_argument("--resume", action="store_true", help="continue the crawl in --run-dir after its last saved cycle")
     p.add_argument("--report", action="store_true", help="draw report/crawl.png: the paths, the feet, the error by run")
     p.add_argument("--json", action="store_true", help="print the summary as JSON (progress goes to stderr)")
+    add_live_options(p)
     p.set_defaults(func=run)
 
 
@@ -149,7 +151,7 @@ def run(args) -> int:
     source = open_pose_source(args.mocap, args.port)
     if cdir is None:
         cdir = _create(args, config, walking, say, source)
-    with Link.open(args.port, baud=config.baud) as link:
+    with live_view(args, say) as hub, Link.open(args.port, baud=config.baud) as link:
         link.check_config(config)
         meta = cdir.meta
         say(f"crawl {cdir.path}: path {meta['path']['name']} ({meta['path']['length_cm']:.2f} cm), "
@@ -165,7 +167,7 @@ def run(args) -> int:
 
         try:
             with signals_interrupt():
-                summary = crawl(link, source, cdir, walking, on_run=on_run)
+                summary = crawl(link, source, cdir, walking, on_run=on_run, live=hub)
         except CrawlInterrupted as exc:
             print(f"interrupted: {exc}; the saved cycles are in {cdir.path}. Continue with: host-ilc crawl --resume "
                   f"--run-dir {cdir.path}", file=sys.stderr, flush=True)  # fmt: skip

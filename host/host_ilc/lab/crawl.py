@@ -124,10 +124,11 @@ def feet_events(step: Step, level: Level, gaits: dict[str, Gait]) -> list[tuple[
 
 
 # ------------------------------------------------------------------------------------------------- one cycle
-def play_cycle(link, clock: TrialClock, level_table, codes, events, lead_s: float = LEAD_S) -> dict:
+def play_cycle(link, clock: TrialClock, level_table, codes, events, lead_s: float = LEAD_S, beat=None) -> dict:
     """Play one cycle: upload the LUT only if the device does not hold it, upload the feet, arm, wait for the
     end.  Returns the cycle's timing (host s), the device's events and TRIAL_DONE's fields; raises
-    :class:`LinkError` (or a subclass) when the device does not complete it."""
+    :class:`LinkError` (or a subclass) when the device does not complete it.  ``beat()`` is called at least every
+    0.25 s while the cycle plays (the live view's Abort raises from it, as Ctrl-C would)."""
     info = link.info
     t_begin = time.monotonic()
     if link.table != level_table:
@@ -146,6 +147,8 @@ def play_cycle(link, clock: TrialClock, level_table, codes, events, lead_s: floa
         left = end_host + 2.0 - time.monotonic()
         if left <= 0:
             raise DeviceTimeout("no TRIAL_DONE within 2 s of the end of the cycle")
+        if beat is not None:
+            beat()
         try:
             done = link.wait_event("TRIAL_DONE", timeout=min(0.25, left), heartbeat_s=None)
             break
@@ -318,18 +321,52 @@ def crawl(
     gaits: dict[str, Gait],
     on_run=None,
     on_cycle=None,
+    live=None,
 ) -> dict:
     """Walk the crawl's runs (continuing after its last saved cycle); returns the summary.
 
-    ``on_run(run, figures)`` after each run, ``on_cycle(run, cycle, record)`` after each cycle (display).
+    ``on_run(run, figures)`` after each run, ``on_cycle(run, cycle, record)`` after each cycle (display);
+    ``live``, a :class:`~host_ilc.lab.live.LiveHub`, is shown every cycle (its LUT and feet, then its row with
+    the cross-track error) and its Abort stops the crawl as Ctrl-C does.
     Raises :class:`CrawlInterrupted` on Ctrl-C (after the device aborted) and :class:`LinkError` when the
     device cannot go on (the run directory stays resumable).
     """
     with crawl_dir.locked():
-        return _crawl(link, source, crawl_dir, gaits, on_run, on_cycle)
+        if live is None:
+            return _crawl(link, source, crawl_dir, gaits, on_run, on_cycle, None)
+        live.run_started(_live_header(crawl_dir, link))
+        try:
+            summary = _crawl(link, source, crawl_dir, gaits, on_run, on_cycle, live)
+        except CrawlInterrupted as exc:
+            live.stopped(f"interrupted: {exc}; the saved cycles are in {crawl_dir.path}", interrupted=True)
+            raise
+        except (CrawlError, LinkError) as exc:
+            live.stopped(f"stopped: {exc}")
+            raise
+        live.stopped(f"done: {len(summary['runs'])} runs in {crawl_dir.path}", summary=None)
+        return summary
 
 
-def _crawl(link, source, crawl_dir: CrawlDir, gaits, on_run, on_cycle) -> dict:
+def _live_header(crawl_dir: CrawlDir, link) -> dict:
+    """What the live view shows of a crawl (see :mod:`host_ilc.lab.live`): the step's expected stroke as the
+    reference, no MAER, a row per cycle with its cross-track error."""
+    meta = crawl_dir.meta
+    level = crawl_dir.levels()[0]
+    info = link.info
+    return {
+        "kind": "crawl",
+        "title": f"crawl {meta['path']['name']} ({meta['settings']['runs']} runs)",
+        "t": (np.arange(level.codes.size) / info.knot_rate_hz).tolist(),
+        "y_d": level.x.tolist(),
+        "v_max_kv": info.vmax_kv,
+        "knot_rate_hz": info.knot_rate_hz,
+        "run_dir": str(crawl_dir.path),
+        "port": meta.get("port"),
+        "firmware": getattr(info, "firmware", None),
+    }
+
+
+def _crawl(link, source, crawl_dir: CrawlDir, gaits, on_run, on_cycle, live) -> dict:
     meta = crawl_dir.open()
     settings = meta["settings"]
     floor_path = crawl_dir.path_points()
@@ -360,7 +397,7 @@ def _crawl(link, source, crawl_dir: CrawlDir, gaits, on_run, on_cycle) -> dict:
                     back = FloorPath("return", np.array([pose.xy, start]))
                     pose, last_end, rec = _cycle(link, clock, source, crawl_dir, run, cycles, "return", back, 0.0,
                                                  pose, model, np.zeros(0), np.zeros(0), levels, tables, gaits,
-                                                 headings, strokes, last_end)  # fmt: skip
+                                                 headings, strokes, last_end, live)  # fmt: skip
                     cycles.append(rec)
                     if on_cycle:
                         on_cycle(run, len(cycles), rec)
@@ -373,7 +410,7 @@ def _crawl(link, source, crawl_dir: CrawlDir, gaits, on_run, on_cycle) -> dict:
                     break
                 pose, last_end, rec = _cycle(link, clock, source, crawl_dir, run, cycles, "path", floor_path, sigma,
                                              pose, model, grid, offsets, levels, tables, gaits, headings, strokes,
-                                             last_end)  # fmt: skip
+                                             last_end, live)  # fmt: skip
                 sigma = rec["after"]["sigma_cm"]
                 cycles.append(rec)
                 path_cycles.append(rec)
@@ -423,7 +460,7 @@ def _crc(codes) -> int:
 
 
 def _cycle(link, clock, source, crawl_dir, run, cycles, phase, path, sigma, pose: Pose, model, grid, offsets,
-           levels, tables, gaits, headings, strokes, last_end):  # fmt: skip
+           levels, tables, gaits, headings, strokes, last_end, live=None):  # fmt: skip
     """Choose, play, measure and save one cycle; returns (pose after, end host time, record)."""
     t0 = time.monotonic()
     reach = max(strokes)
@@ -432,7 +469,19 @@ def _cycle(link, clock, source, crawl_dir, run, cycles, phase, path, sigma, pose
     level = levels[step.level]
     events = feet_events(step, level, gaits)
     t_chosen = time.monotonic()
-    timing = play_cycle(link, clock, tables[step.level], level.codes, events)
+    number = len(cycles) + 1
+    beat = None
+    if live is not None:
+        live.check_abort()
+        itn = _live_itn(crawl_dir, run) + number
+        t_knots = np.arange(level.codes.size) / link.info.knot_rate_hz
+        label = f"run {run} cycle {number} ({phase}): {step.a}/{step.b} {step.lam:.2f}, level {step.level}"
+        live.trial_started(itn, 0, t_knots, level.codes * link.info.kv_per_code, events, label=label)
+
+        def beat():
+            live.check_abort()
+
+    timing = play_cycle(link, clock, tables[step.level], level.codes, events, beat=beat)
     after = source.pose(link, after_host=timing["end_host_s"])
     s, e = path.project(after.xy, lo=sigma - reach, hi=sigma + 3 * reach)
     rec = {
@@ -455,7 +504,23 @@ def _cycle(link, clock, source, crawl_dir, run, cycles, phase, path, sigma, pose
     end = np.asarray(path.points[-1])
     rec["at_end"] = bool(np.hypot(*(after.xy - end)) <= END_TOLERANCE * reach or s >= path.length - 1e-9)
     crawl_dir.save_cycle(run, rec["cycle"], rec)
+    if live is not None:
+        for ev in rec["events"]:
+            live.device_event(ev["name"], **{k: v for k, v in ev.items() if k != "name"})
+        reach_pct = 100 * abs(e) / reach
+        row = {"itn": itn, "attempt": 0, "status": "ok", "maer": None, "true_maer": None, "reason": None,
+               "note": f"run {run} {phase}: cross-track {abs(e) * 1e4:.1f} µm ({reach_pct:.1f} % of a step)"}  # fmt: skip
+        live.trial_ended(row)
     return after, timing["end_host_s"], rec
+
+
+def _live_itn(crawl_dir: CrawlDir, run: int) -> int:
+    """Cycles saved in the runs before ``run``: the live view numbers the cycles of the whole crawl (counted once
+    per run: the earlier runs do not change)."""
+    cache = crawl_dir.__dict__.setdefault("_live_itn", {})
+    if run not in cache:
+        cache[run] = sum(len(crawl_dir.cycles(r)) for r in range(1, run))
+    return cache[run]
 
 
 def _pose_dict(pose: Pose, path, sigma, reach) -> dict:

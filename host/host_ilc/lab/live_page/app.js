@@ -233,6 +233,7 @@
       var tr = el("tr", null, r.status === "ok" ? (b && r === b ? "best" : "") : "failed");
       tr.dataset.itn = r.itn;
       var note = r.status === "ok" ? (b && r === b ? "★ best" : "") : (r.reason || "failed");
+      if (r.note) note = (note ? note + "; " : "") + r.note;
       if (r.status === "ok" && h.target_maer && r.maer < h.target_maer) note = (note ? note + "; " : "") + "below target";
       [r.itn, r.attempt || 0, r.status, fmt(r.maer, 3), fmt(r.true_maer, 3), note].forEach(function (v) {
         tr.appendChild(el("td", String(v)));
