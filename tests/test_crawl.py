@@ -199,6 +199,14 @@ def test_the_simulated_device_walks_as_the_model_says_it_should():
     assert np.hypot(after.x - before.x, after.y - before.y) > 0.01  # it did walk
 
 
+def _crawl_args(port, learned_step, run_dir):
+    """What ``host-ilc crawl --path line --runs 1 --from-run STEP`` parses to (for the library-level tests)."""
+    import argparse
+
+    return argparse.Namespace(port=port, config=CONFIG, path="line", size=None, from_run=learned_step, runs=1,
+                              steps=None, gaits=None, mocap="auto", gain=None, run_dir=run_dir, report=False)  # fmt: skip
+
+
 def _crawl(args, cwd, **kw):
     return subprocess.run([sys.executable, "-m", "host_ilc", "crawl", *args], cwd=cwd, capture_output=True,
                           text=True, timeout=600, **kw)  # fmt: skip
@@ -287,15 +295,11 @@ def test_ctrl_c_during_a_crawl_aborts_the_device_and_leaves_it_resumable(tmp_pat
 
     port = f"sim://?config={CONFIG}&speed=100"
 
-    class Args:
-        pass
-
-    a = Args()
-    a.port, a.config, a.path, a.size, a.from_run, a.runs, a.steps = port, CONFIG, "line", None, learned_step, 1, None
-    a.gaits, a.mocap, a.gain, a.run_dir, a.report = None, "auto", None, tmp_path / "c", False
+    a = _crawl_args(port, learned_step, tmp_path / "c")
     walking = {n: g for n, g in gaits.library().items() if n.startswith("heading-")}
-    cdir = _create(a, __import__("host_ilc.firmware.robotconfig", fromlist=["x"]).RobotConfig.from_toml(CONFIG),
-                   walking, lambda line: None, SimPoseSource())  # fmt: skip
+    from host_ilc.firmware.robotconfig import RobotConfig
+
+    cdir = _create(a, RobotConfig.from_toml(CONFIG), walking, lambda line: None, SimPoseSource())
 
     class Interrupting(SimPoseSource):
         calls = 0
@@ -437,12 +441,7 @@ def test_the_live_view_shows_each_cycle_and_its_abort_stops_the_crawl_as_ctrl_c(
 
     port = f"sim://?config={CONFIG}&speed=20"
 
-    class Args:
-        pass
-
-    a = Args()
-    a.port, a.config, a.path, a.size, a.from_run, a.runs, a.steps = port, CONFIG, "line", None, learned_step, 1, None
-    a.gaits, a.mocap, a.gain, a.run_dir, a.report = None, "auto", None, tmp_path / "c", False
+    a = _crawl_args(port, learned_step, tmp_path / "c")
     walking = {n: g for n, g in gaits.library().items() if n.startswith("heading-")}
     cdir = _create(a, RobotConfig.from_toml(CONFIG), walking, lambda line: None, SimPoseSource())
     hub = LiveHub()

@@ -13,7 +13,7 @@ import time
 
 import numpy as np
 
-from host_ilc.lab.measure import MeasurementError
+from host_ilc.lab.measure import emulator_record
 from host_ilc.lab.pose import Pose
 from host_ilc.robot.planar import PlanarParams, integrate
 
@@ -36,13 +36,8 @@ class EmulatedPoseSource:
         from host_ilc.device.emulator import F_CPU
         from host_ilc.robot.plant import VoltagePlant
 
-        emu = getattr(link.port, "emulator", None)
-        if emu is None:
-            raise MeasurementError("--mocap emu needs an emu:// port (the emulated firmware run in-process)")
+        emu, timeline, rising = emulator_record(link)
         config = emu.config
-        time.sleep(0.005)  # the harness flushes its log every 250 µs of AVR time
-        timeline = emu.timeline()
-        rising = [c for (c, _o, _f, s), prev in zip(timeline[1:], timeline[:-1], strict=True) if s and not prev[3]]
         if len(rising) > self._done_edges and link.table is not None:
             c0 = rising[-1]
             self._done_edges = len(rising)

@@ -272,13 +272,8 @@ class EmulatedRobotSource:
         from host_ilc.device.emulator import F_CPU
         from host_ilc.robot.plant import VoltagePlant
 
-        emu = getattr(link.port, "emulator", None)
-        if emu is None:
-            raise MeasurementError("--mocap emu needs an emu:// port (the emulated firmware run in-process)")
+        emu, timeline, rising = emulator_record(link)
         config = emu.config
-        time.sleep(0.005)  # the harness flushes its log every 250 µs of AVR time
-        timeline = emu.timeline()
-        rising = [c for (c, _o, _f, s), prev in zip(timeline[1:], timeline[:-1], strict=True) if s and not prev[3]]
         if not rising:
             raise MeasurementError("the emulated firmware raised no sync pulse in this trial")
         c0 = rising[-1]
@@ -297,6 +292,18 @@ class EmulatedRobotSource:
         if self.noise_cm > 0:
             x = x + self.noise_cm * self.rng.standard_normal(x.size)
         return Measurement(c0 / F_CPU + t_frames, x, c0 / F_CPU, "device", origin="emulated robot")
+
+
+def emulator_record(link):
+    """``(emulator, timeline, sync rising edges in AVR cycles)`` of an ``emu://`` port's harness, read after its
+    log is flushed; :class:`MeasurementError` for another port."""
+    emu = getattr(link.port, "emulator", None)
+    if emu is None:
+        raise MeasurementError("--mocap emu needs an emu:// port (the emulated firmware run in-process)")
+    time.sleep(0.005)  # the harness flushes its log every 250 µs of AVR time
+    timeline = emu.timeline()
+    rising = [c for (c, _o, _f, s), prev in zip(timeline[1:], timeline[:-1], strict=True) if s and not prev[3]]
+    return emu, timeline, rising
 
 
 # ---------------------------------------------------------------- CSV exports
