@@ -196,15 +196,52 @@ def test_interrupt_jitter_and_output_rate_under_serial_load(emu, config):
     assert jitter <= 64, f"output write jitter {jitter} cycles (goal 64)"
     rate = (cycles.size - 2) * F_CPU / (cycles[-1] - cycles[1])
     assert abs(rate - config.output_rate_hz) <= config.output_rate_hz * 64 / (cycles[-1] - cycles[1])
-    # the serial load was real: the interrupt was entered late, and the lead absorbed it
-    ints = [i for i in emu.log.interrupts if cycles[0] <= i.enter <= cycles[-1]]
-    latency = [i.enter - i.pending for i in ints]
+    # the serial load was real: the interrupt was entered late, and the lead absorbed it. The
+    # firmware times the runs that played a slot (the one whose tick ended the trial is not timed)
+    every = np.array([c for c, _code in writes])
+    runs = emu.log.interrupts
+    made = np.searchsorted(every, [i.exit for i in runs], "right") - np.searchsorted(every, [i.enter for i in runs])
+    ints = [i for i, m in zip(runs, made, strict=True) if m and i.enter <= cycles[-1]]
+    ends = [i for i in runs if i.enter <= every[-1] <= i.exit]
+    assert len(ints) == cycles.size and ends == ints[-1:], "one interrupt a slot, the last one ending the trial"
+    latency = [i.enter - i.pending for i in ints[:-1]]
     assert max(latency) > 64
     assert max(latency) < config.timer2_lead * config.timer2[0]
-    # the firmware measured the same: no overrun, its worst entry latency within one Timer2 count (4 µs)
+    # the firmware measured the same: no overrun, and its worst latency is the emulator's seen at its
+    # first read of TCNT2 (after the prologue), in whole Timer2 counts
     assert done["overruns"] == 0
-    count_us = config.timer2[0] / 16
-    assert abs(done["worst_latency_us"] - max(latency) / 16) <= count_us + 1, (done["worst_latency_us"], max(latency))
+    prescaler = config.timer2[0]
+    lo, hi = _cycles_before_the_count_is_read(emu.elf)
+    counts = {(max(latency) + p) // prescaler for p in range(lo, hi + 1)}
+    assert done["worst_latency_us"] in {c * prescaler // 16 for c in counts}, (
+        done["worst_latency_us"],
+        max(latency),
+        lo,
+        hi,
+    )
+
+
+# cycles of the instructions a prologue is made of (ATmega328P; the instruction set manual)
+_AVR_CYCLES = {"push": 2, "in": 1, "eor": 1, "clr": 1, "lds": 2}
+
+
+def _cycles_before_the_count_is_read(elf) -> tuple[int, int]:
+    """Cycles from the output interrupt's entry to its read of TCNT2, from the ELF's disassembly.
+
+    The low bound starts at the vector's body; the high one adds the interrupt response (4 cycles), the
+    vector table's ``jmp`` (3) and the ``lds`` itself (2), as simavr's entry cycle may be taken before
+    them and the read falls within the instruction.
+    """
+    out = subprocess.run(["avr-objdump", "-d", str(elf)], capture_output=True, text=True, check=True).stdout
+    body = out[out.index("<__vector_8>:") :].splitlines()[1:]
+    cycles = 0
+    for line in body:
+        mnemonic = line.split("\t")[2].split()[0]
+        if mnemonic == "lds" and "0x00B2" in line:  # TCNT2
+            return cycles, cycles + 4 + 3 + 2
+        assert mnemonic in _AVR_CYCLES, f"unexpected {mnemonic!r} before the read of TCNT2: {line}"
+        cycles += _AVR_CYCLES[mnemonic]
+    raise AssertionError("the output interrupt (__vector_8) never reads TCNT2")
 
 
 def _hang_mid_trial(emu, config, code, feet, interrupts_off):
