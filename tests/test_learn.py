@@ -119,6 +119,20 @@ def test_device_timebase_uses_knot_times_not_host_times():
     assert y == pytest.approx(np.arange(101) / 25 * 0.01, abs=1e-9)
 
 
+def test_the_clock_fit_that_places_a_trials_knots_has_pings_after_its_end(config):
+    """The knots are placed by interpolating the device clock between pings, never by extrapolating it past
+    the last one: a rate error ε would move the last knot by ε times the trial, into the fall of the
+    displacement once the output is zeroed (a CI failure at speed 20: ε = 6e-4 from a first trial's pings)."""
+    from host_ilc.lab.trial import TrialClock, run_trial
+
+    with Link.open(sim_url()) as link:
+        codes = np.full(2 * config.knot_rate_hz + 1, 100)
+        res = run_trial(link, 0, codes, [], SimMocapSource(), TrialClock())
+    assert res.status == "ok", res.reason
+    last_ping = res.clock["host_epoch_s"] + res.clock["span_s"]
+    assert last_ping > res.timing.knot_host[-1]
+
+
 def test_timestamp_alignment_uses_the_host_offset():
     timing = _timing()
     t = np.arange(99.0, 105.0, 0.01) + 1.7e9

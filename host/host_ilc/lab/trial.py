@@ -122,6 +122,7 @@ def run_trial(
     lead_s: float = 0.08,
     sync_pings: int = 6,
     beat_s: float = 0.25,
+    end_pings: int = 3,
     on_playing=None,
     watch=None,
 ) -> TrialResult:
@@ -135,6 +136,11 @@ def run_trial(
         Pings before arming (the clock sync keeps earlier trials' pings too).
     beat_s : float
         Ping period while the trial plays (heartbeat and clock sync in one).
+    end_pings : int
+        Pings after a complete trial's TRIAL_DONE, so that the clock fit that places its knots spans the
+        whole trial: the last knot's host time is then interpolated between pings, not extrapolated past
+        the last one (a rate error of ε moves the last knot by ε times the trial, into the fall of the
+        displacement once the output is zeroed).
     on_playing : callable, optional
         ``on_playing(elapsed_device_s, duration_device_s)`` while the trial plays (progress display); what it
         raises (a :class:`KeyboardInterrupt`: Ctrl-C, the live view's Abort) ends the trial as Ctrl-C does.
@@ -192,7 +198,11 @@ def run_trial(
         result.events += [_event_dict(f) for f in link.events] + [_event_dict(done)]
         link.events.clear()
         result.done = dict(done.fields)
-        # the pings during the trial sharpen the fit: place the knots with it
+        if done["reason"] == DoneReason.COMPLETE:
+            for _ in range(end_pings):
+                clock.ping(link)
+            lap("sync_s")
+        # the pings during and after the trial sharpen the fit: place the knots with it
         after = clock.sync.fit()
         result.clock = _fit_dict(after)
         t0 = float(after.device_us_to_host(int(started["start_us"]), near_host_s=start_host))
