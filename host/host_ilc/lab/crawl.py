@@ -22,7 +22,6 @@ Run directory (every file written atomically; ``--resume`` continues after the l
 from __future__ import annotations
 
 import contextlib
-import fcntl
 import json
 import os
 import time
@@ -36,7 +35,7 @@ from host_ilc.device.link import DeviceError, DeviceReset, DeviceTimeout, LinkEr
 from host_ilc.errors import HostILCError
 from host_ilc.lab.paths import FloorPath
 from host_ilc.lab.pose import Pose
-from host_ilc.lab.rundir import read_csv
+from host_ilc.lab.rundir import lock_dir, read_csv
 from host_ilc.lab.trial import TrialClock
 from host_ilc.learning.stepping import Step, StepModel, choose, update_offsets
 from host_ilc.protocol.spec import DoneReason
@@ -182,12 +181,7 @@ class CrawlDir:
     @contextlib.contextmanager
     def locked(self):
         """Hold the crawl's lock (one crawl process per directory) while the body runs."""
-        fd = os.open(self.path / ".lock", os.O_CREAT | os.O_RDWR, 0o644)
-        try:
-            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except BlockingIOError:
-            os.close(fd)
-            raise CrawlError(f"{self.path} is in use by another host-ilc crawl; wait for it or stop it") from None
+        fd = lock_dir(self.path, "crawl", CrawlError)
         try:
             yield self
         finally:

@@ -46,6 +46,22 @@ READABLE = ("host-ilc-run/1", FORMAT)
 LOSSLESS = "%.17g"
 
 
+def lock_dir(path: Path, command: str, error: type[Exception]) -> int:
+    """Take ``path/.lock`` (an exclusive ``flock``, which the kernel frees when the process dies, so a killed
+    run never leaves a stale lock) and return its descriptor; close it to release the lock.
+
+    Raises ``error``, naming the directory and the ``command`` that uses it (``learn``, ``crawl``), when
+    another process holds the lock.
+    """
+    fd = os.open(Path(path) / ".lock", os.O_CREAT | os.O_RDWR, 0o644)
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except BlockingIOError:
+        os.close(fd)
+        raise error(f"{path} is in use by another host-ilc {command}; wait for it or stop it") from None
+    return fd
+
+
 class RunDirError(HostILCError, ValueError):
     """A run directory that cannot be created, read or resumed."""
 
@@ -164,13 +180,7 @@ class RunDir:
 
     def lock(self) -> None:
         """Take the run's lock (one learn process per run directory)."""
-        fd = os.open(self.path / ".lock", os.O_CREAT | os.O_RDWR, 0o644)
-        try:
-            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except BlockingIOError:
-            os.close(fd)
-            raise RunDirError(f"{self.path} is in use by another host-ilc learn; wait for it or stop it") from None
-        self._lock_fd = fd
+        self._lock_fd = lock_dir(self.path, "learn", RunDirError)
 
     def unlock(self, remove: bool = False) -> None:
         """Release the lock; ``remove`` also deletes the ``.lock`` file (after a clean finish)."""
