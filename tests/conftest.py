@@ -1,4 +1,6 @@
+import contextlib
 import os
+import subprocess
 import sys
 from pathlib import Path
 
@@ -131,3 +133,20 @@ def pio_elves(tmp_path_factory):
     # a build directory per env: PlatformIO cleans a build directory whose project checksum changed, and the
     # checksum counts src_dir's files, which the first build's pre-build script creates on a fresh clone
     return {env: build(env, ROOT, core_dir=root / "core", build_dir=root / env, verbose=True) for env in ENVS}
+
+
+@contextlib.contextmanager
+def sim_device_pty(options: str, *args: str, module: str = "host_ilc.cli"):
+    """``host-ilc sim-device --options OPTIONS ARGS…`` on a pseudo-terminal, as a lab's second terminal runs it:
+    yields ``(port, server)`` once it has printed its port, and stops it on leaving."""
+    server = subprocess.Popen(
+        [sys.executable, "-m", module, "sim-device", "--options", options, *args],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+    )  # fmt: skip
+    try:
+        port = server.stdout.readline().strip()
+        assert port.startswith("/dev/"), server.stderr.read()
+        yield port, server
+    finally:
+        server.terminate()
+        server.wait(timeout=10)

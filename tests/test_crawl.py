@@ -14,6 +14,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from conftest import sim_device_pty
 from host_ilc.lab.paths import FloorPath, PathError
 from host_ilc.lab.paths import load as load_path
 from host_ilc.learning.stepping import Step, StepModel, choose, ideal_step, update_offsets
@@ -353,12 +354,6 @@ def test_crawl_on_a_sim_device_pty_over_natnet_with_pose_lines_and_takes(tmp_pat
     lines.bind(("127.0.0.1", 0))
     lines.settimeout(0.2)
     takes = tmp_path / "takes"
-    server = subprocess.Popen(
-        [sys.executable, "-m", "host_ilc", "sim-device", "--options", f"config={CONFIG}&speed=50", "--natnet",
-         f"127.0.0.1:{natnet}", "--pose-udp", f"127.0.0.1:{lines.getsockname()[1]}", "--mocap-dir", str(takes),
-         "--duration", "120"],
-        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-    )  # fmt: skip
     import threading
 
     got: list[str] = []
@@ -374,17 +369,16 @@ def test_crawl_on_a_sim_device_pty_over_natnet_with_pose_lines_and_takes(tmp_pat
     reader = threading.Thread(target=read_lines, daemon=True)
     reader.start()
     try:
-        port = server.stdout.readline().strip()
-        assert port.startswith("/dev/"), server.stderr.read()
-        out = _crawl(["--port", port, "--config", str(CONFIG), "--mocap", f"natnet:127.0.0.1:{natnet}", "--path",
-                      "line", "--size", "0.03", "--from-run", str(learned_step), "--runs", "1", "--steps", "10",
-                      "--run-dir", str(tmp_path / "c"), "--json"], tmp_path)  # fmt: skip
-        time.sleep(0.5)
+        with sim_device_pty(f"config={CONFIG}&speed=50", "--natnet", f"127.0.0.1:{natnet}", "--pose-udp",
+                            f"127.0.0.1:{lines.getsockname()[1]}", "--mocap-dir", str(takes), "--duration", "120",
+                            module="host_ilc") as (port, _server):  # fmt: skip
+            out = _crawl(["--port", port, "--config", str(CONFIG), "--mocap", f"natnet:127.0.0.1:{natnet}", "--path",
+                          "line", "--size", "0.03", "--from-run", str(learned_step), "--runs", "1", "--steps", "10",
+                          "--run-dir", str(tmp_path / "c"), "--json"], tmp_path)  # fmt: skip
+            time.sleep(0.5)
     finally:
         stop.set()
         reader.join(timeout=5)
-        server.terminate()
-        server.wait(timeout=10)
         lines.close()
     assert out.returncode == 0, out.stderr
     run = json.loads(out.stdout)["runs"][0]

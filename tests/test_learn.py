@@ -13,6 +13,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from conftest import sim_device_pty
 from host_ilc.cli import main
 from host_ilc.device.link import Link
 from host_ilc.firmware.robotconfig import RobotConfig
@@ -434,23 +435,13 @@ def test_cli_learn_and_report(tmp_path, capsys):
 def test_learn_on_a_sim_device_pty_with_csv_takes(tmp_path):
     """The simulated device on a pseudo-terminal, measured through CSV takes aligned by their sync column."""
     takes = tmp_path / "takes"
-    server = subprocess.Popen(
-        [sys.executable, "-m", "host_ilc.cli", "sim-device", "--options", f"config={ROBOT}&speed=20",
-         "--mocap-dir", str(takes), "--duration", "60"],
-        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-    )  # fmt: skip
-    try:
-        port = server.stdout.readline().strip()
-        assert port.startswith("/dev/"), server.stderr.read()
-        run_dir = tmp_path / "run"
+    run_dir = tmp_path / "run"
+    with sim_device_pty(f"config={ROBOT}&speed=20", "--mocap-dir", str(takes), "--duration", "60") as (port, _):
         done = subprocess.run(
             [sys.executable, "-m", "host_ilc.cli", "learn", "--port", port, "--config", str(ROBOT), "--trajectory",
              "S", "--trials", "3", "--mocap", f"csv:{takes}?sync=sync&wait=10", "--run-dir", str(run_dir), "--json"],
             capture_output=True, text=True, timeout=120,
         )  # fmt: skip
-    finally:
-        server.terminate()
-        server.wait(timeout=10)
     assert done.returncode == 0, done.stderr
     out = json.loads(done.stdout)
     assert [r["status"] for r in out["trials"]] == ["ok"] * 3, out["trials"]
@@ -576,12 +567,7 @@ def test_damaged_run_directories_give_errors_that_name_the_file(tmp_path, config
 
 def test_sigterm_mid_trial_aborts_at_once(tmp_path):
     """kill (SIGTERM) makes learn abort the trial itself, not leave it to the firmware's host-silence timeout."""
-    server = subprocess.Popen(
-        [sys.executable, "-m", "host_ilc.cli", "sim-device", "--options", f"config={ROBOT}&speed=1",
-         "--duration", "60"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-    )  # fmt: skip
-    try:
-        port = server.stdout.readline().strip()
+    with sim_device_pty(f"config={ROBOT}&speed=1", "--duration", "60") as (port, _):
         proc = subprocess.Popen(
             [sys.executable, "-m", "host_ilc.cli", "learn", "--port", port, "--config", str(ROBOT), "--trajectory",
              "S", "--mocap", f"csv:{tmp_path}?sync=sync", "--run-dir", str(tmp_path / "run")],
@@ -598,9 +584,6 @@ def test_sigterm_mid_trial_aborts_at_once(tmp_path):
             status = dev.status()
         # the host-silence timeout (2 s) has not passed since the kill, yet the trial is over and the outputs off
         assert status["state"] == DeviceState.READY and status["output_code"] == 0 and status["feet"] == 0, status
-    finally:
-        server.terminate()
-        server.wait(timeout=10)
 
 
 def test_clamping_is_reported_on_each_line_and_in_the_summary(tmp_path, capsys):

@@ -19,6 +19,7 @@ from pathlib import Path
 
 import pytest
 
+from conftest import sim_device_pty
 from host_ilc.cli import main
 from host_ilc.device.link import Link
 from host_ilc.firmware.robotconfig import RobotConfig
@@ -346,36 +347,30 @@ def _post_abort(url: str) -> int:
 
 def test_cli_learn_live_abort_leaves_the_device_safe_and_exits_130(tmp_path):
     """As test_learn's SIGTERM test, with the page's Abort: the device is safe before its host-silence timeout."""
-    server = subprocess.Popen(
-        [sys.executable, "-m", "host_ilc.cli", "sim-device", "--options", f"config={ROBOT}&speed=1",
-         "--duration", "60"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-    )  # fmt: skip
-    try:
-        port = server.stdout.readline().strip()
+    with sim_device_pty(f"config={ROBOT}&speed=1", "--duration", "60") as (port, _):
         proc = subprocess.Popen(
             [sys.executable, "-m", "host_ilc.cli", "learn", "--port", port, "--config", str(ROBOT), "--trajectory",
              "S", "--mocap", f"csv:{tmp_path}?sync=sync", "--run-dir", str(tmp_path / "run"), "--live", ":0"],
             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env={**os.environ, "PYTHONUNBUFFERED": "1"},
         )  # fmt: skip
-        url = None
-        for line in proc.stdout:
-            if line.startswith("live view: "):
-                url = line.split()[-1]
-            if line.startswith("run in"):
-                break
-        assert url and url.startswith("http://127.0.0.1:") and "?token=" in url
-        time.sleep(2.0)  # inside the 20 s trial
-        assert _post_abort(url) == 200
-        _out, err = proc.communicate(timeout=10)
-        assert proc.returncode == 130 and "--resume" in err, err
-        with Link.open(port, hello_timeout=2.0) as dev:
-            status = dev.status()
-        assert status["state"] == DeviceState.READY and status["output_code"] == 0 and status["feet"] == 0, status
-    finally:
-        if proc.poll() is None:
-            proc.send_signal(signal.SIGKILL)
-        server.terminate()
-        server.wait(timeout=10)
+        try:
+            url = None
+            for line in proc.stdout:
+                if line.startswith("live view: "):
+                    url = line.split()[-1]
+                if line.startswith("run in"):
+                    break
+            assert url and url.startswith("http://127.0.0.1:") and "?token=" in url
+            time.sleep(2.0)  # inside the 20 s trial
+            assert _post_abort(url) == 200
+            _out, err = proc.communicate(timeout=10)
+            assert proc.returncode == 130 and "--resume" in err, err
+            with Link.open(port, hello_timeout=2.0) as dev:
+                status = dev.status()
+            assert status["state"] == DeviceState.READY and status["output_code"] == 0 and status["feet"] == 0, status
+        finally:
+            if proc.poll() is None:
+                proc.send_signal(signal.SIGKILL)
 
 
 def test_cli_live_refuses_a_remote_address_without_the_option(tmp_path, capsys):

@@ -25,6 +25,7 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
+from conftest import sim_device_pty
 from host_ilc.device.link import Link
 from host_ilc.device.simdevice.pty import PRE_ROLL_S, write_take
 from host_ilc.lab.measure import CsvSource, MeasurementError, TrialTiming, align
@@ -380,22 +381,14 @@ def motive_sim_device(tmp_path: Path):
     ``(port, motive export directory)`` and stops both at the end."""
     plain, motive = tmp_path / "takes", tmp_path / "motive"
     motive.mkdir()
-    server = subprocess.Popen(
-        [sys.executable, "-m", "host_ilc.cli", "sim-device", "--options", f"config={ROBOT}&speed=20",
-         "--mocap-dir", str(plain), "--duration", "60"],
-        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-    )  # fmt: skip
     stop = threading.Event()
     converter = threading.Thread(target=_motive_takes, args=(plain, motive, stop), daemon=True)
     converter.start()
     try:
-        port = server.stdout.readline().strip()
-        assert port.startswith("/dev/"), server.stderr.read()
-        yield port, motive
+        with sim_device_pty(f"config={ROBOT}&speed=20", "--mocap-dir", str(plain), "--duration", "60") as (port, _):
+            yield port, motive
     finally:
         stop.set()
-        server.terminate()
-        server.wait(timeout=10)
         converter.join(timeout=5)
 
 
