@@ -13,7 +13,7 @@ import time
 
 import numpy as np
 
-from host_ilc.lab.measure import emulator_record
+from host_ilc.lab.measure import emulator_record, played_slots
 from host_ilc.lab.pose import Pose
 from host_ilc.robot.planar import PlanarParams, integrate
 
@@ -33,7 +33,6 @@ class EmulatedPoseSource:
         self._done_edges = 0
 
     def pose(self, link, after_host: float | None = None) -> Pose:
-        from host_ilc.device.emulator import F_CPU
         from host_ilc.robot.plant import VoltagePlant
 
         emu, timeline, rising = emulator_record(link)
@@ -41,14 +40,8 @@ class EmulatedPoseSource:
         if len(rising) > self._done_edges and link.table is not None:
             c0 = rising[-1]
             self._done_edges = len(rising)
-            n_knots = int(link.table[0])
-            slot = F_CPU // config.output_rate_hz
-            n_out = (n_knots - 1) * config.output_rate_hz // config.knot_rate_hz + 1
-            cycles = np.array([c for c, *_ in timeline])
-            at = c0 + slot // 2 + slot * np.arange(n_out + 1)  # mid-slot; one more: the feet are off after the end
-            idx = np.searchsorted(cycles, at, side="right") - 1
-            codes = np.array([timeline[i][1] for i in idx])
-            feet = np.array([timeline[i][2] for i in idx], dtype=int)
+            # one slot more than the trial: the feet are off after its end
+            codes, feet = played_slots(config, timeline, c0, int(link.table[0]), extra=1)
             run = VoltagePlant(self.params, 1.0 / config.output_rate_hz, require_drivable=False).run(
                 codes * config.kv_per_code
             )

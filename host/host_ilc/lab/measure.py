@@ -277,12 +277,8 @@ class EmulatedRobotSource:
         if not rising:
             raise MeasurementError("the emulated firmware raised no sync pulse in this trial")
         c0 = rising[-1]
-        slot = F_CPU // config.output_rate_hz
-        n_out = (timing.n_knots - 1) * config.output_rate_hz // config.knot_rate_hz + 1
-        cycles = np.array([c for c, *_ in timeline])
-        outputs = np.array([o for _c, o, *_ in timeline])
-        at = c0 + slot // 2 + slot * np.arange(n_out)  # mid-slot: the code the amplifier holds in slot i
-        codes = outputs[np.searchsorted(cycles, at, side="right") - 1]
+        codes, _feet = played_slots(config, timeline, c0, timing.n_knots)
+        n_out = codes.size
         run = VoltagePlant(self.params, 1.0 / config.output_rate_hz, require_drivable=False).run(
             codes * config.kv_per_code
         )
@@ -292,6 +288,25 @@ class EmulatedRobotSource:
         if self.noise_cm > 0:
             x = x + self.noise_cm * self.rng.standard_normal(x.size)
         return Measurement(c0 / F_CPU + t_frames, x, c0 / F_CPU, "device", origin="emulated robot")
+
+
+def played_slots(config, timeline, c0: int, n_knots: int, extra: int = 0) -> tuple[np.ndarray, np.ndarray]:
+    """The output codes and the feet the emulated firmware held in each output slot of a trial of ``n_knots``
+    knots whose sync edge is at AVR cycle ``c0``, sampled mid-slot, and in ``extra`` slots after its end.
+
+    ``timeline`` is the harness's ``(cycle, output code, feet, sync)`` at every change (see
+    :func:`emulator_record`).
+    """
+    from host_ilc.device.emulator import F_CPU
+
+    slot = F_CPU // config.output_rate_hz
+    n_out = (n_knots - 1) * config.output_rate_hz // config.knot_rate_hz + 1
+    cycles = np.array([c for c, *_ in timeline])
+    at = c0 + slot // 2 + slot * np.arange(n_out + extra)  # mid-slot: what the amplifier and feet hold in slot i
+    idx = np.searchsorted(cycles, at, side="right") - 1
+    codes = np.array([timeline[i][1] for i in idx])
+    feet = np.array([timeline[i][2] for i in idx], dtype=int)
+    return codes, feet
 
 
 def emulator_record(link):
