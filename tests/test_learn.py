@@ -208,6 +208,19 @@ def test_csv_source_waits_for_the_export_and_says_where(tmp_path):
 
 
 # ---------------------------------------------------------------- run directory
+def test_a_run_directory_in_use_names_the_command_that_holds_it(tmp_path):
+    """An identify run's lock says identify (the kind in its run.json), not learn."""
+    run = RunDir.create(tmp_path / "id", {"kind": "identify"}, "", "", None, None)
+    try:
+        with pytest.raises(RunDirError, match=r"id is in use by another host-ilc identify; wait for it"):
+            RunDir.open(run.path).lock()
+    finally:
+        run.unlock()
+    again = RunDir.open(run.path)
+    again.lock()  # free again
+    again.unlock()
+
+
 def test_trial_files_round_trip_losslessly_and_are_never_duplicated(tmp_path, config, params):
     plan = Plan.build(LearnSettings(trajectory="S"), config, params)
     run = new_run(tmp_path, plan)
@@ -220,7 +233,7 @@ def test_trial_files_round_trip_losslessly_and_are_never_duplicated(tmp_path, co
         run.save_trial(0, {"status": "ok", "iteration": 0}, {})
     (run.trials_dir / ".0001.tmp999").mkdir()
     assert run.clean_partial() == [".0001.tmp999"] and run.trial_numbers() == [0]
-    with pytest.raises(RunDirError, match="in use by another"):
+    with pytest.raises(RunDirError, match="in use by another host-ilc learn"):
         RunDir.open(run.path).lock()
     with pytest.raises(RunDirError, match="--resume"):
         new_run(tmp_path, plan)

@@ -149,7 +149,7 @@ class RunDir:
                 "choose another --run-dir or remove it"
             )
         run.trials_dir.mkdir(parents=True, exist_ok=True)
-        run.lock()
+        run.lock(str(meta.get("kind", "learn")))
         write_text(run.path / "robot.toml", robot_toml)
         write_text(run.path / "plant.toml", plant_toml)
         for name, text in (files or {}).items():
@@ -178,9 +178,15 @@ class RunDir:
         except (OSError, json.JSONDecodeError) as exc:
             raise RunDirError(f"{self.path}/run.json cannot be read: {exc}") from None
 
-    def lock(self) -> None:
-        """Take the run's lock (one learn process per run directory)."""
-        self._lock_fd = lock_dir(self.path, "learn", RunDirError)
+    def lock(self, command: str | None = None) -> None:
+        """Take the run's lock (one process per run directory); ``command`` names the run's kind in the message
+        a second process gets (default: ``run.json``'s ``kind``, else ``learn``)."""
+        if command is None:
+            try:
+                command = str(self.meta.get("kind", "learn"))
+            except RunDirError:
+                command = "learn"
+        self._lock_fd = lock_dir(self.path, command, RunDirError)
 
     def unlock(self, remove: bool = False) -> None:
         """Release the lock; ``remove`` also deletes the ``.lock`` file (after a clean finish)."""
