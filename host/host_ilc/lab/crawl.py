@@ -373,9 +373,11 @@ def _crawl(link, source, crawl_dir: CrawlDir, gaits, on_run, on_cycle, live) -> 
     clock = TrialClock()
     tables = [(int(lv.codes.size), _crc(lv.codes)) for lv in levels]
     last_end = None
+    earlier = 0  # cycles of the earlier runs: the live view numbers the cycles of the whole crawl
     try:
         for run in range(1, settings["runs"] + 1):
             if crawl_dir.run_result(run) is not None:
+                earlier += len(crawl_dir.cycles(run)) if live is not None else 0
                 continue
             model, offsets = learned_state(meta, crawl_dir, run - 1, grid)
             cycles = crawl_dir.cycles(run)
@@ -391,7 +393,7 @@ def _crawl(link, source, crawl_dir: CrawlDir, gaits, on_run, on_cycle, live) -> 
                     back = FloorPath("return", np.array([pose.xy, start]))
                     pose, last_end, rec = _cycle(link, clock, source, crawl_dir, run, cycles, "return", back, 0.0,
                                                  pose, model, np.zeros(0), np.zeros(0), levels, tables, gaits,
-                                                 headings, strokes, last_end, live)  # fmt: skip
+                                                 headings, strokes, last_end, live, earlier)  # fmt: skip
                     cycles.append(rec)
                     if on_cycle:
                         on_cycle(run, len(cycles), rec)
@@ -404,7 +406,7 @@ def _crawl(link, source, crawl_dir: CrawlDir, gaits, on_run, on_cycle, live) -> 
                     break
                 pose, last_end, rec = _cycle(link, clock, source, crawl_dir, run, cycles, "path", floor_path, sigma,
                                              pose, model, grid, offsets, levels, tables, gaits, headings, strokes,
-                                             last_end, live)  # fmt: skip
+                                             last_end, live, earlier)  # fmt: skip
                 sigma = rec["after"]["sigma_cm"]
                 cycles.append(rec)
                 path_cycles.append(rec)
@@ -414,6 +416,7 @@ def _crawl(link, source, crawl_dir: CrawlDir, gaits, on_run, on_cycle, live) -> 
             figures["run"] = run
             figures["model"] = model.to_dict()
             crawl_dir.save_run(run, figures)
+            earlier += len(cycles)
             model, offsets = learned_state(meta, crawl_dir, run, grid)
             write_text(
                 crawl_dir.path / "learning.json",
@@ -454,8 +457,9 @@ def _crc(codes) -> int:
 
 
 def _cycle(link, clock, source, crawl_dir, run, cycles, phase, path, sigma, pose: Pose, model, grid, offsets,
-           levels, tables, gaits, headings, strokes, last_end, live=None):  # fmt: skip
-    """Choose, play, measure and save one cycle; returns (pose after, end host time, record)."""
+           levels, tables, gaits, headings, strokes, last_end, live=None, earlier=0):  # fmt: skip
+    """Choose, play, measure and save one cycle; returns (pose after, end host time, record).  ``earlier``: the
+    cycles of the earlier runs (the live view numbers the cycles of the whole crawl)."""
     t0 = time.monotonic()
     reach = max(strokes)
     choice = choose(path, pose.xy, pose.heading, sigma, headings, strokes, model, grid, offsets)
@@ -467,14 +471,11 @@ def _cycle(link, clock, source, crawl_dir, run, cycles, phase, path, sigma, pose
     beat = None
     if live is not None:
         live.check_abort()
-        itn = _live_itn(crawl_dir, run) + number
+        itn = earlier + number
         t_knots = np.arange(level.codes.size) / link.info.knot_rate_hz
         label = f"run {run} cycle {number} ({phase}): {step.a}/{step.b} {step.lam:.2f}, level {step.level}"
         live.trial_started(itn, 0, t_knots, level.codes * link.info.kv_per_code, events, label=label)
-
-        def beat():
-            live.check_abort()
-
+        beat = live.check_abort
     timing = play_cycle(link, clock, tables[step.level], level.codes, events, beat=beat)
     after = source.pose(link, after_host=timing["end_host_s"])
     s, e = path.project(after.xy, lo=sigma - reach, hi=sigma + 3 * reach)
@@ -506,15 +507,6 @@ def _cycle(link, clock, source, crawl_dir, run, cycles, phase, path, sigma, pose
                "note": f"run {run} {phase}: cross-track {abs(e) * 1e4:.1f} µm ({reach_pct:.1f} % of a step)"}  # fmt: skip
         live.trial_ended(row)
     return after, timing["end_host_s"], rec
-
-
-def _live_itn(crawl_dir: CrawlDir, run: int) -> int:
-    """Cycles saved in the runs before ``run``: the live view numbers the cycles of the whole crawl (counted once
-    per run: the earlier runs do not change)."""
-    cache = crawl_dir.__dict__.setdefault("_live_itn", {})
-    if run not in cache:
-        cache[run] = sum(len(crawl_dir.cycles(r)) for r in range(1, run))
-    return cache[run]
 
 
 def _pose_dict(pose: Pose, path, sigma, reach) -> dict:
