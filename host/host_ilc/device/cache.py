@@ -1,22 +1,6 @@
-"""Where the device side's builds are cached: the one rule for the native core, the emulator's harness and
-the emulated firmware.
+"""Where the device side's builds are cached: :func:`host_ilc.cache.cache_dir` (the one rule, shared with the
+robot room's compiled plant kernel)."""
 
-``$HOST_ILC_CACHE`` if set, else ``host-ilc-cache`` in the system's temporary directory (``$TMPDIR``); each
-build in ``<root>/<kind>/<key>``, the key a hash of everything the build is made from.
-"""
+from host_ilc.cache import cache_dir
 
-from __future__ import annotations
-
-import os
-import tempfile
-from pathlib import Path
-
-
-def cache_dir(kind: str, root: Path | None = None) -> Path:
-    """The cache folder for builds of ``kind`` (``native``, ``harness``, ``firmware``); ``root`` overrides."""
-    base = (
-        root
-        if root is not None
-        else Path(os.environ.get("HOST_ILC_CACHE") or Path(tempfile.gettempdir()) / "host-ilc-cache")
-    )
-    return base / kind
+__all__ = ["cache_dir"]

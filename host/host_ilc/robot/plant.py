@@ -28,11 +28,13 @@ step; with the default internal step of at most 1 ms its effect is below
 
 from __future__ import annotations
 
+import ctypes
 import math
 from dataclasses import dataclass
 
 import numpy as np
 
+from host_ilc.robot import plant_kernel
 from host_ilc.robot.model import StateSpace
 from host_ilc.robot.params import DEAParams
 
@@ -103,9 +105,39 @@ class VoltagePlant:
         )
 
     def run(self, volts: np.ndarray) -> PlantRun:
-        """Play a voltage sequence (kV, one value per sample) from rest."""
+        """Play a voltage sequence (kV, one value per sample) from rest.
+
+        Runs the compiled loop (:mod:`host_ilc.robot.plant_kernel`) where the host has a C compiler, else
+        the Python loop below; both give the same doubles."""
         p = self.params
-        v_cmd = np.clip(np.nan_to_num(np.asarray(volts, dtype=float), nan=0.0), 0.0, p.v_max)
+        v_cmd = np.ascontiguousarray(np.clip(np.nan_to_num(np.asarray(volts, dtype=float), nan=0.0), 0.0, p.v_max))
+        lib = plant_kernel.load()
+        if lib is not None:
+            return self._run_compiled(lib, v_cmd)
+        return self._run_python(v_cmd)
+
+    def _run_compiled(self, lib, v_cmd: np.ndarray) -> PlantRun:
+        p = self.params
+        n = v_cmd.shape[0]
+        out_x, out_v, out_f = np.empty(n), np.empty(n), np.empty(n)
+        out_s = np.empty(n, dtype=np.uint8)
+        dp = ctypes.POINTER(ctypes.c_double)
+        ad = np.ascontiguousarray(self._ad, dtype=float)
+        bd = np.ascontiguousarray(self._bd, dtype=float)
+        relax = np.ascontiguousarray(self._relax, dtype=float)
+        par = np.array([p.k, p.k1, p.k2, p.k3, p.alpha, p.beta, p.zeta, p.mass_model], dtype=float)
+        state = np.zeros(5)
+        stuck = ctypes.c_int(1 if p.zeta > 0 else 0)
+        lib.hilc_plant_run(
+            v_cmd.ctypes.data_as(dp), n, self.substeps, ad.ctypes.data_as(dp), bd.ctypes.data_as(dp),
+            relax.ctypes.data_as(dp), par.ctypes.data_as(dp), state.ctypes.data_as(dp), ctypes.byref(stuck),
+            out_x.ctypes.data_as(dp), out_v.ctypes.data_as(dp), out_f.ctypes.data_as(dp),
+            out_s.ctypes.data_as(ctypes.POINTER(ctypes.c_ubyte)),
+        )  # fmt: skip
+        return PlantRun(out_x, out_v, v_cmd, out_f, out_s.astype(bool))
+
+    def _run_python(self, v_cmd: np.ndarray) -> PlantRun:
+        p = self.params
         n = v_cmd.shape[0]
         out_x = np.empty(n)
         out_v = np.empty(n)
