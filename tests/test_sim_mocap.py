@@ -20,7 +20,9 @@ def run_trial(url, codes, lead_s=0.3):
         device = dev.port.sim.device
         frames = device.mocap.frames(dev.clock())
         end = start_host + (codes.size - 1) / dev.info.knot_rate_hz / dev.port.sim.config.rate  # the last knot
-        keep = frames[1] - device.mocap.offset_s <= end + 1e-9  # leave out the post-roll filmed after it
+        t_host = frames[1] - device.mocap.offset_s
+        # leave out the pre-roll filmed from ARM on, before knot 0, and the post-roll filmed after the last knot
+        keep = (t_host >= start_host - 1e-9) & (t_host <= end + 1e-9)
         frames = tuple(f[keep] for f in frames)
         return dev.info, fit, start_host, started, done, frames, device
 
@@ -54,6 +56,5 @@ def test_trial_moves_the_robot_and_mocap_sees_it(speed):
 def test_mocap_noise_option():
     codes = np.full(26, 500)
     *_, (frame_no, t_mocap, x), device = run_trial("sim://?mocap_noise_cm=0.01&seed=3&speed=4", codes)
-    clean = device._plant.run(np.full(t_mocap.size, 0.0)).x  # not the clean signal: just the right length
-    assert clean.size == x.size
+    assert x.size == t_mocap.size
     assert np.std(np.diff(x)) > 0.005  # noise of 0.01 cm per frame shows up frame to frame

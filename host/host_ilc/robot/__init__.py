@@ -6,6 +6,8 @@
 - :mod:`~host_ilc.robot.plant`: the nonlinear voltage-driven plant (eq. 3–5: friction, dead zone, Vmax);
   :mod:`~host_ilc.robot.plant_kernel`: its integration loop compiled with the host's C compiler (the same doubles);
 - :mod:`~host_ilc.robot.playback`: how the firmware plays a LUT (knot interpolation, codes, Vmax) into the plant;
+- :mod:`~host_ilc.robot.dynamics`: the simulated robot's dynamics, trial by trial: the plug-in protocol, host-ilc's
+  model and robots outside it (hysteresis, drift, variation, carried creep, ...; ``docs/robots.md``);
 - :mod:`~host_ilc.robot.voltage`: eq. 14 and 16, between the virtual input u and the voltage;
 - :mod:`~host_ilc.robot.trajectory`: the paper's S (eq. 28) and M (eq. 29) and CSV references;
 - :mod:`~host_ilc.robot.gait`: which feet hold during a trial, chosen per run, in trial time; ``gaits.toml``, the

@@ -18,6 +18,10 @@ amplifier's voltage range::
     v_min = 1.8       # kV        minimum actuation voltage (optional, default 1.8)
     v_max = 3.4       # kV        highest voltage ever commanded (optional, default 3.4)
 
+A file may also be a *robot file* (``examples/robots/``): a ``[dynamics]`` table that describes a simulated
+robot outside this model (:mod:`host_ilc.robot.dynamics`, ``docs/robots.md``), beside the plant's keys or
+``plant = "default"`` (a preset, whose keys the file may override).  Loaded as a plant, the table is left out.
+
 Two presets ship with host-ilc: ``paper-table1`` (Table 1 verbatim) and
 ``default`` (the default simulated robot, whose alpha and beta are re-derived
 so that it can be driven with voltage; see :func:`derive_alpha_beta` and
@@ -143,9 +147,7 @@ class DEAParams:
         except OSError as exc:
             raise ParameterError(f"plant file {str(path)!r} cannot be read: {exc.strerror}.") from None
         data = parse_toml(text, path, ParameterError, "plant file")
-        if "plant" in data and isinstance(data["plant"], dict) and len(data) == 1:
-            data = data["plant"]
-        return cls.from_mapping(data, source=str(path))
+        return cls.from_mapping(plant_mapping(data, str(path)), source=str(path))
 
     @classmethod
     def preset(cls, name: str) -> DEAParams:
@@ -322,6 +324,45 @@ def derive_alpha_beta(k: float, zeta: float, v_min: float, v_max: float, x_at_v_
     beta = zeta / v_min**2
     alpha = (k - (beta * v_max**2 - zeta) / x_at_v_max) / v_max**2
     return alpha, beta
+
+
+def plant_mapping(data: Mapping[str, Any], source: str) -> dict[str, Any]:
+    """The plant's keys of a parsed plant (or robot) file.
+
+    A ``[dynamics]`` table (the simulated robot's dynamics, :mod:`host_ilc.robot.dynamics`) is not the plant's
+    and is left out; the plant is then the file's top-level keys, or its ``[plant]`` table, or
+    ``plant = "NAME"``: the preset NAME, with any top-level key given beside it in place of the preset's.
+
+    Raises
+    ------
+    ParameterError
+        A robot file with a ``[dynamics]`` table and no plant, or a ``plant`` that names no preset.
+    """
+    data = dict(data)
+    robot_file = isinstance(data.get("dynamics"), dict)
+    if robot_file:
+        del data["dynamics"]
+    if "plant" in data and isinstance(data["plant"], dict) and len(data) == 1:
+        return dict(data["plant"])
+    if isinstance(data.get("plant"), str):
+        name = data.pop("plant")
+        if name not in PRESETS:
+            raise ParameterError(
+                f"{source}: plant = {name!r} names no preset; use one of {', '.join(PRESETS)} "
+                '(e.g. plant = "default"), or give the plant\'s keys instead of plant.'
+            )
+        base = tomllib.loads(preset_text(name))
+        if "name" not in data and any(key in data for key in (*REQUIRED_KEYS, "v_min", "v_max")):
+            base["name"] = base["description"] = ""  # no longer the preset: labelled by its file
+        base.update(data)
+        return base
+    if robot_file and not data:
+        raise ParameterError(
+            f'{source}: a robot file with a [dynamics] table but no plant parameters. Add plant = "default" '
+            "(a preset) or the plant's keys to use it as a plant, or give it only as the simulated robot "
+            "(sim:// robot=, --robot), which then takes its plant from --plant."
+        )
+    return data
 
 
 def preset_text(name: str) -> str:

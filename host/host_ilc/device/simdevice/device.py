@@ -9,11 +9,19 @@ host sends).  It is driven by explicit host times (``now``, seconds of
 runs it live behind a pyserial port.
 
 During a trial it interpolates the uploaded knots to the output rate, plays
-the resulting voltage into the simulated DEA robot
-(:class:`host_ilc.robot.plant.VoltagePlant`) and publishes the displacement as a
-motion-capture stream (:class:`MocapStream`) with its own timestamps; the
-camera keeps filming for :data:`MOCAP_POST_ROLL_S` after the last knot, as a
-real one does.
+the resulting voltage into the simulated DEA robot (a
+:class:`~host_ilc.robot.dynamics.Dynamics`: host-ilc's own model,
+:class:`host_ilc.robot.plant.VoltagePlant` from rest, unless the ``robot``
+option or a robot file's ``[dynamics]`` table names another, ``docs/robots.md``)
+and publishes the displacement as a motion-capture stream
+(:class:`MocapStream`) with its own timestamps. The camera films from the
+moment ARM is accepted (the robot resting before knot 0: the pre-roll) until
+:data:`MOCAP_POST_ROLL_S` after the last knot, as a real one does; between
+trials :meth:`MocapStream.latest_x` gives the robot resting, live.
+
+The robot is physical: its dynamics' state (creep, hysteresis, drift) goes on
+from trial to trial and through resets of the device; a trial starts after
+the rest since the previous one's end (its post-roll included), in device s.
 """
 
 from __future__ import annotations
@@ -21,6 +29,7 @@ from __future__ import annotations
 import math
 import threading
 import zlib
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -38,9 +47,8 @@ from host_ilc.protocol.spec import (
     LutState,
     ProtocolError,
 )
-from host_ilc.robot.params import DEAParams
+from host_ilc.robot.dynamics import DynamicsError, WithAmplifier, simulated_robot
 from host_ilc.robot.planar import PlanarParams, integrate, masks_at
-from host_ilc.robot.plant import VoltagePlant
 from host_ilc.robot.playback import Amplifier, slot_codes  # slot_codes: re-exported for the device's tests
 
 US = 1_000_000
@@ -81,6 +89,9 @@ class SimConfig:
     mocap_offset_s: float = 0.0  # mocap clock minus host clock
     amp_rc_hz: float = 0.0  # the analogue chain after the output (robot.playback.Amplifier): RC corner, Hz (0: none)
     amp_lag_ms: float = 0.0  # and the HV amplifier's first-order lag, ms (0: none)
+    #: the simulated robot's dynamics (host_ilc.robot.dynamics.load_dynamics): module:Class or a robot file;
+    #: None: the plant file's [dynamics] table if it has one, else host-ilc's model
+    robot: str | None = None
     seed: int = 0
     #: The planar robot (host_ilc.robot.planar): its geometry and imperfections, and where it starts.
     planar: PlanarParams = field(default_factory=PlanarParams)
@@ -111,7 +122,14 @@ class MocapStream:
         self._lock = threading.Lock()
         self._t = np.empty(0)
         self._x = np.empty(0)
+        self._true = np.empty(0)
+        self._period = 0.0  # host s between frames
         self._frame0 = 0
+        #: The robot's true displacement (cm) at a host time between trials (SimDevice.rest_displacement): the
+        #: camera goes on filming it after the latest trial's frames (:meth:`latest_x`); None: it does not.
+        self.rest_source: Callable[[float], float] | None = None
+        self.rest_noise_cm = 0.0
+        self.rest_seed = 0
         self.sync_times: list[float] = []
         self.offset_s = 0.0
         #: The latest trial's true displacement at its knots, cm: the simulated robot without the camera's noise
@@ -121,9 +139,17 @@ class MocapStream:
         self._pose: dict[str, np.ndarray] | None = None
 
     def publish(
-        self, t_host: np.ndarray, x: np.ndarray, sync_host: float | None, offset_s: float, pose: dict | None = None
+        self,
+        t_host: np.ndarray,
+        x: np.ndarray,
+        sync_host: float | None,
+        offset_s: float,
+        pose: dict | None = None,
+        true_x: np.ndarray | None = None,
+        period_s: float | None = None,
     ) -> None:
-        """A trial's frames (host times, displacement cm); ``pose``, for a planar robot: arrays ``x``, ``y``
+        """A trial's frames (host times, displacement cm as filmed; ``true_x`` without the camera's noise, ``x``
+        by default; ``period_s`` host s between frames); ``pose``, for a planar robot: arrays ``x``, ``y``
         (body centre, cm), ``heading`` (rad), ``feet`` (n, 4, 2) cm, as the camera sees them, and the same keys
         prefixed ``true_`` without its noise."""
         with self._lock:
@@ -131,6 +157,11 @@ class MocapStream:
             self._frame0 += self._t.size
             self._t = np.asarray(t_host) + offset_s
             self._x = np.asarray(x)
+            self._true = self._x if true_x is None else np.asarray(true_x)
+            if period_s is not None:
+                self._period = float(period_s)
+            elif self._t.size > 1:
+                self._period = float(np.median(np.diff(self._t)))
             self._pose = None if pose is None else {k: np.asarray(v) for k, v in pose.items()}
             if sync_host is not None:  # None: frames of the robot at rest, no trial
                 self.sync_times.append(sync_host + offset_s)
@@ -147,6 +178,50 @@ class MocapStream:
             ready = self._t <= now_host + self.offset_s
             n = int(np.count_nonzero(ready))
             return np.arange(self._frame0, self._frame0 + n), self._t[:n].copy(), self._x[:n].copy()
+
+    def latest_x(self, now_host: float) -> tuple[float, float, float] | None:
+        """``(host time s, x cm as filmed, true x cm)`` of the latest frame taken by host time ``now_host``;
+        None before any.
+
+        Between trials too: after the latest trial's frames (its post-roll), the camera goes on filming the
+        robot at rest on the same frame grid (:attr:`rest_source`, with the camera's noise), so a host can
+        watch it settle before it arms the next trial.
+        """
+        with self._lock:
+            t = self._t
+            off = self.offset_s
+            n = int(np.count_nonzero(t <= now_host + off))
+            source, period = self.rest_source, self._period
+            if n < t.size or source is None or not period > 0:
+                if n == 0:
+                    return None
+                i = n - 1
+                return float(t[i] - off), float(self._x[i]), float(self._true[i])
+            k = math.floor((now_host + off - t[-1]) / period + 1e-9)
+            if k <= 0:
+                return float(t[-1] - off), float(self._x[-1]), float(self._true[-1])
+            t_host = float(t[-1] - off + k * period)
+            frame = self._frame0 + t.size - 1 + k
+            noise, seed = self.rest_noise_cm, self.rest_seed
+        true = float(source(t_host))  # outside the lock: it asks the device
+        measured = true
+        if noise > 0:
+            measured += noise * float(np.random.default_rng([seed, frame, 0x11E]).standard_normal())
+        return t_host, measured, true
+
+    def revise(self, after_host: float, true_at: Callable[[np.ndarray], np.ndarray]) -> None:
+        """The robot's true displacement changed after host time ``after_host`` (a trial ended early): the
+        latest frames after it show ``true_at(host times)`` (cm), with the noise they had."""
+        with self._lock:
+            later = self._t - self.offset_s > after_host
+            if not later.any():
+                return
+            new = np.asarray(true_at(self._t[later] - self.offset_s), dtype=float)
+            x = self._x.copy()
+            x[later] += new - self._true[later]
+            true = self._true.copy()
+            true[later] = new
+            self._x, self._true = x, true
 
     def pose_frames(self, now_host: float) -> tuple[np.ndarray, np.ndarray, dict[str, np.ndarray]] | None:
         """(frame numbers, mocap times s, pose arrays as given to :meth:`publish`) of the latest trial's frames
@@ -209,6 +284,24 @@ class Trial:
     end_host: float = 0.0
 
 
+@dataclass(frozen=True)
+class RobotRecord:
+    """Where the simulated robot is between its trials (host times): the dynamics' ``state`` after its latest
+    run, resting since ``free_host`` (-inf: never played); for the latest trial, the record ``before`` it,
+    its knot 0 ``start_host``, its run (``t_host``, ``x`` cm and ``volts`` kV at each output slot of ``dt``
+    device s) and the rest it started after (``rest_s``, device s)."""
+
+    state: object
+    free_host: float = -math.inf
+    before: RobotRecord | None = None
+    start_host: float = math.nan
+    t_host: np.ndarray | None = None
+    x: np.ndarray | None = None
+    volts: np.ndarray | None = None
+    rest_s: float = math.inf
+    dt: float = 0.0
+
+
 @dataclass
 class SimDevice:
     """The device state machine.  Feed bytes with :meth:`receive`, advance time with :meth:`poll`,
@@ -217,11 +310,18 @@ class SimDevice:
     config: SimConfig = field(default_factory=SimConfig)
 
     def __post_init__(self) -> None:
-        self.rng = np.random.default_rng(self.config.seed)
+        c = self.config
+        self.rng = np.random.default_rng(c.seed)
+        self._rest_rng = np.random.default_rng([c.seed, 0x9E5])  # the camera's noise on the robot at rest
         self.mocap = MocapStream()
-        self.params = DEAParams.load(self.config.plant)
-        out_dt = 1.0 / self.config.output_rate_hz
-        self._plant = VoltagePlant(self.params, out_dt, require_drivable=False)
+        #: The plant parameters, and the robot's dynamics (host_ilc.robot.dynamics): what plays every trial.
+        self.params, self.dynamics = simulated_robot(c.plant, c.robot, c.seed)
+        if c.amp_rc_hz > 0 or c.amp_lag_ms > 0:
+            self.dynamics = WithAmplifier(self.dynamics, Amplifier(c.amp_rc_hz, c.amp_lag_ms / 1000.0))
+        self._robot = RobotRecord(self.dynamics.initial_state())
+        self.mocap.rest_source = self.rest_displacement
+        self.mocap.rest_noise_cm = c.mocap_noise_cm
+        self.mocap.rest_seed = c.seed
         self.boot_count = 0
         self.rx_errors = 0
         self._out = bytearray()
@@ -246,7 +346,11 @@ class SimDevice:
 
     # ------------------------------------------------------------ life cycle
     def boot(self, now: float, reason: BootReason) -> None:
-        """Reset: safe outputs, everything forgotten; HELLO after the bootloader delay."""
+        """Reset: safe outputs, everything forgotten; HELLO after the bootloader delay.  (The robot is not the
+        UNO: a trial cut short by the reset leaves it where the voltage dropped, its creep as it was.)"""
+        trial = getattr(self, "trial", None)
+        if trial is not None:
+            self._robot_stopped(now, trial)
         self.boot_host = now
         self.boot_reason = BootReason(reason)
         self.boot_count += 1
@@ -369,6 +473,7 @@ class SimDevice:
         assert trial is not None
         played = int(np.searchsorted(trial.knot_host, when, side="right")) if trial.started_sent else 0
         self.safe(when)
+        self._robot_stopped(when, trial)
         self._stop_robot(when, trial)
         self.state = DeviceState.READY if self.lut_state == LutState.VERIFIED else DeviceState.IDLE
         self.trial = None
@@ -577,12 +682,13 @@ class SimDevice:
         start = self.host_time_of(frame["start_us"], now)
         if start < now or start - now > self.config.max_arm_ahead_s / self.config.speed:
             return self._error(frame, now, ErrorCode.START_IN_PAST)
-        self.trial = self._prepare(start)
+        self.trial = self._prepare(start, armed=now)
         self.state = DeviceState.ARMED
         self._ack(frame, now, self.lut.size)
 
-    def _prepare(self, start: float) -> Trial:
-        """Interpolate the knots to the output rate and run the robot for the whole trial."""
+    def _prepare(self, start: float, armed: float | None = None) -> Trial:
+        """Interpolate the knots to the output rate and run the robot for the whole trial (and its post-roll);
+        the camera's frames from host time ``armed`` (ARM accepted; ``start`` by default) to the post-roll's end."""
         c = self.config
         per_host = 1.0 / c.rate  # host seconds per device second
         knots = self.lut.astype(float)
@@ -594,25 +700,54 @@ class SimDevice:
             t_out = np.append(t_out, t_end)  # the last knot is always played
         codes = np.minimum(slot_codes(self.lut, c.output_rate_hz, c.knot_rate_hz, t_out, t_knot), c.vmax_code)
         # the robot (and the camera) go on after the last knot: the post-roll at 0 V
+        dt = 1.0 / c.output_rate_hz
         post = np.arange(1, int(round(MOCAP_POST_ROLL_S * c.output_rate_hz)) + 1) / c.output_rate_hz
         t_robot = np.concatenate([t_out, t_out[-1] + post])
         volts = np.concatenate([codes, np.zeros(post.size, dtype=int)]) * c.kv_per_code
-        if c.amp_rc_hz > 0 or c.amp_lag_ms > 0:
-            volts = Amplifier(c.amp_rc_hz, c.amp_lag_ms / 1000.0).apply(volts, 1.0 / c.output_rate_hz)
-        run = self._plant.run(volts)
+        before = self._robot
+        before = RobotRecord(before.state, before.free_host)
+        rest_s = self._rest_s(before, start)
+        x, state = self._play(volts, dt, rest_s, before.state)
+        self._robot = RobotRecord(
+            state,
+            start + (t_robot[-1] + dt) * per_host,
+            before,
+            start,
+            start + t_robot * per_host,
+            x,
+            volts,
+            rest_s,
+            dt,
+        )
         frame_dt = 1.0 / c.mocap_rate_hz
         t_mocap = np.arange(0.0, t_robot[-1] + 1e-12, frame_dt)
-        x = np.interp(t_mocap, t_robot, run.x)
-        self.mocap.truth_at_knots = np.interp(t_knot, t_robot, run.x)
-        if c.mocap_noise_cm > 0:
-            x = x + c.mocap_noise_cm * self.rng.standard_normal(x.size)
+        true_x = np.interp(t_mocap, t_robot, x)
+        self.mocap.truth_at_knots = np.interp(t_knot, t_robot, x)
+        x_frames = true_x + c.mocap_noise_cm * self.rng.standard_normal(true_x.size) if c.mocap_noise_cm > 0 else true_x
         # the planar robot: the feet the firmware switches at their knots, off after the last knot
         masks = masks_at(t_robot.size, self.feet_events, c.output_rate_hz / c.knot_rate_hz)
         masks[t_out.size :] = 0
-        track = integrate(run.x, masks, c.planar, self.pose)
+        track = integrate(x, masks, c.planar, self.pose)
         pose = self._frames_of(track, t_robot, t_mocap)
         self._track = {"t_host": start + t_mocap * per_host, **{k[5:]: v for k, v in pose.items() if k[:5] == "true_"}}
-        self.mocap.publish(start + t_mocap * per_host, x, start, c.mocap_offset_s, pose=pose)
+        # the pre-roll: the camera films the robot resting from the moment the trial is armed (on its frame grid)
+        n_pre = int(np.floor((start - (start if armed is None else armed)) * c.rate / frame_dt + 1e-9))
+        t_pre = -frame_dt * np.arange(n_pre, 0, -1)
+        if n_pre:
+            pre_true = self._rest_path(before, rest_s + t_pre)
+            pre_x = pre_true + (c.mocap_noise_cm * self._rest_rng.standard_normal(n_pre) if c.mocap_noise_cm > 0 else 0)
+            track_pre = integrate(
+                np.append(pre_true, pre_true[-1]), np.zeros(n_pre + 1, dtype=int), c.planar, self.pose
+            )
+            t_track = np.append(t_pre, 0.0)
+            pose_pre = self._frames_of(track_pre, t_track, t_pre, rng=self._rest_rng)
+            pose = {k: np.concatenate([pose_pre[k], v]) for k, v in pose.items()}
+            true_x = np.concatenate([pre_true, true_x])
+            x_frames = np.concatenate([pre_x, x_frames])
+        t_frames = start + np.concatenate([t_pre, t_mocap]) * per_host
+        self.mocap.publish(
+            t_frames, x_frames, start, c.mocap_offset_s, pose=pose, true_x=true_x, period_s=frame_dt * per_host
+        )
         return Trial(
             start_host=start,
             knot_host=start + t_knot * per_host,
@@ -622,9 +757,70 @@ class SimDevice:
             end_host=start + t_out[-1] * per_host,
         )
 
+    # ------------------------------------------------------------ the robot's dynamics
+    def _play(self, volts: np.ndarray, dt: float, rest_s: float, state: object) -> tuple[np.ndarray, object]:
+        x, state = self.dynamics.trial(volts, dt, rest_s, state)
+        x = np.asarray(x, dtype=float)
+        if x.shape != volts.shape:
+            raise DynamicsError(
+                f"the robot {type(self.dynamics).__name__}.trial returned {x.shape[0] if x.ndim else 0} "
+                f"displacements for {volts.size} output slots; it must give one per slot"
+            )
+        return x, state
+
+    def _rest_s(self, record: RobotRecord, now: float) -> float:
+        """Device seconds the robot of ``record`` has rested by host time ``now`` (inf: it never played)."""
+        if record.free_host == -math.inf:
+            return math.inf
+        return max((now - record.free_host) * self.config.rate, 0.0)
+
+    def _rest_path(self, record: RobotRecord, rest_s: np.ndarray) -> np.ndarray:
+        """The robot's true displacement (cm) after resting ``rest_s`` (device s, increasing) from ``record``."""
+        rest_s = np.maximum(np.asarray(rest_s, dtype=float), 0.0)
+        path = getattr(self.dynamics, "rest_path", None)  # SimRobot's: one pass
+        if path is not None:
+            return np.asarray(path(record.state, rest_s), dtype=float)
+        return np.array([float(self.dynamics.rest_displacement(record.state, float(r))) for r in rest_s])
+
+    def rest_displacement(self, now: float) -> float:
+        """The robot's true displacement (cm) at host time ``now``: resting between trials (its dynamics'
+        ``rest_displacement``), or during the latest trial's run, where that run has it."""
+        rec = self._robot
+        if rec.t_host is not None and now < rec.free_host:
+            if now >= rec.start_host:
+                return float(np.interp(now, rec.t_host, rec.x))
+            rec = rec.before
+        return float(self.dynamics.rest_displacement(rec.state, self._rest_s(rec, now)))
+
+    def _robot_stopped(self, when: float, trial: Trial) -> None:
+        """A trial ended at host time ``when``: the robot played only what it was given until then."""
+        rec = self._robot
+        if rec.before is None or rec.t_host is None or rec.start_host != trial.start_host:
+            return
+        if not trial.started_sent or when <= rec.start_host:
+            self._robot = rec.before  # it never played: it rests on as before
+            return
+        if when >= trial.end_host - 1e-9:
+            return  # complete
+        played = int(np.searchsorted(rec.t_host, when, side="right"))  # slots begun by then keep their voltage
+        volts = rec.volts.copy()
+        volts[played:] = 0.0
+        x, state = self._play(volts, rec.dt, rec.rest_s, rec.before.state)
+        self._robot = RobotRecord(
+            state, rec.free_host, rec.before, rec.start_host, rec.t_host, x, volts, rec.rest_s, rec.dt
+        )
+        # the camera's frames after it, and the displacement at the knots: the robot as it was stopped
+        rate = self.config.rate
+        rel = (rec.t_host - rec.start_host) * rate  # device s after knot 0 of each slot
+        truth = self.mocap.truth_at_knots
+        if truth is not None:
+            self.mocap.truth_at_knots = np.interp(np.arange(truth.size) / self.config.knot_rate_hz, rel, x)
+        self.mocap.revise(when, lambda t_host: np.interp((t_host - rec.start_host) * rate, rel, x))
+
     # ------------------------------------------------------------ the planar robot
-    def _frames_of(self, track, t_robot: np.ndarray, t_frames: np.ndarray) -> dict[str, np.ndarray]:
-        """The planar motion at the camera's frames: true and as filmed (the camera's noise on every marker)."""
+    def _frames_of(self, track, t_robot: np.ndarray, t_frames: np.ndarray, rng=None) -> dict[str, np.ndarray]:
+        """The planar motion at the camera's frames: true and as filmed (the camera's noise on every marker,
+        drawn from ``rng``, the device's by default)."""
         true = {
             "x": np.interp(t_frames, t_robot, track.x),
             "y": np.interp(t_frames, t_robot, track.y),
@@ -636,7 +832,8 @@ class SimDevice:
         }
         out = {"true_" + k: v for k, v in true.items()}
         sigma = self.config.mocap_noise_cm
-        noise = (lambda shape: sigma * self.rng.standard_normal(shape)) if sigma > 0 else (lambda shape: 0.0)
+        rng = self.rng if rng is None else rng
+        noise = (lambda shape: sigma * rng.standard_normal(shape)) if sigma > 0 else (lambda shape: 0.0)
         out["x"] = true["x"] + noise(t_frames.shape)
         out["y"] = true["y"] + noise(t_frames.shape)
         # the heading of a rigid body whose markers sit at the feet' radius
@@ -649,10 +846,13 @@ class SimDevice:
         c = self.config
         t_frames = np.arange(0.0, 0.05 + 1e-12, 1.0 / c.mocap_rate_hz)
         t_robot = np.array([0.0, 1.0])
-        track = integrate(np.zeros(2), np.zeros(2, dtype=int), c.planar, self.pose)
+        x = float(self.dynamics.rest_displacement(self._robot.state, math.inf))
+        track = integrate(np.full(2, x), np.zeros(2, dtype=int), c.planar, self.pose)
         pose = self._frames_of(track, t_robot, t_frames)
         self._track = None
-        self.mocap.publish(now + t_frames, np.zeros(t_frames.size), None, c.mocap_offset_s, pose=pose)
+        self.mocap.publish(
+            now + t_frames, np.full(t_frames.size, x), None, c.mocap_offset_s, pose=pose, period_s=1.0 / c.mocap_rate_hz
+        )
 
     def _stop_robot(self, when: float, trial: Trial) -> None:
         """The trial ended at host time ``when``: the robot's pose from then on (feet off: it stays there)."""

@@ -24,7 +24,12 @@ other end is a :class:`~host_ilc.device.simdevice.device.SimDevice`.  Options:
 ``amp_rc_hz``      the analogue chain after the output, outside host-ilc's model: the PWM's RC
                    low-pass corner, Hz (default 0: none; README's wiring: 16)
 ``amp_lag_ms``     and the HV amplifier's first-order lag, ms (default 0: none)
-``plant``          robot preset or plant TOML path (default ``default``)
+``plant``          robot preset or plant TOML path (default ``default``); a robot file (a TOML with a
+                   ``[dynamics]`` table, ``examples/robots/``) also selects its dynamics
+``robot``          the simulated robot's dynamics (``docs/robots.md``): ``module:Class`` (an importable
+                   class, called as ``Class(params=..., seed=...)``) or a robot file's path, e.g.
+                   ``robot=examples/robots/hysteresis.toml`` (default: the plant file's ``[dynamics]``
+                   if it has one, else host-ilc's own model, from rest every trial)
 ``config``         robot configuration TOML: the device takes its capabilities, Vmax, host
                    silence and config hash from it, as firmware generated from it would
 ``slip``           the planar robot (host_ilc.robot.planar, docs/crawling.md): fraction of grip
@@ -99,7 +104,7 @@ def parse_url(url: str, baud: int = 250_000) -> tuple[SimConfig, dict]:
         raise SimURLError(f"{url!r} is not a sim:// URL")
     config = SimConfig(baud=baud)
     link = {"latency_s": 0.0, "jitter_s": 0.0, "corrupt": 0.0, "drop": 0.0, "reset_on_open": True}
-    allowed = sorted([*FLOAT_OPTIONS, *INT_OPTIONS, *LINK_OPTIONS, *PLANAR_OPTIONS, "plant", "config"])
+    allowed = sorted([*FLOAT_OPTIONS, *INT_OPTIONS, *LINK_OPTIONS, *PLANAR_OPTIONS, "plant", "config", "robot"])
     query = urllib.parse.parse_qs(parts.query, keep_blank_values=True, strict_parsing=False)
     planar: dict = {}
     for key, values in query.items():
@@ -113,6 +118,8 @@ def parse_url(url: str, baud: int = 250_000) -> tuple[SimConfig, dict]:
                 setattr(config, INT_OPTIONS[key], int(value))
             elif key == "plant":
                 config.plant = value
+            elif key == "robot":
+                config.robot = value
             elif key == "config":
                 _apply_robot_config(config, value, url)
             elif key == "latency_ms":
@@ -140,7 +147,25 @@ def parse_url(url: str, baud: int = 250_000) -> tuple[SimConfig, dict]:
             raise SimURLError(f"{url}: option {key}={value!r} is not a number") from None
     _check_options(url, config, link)
     _apply_planar(config, planar, url)
+    _check_robot(url, config)
     return config, link
+
+
+def _check_robot(url: str, config: SimConfig) -> None:
+    """Load the plant and the robot's dynamics once, so that a bad one is refused here, naming its option."""
+    from host_ilc.robot.dynamics import simulated_robot
+
+    if config.robot is not None and not config.robot.strip():
+        raise SimURLError(
+            f"{url}: option robot= is empty; give module:Class (e.g. mypkg.fem:FemRobot) or a robot file "
+            "(e.g. robot=examples/robots/hysteresis.toml), or leave the option out for host-ilc's model"
+        )
+    try:
+        simulated_robot(config.plant, config.robot, config.seed)
+    except (HostILCError, ValueError, OSError) as exc:
+        key = "robot" if config.robot is not None else "plant"
+        value = config.robot if config.robot is not None else config.plant
+        raise SimURLError(f"{url}: option {key}={value!r}: {exc}") from None
 
 
 #: The planar robot's options (host_ilc.robot.planar.PlanarParams and the start pose).
