@@ -26,6 +26,15 @@ def register(sub) -> None:
         "device's defaults; host-ilc learn --help lists where they are described)",
     )
     simdev.add_argument(
+        "--robot",
+        default=None,
+        metavar="SPEC",
+        help="the simulated robot's dynamics (docs/robots.md): module:Class (an importable class, called as "
+        "Class(params=..., seed=...)) or a robot file, a TOML with a [dynamics] table, e.g. "
+        "examples/robots/hysteresis.toml; the same as the sim:// option robot= (default: the plant's [dynamics] "
+        "table if its file has one, else host-ilc's own model, played from rest every trial)",
+    )
+    simdev.add_argument(
         "--mocap-udp",
         default=None,
         metavar="HOST:PORT",
@@ -73,7 +82,14 @@ def cmd_sim_device(args) -> int:
     from host_ilc.device.simdevice.pty import PtyServer
     from host_ilc.device.simdevice.transport import SimTransport
 
-    config, link = parse_url("sim://?" + args.options.lstrip("?"))
+    options = args.options.lstrip("?")
+    if args.robot is not None:
+        import urllib.parse
+
+        if "robot" in urllib.parse.parse_qs(options, keep_blank_values=True):
+            raise HostILCError("give the robot once: --robot or robot= in --options, not both")
+        options += ("&" if options else "") + "robot=" + urllib.parse.quote(args.robot, safe=":/")
+    config, link = parse_url("sim://?" + options)
     udp = None
     if args.mocap_udp:
         host, _, port = args.mocap_udp.rpartition(":")

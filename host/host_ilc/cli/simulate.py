@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 from pathlib import Path
 
 from host_ilc.cli.common import (
@@ -49,6 +50,24 @@ def register(sub) -> None:
         default=0.0,
         metavar="F",
         help="true robot: every parameter scaled by U[1-F, 1+F] (default 0)",
+    )
+    sim.add_argument(
+        "--robot",
+        default=None,
+        metavar="SPEC",
+        help="play every trial on this simulated robot instead of the plant (--model voltage; docs/robots.md): "
+        "module:Class (an importable class, called as Class(params=..., seed=...)) or a robot file, a TOML with a "
+        "[dynamics] table, e.g. examples/robots/drift.toml; its state goes on from trial to trial, and its plant "
+        "is the file's own, else --plant (or its --mismatch draw). --plant stays the learner's nominal model "
+        "(default: none, the plant itself, from rest every trial)",
+    )
+    sim.add_argument(
+        "--rest",
+        type=float,
+        default=None,
+        metavar="S",
+        help="seconds the --robot rests at 0 V between one trial's end and the next one's start, s (needs "
+        "--robot; default 0: back to back)",
     )
     sim.add_argument(
         "--noise",
@@ -138,11 +157,29 @@ def cmd_simulate(args) -> int:
         )
     if args.noise < 0:
         raise HostILCError(f"--noise {args.noise} must be ≥ 0 (cm)")
+    if args.robot is not None and args.model != "voltage":
+        raise HostILCError("--robot plays voltages on a simulated robot: add --model voltage")
+    if args.rest is not None and args.robot is None:
+        raise HostILCError(
+            "--rest is the --robot's rest between trials: add --robot (the plant starts every trial at rest)"
+        )
+    if args.rest is not None and not (args.rest >= 0 and math.isfinite(args.rest)):
+        raise HostILCError(f"--rest {args.rest} must be a finite number of seconds ≥ 0")
     rng = np.random.default_rng(args.seed)
     truth = draw_mismatch(params, args.mismatch, rng) if args.mismatch else None
+    robot = None
+    if args.robot is not None:
+        from host_ilc.robot.dynamics import load_dynamics
+
+        robot = load_dynamics(args.robot, truth if truth is not None else params, seed=args.seed)
     shown = args.show or default_shown(args.iterations)
     keep = None if args.out is not None else (lambda k: k in shown)
     floors = _floors(args, traj, params, truth) if args.model == "voltage" else None
+    if floors and robot is not None:
+        floors["true"] = None
+        floors["lines"].append(
+            f"the simulated robot ({args.robot}) is outside the model: its own floor is not predicted"
+        )
     if floors and not args.json:
         for line in floors["lines"]:
             print(line)
@@ -165,6 +202,8 @@ def cmd_simulate(args) -> int:
             if (args.slew or args.dead_band)
             else None
         ),
+        robot=robot,
+        rest_s=args.rest or 0.0,
     )
     progress.close()
     maer = result.maer
@@ -184,6 +223,8 @@ def cmd_simulate(args) -> int:
         "maer_measured": [it.maer_measured for it in result.iterations if it.index >= 1],
         "mismatch": args.mismatch,
         "noise_cm": args.noise,
+        "robot": args.robot,
+        "rest_s": (args.rest or 0.0) if args.robot is not None else None,
         "seed": args.seed,
         "table2": row,
         "out": str(args.out) if args.out is not None else None,
@@ -191,7 +232,7 @@ def cmd_simulate(args) -> int:
     if floors:
         summary["floor_maer_nominal"] = floors["nominal"]
         summary["floor_maer_true"] = floors["true"]
-        summary["final_over_floor"] = maer[-1] / floors["true"] if floors["true"] > 0 else None
+        summary["final_over_floor"] = maer[-1] / floors["true"] if floors["true"] else None
     if args.target_maer is not None:
         summary["trials_to_target"] = result.trials_to_target
     if len(maer) < args.iterations and result.trials_to_target is None:
@@ -201,12 +242,14 @@ def cmd_simulate(args) -> int:
     if args.json:
         print(json.dumps(summary))
     else:
-        robot = f"plant {params.label}" + (
+        robot_text = f"plant {params.label}" + (
             f" (true robot: ±{args.mismatch:g} draw, seed {args.seed})" if args.mismatch else ""
         )
         noise = f", noise {args.noise:g} cm" if args.noise else ""
+        if args.robot is not None:
+            robot_text += f", simulated robot {args.robot} (rest {args.rest or 0.0:g} s)"
         print(
-            f"{law.name} law, gain {law.gain:g}, trajectory {traj.name}, {args.model} model, {robot}{noise}, dt {args.dt:g} s"
+            f"{law.name} law, gain {law.gain:g}, trajectory {traj.name}, {args.model} model, {robot_text}{noise}, dt {args.dt:g} s"
         )
         if len(maer) <= 20:
             print("MAER % by ITN: " + "  ".join(f"{it.maer:.2f}" for it in result.iterations))

@@ -17,12 +17,18 @@ Two plants:
     the ``v2`` or ``v`` domain learns the squared voltage or the voltage
     directly (:func:`host_ilc.learning.laws.make_law`).
 
+With ``robot`` (a :class:`~host_ilc.robot.dynamics.Dynamics`, ``docs/robots.md``), the voltage model's
+trials are played through that robot instead of the voltage plant: a law with a ``playback`` through the
+playback's slot voltages at the output rate, any other law through its knot voltages held over ``dt``; the
+robot's state goes on from trial to trial, each trial starting ``rest_s`` s after the previous one ended.
+
 Iteration numbering follows the paper: iteration 0 plays ``u_0 = 0`` (the
 "zeroth iteration"), iteration k plays ``u_k = u_{k−1} + L e_{k−1}``.
 """
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
@@ -31,6 +37,7 @@ import numpy as np
 from host_ilc.learning.constraints import VoltageLimits
 from host_ilc.learning.laws.base import LearningLaw
 from host_ilc.learning.metrics import maer
+from host_ilc.robot.dynamics import Dynamics
 from host_ilc.robot.model import StateSpace
 from host_ilc.robot.params import DEAParams
 from host_ilc.robot.plant import VoltagePlant, measured_velocity
@@ -88,6 +95,8 @@ def simulate(
     rng: np.random.Generator | None = None,
     target_maer: float | None = None,
     limits: VoltageLimits | None = None,
+    robot: Dynamics | None = None,
+    rest_s: float = 0.0,
 ) -> SimulationResult:
     """Run iterations 0..``iterations`` of ILC on the chosen plant.
 
@@ -121,6 +130,12 @@ def simulate(
     limits : VoltageLimits, optional
         Voltage constraints (dead band, slew rate) every voltage is projected
         onto before it is played; eq. 16's clamp to ``[0, v_max]`` always applies.
+    robot : Dynamics, optional
+        The simulated robot (voltage model only; :mod:`host_ilc.robot.dynamics`): every trial is played
+        through it, its state carried from trial to trial; ``true_params`` then plays no part.
+    rest_s : float
+        Seconds between one trial's end and the next one's start, for ``robot`` (default 0: back to back;
+        the first trial starts after ``math.inf``, from the robot's initial state).
 
     Notes
     -----
@@ -134,6 +149,10 @@ def simulate(
         raise ValueError(f"iterations must be at least 1, got {iterations}")
     if not (noise_cm >= 0 and np.isfinite(noise_cm)):
         raise ValueError(f"noise {noise_cm!r} cm must be ≥ 0")
+    if robot is not None and model != "voltage":
+        raise ValueError("a simulated robot (robot=) plays voltages: it needs model='voltage'")
+    if not rest_s >= 0:
+        raise ValueError(f"rest {rest_s!r} s must be ≥ 0")
     rng = rng if rng is not None else np.random.default_rng(0)
     truth = true_params if true_params is not None else params
     dt = float(t[1] - t[0])
@@ -143,22 +162,36 @@ def simulate(
     domain = getattr(law, "domain", "u")
     if model == "linear" and domain != "u":
         raise ValueError(f"the {domain} domain needs the voltage model: the linear model's input is u")
+    robot_state = [robot.initial_state() if robot is not None else None, math.inf]  # its state, the rest before
+
+    def robot_trial(volts: np.ndarray, dt_slot: float) -> np.ndarray:
+        """One trial of ``robot``: the voltage at each slot of ``dt_slot`` s; its state goes on to the next."""
+        x, robot_state[0] = robot.trial(np.asarray(volts, dtype=float), dt_slot, robot_state[1], robot_state[0])
+        robot_state[1] = rest_s
+        x = np.asarray(x, dtype=float)
+        if x.shape != np.shape(volts):
+            raise ValueError(f"the robot's trial returned {x.size} displacements for {np.size(volts)} slots")
+        return x
+
     if model == "linear":
         disc = StateSpace.from_params(truth).discretize(dt)
         step = lambda u_k, _state: (disc.simulate(u_k), None, None)  # noqa: E731
     elif getattr(law, "playback", None) is not None:  # a law that plans through the device's pipeline: play it so
         pb = law.playback
-        plant_out = pb.plant(truth, require_drivable=true_params is None)
+        plant_out = pb.plant(truth, require_drivable=true_params is None) if robot is None else None
 
         def step(u_k, _state):
             raw = np.sqrt(np.clip(u_k, 0.0, pb.v_top**2))
             volts = raw if limits is None else limits.project(raw, dt)
             codes = pb.codes_of(volts)
-            x = pb.at_knots(pb.play(plant_out, codes).x)
+            if robot is None:
+                x = pb.at_knots(pb.play(plant_out, codes).x)
+            else:
+                x = pb.at_knots(robot_trial(pb.slots(codes) * pb.kv_per_code, pb.dt_out))
             return x, codes * pb.kv_per_code, x
 
     else:
-        plant = VoltagePlant(truth, dt, require_drivable=true_params is None)
+        plant = VoltagePlant(truth, dt, require_drivable=true_params is None) if robot is None else None
 
         def step(u_k, state):
             x_prev, xdot_prev = state
@@ -169,8 +202,8 @@ def simulate(
             else:
                 raw = np.clip(u_k, 0.0, params.v_max)
             volts = raw if limits is None else limits.project(raw, dt)
-            run = plant.run(volts)
-            return run.x, volts, run.x
+            x = plant.run(volts).x if robot is None else robot_trial(volts, dt)
+            return x, volts, x
 
     # before the first trial the host "measured" nothing: the robot at rest, or the reference for a feedforward
     state = (np.zeros_like(y_d), np.zeros_like(y_d)) if init is None else (y_d, measured_velocity(y_d, dt))

@@ -760,7 +760,7 @@ class Variation:
 
 
 #: The extra slow creep element a carried creep adds when none is given: τ = c4/k4 = 60 s.
-CARRY_K4 = 1.5  # N/cm
+CARRY_K4 = 0.5  # N/cm
 CARRY_TAU_S = 60.0
 
 

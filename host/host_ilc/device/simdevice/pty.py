@@ -29,7 +29,7 @@ import numpy as np
 from host_ilc.atomic import write_csv
 from host_ilc.device.simdevice.transport import SimTransport
 
-#: Frames of the robot at rest recorded before the sync pulse in a CSV take, s.
+#: Frames of the robot at rest recorded before the sync pulse in a CSV take (at least), s.
 PRE_ROLL_S = 0.25
 
 
@@ -139,7 +139,10 @@ class PtyServer:
             return
         self._takes = takes
         step = float(np.median(np.diff(t)))
-        pre = t[0] - step * np.arange(max(1, round(PRE_ROLL_S / step)), 0, -1)
+        # the camera filmed from ARM on (the robot resting before knot 0); a take holds at least PRE_ROLL_S of
+        # it, the first frame's robot repeated before it where ARM came later than that
+        filmed = max(sync_t - t[0], 0.0)
+        pre = t[0] - step * np.arange(max(1 if filmed < step else 0, round((PRE_ROLL_S - filmed) / step)), 0, -1)
         pulse_s = 0.010 / device.config.speed
         times = np.concatenate([pre, t])
         sync = ((times >= sync_t - 1e-9) & (times < sync_t + max(pulse_s, step))).astype(float)
@@ -151,7 +154,11 @@ class PtyServer:
                 pose[f"foot{f + 1}_x"], pose[f"foot{f + 1}_y"] = p["feet"][:, f, 0], p["feet"][:, f, 1]
             pose = {k: np.concatenate([np.full(pre.size, v[0]), v]) for k, v in pose.items()}  # at rest before
         write_take(
-            self.mocap_dir / f"take-{self._takes:04d}.csv", times, np.concatenate([np.zeros(pre.size), x]), sync, pose
+            self.mocap_dir / f"take-{self._takes:04d}.csv",
+            times,
+            np.concatenate([np.full(pre.size, x[0]), x]),
+            sync,
+            pose,
         )
 
     def close(self) -> None:
