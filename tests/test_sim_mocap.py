@@ -21,8 +21,8 @@ def run_trial(url, codes, lead_s=0.3):
         frames = device.mocap.frames(dev.clock())
         end = start_host + (codes.size - 1) / dev.info.knot_rate_hz / dev.port.sim.config.rate  # the last knot
         t_host = frames[1] - device.mocap.offset_s
-        # leave out the pre-roll filmed from ARM on, before knot 0, and the post-roll filmed after the last knot
-        keep = (t_host >= start_host - 1e-9) & (t_host <= end + 1e-9)
+        # leave out the pre-roll filmed from ARM on, before knot 0 (the sync), and the post-roll after the last knot
+        keep = (frames[1] >= device.mocap.sync_times[-1] - 1e-9) & (t_host <= end + 1e-9)
         frames = tuple(f[keep] for f in frames)
         return dev.info, fit, start_host, started, done, frames, device
 

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 from pathlib import Path
 
 from host_ilc.cli.common import (
@@ -12,6 +11,7 @@ from host_ilc.cli.common import (
     add_trajectory_and_law,
     iteration_list,
     law_from_args,
+    nonnegative_float,
     positive_float,
     positive_int,
     trial_grid,
@@ -55,15 +55,14 @@ def register(sub) -> None:
         "--robot",
         default=None,
         metavar="SPEC",
-        help="play every trial on this simulated robot instead of the plant (--model voltage; docs/robots.md): "
-        "module:Class (an importable class, called as Class(params=..., seed=...)) or a robot file, a TOML with a "
-        "[dynamics] table, e.g. examples/robots/drift.toml; its state goes on from trial to trial, and its plant "
-        "is the file's own, else --plant (or its --mismatch draw). --plant stays the learner's nominal model "
-        "(default: none, the plant itself, from rest every trial)",
+        help="play every trial on this simulated robot (--model voltage; docs/robots.md): module:Class (called as "
+        "Class(params=..., seed=...)) or a robot file with a [dynamics] table, e.g. examples/robots/drift.toml; its "
+        "state goes on from trial to trial; its plant is its file's, else --plant's (or the --mismatch draw), and "
+        "--plant stays the learner's model (default: none, the plant itself, from rest every trial)",
     )
     sim.add_argument(
         "--rest",
-        type=float,
+        type=nonnegative_float,
         default=None,
         metavar="S",
         help="seconds the --robot rests at 0 V between one trial's end and the next one's start, s (needs "
@@ -137,6 +136,7 @@ def cmd_simulate(args) -> int:
     from host_ilc.learning.constraints import VoltageLimits
     from host_ilc.learning.robustness import draw_mismatch
     from host_ilc.learning.simulate import simulate
+    from host_ilc.robot.dynamics import load_dynamics
     from host_ilc.robot.params import DEAParams
 
     params = DEAParams.load(args.plant)
@@ -160,26 +160,14 @@ def cmd_simulate(args) -> int:
     if args.robot is not None and args.model != "voltage":
         raise HostILCError("--robot plays voltages on a simulated robot: add --model voltage")
     if args.rest is not None and args.robot is None:
-        raise HostILCError(
-            "--rest is the --robot's rest between trials: add --robot (the plant starts every trial at rest)"
-        )
-    if args.rest is not None and not (args.rest >= 0 and math.isfinite(args.rest)):
-        raise HostILCError(f"--rest {args.rest} must be a finite number of seconds ≥ 0")
+        raise HostILCError("--rest is the --robot's rest between trials: add --robot (the plant rests for ever)")
     rng = np.random.default_rng(args.seed)
     truth = draw_mismatch(params, args.mismatch, rng) if args.mismatch else None
-    robot = None
-    if args.robot is not None:
-        from host_ilc.robot.dynamics import load_dynamics
-
-        robot = load_dynamics(args.robot, truth if truth is not None else params, seed=args.seed)
+    # the simulated robot: on its file's plant, else on the true one (the nominal plant or its --mismatch draw)
+    robot = None if args.robot is None else load_dynamics(args.robot, truth or params, seed=args.seed)
     shown = args.show or default_shown(args.iterations)
     keep = None if args.out is not None else (lambda k: k in shown)
     floors = _floors(args, traj, params, truth) if args.model == "voltage" else None
-    if floors and robot is not None:
-        floors["true"] = None
-        floors["lines"].append(
-            f"the simulated robot ({args.robot}) is outside the model: its own floor is not predicted"
-        )
     if floors and not args.json:
         for line in floors["lines"]:
             print(line)
@@ -302,6 +290,9 @@ def _floors(args, traj, params, truth) -> dict:
     check_reach(nominal, traj.name, params.label, args.force)
     lines = describe(nominal, params.label)
     true = nominal
+    if args.robot is not None:
+        lines.append(f"the simulated robot ({args.robot}) is outside the model: its own floor is not predicted")
+        return {"nominal": nominal.maer, "true": None, "lines": lines}
     if truth is not None:
         true = predict_floor(truth, y_k, playback_for(None, truth))
         lines.append(f"the simulated robot's own floor: {true.maer:.3f} % (its draw differs from the nominal plant)")
