@@ -5,11 +5,14 @@ import json
 import math
 import re
 import sys
+import time
 from pathlib import Path
 
 import numpy as np
 import pytest
 
+from conftest import sim_device_pty
+from host_ilc.device.link import Link
 from host_ilc.device.simdevice.device import MOCAP_POST_ROLL_S, SimConfig, SimDevice
 from host_ilc.device.simdevice.protocol_sim import SimURLError, parse_url
 from host_ilc.errors import HostILCError, ParameterError
@@ -537,8 +540,6 @@ def test_sim_url_robot_option_errors():
 
 def test_a_trial_over_a_sim_url_with_a_robot():
     """End to end over a link: truth_at_knots is the robot's own output, and frames exist before the sync."""
-    from host_ilc.device.link import Link
-
     spec = ROBOTS / "hysteresis.toml"
     codes = np.round(600 * np.sin(np.linspace(0, np.pi, 26)) ** 2).astype(int)
     with Link.open(f"sim://?speed=8&robot={spec}") as dev:
@@ -619,3 +620,29 @@ def test_sim_device_cli_robot_option(capsys):
     assert "robot='nosuch.toml'" in capsys.readouterr().err
     assert main(["sim-device", "--robot", "a.toml", "--options", "robot=b.toml", "--duration", "0.1"]) != 0
     assert "once" in capsys.readouterr().err
+
+
+def test_sim_device_on_a_pty_plays_its_robot(tmp_path):
+    """host-ilc sim-device --robot: the second trial's take starts where the carried creep left the robot."""
+    codes = np.full(26, 650)  # 1 s at 3.2 kV
+    takes = tmp_path / "takes"
+    spec = str(ROBOTS / "carried-creep.toml")
+    with sim_device_pty("speed=4", "--robot", spec, "--mocap-dir", str(takes), "--duration", "60") as (port, _):
+        with Link.open(port) as dev:
+            dev.upload_lut(codes)
+            for _trial in range(2):
+                fit = dev.sync(seconds=0.2)
+                dev.arm(int(fit.host_to_device_us(dev.clock() + 0.3)))
+                dev.wait_event("TRIAL_DONE", timeout=30)
+                for _ in range(200):  # the take is written once the post-roll has been filmed
+                    if (takes / f"take-{_trial + 1:04d}.csv").exists():
+                        break
+                    time.sleep(0.02)
+    rows = [np.loadtxt(takes / f"take-{k:04d}.csv", delimiter=",", skiprows=1) for k in (1, 2)]
+    for k, take in enumerate(rows):
+        before = take[: int(np.argmax(take[:, 2] > 0)), 1]  # x before the sync pulse: the robot resting
+        assert before.size >= 25  # the pre-roll, 0.25 s at 120 Hz at least
+        if k == 0:
+            assert np.all(before == 0.0)  # at rest before its first trial
+        else:
+            assert before.min() > 0.005  # not at 0: the first trial's creep, relaxing
