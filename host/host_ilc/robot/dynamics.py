@@ -333,6 +333,8 @@ class StickSlipPlant:
         return st
 
     def _rest_stepper(self) -> StickSlipPlant:
+        if self.substeps == 1 and self.dt == REST_STEP:
+            return self
         if self._rest_plant is None:
             self._rest_plant = StickSlipPlant(self.mech, REST_STEP, max_step=REST_STEP)
         return self._rest_plant
@@ -960,6 +962,7 @@ class SimRobot:
         return plant.rest(state.plant, rest_s, drive), plays, drive
 
     def trial(self, volts: np.ndarray, dt: float, rest_s: float, state: RobotState) -> tuple[np.ndarray, RobotState]:
+        rest_s = float(rest_s) if rest_s > 0 else 0.0  # (and NaN: no rest)
         n = state.trials
         mech = self.mechanics(n)
         plant0, plays, _drive = self._rested(state, rest_s, mech)
@@ -977,7 +980,7 @@ class SimRobot:
     def rest_displacement(self, state: RobotState, rest_s: float) -> float:
         if not self.creep.carry:
             return 0.0
-        return self._rested(state, rest_s, self.mechanics(state.trials))[0].x
+        return self._rested(state, float(rest_s) if rest_s > 0 else 0.0, self.mechanics(state.trials))[0].x
 
     def rest_path(self, state: RobotState, rest_s: Sequence[float]) -> np.ndarray:
         """:meth:`rest_displacement` at increasing rest times (one pass: each rest goes on from the one before)."""
