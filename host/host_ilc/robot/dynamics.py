@@ -937,6 +937,28 @@ class SimRobot:
                 (springs if name[0] == "k" else dashpots)[h] *= f
         return Mechanics(springs=tuple(springs), dashpots=tuple(dashpots), v_max=b.v_max, **values)
 
+    def params_at(self, n: int) -> DEAParams | None:
+        """The plant of trial ``n`` as host-ilc's model, where it is one (three creep elements, no hysteresis,
+        no amplifier): what a solver can take to find that trial's floor; None otherwise."""
+        if self.creep.extra or self.hysteresis is not None or self.amplifier is not None:
+            return None
+        m = self.mechanics(n)
+        (k1, k2, k3), (c1, c2, c3) = m.springs, m.dashpots
+        return self.params.replace(
+            m=m.m,
+            zeta=m.zeta,
+            k=m.k,
+            alpha=m.alpha,
+            beta=m.beta,
+            k1=k1,
+            k2=k2,
+            k3=k3,
+            c1=c1,
+            c2=c2,
+            c3=c3,
+            name=f"{self.params.label} trial {n}",
+        )
+
     def _plant(self, mech: Mechanics, dt: float) -> StickSlipPlant:
         key = (mech, dt)
         plant = self._plants.get(key)

@@ -1,36 +1,58 @@
-"""The model-updating law: re-identify the plant after every trial and play the best input on it.
+"""The model-updating law: re-identify the plant after every trial, check the model against the trial, and play
+the best input on it.
 
 Certainty equivalence for a model whose structure is right and whose parameters are off, plus a learned
-correction for what the structure misses.  It learns the squared voltage (``v2`` domain, kV² per knot), so
-``learn`` and ``simulate`` play its input as they play any ``v2`` law's.
+correction for what the structure misses, and guards for a robot that is not the model at all (hysteresis,
+drift, creep carried between trials: ``docs/robots.md``).  It learns the squared voltage (``v2`` domain, kV²
+per knot), so ``learn`` and ``simulate`` play its input as they play any ``v2`` law's.
 
 Trial 1 (``initial_input``)
     The best table on the nominal plant (:func:`~host_ilc.learning.best_input.best_input`), with its knots
     capped at :data:`PULL_IN_MARGIN` of the nominal plant's pull-in voltage where that is below Vmax (a
     stronger robot than the nominal one would otherwise be driven past its pull-in on the first trial).
 After each trial (``update``)
+    0. **Check the prediction.**  Before it learns from the trial, the law compares it with what its model
+       (and correction) predicted for the table it played: the *prediction ratio* is the RMS of the low-passed
+       difference over the noise's (about 1: the model explains the trial to within its noise; infinite for
+       any difference of noise-free trials), printed by ``learn`` and kept in the history with the MAER the
+       model predicted.
     1. **Re-identify.**  The played table (the input quantised as the device plays it) and the measured
        displacement at the knots become a :class:`~host_ilc.learning.identify.Record`; the parameters of
-       :data:`FREE` are fitted to the latest trials (up to :data:`FIT_SECONDS` of record), warm-started
-       from the previous estimate, as a maximum a posteriori estimate with the nominal plant as prior
-       (±:data:`PRIOR_REL`): a parameter the trials barely excite stays near its nominal value.  The model
-       then moves to the fit by the weight ``1 − 1/E``, where ``E`` (:func:`evidence`) says how far the
-       trials' residuals against the current model stand out of their noise (1: noise alone; then the
-       model stays): a right model is not pulled around by noise, a wrong one moves at once.  A fit that
-       fails keeps the previous estimate.
-    2. **Residual.**  What the identified model does not explain, ``d = y − ŷ`` (the measured displacement
-       minus the model's for the same table), zero-phase low-pass filtered (``q_cutoff_hz``) and averaged
-       over trials with weight ``gain``: ``r̄ ← (1 − gain)·r̄ + gain·Q(d)``; then shrunk towards zero by
-       :data:`RESIDUAL_SIGMAS` times the noise that average still carries (the trial's noise σ, estimated by
-       :func:`~host_ilc.learning.metrics.noise_sigma`, times the filter's and the average's noise gains), so
-       that noise alone leaves no correction.  The noise enters only through the fitted parameters
-       (thousands of samples) and what of the residual stands out of it.
+       :data:`FREE` are fitted to the latest :data:`FIT_SECONDS` of record since the robot last changed (step 2),
+       warm-started from the previous estimate, as a maximum a posteriori estimate with the nominal plant as
+       prior (±:data:`PRIOR_REL`): a parameter the trials barely excite stays near its nominal value.  The
+       model then moves to the fit by the weight ``1 − 1/E``, where ``E`` (:func:`evidence`) says how far
+       the trials' residuals against the current model stand out of their noise (1: noise alone; then the
+       model stays): a right model is not pulled around by noise, a wrong one moves at once.  A fit that fails keeps the previous estimate.  The window is
+       bounded, so an update takes as long on trial 20 as on trial 2.
+    2. **Residual, with forgetting.**  What the identified model does not explain, ``d = Q(y − ŷ)`` (the
+       measured displacement minus the model's for the same table, zero-phase low-pass filtered at
+       ``q_cutoff_hz``), for each of the trials since the robot last changed (at most
+       :data:`RESIDUAL_WINDOW`); their mean is the correction.  When the newest trial's residual departs from
+       the earlier ones' mean by more than their noise allows (:data:`CHANGE_LIMIT`, a chi-square per degree
+       of freedom), the robot changed (or the mismatch at this input did): the window restarts from the
+       newest trial, for the correction and the refit alike, so a drifting robot is learned from its latest
+       trials, and a fixed one from the average of many.  The mean is then shrunk towards zero by
+       :data:`RESIDUAL_SIGMAS` times the noise it still carries at each knot (the trials' noise σ, estimated
+       by :func:`~host_ilc.learning.metrics.noise_sigma`, times the filter's noise gain at that knot, over
+       √(trials averaged)), so that noise alone leaves no correction.
     3. **Solve.**  The best table on the identified plant for the target ``y_d − r``, warm-started from the
        previous solution.
     4. **Step back.**  A trial whose measured MAER is worse than the best so far by more than the noise
-       (twice the noise's σ, estimated from the trial, relative to ``max |y_d|``) halves the step: the next
-       input is ``u_best + s·(u_new − u_best)`` with ``s`` halved after each such trial and restored after a
-       good one.  So the law does not run away when the model is wrong.
+       (twice the noise's σ, relative to ``max |y_d|``; with noise-free trials, any worse trial) halves the
+       step: the next input is ``u_best + s·(u_new − u_best)``, ``s`` halved after each such trial and
+       restored after a good one (from the table just played instead of ``u_best`` when the robot changed in
+       that trial, step 2).  The best so far is judged on the robot as it is now: where the refitted
+       model explains the trial just played (its residual within :data:`EXPLAINED_RATIO` of the noise) and
+       predicts that the best table scores worse today than it measured, that prediction replaces its score
+       (a drifting robot ages it, so the law does not step back towards a table that no longer fits the
+       robot; a trial the model cannot explain, a bad measurement or a wrong model, ages nothing).  And after
+       :data:`CHANGES_TO_RESTART` consecutive trials in which the robot changed (step 2), the best so far is
+       given up: the law goes on from the latest trial with a full step.  A single changed trial (a bump, a
+       bad measurement) only halves the step.
+    5. **Never predicted worse.**  The law never plays a table that its own model (with the correction)
+       predicts worse than the best table so far: the step is halved until the prediction is no worse (down
+       to :data:`MIN_STEP`), else the best table plays again.
 """
 
 from __future__ import annotations
@@ -54,17 +76,33 @@ from host_ilc.robot.playback import Playback
 FREE = ("zeta", "alpha", "beta", "k1", "c1", "k2", "c2", "c3")
 #: The nominal plant is taken as known to about this fraction (the refit's prior, identify's ``prior_rel``).
 PRIOR_REL = 0.2
-#: The refit uses the most recent trials up to this many seconds of record (at least one trial): every trial
-#: of a short reference, the last three of a 40 s one, so that an update takes seconds.
+#: The refit uses the latest trials since the robot last changed, up to this many seconds of record (at least
+#: one trial): a bounded window, so that an update takes as long on trial 20 as on trial 6.
 FIT_SECONDS = 120.0
+#: The correction averages at most this many of the latest trials (those since the robot last changed).
+RESIDUAL_WINDOW = 8
+#: The newest trial's residual departing from the earlier ones' by more than this (chi-square per degree of
+#: freedom of their noise) is a change: the correction restarts from it.
+CHANGE_LIMIT = 3.0
+#: The smallest step towards the plan tried before the best table is played again.
+MIN_STEP = 1.0 / 16.0
+#: After this many consecutive trials in which the robot changed (step 2), the best so far is given up: it was
+#: measured on a robot that is gone (a drift), and learning goes on from the latest trial.
+CHANGES_TO_RESTART = 2
+#: A refitted model explains a trial when its low-passed residual is within this many times the noise's; only
+#: then is its prediction of the best table's score today trusted (step 4).
+EXPLAINED_RATIO = 3.0
+#: Noise-free trials are judged against a noise of this fraction of the reference's peak (a floor for σ).
+SIGMA_FLOOR = 1e-3
+SHRINK = "soft"
 #: Trial 1's knots stay below this fraction of the nominal pull-in voltage.
 PULL_IN_MARGIN = 0.9
 #: A trial worse than the best by more than this many noise σ (relative to max |y_d|) halves the step.
 STEP_BACK_SIGMAS = 2.0
 #: The residual is shrunk by this many standard deviations of its noise (what noise alone would leave in it).
-RESIDUAL_SIGMAS = 3.0
+RESIDUAL_SIGMAS = 2.0
 #: Integration step of the refit's simulations, s.
-FIT_DT = 0.005
+FIT_DT = 0.001
 
 
 @dataclass
@@ -76,6 +114,14 @@ class ModelUpdateState:
     residual: np.ndarray | None = None  # the correction applied to the target (shrunk by the noise)
     residual_raw: np.ndarray | None = None  # its running average before shrinking
     codes: np.ndarray | None = None  # the last solution, real-valued codes (warm start)
+    trials: int = 0  # trials learned from
+    sigmas: list[float] = field(default_factory=list)  # each kept record's noise σ estimate, cm
+    since_change: int = 0  # the latest trials the correction averages (since the robot last changed)
+    played: float = 1.0  # the step towards the plan of the table the next trial plays (0: the best again)
+    changes_in_row: int = 0  # consecutive trials in which the robot changed (step 2)
+    restarts: int = 0  # how often the best so far was given up for a drifting robot (step 4)
+    fitted: float = 0.0  # the newest trial's residual under the refitted model, in noise units (1: explained)
+    change: float = 0.0  # the newest residual's departure from the earlier ones', in noise units (1: noise)
     best_maer: float = math.inf
     best_u: np.ndarray | None = None
     step: float = 1.0
@@ -100,6 +146,17 @@ def evidence(residuals: list[np.ndarray], sigma: float, smooth, noise_gain: floa
         return math.inf if np.any(mean) else 0.0
     sigma_q2 = (sigma * noise_gain) ** 2 / len(residuals)
     return float(np.mean(smooth(mean) ** 2)) / sigma_q2
+
+
+def knot_noise_gain(n: int, cutoff_hz: float, dt: float, draws: int = 64) -> np.ndarray:
+    """The deviation, knot by knot, of white noise of unit deviation after :func:`~host_ilc.learning.filters.
+    qfilter` on a trial of ``n`` knots: about the filter's gain inside the trial, more at its end (where the
+    filter extends the trial by a line fitted to its last second), 0 at knot 0 (the rest state)."""
+    white = np.random.default_rng(0).standard_normal((draws, n))
+    out = np.std([qfilter(w, cutoff_hz, dt) for w in white], axis=0)
+    # the estimate of each knot's deviation over `draws` draws, smoothed over neighbours (it varies slowly)
+    k = max(1, int(round(0.5 / dt)))
+    return np.convolve(np.pad(out, k, mode="edge"), np.ones(2 * k + 1) / (2 * k + 1), mode="valid")
 
 
 def shrink(old: DEAParams, new: DEAParams, names, weight: float) -> DEAParams:
@@ -158,6 +215,7 @@ class ModelUpdateLaw:
         """Trial 1's input: the nominal plant's best table (kV² per knot), capped below its pull-in."""
         self.y_d = np.asarray(y_d, dtype=float)
         self.state = ModelUpdateState(self.nominal)
+        self.knot_noise_gain = knot_noise_gain(self.y_d.size, self.q_cutoff_hz, self.dt)
         sol = best_input(self.nominal, self.y_d, self.playback)
         self.state.codes = sol.codes.astype(float)
         volts = sol.volts
@@ -177,14 +235,31 @@ class ModelUpdateLaw:
         y = y_d - np.asarray(e, dtype=float)
         codes = pb.codes_of(np.sqrt(np.clip(u, 0.0, None)))
         t = np.arange(y_d.size) * self.dt
-        st.records.append(Record(t, codes * pb.kv_per_code, y, name=f"trial {len(st.records) + 1}"))
-        while len(st.records) > 1 and sum(r.t[-1] - r.t[0] for r in st.records) > FIT_SECONDS:
+        st.records.append(Record(t, codes * pb.kv_per_code, y, name=f"trial {st.trials + 1}"))
+        st.trials += 1
+        st.sigmas.append(noise_sigma(y))
+        st.since_change += 1
+        while len(st.records) > RESIDUAL_WINDOW:
             st.records.pop(0)
-        # 1. re-identify, unless the current model already explains this trial to within its noise
-        st.evidence = self._evidence(st.params)
+            st.sigmas.pop(0)
+        st.since_change = min(st.since_change, len(st.records))
+        sigma = float(np.median(st.sigmas[-st.since_change :]))
+        score = maer(y_d, y)
+        # 0. how well the model (with its correction) predicted this trial, before it learns from it
+        planned = self._predict(st.params, codes, st.residual)
+        prediction = self._ratio(y - planned, sigma)
+        predicted_maer = maer(y_d, planned)
+        # 1. re-identify on the latest trials since the robot last changed (at most FIT_SECONDS of them), unless
+        #    the current model already explains them to within their noise
+        fit_records = [st.records[-1]]
+        for rec in st.records[-st.since_change : -1][::-1]:
+            if sum(r.t[-1] - r.t[0] for r in fit_records) + rec.t[-1] - rec.t[0] > FIT_SECONDS:
+                break
+            fit_records.insert(0, rec)
+        st.evidence = self._evidence(st.params, fit_records, sigma)
         try:
             res = fit(
-                st.records,
+                fit_records,
                 self.nominal,
                 self.free,
                 starts=1,
@@ -202,49 +277,126 @@ class ModelUpdateLaw:
             st.weight = weight
         except HostILCError as exc:  # the trials do not determine a parameter: keep the previous estimate
             st.fit_error, st.weight = str(exc), 0.0
-        # 2. what the identified model does not explain
+        # how well the identified model (without a correction) explains the trial just played: noise-free trials
+        # are judged against a floor of SIGMA_FLOOR of the reference's peak
         plant = pb.plant(st.params)
-        y_hat = pb.at_knots(pb.play(plant, codes).x)
-        d = qfilter(y - y_hat, self.q_cutoff_hz, self.dt)
-        d[0] = 0.0
-        avg = d * self.gain if st.residual_raw is None else (1 - self.gain) * st.residual_raw + self.gain * d
+        floor = SIGMA_FLOOR * float(np.max(np.abs(y_d)))
+        st.fitted = self._ratio(y - pb.at_knots(pb.play(plant, codes).x), max(sigma, floor))
+        # 2. what the identified model does not explain, in every trial since the robot last changed: their mean
+        #    is the correction; a newest trial whose residual departs from the others' by more than their noise
+        #    says the robot (or the mismatch at this input) changed: the correction restarts from it alone
+        resid = []
+        for rec in st.records[-st.since_change :]:
+            d = qfilter(rec.y - pb.at_knots(pb.play(plant, pb.codes_of(rec.volts)).x), self.q_cutoff_hz, self.dt)
+            d[0] = 0.0
+            resid.append(d)
+        st.change = self._change(resid, sigma)
+        if st.change > CHANGE_LIMIT:
+            resid = resid[-1:]
+            st.since_change = 1
+        st.changes_in_row = st.changes_in_row + 1 if st.change > CHANGE_LIMIT else 0
+        avg = np.mean(resid, axis=0)
         st.residual_raw = avg
-        # keep only what stands out of the noise: the average's noise σ is the trial's, times the filter's noise
-        # gain, times the running average's; the residual is shrunk by RESIDUAL_SIGMAS of it (soft threshold)
-        sigma = noise_sigma(y) * self.noise_gain * math.sqrt(self.gain / (2.0 - self.gain))
-        st.residual = np.sign(avg) * np.maximum(np.abs(avg) - RESIDUAL_SIGMAS * sigma, 0.0)
+        # keep only what stands out of the noise: the mean's noise σ at each knot is the trials' σ times the
+        # filter's noise gain there over √(trials averaged); the correction is shrunk by RESIDUAL_SIGMAS of it
+        spread = RESIDUAL_SIGMAS * sigma * self.knot_noise_gain / math.sqrt(len(resid))
+        st.residual = np.sign(avg) * np.maximum(np.abs(avg) - spread, 0.0)
         # 3. solve on the identified plant
         sol = best_input(st.params, y_d - st.residual, pb, start=st.codes)
         st.codes = sol.codes.astype(float)
         u_new = sol.volts**2
-        # 4. step back after a trial worse than the best by more than the noise
-        score = maer(y_d, y)
-        margin = 100.0 * STEP_BACK_SIGMAS * noise_sigma(y) / float(np.max(np.abs(y_d)))
+        # 4. the best table so far, judged on the robot as it is now: its measured MAER, or what the model (fitted
+        #    to the latest trials) predicts it scores now where that is worse (a drifting robot ages it)
+        margin = 100.0 * STEP_BACK_SIGMAS * sigma / float(np.max(np.abs(y_d)))
+        if st.best_u is not None and st.fitted <= EXPLAINED_RATIO:  # only a model that explains the trial re-scores
+            st.best_maer = max(st.best_maer, maer(y_d, self._predict(st.params, self._codes(st.best_u), st.residual)))
         if st.best_u is None or score < st.best_maer:
             st.best_maer, st.best_u = score, u.copy()
             st.step = min(1.0, 2.0 * st.step)
-        elif score > st.best_maer + margin:
+        elif st.changes_in_row >= CHANGES_TO_RESTART:
+            # the robot changed in consecutive trials (it drifts): the best so far was measured on a robot that is
+            # gone; learning goes on from this trial, with a full step
+            st.best_maer, st.best_u, st.step = score, u.copy(), 1.0
+            st.restarts += 1
+        elif score > st.best_maer + margin:  # worse than the best by more than the noise: a shorter step
             st.step *= 0.5
-        nxt = st.best_u + st.step * (u_new - st.best_u)
+        # 5. never a table the model predicts worse than the best so far: the step towards the plan is halved
+        #    until the model predicts it no worse, else the best table plays again
+        best_pred = maer(y_d, self._predict(st.params, self._codes(st.best_u), st.residual))
+        # the shorter step starts from the best table, or from the one just played when the robot changed in this
+        # trial (the best was measured on the robot as it was)
+        anchor = u if st.change > CHANGE_LIMIT else st.best_u
+        s = st.step
+        while True:
+            nxt = np.clip(anchor + s * (u_new - anchor), 0.0, pb.v_top**2)
+            next_pred = maer(y_d, self._predict(st.params, self._codes(nxt), st.residual))
+            if next_pred <= best_pred or s < MIN_STEP:
+                break
+            s *= 0.5
+        if next_pred > best_pred:
+            nxt, next_pred, s = st.best_u.copy(), best_pred, 0.0
+        st.played = s
         st.history.append(
             {
                 "measured_maer": score,
+                "predicted_maer": predicted_maer,
+                "prediction_ratio": prediction,
+                "noise_sigma_cm": sigma,
                 "model_maer": sol.maer,
+                "next_predicted_maer": next_pred,
                 "step": st.step,
+                "played_step": s,
+                "change": st.change,
+                "fitted_ratio": st.fitted,
+                "changes_in_row": st.changes_in_row,
+                "restarts": st.restarts,
+                "trials_averaged": len(resid),
+                "fit_trials": len(fit_records),
                 "fit_error": st.fit_error,
                 "evidence": st.evidence,
                 "refit_weight": st.weight,
                 "params": {k: getattr(st.params, k) for k in self.free},
             }
         )
-        return np.clip(nxt, 0.0, pb.v_top**2)
+        return nxt
 
-    def _evidence(self, params: DEAParams) -> float:
-        """How far the trials the refit uses stand out of their noise under ``params`` (see :func:`evidence`)."""
+    # ------------------------------------------------------------------ helpers
+    def _codes(self, u: np.ndarray) -> np.ndarray:
+        return self.playback.codes_of(np.sqrt(np.clip(u, 0.0, None)))
+
+    def _predict(self, params: DEAParams, codes: np.ndarray, residual: np.ndarray | None) -> np.ndarray:
+        """The model's displacement at the knots (cm) for a table of codes, with its correction."""
+        pb = self.playback
+        y_hat = pb.at_knots(pb.play(pb.plant(params), codes).x)
+        return y_hat if residual is None else y_hat + residual
+
+    def _ratio(self, err: np.ndarray, sigma: float) -> float:
+        """How many noise σ the low-passed error ``err`` (cm at the knots) stands out by (its RMS over the
+        filtered noise's): about 1 for noise alone; infinite for any error of noise-free trials."""
+        q = qfilter(np.asarray(err, dtype=float), self.q_cutoff_hz, self.dt)
+        rms = float(np.sqrt(np.mean(q**2)))
+        if sigma <= 0:
+            return math.inf if rms > 0 else 0.0
+        return rms / (sigma * self.noise_gain)
+
+    def _change(self, resid: list[np.ndarray], sigma: float) -> float:
+        """How far the newest trial's residual departs from the mean of the earlier ones (filtered, cm), in units
+        of what their noise alone gives (a chi-square per degree of freedom): 1 for noise, more for a change;
+        0 when there is no earlier trial to compare with."""
+        if len(resid) < 2:
+            return 0.0
+        older = np.mean(resid[:-1], axis=0)
+        var = (sigma * self.noise_gain) ** 2 * (1.0 + 1.0 / (len(resid) - 1))
+        ms = float(np.mean((resid[-1] - older) ** 2))
+        if var <= 0:
+            return math.inf if ms > 0 else 0.0
+        return ms / var
+
+    def _evidence(self, params: DEAParams, records: list[Record], sigma: float) -> float:
+        """How far ``records`` stand out of their noise under ``params`` (see :func:`evidence`)."""
         pb = self.playback
         plant = pb.plant(params)
-        res = [r.y - pb.at_knots(pb.play(plant, pb.codes_of(r.volts)).x) for r in self.state.records]
-        sigma = float(np.median([noise_sigma(r.y) for r in self.state.records]))
+        res = [r.y - pb.at_knots(pb.play(plant, pb.codes_of(r.volts)).x) for r in records]
         return evidence(res, sigma, lambda x: qfilter(x, self.q_cutoff_hz, self.dt), self.noise_gain)
 
     def learning_column(self, n: int) -> np.ndarray:
