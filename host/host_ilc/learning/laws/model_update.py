@@ -52,7 +52,11 @@ After each trial (``update``)
        bad measurement) only halves the step.
     5. **Never predicted worse.**  The law never plays a table that its own model (with the correction)
        predicts worse than the best table so far: the step is halved until the prediction is no worse (down
-       to :data:`MIN_STEP`), else the best table plays again.
+       to :data:`MIN_STEP`), else the best table plays again.  With noise-free trials (σ below
+       :data:`SIGMA_FLOOR` of the peak) the law also remembers its *optimism*, how much worse than the model
+       promised the last table scored, and plays a new table only where the promise beats the best measured
+       score by that much, else the best table again (whose trial then calibrates the model at it): so a
+       noise-free run does not get worse.
 """
 
 from __future__ import annotations
@@ -120,6 +124,7 @@ class ModelUpdateState:
     played: float = 1.0  # the step towards the plan of the table the next trial plays (0: the best again)
     changes_in_row: int = 0  # consecutive trials in which the robot changed (step 2)
     restarts: int = 0  # how often the best so far was given up for a drifting robot (step 4)
+    optimism: float = 0.0  # noise-free trials: how much worse the last table scored than its model promised (MAER %)
     fitted: float = 0.0  # the newest trial's residual under the refitted model, in noise units (1: explained)
     change: float = 0.0  # the newest residual's departure from the earlier ones', in noise units (1: noise)
     best_maer: float = math.inf
@@ -245,6 +250,10 @@ class ModelUpdateLaw:
         st.since_change = min(st.since_change, len(st.records))
         sigma = float(np.median(st.sigmas[-st.since_change :]))
         score = maer(y_d, y)
+        floor = SIGMA_FLOOR * float(np.max(np.abs(y_d)))
+        noise_free = sigma <= floor
+        if noise_free and st.history:  # how much worse than its model promised the last table played
+            st.optimism = max(0.0, score - st.history[-1]["next_predicted_maer"])
         # 0. how well the model (with its correction) predicted this trial, before it learns from it
         planned = self._predict(st.params, codes, st.residual)
         prediction = self._ratio(y - planned, sigma)
@@ -280,7 +289,6 @@ class ModelUpdateLaw:
         # how well the identified model (without a correction) explains the trial just played: noise-free trials
         # are judged against a floor of SIGMA_FLOOR of the reference's peak
         plant = pb.plant(st.params)
-        floor = SIGMA_FLOOR * float(np.max(np.abs(y_d)))
         st.fitted = self._ratio(y - pb.at_knots(pb.play(plant, codes).x), max(sigma, floor))
         # 2. what the identified model does not explain, in every trial since the robot last changed: their mean
         #    is the correction; a newest trial whose residual departs from the others' by more than their noise
@@ -330,10 +338,12 @@ class ModelUpdateLaw:
         while True:
             nxt = np.clip(anchor + s * (u_new - anchor), 0.0, pb.v_top**2)
             next_pred = maer(y_d, self._predict(st.params, self._codes(nxt), st.residual))
-            if next_pred <= best_pred or s < MIN_STEP:
+            # noise-free trials: the promise must also beat the best's measured score by the model's optimism
+            bar = min(best_pred, st.best_maer - st.optimism) if noise_free else best_pred
+            if next_pred <= bar or s < MIN_STEP:
                 break
             s *= 0.5
-        if next_pred > best_pred:
+        if next_pred > bar:
             nxt, next_pred, s = st.best_u.copy(), best_pred, 0.0
         st.played = s
         st.history.append(
@@ -348,6 +358,7 @@ class ModelUpdateLaw:
                 "played_step": s,
                 "change": st.change,
                 "fitted_ratio": st.fitted,
+                "optimism": st.optimism,
                 "changes_in_row": st.changes_in_row,
                 "restarts": st.restarts,
                 "trials_averaged": len(resid),
