@@ -131,15 +131,19 @@ def case(args) -> dict:
     robot_name, traj, seed, itns, ref_itns = args
     y_d = trajectory(traj)
     t0 = time.perf_counter()
-    runs = {law: run(robot_name, y_d, law, seed, itns) for law in LAWS}
     drifting = ROBOTS[robot_name]
+    # a fixed robot's runs go on to the reference's ITNs (their first ITNs are the table's: the same runs)
+    runs = {law: run(robot_name, y_d, law, seed, itns if drifting else max(itns, ref_itns)) for law in LAWS}
     if drifting:
         lag = lag_bound(robot_name, y_d, seed, runs["model-update"]["states"])
         reference = None
     else:
         lag = None
-        longer = {law: run(robot_name, y_d, law, seed, ref_itns)["true"] for law in LAWS}
-        reference = min(min(v) for v in [*longer.values(), *(r["true"] for r in runs.values())])
+        reference = min(min(r["true"]) for r in runs.values())
+        for r in runs.values():
+            r["reference_itns"] = len(r["true"]) - 1
+            r["best_itn"] = int(np.argmin(r["true"]))
+            r["true"] = r["true"][: itns + 1]
     for r in runs.values():
         del r["states"]
     margin = 100.0 * 2.0 * NOISE_CM / float(np.max(np.abs(y_d)))
