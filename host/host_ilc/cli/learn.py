@@ -112,6 +112,22 @@ def register(sub) -> None:
         metavar="S",
         help="rest between trials, s (creep recovery; default 0)",
     )
+    lrn.add_argument(
+        "--settle-tol",
+        type=nonnegative_float,
+        default=None,
+        metavar="CM",
+        help="before each trial the robot must be at rest within CM of zero: with a live source (sim) learn waits "
+        "for it (up to --settle-timeout); a trial whose frames before knot 0 sit further off is refused and played "
+        "again, nothing learned from it (default 0.003; 0: no check)",
+    )
+    lrn.add_argument(
+        "--settle-timeout",
+        type=nonnegative_float,
+        default=None,
+        metavar="S",
+        help="the longest wait for the robot to settle before a trial, s (default 60)",
+    )
     lrn.add_argument("--prompt", action="store_true", help="ask the operator before each trial ('reset the robot')")
     lrn.add_argument(
         "--max-failures",
@@ -223,7 +239,8 @@ def cmd_learn(args) -> int:
             settings.q_cutoff_hz = args.q_cutoff
         removed = []
     for key, attr in (("trials", "trials"), ("target_maer", "target_maer"), ("rest", "rest_s"),
-                      ("max_failures", "max_failures"), ("mocap", "mocap")):  # fmt: skip
+                      ("max_failures", "max_failures"), ("mocap", "mocap"), ("settle_tol", "settle_tol_cm"),
+                      ("settle_timeout", "settle_timeout_s")):  # fmt: skip
         if getattr(args, key) is not None:
             setattr(settings, attr, getattr(args, key))
     if args.prompt:

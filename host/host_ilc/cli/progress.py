@@ -53,6 +53,8 @@ class StatusLine:
             body = f"playing {min(status.elapsed_s, status.duration_s):6.1f} / {status.duration_s:.1f} s"
         elif status.phase == "resting":
             body = f"resting, {max(0.0, status.duration_s - status.elapsed_s):.0f} s to go"
+        elif status.phase == "settling":
+            body = f"waiting for the robot to settle, {status.elapsed_s:.0f} of at most {status.duration_s:.0f} s"
         else:
             body = "uploading and syncing"
         eta = "" if status.eta_s is None else f"  run: ~{clock(status.eta_s)} left"

@@ -30,9 +30,11 @@ from host_ilc.errors import HostILCError
 from host_ilc.firmware.robotconfig import FEET_CAPACITY, RobotConfig
 from host_ilc.lab.reach import predict_floor
 from host_ilc.lab.rundir import RunDir, RunDirError, trial_dir_name
+from host_ilc.lab.settle import DEFAULT_TIMEOUT_S, DEFAULT_TOL_CM, not_at_rest, preroll_offset, wait_for_rest
 from host_ilc.lab.trial import TrialClock, TrialResult, run_trial
 from host_ilc.learning.best_input import BestInput
 from host_ilc.learning.laws import make_law
+from host_ilc.learning.laws.model_update import CHANGE_LIMIT, EXPLAINED_RATIO
 from host_ilc.learning.metrics import denoised_maer, maer, noise_figures, noise_sigma
 from host_ilc.protocol.spec import SPEC_HASH
 from host_ilc.robot import gait as gaits
@@ -68,6 +70,8 @@ class LearnSettings:
     sync_pings: int = 4
     mocap: str = "auto"
     gait: str = "default"
+    settle_tol_cm: float = DEFAULT_TOL_CM  # the robot at rest within this of zero before a trial (0: no check)
+    settle_timeout_s: float = DEFAULT_TIMEOUT_S  # the longest wait for it, with a live source
 
     def check(self) -> None:
         if self.trials < 1:
@@ -78,6 +82,10 @@ class LearnSettings:
             raise LearnError(f"--rest {self.rest_s}: seconds ≥ 0")
         if self.max_failures < 1:
             raise LearnError(f"--max-failures {self.max_failures}: at least 1")
+        if not (self.settle_tol_cm >= 0 and math.isfinite(self.settle_tol_cm)):
+            raise LearnError(f"--settle-tol {self.settle_tol_cm}: cm ≥ 0 (0 switches the settle check off)")
+        if not (self.settle_timeout_s >= 0 and math.isfinite(self.settle_timeout_s)):
+            raise LearnError(f"--settle-timeout {self.settle_timeout_s}: seconds ≥ 0")
 
 
 @dataclass
@@ -465,7 +473,7 @@ class Status:
     itn: int
     last_itn: int
     attempt: int
-    phase: str  # "playing" | "resting" | "preparing"
+    phase: str  # "playing" | "resting" | "settling" | "preparing"
     elapsed_s: float = 0.0
     duration_s: float = 0.0
     eta_s: float | None = None  # estimated time left in the run
@@ -586,6 +594,18 @@ def _trials(link, source, plan: Plan, run: RunDir, prog: Progress, say, status, 
         first = False
         if s.prompt:
             ask(f"ITN {prog.iteration}: reset the robot to its start, then press Enter ")
+        latest = getattr(source, "latest", None)
+        if latest is not None and s.settle_tol_cm > 0:
+            settle = wait_for_rest(
+                lambda read=latest: read(link), time.monotonic, time.sleep, s.settle_tol_cm, s.settle_timeout_s,
+                show=lambda waited, _x: show("settling", waited, s.settle_timeout_s),
+            )  # fmt: skip
+            where = "?" if settle["x_cm"] is None else f"{settle['x_cm']:+.4f}"
+            if not settle["settled"]:
+                say(f"the robot did not settle within {s.settle_timeout_s:g} s (at {where} cm, tolerance "
+                    f"{s.settle_tol_cm:g} cm): playing; a trial that starts off rest is refused")  # fmt: skip
+            elif settle["waited_s"] > 1.0:  # a window of frames is always taken: say only a real wait
+                say(f"waited {settle['waited_s']:.1f} s for the robot to settle (at {where} cm)")
         t_play = time.monotonic()
         show("preparing")
         lut = plan.lut(prog.u, prog.state)
@@ -608,6 +628,10 @@ def _trials(link, source, plan: Plan, run: RunDir, prog: Progress, say, status, 
             on_playing=lambda el, du: show("playing", el, du),
             watch=watch,
         )
+        if res.status == "ok" and res.measurement is not None and res.timing is not None:
+            offset = preroll_offset(res.measurement, res.timing, res.alignment or "")
+            if (why := not_at_rest(offset, s.settle_tol_cm)) is not None:
+                res.status, res.reason = "failed", why  # nothing is learned from it; the same input plays again
         score = true_score = extra = None
         t_update = time.monotonic()
         if res.status == "ok":
@@ -615,6 +639,9 @@ def _trials(link, source, plan: Plan, run: RunDir, prog: Progress, say, status, 
             score = maer(plan.y_d, res.y)
             true_score = None if res.y_true is None else maer(plan.y_d, res.y_true)
             u_next, state_next = _advance(plan, prog.u, plan.y_d - res.y, res.y)
+            if (check := prediction_check(plan.law)) is not None:  # infinite (noise-free) is saved as null
+                extra["prediction"] = {k: (None if isinstance(v, float) and math.isinf(v) else v)
+                                       for k, v in check.items()}  # fmt: skip
         res.durations["update_s"] = time.monotonic() - t_update
         name = save(run, plan, res, prog, prog.u, lut, score, clamp, true_score, extra)
         itn = prog.iteration
@@ -635,6 +662,8 @@ def _trials(link, source, plan: Plan, run: RunDir, prog: Progress, say, status, 
                 else f"(denoised {extra['denoised_maer']:6.2f} %)"
             )
             say(f"ITN {itn:>{len(str(last))}}/{last}  MAER {score:7.3f} % {beside}  {clamp_text(clamp)}")
+            if (check := prediction_text(plan.law)) is not None:
+                say(" " * (len(str(last)) * 2 + 6) + check)
         else:
             say(f"ITN {itn}/{last}  FAILED (saved as trials/{name}; the same input plays again): {res.reason}")
         if res.port_lost:
@@ -658,6 +687,45 @@ def _trials(link, source, plan: Plan, run: RunDir, prog: Progress, say, status, 
     out = summary(plan, prog, stop)
     run.write_summary(out)
     return out
+
+
+def prediction_check(law) -> dict | None:
+    """How well a law that checks its model (model-update) predicted the trial it just learned from: the MAER
+    its model predicted for the table, the prediction ratio (the low-passed difference over the noise's: about
+    1 when the model explains the trial), and whether it found the robot changed; None for other laws."""
+    history = getattr(getattr(law, "state", None), "history", None)
+    if not history or "prediction_ratio" not in history[-1]:
+        return None
+    h = history[-1]
+    return {
+        "predicted_maer": h["predicted_maer"],
+        "prediction_ratio": h["prediction_ratio"],
+        "robot_changed": h["change"] > CHANGE_LIMIT,
+        "trials_averaged": h["trials_averaged"],
+        "played_step": h["played_step"],
+    }
+
+
+def prediction_text(law) -> str | None:
+    """``model predicted 0.043 %; the trial is off by 1.1× the noise (explained)``, or None (see
+    :func:`prediction_check`)."""
+    check = prediction_check(law)
+    if check is None:
+        return None
+    ratio = check["prediction_ratio"]
+    off = "∞" if math.isinf(ratio) else f"{ratio:.1f}"
+    if ratio <= EXPLAINED_RATIO:
+        verdict = "explained"
+    elif check["robot_changed"]:
+        verdict = "not explained: the robot changed, the model learns from this trial on"
+    else:
+        verdict = "not explained: the model is refitted"
+    line = f"model predicted {check['predicted_maer']:.3f} %; the trial is off by {off}× the noise ({verdict})"
+    if check["played_step"] < 1.0:
+        line += "; next: " + (
+            "the best table again" if check["played_step"] == 0 else f"{check['played_step']:g} of the step"
+        )
+    return line
 
 
 def clamp_text(clamp: dict | None) -> str:

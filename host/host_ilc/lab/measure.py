@@ -218,6 +218,12 @@ class SimMocapSource:
         _frames, t, x = mocap.frames(link.clock())
         return Measurement(t, x, sync, "host", origin="sim mocap")
 
+    def latest(self, link) -> tuple[float, float] | None:
+        """``(host time s, x cm)`` of the camera's newest frame, between trials too (for the settle check)."""
+        sim = getattr(link.port, "sim", None)
+        got = None if sim is None else sim.device.mocap.latest_x(link.clock())
+        return None if got is None else (got[0], got[1])
+
     def collect(self, timing: TrialTiming, link) -> Measurement:
         sim = getattr(link.port, "sim", None)
         if sim is None:

@@ -280,6 +280,7 @@
     if (st.phase === "playing") return "playing";
     if (st.phase === "preparing") return "uploading, verifying, syncing";
     if (st.phase === "resting") return "ready (resting)";
+    if (st.phase === "settling") return "ready (waiting for the robot to settle)";
     return st.phase;
   }
   function drawStatus() {

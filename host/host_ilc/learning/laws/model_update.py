@@ -32,10 +32,12 @@ After each trial (``update``)
        the earlier ones' mean by more than their noise allows (:data:`CHANGE_LIMIT`, a chi-square per degree
        of freedom), the robot changed (or the mismatch at this input did): the window restarts from the
        newest trial, for the correction and the refit alike, so a drifting robot is learned from its latest
-       trials, and a fixed one from the average of many.  The mean is then shrunk towards zero by
-       :data:`RESIDUAL_SIGMAS` times the noise it still carries at each knot (the trials' noise σ, estimated
-       by :func:`~host_ilc.learning.metrics.noise_sigma`, times the filter's noise gain at that knot, over
-       √(trials averaged)), so that noise alone leaves no correction.
+       trials, and a fixed one from the average of many.  The mean is then shrunk towards zero by the noise
+       it still carries at each knot (the trials' noise σ, estimated by
+       :func:`~host_ilc.learning.metrics.noise_sigma`, times the filter's noise gain at that knot, over
+       √(trials averaged)) times the level noise alone rarely exceeds anywhere in the trial (``√(2·ln 2n)``
+       deviations for its ``n`` independent filtered samples: about 3), so that noise alone leaves no
+       correction.
     3. **Solve.**  The best table on the identified plant for the target ``y_d − r``, warm-started from the
        previous solution.
     4. **Step back.**  A trial whose measured MAER is worse than the best so far by more than the noise
@@ -103,8 +105,6 @@ SHRINK = "soft"
 PULL_IN_MARGIN = 0.9
 #: A trial worse than the best by more than this many noise σ (relative to max |y_d|) halves the step.
 STEP_BACK_SIGMAS = 2.0
-#: The residual is shrunk by this many standard deviations of its noise (what noise alone would leave in it).
-RESIDUAL_SIGMAS = 2.0
 #: Integration step of the refit's simulations, s.
 FIT_DT = 0.001
 
@@ -221,6 +221,10 @@ class ModelUpdateLaw:
         self.y_d = np.asarray(y_d, dtype=float)
         self.state = ModelUpdateState(self.nominal)
         self.knot_noise_gain = knot_noise_gain(self.y_d.size, self.q_cutoff_hz, self.dt)
+        # the level noise alone rarely exceeds anywhere in the trial: the expected largest of its filtered
+        # samples' independent ones (the knots times the filter's noise power gain), in deviations
+        dof = max(2.0, float(np.sum(self.knot_noise_gain**2)))
+        self.residual_sigmas = math.sqrt(2.0 * math.log(2.0 * dof))
         sol = best_input(self.nominal, self.y_d, self.playback)
         self.state.codes = sol.codes.astype(float)
         volts = sol.volts
@@ -306,8 +310,8 @@ class ModelUpdateLaw:
         avg = np.mean(resid, axis=0)
         st.residual_raw = avg
         # keep only what stands out of the noise: the mean's noise σ at each knot is the trials' σ times the
-        # filter's noise gain there over √(trials averaged); the correction is shrunk by RESIDUAL_SIGMAS of it
-        spread = RESIDUAL_SIGMAS * sigma * self.knot_noise_gain / math.sqrt(len(resid))
+        # filter's noise gain there over √(trials averaged); the correction is shrunk by residual_sigmas of it
+        spread = self.residual_sigmas * sigma * self.knot_noise_gain / math.sqrt(len(resid))
         st.residual = np.sign(avg) * np.maximum(np.abs(avg) - spread, 0.0)
         # 3. solve on the identified plant
         sol = best_input(st.params, y_d - st.residual, pb, start=st.codes)
