@@ -81,3 +81,30 @@ def test_a_robot_that_is_still_moving_has_not_settled_even_inside_the_tolerance(
     robot = Swinging(0, 0, 1)
     got = wait_for_rest(robot.latest, robot.clock, robot.sleep, 0.003, 60.0)
     assert got["settled"] and got["waited_s"] > 8.0
+
+
+def test_learn_refuses_a_trial_that_starts_off_rest_and_learns_with_the_check_off(tmp_path, capsys):
+    """A robot that carries its creep from trial to trial (friction holds it off zero after a trial played back
+    to back): learn waits, says it did not settle, refuses the trial (nothing learned, the same input again,
+    saved as a failed attempt) and stops with the fix; --settle-tol 0 plays on."""
+    import json
+    from pathlib import Path
+
+    from host_ilc.cli.main import main
+
+    root = Path(__file__).resolve().parents[1]
+    config = root / "examples" / "robot.toml"
+    robot = root / "examples" / "robots" / "carried-creep.toml"
+    port = f"sim://?config={config}&speed=40&mocap_noise_cm=0.002&robot={robot}"
+    base = ["learn", "--port", port, "--config", str(config), "--trajectory", "S", "--trials", "2",
+            "--settle-timeout", "1", "--max-failures", "1"]  # fmt: skip
+    assert main([*base, "--run-dir", str(tmp_path / "checked")]) != 0
+    out = capsys.readouterr().out
+    assert "did not settle within 1 s" in out
+    assert "the robot did not start at rest: before knot 0 it was at +0.0" in out and "--settle-tol" in out
+    summary = json.loads((tmp_path / "checked" / "summary.json").read_text())
+    assert [r["status"] for r in summary["trials"]] == ["ok", "failed"]
+    assert summary["trials"][1]["itn"] == 1  # ITN 1 is played again on --resume: nothing was learned from it
+    assert main([*base, "--run-dir", str(tmp_path / "unchecked"), "--settle-tol", "0"]) == 0
+    summary = json.loads((tmp_path / "unchecked" / "summary.json").read_text())
+    assert [r["status"] for r in summary["trials"]] == ["ok", "ok"]
