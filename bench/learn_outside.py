@@ -17,13 +17,15 @@ alternative this bench found to the two.
 Reference level of each case:
 
 * **a fixed robot** (hysteresis, carried creep, fourth creep, amplifier): the best true MAER any of the three
-  laws reaches in ``--reference-itns`` (30) ITNs of the same case (same robot, seed and noise);
+  laws reaches in ITN 1 to ``--reference-itns`` (30) of the same case (same robot, seed and noise).  ITN 0 is
+  left out: it is played on a robot that never played, every later trial on what the trial before left it
+  (the plays' memory, the creep, the amplifier's charge carried over), which no input undoes;
 * **a drifting robot** (softening, drift, variation): for ITN k ≥ 1 the *lag bound*, the MAER of trial
   k−1's best table (the floor of trial k−1's own plant, :func:`~host_ilc.learning.best_input.best_input`)
   played on trial k's robot: what a law that knew each trial's plant exactly, one trial late, would score.
 
-Goals (the issue's): no case diverges (no ITN after ITN 1 worse than the best so far by more than the noise,
-2σ/max|y_d|, plus that trial's lag bound on a drifting robot); model-update within 1.5× of the reference by
+Goals (the issue's): no case diverges (no ITN after ITN 1 worse than the best of ITN 1 on by more than the
+noise, 2σ/max|y_d|, plus that trial's lag bound on a drifting robot); model-update within 1.5× of the reference by
 ITN 6 on every fixed robot and within 2× of the lag bound at ITN 6–8 on drift; never worse than norm-optimal
 at ITN 5 by more than 10 %; the update within 2 s on one core (and, ``--growth``: M, 20 trials, not growing).
 
@@ -87,7 +89,9 @@ def law_of(name: str, nominal: DEAParams, pb: Playback):
     return make_law(name, 0.7 if name == "norm-optimal" else None, DT, nominal, q_cutoff_hz=1.0, domain="v2")
 
 
-def run(robot_name: str, y_d: np.ndarray, law_name: str, seed: int, itns: int, noise: float = NOISE_CM) -> dict:
+def run(
+    robot_name: str, y_d: np.ndarray, law_name: str, seed: int, itns: int, rest_s: float = 0.0, noise: float = NOISE_CM
+) -> dict:
     """One learning run: true and measured MAER by ITN, the longest update, and the robot's state before each
     trial (for the lag bound)."""
     nominal = DEAParams.preset("default")
@@ -103,7 +107,7 @@ def run(robot_name: str, y_d: np.ndarray, law_name: str, seed: int, itns: int, n
         states.append(state)
         codes = pb.codes_of(np.sqrt(np.clip(u, 0.0, pb.v_top**2)))
         x_slots, state = robot.trial(pb.slots(codes) * pb.kv_per_code, pb.dt_out, rest, state)
-        rest = 0.0
+        rest = rest_s
         x = pb.at_knots(x_slots)
         true.append(maer(y_d, x))
         y = x + noise * rng.standard_normal(x.size)
@@ -113,7 +117,7 @@ def run(robot_name: str, y_d: np.ndarray, law_name: str, seed: int, itns: int, n
     return {"true": true, "update_s": max(updates), "states": states}
 
 
-def lag_bound(robot_name: str, y_d: np.ndarray, seed: int, states) -> list[float | None]:
+def lag_bound(robot_name: str, y_d: np.ndarray, seed: int, states, rest_s: float) -> list[float | None]:
     """For ITN k ≥ 1: trial k−1's best table (on its own plant) played on trial k's robot."""
     nominal = DEAParams.preset("default")
     pb = Playback.default(nominal.v_max)
@@ -122,33 +126,37 @@ def lag_bound(robot_name: str, y_d: np.ndarray, seed: int, states) -> list[float
     for k in range(1, len(states)):
         params = robot.params_at(k - 1)
         codes = best_input(params, y_d, pb).codes
-        x_slots, _ = robot.trial(pb.slots(codes) * pb.kv_per_code, pb.dt_out, 0.0 if k > 0 else math.inf, states[k])
+        x_slots, _ = robot.trial(pb.slots(codes) * pb.kv_per_code, pb.dt_out, rest_s, states[k])
         out.append(maer(y_d, pb.at_knots(x_slots)))
     return out
 
 
 def case(args) -> dict:
-    robot_name, traj, seed, itns, ref_itns = args
+    robot_name, traj, seed, itns, ref_itns, rest_s = args
     y_d = trajectory(traj)
     t0 = time.perf_counter()
     drifting = ROBOTS[robot_name]
     # a fixed robot's runs go on to the reference's ITNs (their first ITNs are the table's: the same runs)
-    runs = {law: run(robot_name, y_d, law, seed, itns if drifting else max(itns, ref_itns)) for law in LAWS}
+    runs = {law: run(robot_name, y_d, law, seed, itns if drifting else max(itns, ref_itns), rest_s) for law in LAWS}
     if drifting:
-        lag = lag_bound(robot_name, y_d, seed, runs["model-update"]["states"])
+        lag = lag_bound(robot_name, y_d, seed, runs["model-update"]["states"], rest_s)
         reference = None
     else:
         lag = None
-        reference = min(min(r["true"]) for r in runs.values())
+        # ITN 0 is played on a robot that never played; every later one on what the trial before left it (the
+        # plays' memory, the creep or the amplifier carried over): the reference is the best of ITN 1 on
+        reference = min(min(r["true"][1:]) for r in runs.values())
         for r in runs.values():
             r["reference_itns"] = len(r["true"]) - 1
-            r["best_itn"] = int(np.argmin(r["true"]))
+            r["best_itn"] = 1 + int(np.argmin(r["true"][1:]))
+            r["all_true"] = r["true"]
             r["true"] = r["true"][: itns + 1]
     for r in runs.values():
         del r["states"]
     margin = 100.0 * 2.0 * NOISE_CM / float(np.max(np.abs(y_d)))
     mu = runs["model-update"]["true"]
-    diverged = [k for k in range(2, len(mu)) if mu[k] > min(mu[:k]) + margin + (lag[k] if lag is not None else 0.0)]
+    # the best so far among the trials after the first (which all start from a robot that has played)
+    diverged = [k for k in range(2, len(mu)) if mu[k] > min(mu[1:k]) + margin + (lag[k] if lag is not None else 0.0)]
     if drifting:
         worst = max(mu[k] / lag[k] for k in range(6, len(mu)) if k < len(lag))
         goal = worst <= 2.0
@@ -160,6 +168,7 @@ def case(args) -> dict:
         "robot": robot_name,
         "trajectory": traj,
         "seed": seed,
+        "rest_s": rest_s,
         "drifting": drifting,
         "reference": reference,
         "lag_bound": lag,
@@ -211,6 +220,38 @@ def row_text(c: dict) -> list[str]:
     return lines
 
 
+def markdown(results: list[dict]) -> list[str]:
+    """The README's table: per robot and trajectory, the median over the seeds."""
+    lines = [
+        "| robot | trajectory | reference, % | model-update true MAER % at ITN 0 · 1 · 2 · 5 · 8 | norm-optimal at 5 · 8 "
+        "| adaptive at 5 · 8 | model-update at the goal / reference | goal met (seeds) | diverged (seeds) |",
+        "|---|---|---|---|---|---|---:|---|---|",
+    ]
+    groups: dict[tuple[str, str], list[dict]] = {}
+    for c in results:
+        groups.setdefault((c["robot"], c["trajectory"]), []).append(c)
+
+    def med(cs, law, k):
+        return float(np.median([c["runs"][law]["true"][k] for c in cs if len(c["runs"][law]["true"]) > k]))
+
+    for (robot, traj), cs in groups.items():
+        if cs[0]["drifting"]:
+            ref = "lag " + " · ".join(f"{np.median([c['lag_bound'][k] for c in cs]):.2f}" for k in (1, 5, 8)
+                                     if k < len(cs[0]["lag_bound"]))  # fmt: skip
+        else:
+            ref = f"{np.median([c['reference'] for c in cs]):.3f}"
+        mu = " · ".join(f"{med(cs, 'model-update', k):.2f}" for k in (0, 1, 2, 5, 8))
+        no = " · ".join(f"{med(cs, 'norm-optimal', k):.2f}" for k in (5, 8))
+        ad = " · ".join(f"{med(cs, 'adaptive', k):.2f}" for k in (5, 8))
+        ratio = np.median([c["ratio_at_goal"] for c in cs])
+        met = sum(c["goal_met"] for c in cs)
+        div = sum(bool(c["diverged_itns"]) for c in cs)
+        rest = f" (rest {cs[0]['rest_s']:g} s)" if cs[0].get("rest_s") else ""
+        lines.append(f"| {robot}{rest} | {traj} | {ref} | {mu} | {no} | {ad} | {ratio:.2f} | {met}/{len(cs)} "
+                     f"| {div}/{len(cs)} |")  # fmt: skip
+    return lines
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--itns", type=int, default=8, help="the last ITN of each run (default 8)")
@@ -218,11 +259,18 @@ def main() -> None:
     parser.add_argument("--robots", default=",".join(ROBOTS), help="comma-separated (default: all)")
     parser.add_argument("--trajectories", default=",".join(TRAJECTORIES), help="comma-separated (default: all)")
     parser.add_argument("--seeds", default=",".join(map(str, SEEDS)), help="comma-separated (default 1,2,3)")
+    parser.add_argument(
+        "--rest", type=float, default=0.0, help="device seconds between one trial and the next (default 0)"
+    )
     parser.add_argument("--quick", action="store_true", help="seed 1, S and M, 12 reference ITNs")
     parser.add_argument("--jobs", type=int, default=2, help="cases run in parallel, one core each (default 2)")
     parser.add_argument("--growth", action="store_true", help="also: the update time over 20 trials on M")
     parser.add_argument("--json", type=Path, default=None, help="also write every figure to this JSON file")
+    parser.add_argument("--table", type=Path, default=None, help="only print the tables of a --json file")
     args = parser.parse_args()
+    if args.table is not None:
+        print("\n".join(markdown(json.loads(args.table.read_text()))))
+        return
     seeds = [1] if args.quick else [int(s) for s in args.seeds.split(",")]
     trajs = ["S", "M"] if args.quick else args.trajectories.split(",")
     ref_itns = 12 if args.quick else args.reference_itns
@@ -230,9 +278,10 @@ def main() -> None:
     unknown = [r for r in robots if r not in ROBOTS]
     if unknown:
         parser.error(f"unknown robot {unknown[0]!r}; choose from {', '.join(ROBOTS)}")
-    cases = [(r, t, s, args.itns, ref_itns) for r in robots for t in trajs for s in seeds]
-    print(f"true MAER % by ITN 0..{args.itns}, noise {NOISE_CM} cm, trials back to back; {len(cases)} cases, "
-          f"{args.jobs} jobs", flush=True)  # fmt: skip
+    cases = [(r, t, s, args.itns, ref_itns, args.rest) for r in robots for t in trajs for s in seeds]
+    gap = "back to back" if args.rest == 0 else f"{args.rest:g} s apart"
+    print(f"true MAER % by ITN 0..{args.itns}, noise {NOISE_CM} cm, trials {gap}; {len(cases)} cases, {args.jobs} jobs",
+          flush=True)  # fmt: skip
     t0 = time.perf_counter()
     results = []
     with ProcessPoolExecutor(max_workers=args.jobs) as pool:
@@ -257,6 +306,8 @@ def main() -> None:
         g = growth()
         print("update time on M over 20 trials (CPU s): " + " ".join(f"{v:.2f}" for v in g))
         print(f"  first 5 mean {np.mean(g[:5]):.2f} s, last 5 mean {np.mean(g[-5:]):.2f} s, max {max(g):.2f} s")
+    print()
+    print("\n".join(markdown(results)))
     print(f"bench time {time.perf_counter() - t0:.0f} s")
     if args.json is not None:
         args.json.write_text(json.dumps(results, indent=1, default=float))
