@@ -121,7 +121,6 @@ class ModelUpdateState:
     trials: int = 0  # trials learned from
     sigmas: list[float] = field(default_factory=list)  # each kept record's noise σ estimate, cm
     since_change: int = 0  # the latest trials the correction averages (since the robot last changed)
-    played: float = 1.0  # the step towards the plan of the table the next trial plays (0: the best again)
     changes_in_row: int = 0  # consecutive trials in which the robot changed (step 2)
     restarts: int = 0  # how often the best so far was given up for a drifting robot (step 4)
     optimism: float = 0.0  # noise-free trials: how much worse the last table scored than its model promised (MAER %)
@@ -262,8 +261,8 @@ class ModelUpdateLaw:
         planned = self._predict(st.params, codes, st.residual)
         prediction = self._ratio(y - planned, sigma)
         predicted_maer = maer(y_d, planned)
-        # 1. re-identify on the latest trials since the robot last changed (at most FIT_SECONDS of them), unless
-        #    the current model already explains them to within their noise
+        # 1. re-identify on the latest trials since the robot last changed (at most FIT_SECONDS of them); the model
+        #    moves only as far as they stand out of their noise
         fit_records = [st.records[-1]]
         for rec in st.records[-st.since_change : -1][::-1]:
             if sum(r.t[-1] - r.t[0] for r in fit_records) + rec.t[-1] - rec.t[0] > FIT_SECONDS:
@@ -338,18 +337,17 @@ class ModelUpdateLaw:
         # the shorter step starts from the best table, or from the one just played when the robot changed in this
         # trial (the best was measured on the robot as it was)
         anchor = u if st.change > CHANGE_LIMIT else st.best_u
+        # noise-free trials: the promise must also beat the best's measured score by the model's optimism
+        bar = min(best_pred, st.best_maer - st.optimism) if noise_free else best_pred
         s = st.step
         while True:
             nxt = np.clip(anchor + s * (u_new - anchor), 0.0, pb.v_top**2)
             next_pred = maer(y_d, self._predict(st.params, self._codes(nxt), st.residual))
-            # noise-free trials: the promise must also beat the best's measured score by the model's optimism
-            bar = min(best_pred, st.best_maer - st.optimism) if noise_free else best_pred
             if next_pred <= bar or s < MIN_STEP:
                 break
             s *= 0.5
         if next_pred > bar:
             nxt, next_pred, s = st.best_u.copy(), best_pred, 0.0
-        st.played = s
         st.history.append(
             {
                 "measured_maer": score,
