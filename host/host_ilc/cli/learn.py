@@ -117,9 +117,9 @@ def register(sub) -> None:
         type=nonnegative_float,
         default=None,
         metavar="CM",
-        help="before each trial the robot must be at rest within CM of zero: with a live source (sim) learn waits "
-        "for it (up to --settle-timeout); a trial whose frames before knot 0 sit further off is refused and played "
-        "again, nothing learned from it (default 0.003; 0: no check)",
+        help="before each trial the robot must be at rest within this many cm of zero: with a live source (sim) "
+        "learn waits for it (up to --settle-timeout); a trial whose frames before knot 0 sit further off is refused "
+        "and played again, nothing learned from it (default 0.003 cm; 0: no check)",
     )
     lrn.add_argument(
         "--settle-timeout",
