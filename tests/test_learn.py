@@ -478,7 +478,11 @@ def test_repeated_kills_at_random_moments_then_resume(tmp_path):
     for attempt in range(4):
         args = first if attempt == 0 else ["--resume"]
         proc = subprocess.Popen(_learn_cmd(run_dir, *args), stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, env=env)
-        time.sleep(float(rng.uniform(1.5, 4.0)))  # start-up takes ~1 s; a trial ~2.3 s at speed 10
+        if attempt == 0:  # a run killed before it exists has nothing to resume: kill only once it does
+            deadline = time.monotonic() + 300.0  # however long start-up takes on a loaded machine
+            while not (run_dir / "run.json").exists() and proc.poll() is None and time.monotonic() < deadline:
+                time.sleep(0.05)
+        time.sleep(float(rng.uniform(0.5, 3.0)))  # a trial takes ~2.3 s at speed 10
         if proc.poll() is None:
             proc.send_signal(signal.SIGKILL)
             kills += 1

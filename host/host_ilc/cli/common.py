@@ -145,6 +145,34 @@ def add_trajectory_and_law(p: argparse.ArgumentParser) -> None:
     p.add_argument("--json", action="store_true", help="print one JSON object instead of text")
 
 
+def add_rest_options(p: argparse.ArgumentParser) -> None:
+    """``--rest`` between trials, and ``--settle-tol`` and ``--settle-timeout``: the robot at rest near zero
+    before each trial (:mod:`host_ilc.lab.settle`)."""
+    p.add_argument(
+        "--rest",
+        type=nonnegative_float,
+        default=None,
+        metavar="S",
+        help="rest between trials, s (creep recovery; default 0)",
+    )
+    p.add_argument(
+        "--settle-tol",
+        type=nonnegative_float,
+        default=None,
+        metavar="CM",
+        help="before each trial the robot must be at rest within this many cm of zero: with a live source (sim) "
+        "learn waits for it (up to --settle-timeout); a trial whose frames before knot 0 sit further off is refused "
+        "and played again, nothing learned from it (default 0.003 cm; 0: no check)",
+    )
+    p.add_argument(
+        "--settle-timeout",
+        type=nonnegative_float,
+        default=None,
+        metavar="S",
+        help="the longest wait for the robot to settle before a trial, s (default 60)",
+    )
+
+
 def trial_grid(args):
     """The trajectory named by ``--trajectory``/``--duration`` and its samples on the ``--dt`` grid (s, cm)."""
     from host_ilc.robot.trajectory import load as load_trajectory

@@ -7,7 +7,14 @@ import json
 import sys
 from pathlib import Path
 
-from host_ilc.cli.common import nonnegative_float, positive_float, positive_int, short_port, signals_interrupt
+from host_ilc.cli.common import (
+    add_rest_options,
+    nonnegative_float,
+    positive_float,
+    positive_int,
+    short_port,
+    signals_interrupt,
+)
 from host_ilc.cli.console import LEARN_DEFAULT_LAW, LEARN_EPILOG, check_floor, stopped_badly
 from host_ilc.cli.live import abortable_ask, add_live_options, live_view
 from host_ilc.errors import HostILCError
@@ -105,29 +112,7 @@ def register(sub) -> None:
         metavar="P",
         help="stop below P %% MAER (default: play every trial)",
     )
-    lrn.add_argument(
-        "--rest",
-        type=nonnegative_float,
-        default=None,
-        metavar="S",
-        help="rest between trials, s (creep recovery; default 0)",
-    )
-    lrn.add_argument(
-        "--settle-tol",
-        type=nonnegative_float,
-        default=None,
-        metavar="CM",
-        help="before each trial the robot must be at rest within this many cm of zero: with a live source (sim) "
-        "learn waits for it (up to --settle-timeout); a trial whose frames before knot 0 sit further off is refused "
-        "and played again, nothing learned from it (default 0.003 cm; 0: no check)",
-    )
-    lrn.add_argument(
-        "--settle-timeout",
-        type=nonnegative_float,
-        default=None,
-        metavar="S",
-        help="the longest wait for the robot to settle before a trial, s (default 60)",
-    )
+    add_rest_options(lrn)
     lrn.add_argument("--prompt", action="store_true", help="ask the operator before each trial ('reset the robot')")
     lrn.add_argument(
         "--max-failures",
