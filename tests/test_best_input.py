@@ -146,3 +146,26 @@ def test_plan_command_prints_the_floor_and_writes_the_table(tmp_path, capsys):
     assert main(["plan", "--trajectory", str(csv)]) == 0
     text = capsys.readouterr().out
     assert "predicted floor" in text and "friction on the way back" in text and "only as true as the plant" in text
+
+
+def test_a_programme_cut_short_by_its_iteration_cap_is_dropped_not_waited_for(monkeypatch):
+    """A degenerate step's programme can keep the dual simplex busy for minutes (seen in a model-update solve on
+    a robot outside the model); past its cap (iterations, not seconds: the same on a loaded machine) it counts as
+    failed: the step shrinks, the polish is skipped, and the solve still returns a valid table."""
+    from host_ilc.robot.trajectory import builtin
+
+    pb = Playback.default(P.v_max)
+    _t, y_d = builtin("S").sample(1.0 / pb.knot_rate_hz)
+    calls = []
+    real = bi.scipy.optimize.linprog
+
+    def counted(*args, **kwargs):
+        res = real(*args, **kwargs)
+        calls.append((kwargs["options"]["maxiter"], res.status))
+        return res
+
+    monkeypatch.setattr(bi.scipy.optimize, "linprog", counted)
+    monkeypatch.setattr(bi, "LP_ITERATIONS_PER_KNOT", 0)  # every programme is cut at once
+    capped = bi.best_input(P.replace(zeta=P.zeta * 1.01), y_d, pb)
+    assert calls and all(cap == 0 and status != 0 for cap, status in calls)
+    assert capped.codes.min() >= 0 and capped.codes.max() <= pb.top_code and np.isfinite(capped.maer)

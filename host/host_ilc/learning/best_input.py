@@ -81,6 +81,11 @@ INTEGER_MOVES = 40
 ROUNDING_HORIZON = 3
 #: A stretch of knots counts as limiting where |e| is at least this fraction of the largest error.
 STRETCH_FRACTION = 0.5
+#: A step's linear programme stops after this many simplex iterations per knot (typically it needs about one):
+#: a degenerate programme, which the dual simplex can cycle on for minutes, is dropped like a failed one (the
+#: step shrinks, the polish is skipped) instead of stalling the solve; an iteration count, not a time, so that a
+#: solve is the same on a loaded machine (``learn --resume`` replays solves bit for bit).
+LP_ITERATIONS_PER_KNOT = 20
 #: Predicted floors above this MAER (percent) make a trajectory out of reach (``learn`` refuses it without --force).
 OUT_OF_REACH_PERCENT = 50.0
 
@@ -280,6 +285,7 @@ def minimax_step(jac: np.ndarray, e: np.ndarray, codes: np.ndarray, top: float, 
         b_ub=b_ub,
         bounds=_bounds(codes, top, radius, [(0.0, np.inf)]),
         method="highs",
+        options={"maxiter": LP_ITERATIONS_PER_KNOT * n},
     )
     if res.status != 0 or res.x is None:
         return None
@@ -303,6 +309,7 @@ def polish_step(jac: np.ndarray, e: np.ndarray, codes: np.ndarray, top: float, r
         b_ub=b_ub,
         bounds=_bounds(codes, top, radius, [(0.0, cap)] * n),
         method="highs-ds",
+        options={"maxiter": LP_ITERATIONS_PER_KNOT * n},
     )
     if res.status != 0 or res.x is None:
         return None
