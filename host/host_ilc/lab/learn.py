@@ -34,7 +34,6 @@ from host_ilc.lab.settle import DEFAULT_TIMEOUT_S, DEFAULT_TOL_CM, not_at_rest, 
 from host_ilc.lab.trial import TrialClock, TrialResult, run_trial
 from host_ilc.learning.best_input import BestInput
 from host_ilc.learning.laws import make_law
-from host_ilc.learning.laws.model_update import CHANGE_LIMIT, EXPLAINED_RATIO
 from host_ilc.learning.metrics import denoised_maer, maer, noise_figures, noise_sigma
 from host_ilc.protocol.spec import SPEC_HASH
 from host_ilc.robot import gait as gaits
@@ -700,7 +699,8 @@ def prediction_check(law) -> dict | None:
     return {
         "predicted_maer": h["predicted_maer"],
         "prediction_ratio": h["prediction_ratio"],
-        "robot_changed": h["change"] > CHANGE_LIMIT,
+        "explained": h["explained"],
+        "robot_changed": h["robot_changed"],
         "trials_averaged": h["trials_averaged"],
         "played_step": h["played_step"],
     }
@@ -714,7 +714,7 @@ def prediction_text(law) -> str | None:
         return None
     ratio = check["prediction_ratio"]
     off = "∞" if math.isinf(ratio) else f"{ratio:.1f}"
-    if ratio <= EXPLAINED_RATIO:
+    if check["explained"]:
         verdict = "explained"
     elif check["robot_changed"]:
         verdict = "not explained: the robot changed, the model learns from this trial on"

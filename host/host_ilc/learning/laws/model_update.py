@@ -353,6 +353,8 @@ class ModelUpdateLaw:
                 "measured_maer": score,
                 "predicted_maer": predicted_maer,
                 "prediction_ratio": prediction,
+                "explained": prediction <= EXPLAINED_RATIO,
+                "robot_changed": st.change > CHANGE_LIMIT,
                 "noise_sigma_cm": sigma,
                 "model_maer": sol.maer,
                 "next_predicted_maer": next_pred,
