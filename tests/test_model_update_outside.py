@@ -119,3 +119,63 @@ def test_a_plan_its_model_predicts_worse_than_the_best_is_not_played(monkeypatch
     h = law.state.history[-1]
     assert h["played_step"] == 0.0 and np.array_equal(u1, law.state.best_u)
     assert h["next_predicted_maer"] <= maer(y_d, x0) + 1e-6
+
+
+def test_static_gain_is_measured_from_the_trials():
+    """The model-free step's gain comes from the trials alone: the secant of two trials (exact for a linear
+    robot, whatever offset it carries), else the trial's own least-squares ratio; 0 for an all-zero table."""
+    u1 = 4.0 + 3.0 * np.sin(np.linspace(0.0, 3.0, 200))
+    gain, offset = 0.021, 0.004  # cm per kV², and a displacement the table does not explain (carried creep)
+    y1 = gain * u1 + offset
+    u2 = 1.3 * u1
+    y2 = gain * u2 + offset
+    assert mu.static_gain(u2, y2, u1, y1) == pytest.approx(gain, rel=1e-9)
+    alone = mu.static_gain(u2, y2)  # no earlier trial: the ratio, biased by the offset, in the right direction
+    assert gain < alone < 1.2 * gain
+    # a secant the noise would dominate (tables a hair apart) is not used
+    assert mu.static_gain(u1 * (1 + 1e-6), y1 + 1e-3, u1, y1) == pytest.approx(
+        mu.static_gain(u1 * (1 + 1e-6), y1 + 1e-3)
+    )
+    assert mu.static_gain(np.zeros(50), np.zeros(50)) == 0.0
+
+
+def test_the_model_free_step_removes_a_share_of_a_smooth_error_within_the_output_range():
+    """On a robot whose displacement is its static gain times the table, the step removes ``rate`` of an error
+    inside the filter's band, and never leaves [0, Vmax²]."""
+    n, gain, top = 251, 0.02, PB.v_top**2
+    t = np.arange(n) * DT
+    y_d = 0.1 * np.sin(np.pi * t / t[-1]) ** 2
+    u = 0.5 * y_d / gain  # half the table the reference needs
+    e = y_d - gain * u
+    nxt = mu.model_free_step(u, e, gain, 1.0, DT, top, rate=0.5)
+    e_next = y_d - gain * nxt
+    assert np.max(np.abs(e_next)) <= 0.6 * np.max(np.abs(e))
+    assert np.max(np.abs(e_next)) >= 0.4 * np.max(np.abs(e))  # a share, not all of it
+    huge = mu.model_free_step(u, 1e3 * np.sign(e - 0.02), gain, 1.0, DT, top)
+    assert np.all(huge >= 0.0) and np.all(huge <= top)
+    assert np.array_equal(mu.model_free_step(u, e, 0.0, 1.0, DT, top), u)  # no gain measured: the table stays
+
+
+def test_a_drifting_robot_whose_floor_is_below_the_noise_gets_the_model_free_step(monkeypatch):
+    """On a slow drift (examples/robots/drift.toml) of a reference whose floor (a code step) is far below what
+    one trial's noise lets the correction see, the model stops predicting the trials and its plans, exact for a
+    robot that is gone, do worse than the model-free step the law falls back to."""
+    robot = load_dynamics(str(ROOT / "examples" / "robots" / "drift.toml"), P, seed=1)
+    y_d = reference()
+    with_step, _, law = learn_on(robot, y_d, 8)
+    used = [h["model_free"] for h in law.state.history]
+    assert any(used), law.state.history[-1]
+    first = used.index(True) + 1  # the first trial the model-free step played
+    monkeypatch.setattr(mu, "FALLBACK_AFTER", 10**6)
+    without, _, other = learn_on(robot, y_d, 8)
+    assert not any(h["model_free"] for h in other.state.history)
+    # over the trials since the law fell back, the model-free steps did better than the plans would have
+    assert np.mean(with_step[first:]) < np.mean(without[first:]), (with_step, without)
+
+
+def test_the_model_free_step_is_not_taken_on_the_models_own_robot():
+    """A robot of the model's structure (a ±20 % draw) is predicted by the refitted model: never a fallback."""
+    truth = draw_mismatch(P, 0.2, np.random.default_rng(5))
+    robot = load_dynamics(None, truth, seed=0)
+    _, _, law = learn_on(robot, reference(), 5)
+    assert not any(h["model_free"] for h in law.state.history), [h["prediction_ratio"] for h in law.state.history]

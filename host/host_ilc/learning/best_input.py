@@ -73,6 +73,9 @@ MAX_ROWS = 300
 POLISH_STEPS = 2
 POLISH_SLACK = 2e-3
 POLISH_RADIUS = 20.0
+#: A polishing programme drops the Jacobian's entries below this fraction of its largest (the exact plant checks
+#: the step): on M a fifth of the nonzeros of 1e-3's, three times faster, and the same floors on the bench's cases.
+POLISH_DROP = 3e-3
 #: After rounding: rounds of single-step moves of integer codes (each checked on the exact plant), and the
 #: moves per round.
 INTEGER_ROUNDS = 3
@@ -81,11 +84,12 @@ INTEGER_MOVES = 40
 ROUNDING_HORIZON = 3
 #: A stretch of knots counts as limiting where |e| is at least this fraction of the largest error.
 STRETCH_FRACTION = 0.5
-#: A step's linear programme stops after this many simplex iterations per knot (typically it needs about one):
-#: a degenerate programme, which the dual simplex can cycle on for minutes, is dropped like a failed one (the
-#: step shrinks, the polish is skipped) instead of stalling the solve; an iteration count, not a time, so that a
-#: solve is the same on a loaded machine (``learn --resume`` replays solves bit for bit).
-LP_ITERATIONS_PER_KNOT = 20
+#: A step's linear programme stops after this many simplex iterations per knot (the bench's programmes need at
+#: most 1.4, most under 1): a degenerate programme, which the dual simplex can cycle on for minutes, is dropped
+#: like a failed one (the step shrinks, the polish is skipped) instead of stalling the solve; an iteration
+#: count, not a time, so that a solve is the same on a loaded machine (``learn --resume`` replays solves bit for
+#: bit).
+LP_ITERATIONS_PER_KNOT = 4
 #: Predicted floors above this MAER (percent) make a trajectory out of reach (``learn`` refuses it without --force).
 OUT_OF_REACH_PERCENT = 50.0
 
@@ -295,10 +299,11 @@ def minimax_step(jac: np.ndarray, e: np.ndarray, codes: np.ndarray, top: float, 
 def polish_step(jac: np.ndarray, e: np.ndarray, codes: np.ndarray, top: float, radius: float, cap: float):
     """The linearised step that lowers the mean error ``mean_k |e_k − (J δ)_k|`` while keeping every knot's
     within ``cap`` (cm): among the tables with the floor's largest error, one that tracks well elsewhere too.
-    Jacobian entries below 1e-3 of the largest are dropped for speed (the exact plant checks the step).
+    Jacobian entries below :data:`POLISH_DROP` of the largest are dropped for speed (the exact plant checks
+    the step).
     Returns ``δ`` or ``None``."""
     n = codes.size
-    ja = scipy.sparse.csr_matrix(np.where(np.abs(jac) > 1e-3 * np.abs(jac).max(), jac, 0.0))
+    ja = scipy.sparse.csr_matrix(np.where(np.abs(jac) > POLISH_DROP * np.abs(jac).max(), jac, 0.0))
     eye = scipy.sparse.identity(n, format="csr")
     # variables: δ (n), s (n);  |e − J δ| ≤ s ≤ cap
     a_ub = scipy.sparse.vstack([scipy.sparse.hstack([-ja, -eye]), scipy.sparse.hstack([ja, -eye])]).tocsc()
@@ -381,6 +386,7 @@ def best_input(
     max_iterations: int = MAX_ITERATIONS,
     tolerance: float = TOLERANCE,
     row_fraction: float = ROW_FRACTION,
+    polish_steps: int = POLISH_STEPS,
 ) -> BestInput:
     """The LUT codes that track ``y_d`` (cm at the knots) best on the plant ``params`` through ``playback``.
 
@@ -404,16 +410,20 @@ def best_input(
     row_fraction : float
         Knots whose error is below this fraction of the largest are left out
         of a step's programme (each step is checked on every knot).
+    polish_steps : int
+        Linear programmes run after the minimax steps to lower the mean error
+        within the largest (:data:`POLISH_STEPS`; a warm start from a polished
+        table needs fewer).
     """
     y_d = np.asarray(y_d, dtype=float)
     if y_d.ndim != 1 or y_d.size < 2:
         raise ValueError("y_d must hold at least two knots")
     key = None
     if start is None:  # the same cold problem twice (the floor, then a law's first trial) is solved once
-        key = (repr(params), y_d.tobytes(), playback, max_iterations, tolerance, row_fraction)
+        key = (repr(params), y_d.tobytes(), playback, max_iterations, tolerance, row_fraction, polish_steps)
         if key in _SOLVED:
             return copy.deepcopy(_SOLVED[key])
-    result = _solve(params, y_d, playback, start, max_iterations, tolerance, row_fraction)
+    result = _solve(params, y_d, playback, start, max_iterations, tolerance, row_fraction, polish_steps)
     if key is not None:
         _SOLVED[key] = copy.deepcopy(result)
         while len(_SOLVED) > 4:
@@ -424,7 +434,7 @@ def best_input(
 _SOLVED: dict = {}
 
 
-def _solve(params, y_d, playback, start, max_iterations, tolerance, row_fraction) -> BestInput:
+def _solve(params, y_d, playback, start, max_iterations, tolerance, row_fraction, polish_steps) -> BestInput:
     t0 = time.perf_counter()
     pb = playback
     plant = pb.plant(params)
@@ -472,7 +482,7 @@ def _solve(params, y_d, playback, start, max_iterations, tolerance, row_fraction
             radius /= 4.0
     cap = emax * (1.0 + POLISH_SLACK)
     mean = float(np.mean(np.abs(y_d - x)))
-    for _ in range(POLISH_STEPS if emax > 0 else 0):
+    for _ in range(polish_steps if emax > 0 else 0):
         jac = jacobian(plant, pb, run)
         delta = polish_step(jac, y_d - x, codes, top, max(radius, POLISH_RADIUS), cap)
         if delta is None:

@@ -197,6 +197,7 @@ def fit(
     drop_weak: bool = False,
     prior_rel: float | None = None,
     warm: DEAParams | None = None,
+    max_nfev: int | None = None,
 ) -> FitResult:
     """Fit the free parameters of ``base`` to the estimation ``records`` (see the module docstring).
 
@@ -209,7 +210,8 @@ def fit(
     to about ±20 %), weighed against the data by the records' noise (:func:`~host_ilc.learning.metrics.
     noise_sigma`).  A parameter the data barely determines then stays near ``base`` instead of wandering,
     and none is refused as weak.  ``warm`` starts the search there (a previous estimate) instead of at
-    ``base``.
+    ``base``.  ``max_nfev`` caps each start's model evaluations (default 60 per free parameter and one): a
+    learning law's warm refit, which the next trial's refit continues, needs far fewer.
 
     Raises
     ------
@@ -265,7 +267,8 @@ def fit(
     nfev = 0
     for i in range(starts):
         z0 = z_warm if i == 0 else np.clip(start + rng.uniform(-0.7, 0.7, start.size), lo + 1e-9, hi - 1e-9)
-        sol = least_squares(residual, z0, bounds=(lo, hi), x_scale=1.0, diff_step=1e-3, max_nfev=60 * (start.size + 1))
+        cap = 60 * (start.size + 1) if max_nfev is None else int(max_nfev)
+        sol = least_squares(residual, z0, bounds=(lo, hi), x_scale=1.0, diff_step=1e-3, max_nfev=cap)
         nfev += sol.nfev
         if best is None or sol.cost < best.cost:
             best = sol
@@ -280,7 +283,21 @@ def fit(
     weak_now = [k for k, r in zip(free, rel, strict=True) if not r <= MAX_REL_STD and prior_rel is None]
     if drop_weak and (at_bound or weak_now) and len(set(at_bound + weak_now)) < len(free):
         keep = tuple(k for k in free if k not in at_bound and k not in weak_now)
-        return fit(records, base, keep, validation, starts, sim_dt, seed, v_max, allow_vmax, drop_weak, prior_rel, warm)
+        return fit(
+            records,
+            base,
+            keep,
+            validation,
+            starts,
+            sim_dt,
+            seed,
+            v_max,
+            allow_vmax,
+            drop_weak,
+            prior_rel,
+            warm,
+            max_nfev,
+        )
     if at_bound:
         raise IdentificationError(
             f"the fit pushed {', '.join(at_bound)} to the edge of its range (×{BOUND_FACTOR:g} of the start): the "

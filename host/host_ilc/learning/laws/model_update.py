@@ -39,7 +39,17 @@ After each trial (``update``)
        deviations for its ``n`` independent filtered samples: about 3), so that noise alone leaves no
        correction.
     3. **Solve.**  The best table on the identified plant for the target ``y_d − r``, warm-started from the
-       previous solution.
+       previous solution (at most :data:`WARM_ITERATIONS` linearised steps and :data:`WARM_POLISH_STEPS`
+       polish: the next update goes on from there, so the solve is spread over the trials and an update stays
+       within about 2 s on M).
+    3b. **Model-free fallback.**  Where the model has not predicted :data:`FALLBACK_AFTER` trials in a row
+       (prediction ratio above :data:`EXPLAINED_RATIO`) and its plan promises a MAER below what one trial's
+       noise lets the correction resolve (the shrink level of step 2, relative to ``max |y_d|``), the plan
+       is exact for a robot the trials do not show: the next table is instead a P-type step that uses no
+       model, ``u + ρ·Q(e)/g`` (:func:`model_free_step`, ρ = :data:`FALLBACK_GAIN`), from the table just
+       played, with the robot's static gain ``g`` measured from the last two trials (:func:`static_gain`).
+       Steps 4 and 5 check it as they check a plan.  A drifting robot on a trajectory whose floor is a code
+       step (S) is where this happens; where the floor is physical (Vmax on M), the plan goes on.
     4. **Step back.**  A trial whose measured MAER is worse than the best so far by more than the noise
        (twice the noise's σ, relative to ``max |y_d|``; with noise-free trials, any worse trial) halves the
        step: the next input is ``u_best + s·(u_new − u_best)``, ``s`` halved after each such trial and
@@ -98,6 +108,12 @@ CHANGES_TO_RESTART = 2
 #: A refitted model explains a trial when its low-passed residual is within this many times the noise's; only
 #: then is its prediction of the best table's score today trusted (step 4).
 EXPLAINED_RATIO = 3.0
+#: After this many consecutive trials the model did not predict (prediction ratio above EXPLAINED_RATIO), the plan
+#: is replaced by the model-free step (:func:`model_free_step`) from the table just played.
+FALLBACK_AFTER = 2
+#: The model-free step's learning gain: the fraction of the measured error, over the trials' own static gain,
+#: added to the table each trial.
+FALLBACK_GAIN = 0.5
 #: Noise-free trials are judged against a noise of this fraction of the reference's peak (a floor for σ).
 SIGMA_FLOOR = 1e-3
 SHRINK = "soft"
@@ -107,6 +123,14 @@ PULL_IN_MARGIN = 0.9
 STEP_BACK_SIGMAS = 2.0
 #: Integration step of the refit's simulations, s.
 FIT_DT = 0.001
+#: Each update's solve starts from the last update's solution and runs at most this many linearised steps and
+#: polishing programmes (the first trial's runs best_input's full count): the next update goes on where this one
+#: stopped, so the solve is spread over the trials and an update stays within its time.
+WARM_ITERATIONS = 4
+WARM_POLISH_STEPS = 1
+#: The refit's model evaluations per free parameter (and one) at most: about this many Jacobians, warm-started
+#: from the last estimate (the next trial's refit goes on).
+FIT_EVALUATIONS = 6
 
 
 @dataclass
@@ -123,6 +147,9 @@ class ModelUpdateState:
     since_change: int = 0  # the latest trials the correction averages (since the robot last changed)
     changes_in_row: int = 0  # consecutive trials in which the robot changed (step 2)
     restarts: int = 0  # how often the best so far was given up for a drifting robot (step 4)
+    unexplained: int = 0  # consecutive trials the model did not predict (prediction ratio above EXPLAINED_RATIO)
+    last_u: np.ndarray | None = None  # the previous trial's table (kV²) and displacement (cm): the secant gain
+    last_y: np.ndarray | None = None
     optimism: float = 0.0  # noise-free trials: how much worse the last table scored than its model promised (MAER %)
     fitted: float = 0.0  # the newest trial's residual under the refitted model, in noise units (1: explained)
     change: float = 0.0  # the newest residual's departure from the earlier ones', in noise units (1: noise)
@@ -161,6 +188,57 @@ def knot_noise_gain(n: int, cutoff_hz: float, dt: float, draws: int = 64) -> np.
     # the estimate of each knot's deviation over `draws` draws, smoothed over neighbours (it varies slowly)
     k = max(1, int(round(0.5 / dt)))
     return np.convolve(np.pad(out, k, mode="edge"), np.ones(2 * k + 1) / (2 * k + 1), mode="valid")
+
+
+def static_gain(
+    u: np.ndarray, y: np.ndarray, u_prev: np.ndarray | None = None, y_prev: np.ndarray | None = None
+) -> float:
+    """The robot's gain from the squared voltage to the displacement (cm per kV²), from measured trials alone.
+
+    With an earlier trial, the secant gain ``⟨Δy, Δu⟩ / ⟨Δu, Δu⟩`` of the change between the two (what the
+    robot did when its table changed); where that is not positive (the tables barely differ, the noise
+    dominates), the least-squares ratio ``⟨y, u⟩ / ⟨u, u⟩`` of this trial (the robot's static gain, its
+    lag averaged out).  0 when the table is all zeros.
+    """
+    u, y = np.asarray(u, dtype=float), np.asarray(y, dtype=float)
+    if u_prev is not None and y_prev is not None:
+        du, dy = u - np.asarray(u_prev, dtype=float), y - np.asarray(y_prev, dtype=float)
+        den = float(du @ du)
+        # a secant the noise does not dominate: the table moved by more than a tenth of its size
+        if den > 0.01 * float(u @ u) and float(dy @ du) > 0:
+            return float(dy @ du) / den
+    den = float(u @ u)
+    return float(y @ u) / den if den > 0 and float(y @ u) > 0 else 0.0
+
+
+def model_free_step(
+    u: np.ndarray, e: np.ndarray, gain: float, cutoff_hz: float, dt: float, u_max: float, rate: float = FALLBACK_GAIN
+) -> np.ndarray:
+    """The next table (kV² per knot) by a P-type learning step that uses no model: ``u + rate·Q(e)/gain``.
+
+    Parameters
+    ----------
+    u : ndarray
+        The table just played, kV² per knot.
+    e : ndarray
+        Its measured error ``y_d − y``, cm.
+    gain : float
+        The robot's static gain, cm per kV² (:func:`static_gain`, from the trials).
+    cutoff_hz, dt : float
+        The zero-phase low-pass ``Q`` (Hz) and the knot spacing (s).
+    u_max : float
+        The largest squared voltage the device plays, kV² (Vmax²).
+    rate : float
+        The fraction of the error corrected per trial, 0 < rate ≤ 1.
+
+    Returns the table unchanged when ``gain`` is not positive (the trials do not show which way to go).
+    """
+    u = np.asarray(u, dtype=float)
+    if not gain > 0:
+        return u.copy()
+    q = qfilter(np.asarray(e, dtype=float), cutoff_hz, dt)
+    q[0] = 0.0
+    return np.clip(u + rate * q / gain, 0.0, u_max)
 
 
 def shrink(old: DEAParams, new: DEAParams, names, weight: float) -> DEAParams:
@@ -261,6 +339,9 @@ class ModelUpdateLaw:
         planned = self._predict(st.params, codes, st.residual)
         prediction = self._ratio(y - planned, sigma)
         predicted_maer = maer(y_d, planned)
+        # a model that has not predicted FALLBACK_AFTER trials in a row is not trusted to plan (noise-free trials are
+        # judged against the noise floor here, so that a right model's last code step does not count)
+        st.unexplained = st.unexplained + 1 if self._ratio(y - planned, max(sigma, floor)) > EXPLAINED_RATIO else 0
         # 1. re-identify on the latest trials since the robot last changed (at most FIT_SECONDS of them); the model
         #    moves only as far as they stand out of their noise
         fit_records = [st.records[-1]]
@@ -281,6 +362,7 @@ class ModelUpdateLaw:
                 drop_weak=True,
                 prior_rel=PRIOR_REL,
                 warm=st.params,
+                max_nfev=FIT_EVALUATIONS * (len(self.free) + 1),
             )
             # a model error that barely stands out of the noise moves the model only a little (noise alone: not at
             # all), so that the refit does not copy noise into a right model
@@ -313,9 +395,26 @@ class ModelUpdateLaw:
         spread = self.residual_sigmas * sigma * self.knot_noise_gain / math.sqrt(len(resid))
         st.residual = np.sign(avg) * np.maximum(np.abs(avg) - spread, 0.0)
         # 3. solve on the identified plant
-        sol = best_input(st.params, y_d - st.residual, pb, start=st.codes)
+        sol = best_input(
+            st.params,
+            y_d - st.residual,
+            pb,
+            start=st.codes,
+            max_iterations=WARM_ITERATIONS,
+            polish_steps=WARM_POLISH_STEPS,
+        )
         st.codes = sol.codes.astype(float)
         u_new = sol.volts**2
+        # 3b. a model that keeps failing to predict the trials does not plan: a model-free step from the table just
+        #     played, by the gain the trials themselves show
+        resolution = (
+            100.0 * self.residual_sigmas * sigma * float(np.median(self.knot_noise_gain)) / float(np.max(np.abs(y_d)))
+        )
+        fallback = st.unexplained >= FALLBACK_AFTER and sol.maer < resolution
+        gain = static_gain(u, y, st.last_u, st.last_y) if fallback else None
+        if fallback:
+            u_new = model_free_step(u, y_d - y, gain, self.q_cutoff_hz, self.dt, pb.v_top**2, FALLBACK_GAIN)
+        st.last_u, st.last_y = u.copy(), y.copy()
         # 4. the best table so far, judged on the robot as it is now: its measured MAER, or what the model (fitted
         #    to the latest trials) predicts it scores now where that is worse (a drifting robot ages it)
         margin = 100.0 * STEP_BACK_SIGMAS * sigma / float(np.max(np.abs(y_d)))
@@ -363,6 +462,10 @@ class ModelUpdateLaw:
                 "change": st.change,
                 "fitted_ratio": st.fitted,
                 "optimism": st.optimism,
+                "unexplained_in_row": st.unexplained,
+                "model_free": fallback,
+                "static_gain": gain,
+                "resolution_maer": resolution,
                 "changes_in_row": st.changes_in_row,
                 "restarts": st.restarts,
                 "trials_averaged": len(resid),
