@@ -179,3 +179,19 @@ def test_the_model_free_step_is_not_taken_on_the_models_own_robot():
     robot = load_dynamics(None, truth, seed=0)
     _, _, law = learn_on(robot, reference(), 5)
     assert not any(h["model_free"] for h in law.state.history), [h["prediction_ratio"] for h in law.state.history]
+
+
+def test_learn_says_when_the_next_table_is_a_model_free_step():
+    """The line under each ITN names the fallback, from the law's own history (not re-derived)."""
+    from host_ilc.lab.learn import prediction_text
+
+    class Law:
+        class state:  # noqa: N801 - a stand-in for the law's state
+            history = [
+                {"predicted_maer": 0.04, "prediction_ratio": 8.0, "explained": False, "robot_changed": True,
+                 "trials_averaged": 1, "played_step": 1.0, "model_free": True}
+            ]  # fmt: skip
+
+    assert "model-free step" in prediction_text(Law)
+    Law.state.history[-1]["model_free"] = False
+    assert "model-free" not in prediction_text(Law)

@@ -703,6 +703,7 @@ def prediction_check(law) -> dict | None:
         "robot_changed": h["robot_changed"],
         "trials_averaged": h["trials_averaged"],
         "played_step": h["played_step"],
+        "model_free": bool(h.get("model_free", False)),
     }
 
 
@@ -721,6 +722,8 @@ def prediction_text(law) -> str | None:
     else:
         verdict = "not explained: the model is refitted"
     line = f"model predicted {check['predicted_maer']:.3f} %; the trial is off by {off}× the noise ({verdict})"
+    if check["model_free"]:
+        line += "; next: a model-free step (the model has not predicted the last trials)"
     if check["played_step"] < 1.0:
         line += "; next: " + (
             "the best table again" if check["played_step"] == 0 else f"{check['played_step']:g} of the step"
