@@ -116,7 +116,6 @@ FALLBACK_AFTER = 2
 FALLBACK_GAIN = 0.5
 #: Noise-free trials are judged against a noise of this fraction of the reference's peak (a floor for σ).
 SIGMA_FLOOR = 1e-3
-SHRINK = "soft"
 #: Trial 1's knots stay below this fraction of the nominal pull-in voltage.
 PULL_IN_MARGIN = 0.9
 #: A trial worse than the best by more than this many noise σ (relative to max |y_d|) halves the step.
