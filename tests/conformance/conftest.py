@@ -20,10 +20,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from host_ilc.device.link import Link
+from host_ilc.device.link import DeviceError, Link
 from host_ilc.protocol.codec import Frame, decode, encode
 from host_ilc.protocol.framing import BadFrame
-from host_ilc.protocol.spec import ProtocolError
+from host_ilc.protocol.spec import ErrorCode, ProtocolError
 
 SIM_URL = "sim://?latency_ms=1&jitter_ms=0.2&seed=7"
 _ROBOT = Path(__file__).resolve().parents[2] / "examples" / "robot.toml"
@@ -259,8 +259,11 @@ class FrameRecorder:
         return [f for f in self.named("ERROR") if f.seq == 0 and f["ref_type"] == 0]
 
 
-def events_until(link: Link, name: str, timeout: float = 5.0, heartbeat_s: float | None = 0.5) -> list[Frame]:
+def events_until(link: Link, name: str, timeout: float = 60.0, heartbeat_s: float | None = 0.5) -> list[Frame]:
     """Every event up to and including the first ``name``, in arrival order (taken off ``link.events``).
+
+    ``timeout`` (host seconds) is a bound for a device that never sends it, generous on purpose: on a loaded
+    host the emulated firmware runs slower than real time, and a passing test never waits for it.
 
     Sends heartbeats every ``heartbeat_s`` (None: stay silent).
     """
@@ -350,11 +353,19 @@ def table_name(codes, crc: int | None = None) -> dict:
     return {"length": len(codes), "crc32": lut_crc(codes) if crc is None else crc}
 
 
-def arm_soon(link: Link, lead_us: int = 50_000) -> int:
-    """Arm for ``lead_us`` device µs from now; returns the requested start time."""
-    start = (link.device_now_us() + lead_us) % WRAP
-    link.arm(start)
-    return start
+def arm_soon(link: Link, lead_us: int = 50_000, table=None, max_lead_us: int = 4_000_000) -> int:
+    """Arm ``table`` (default: the verified one) for ``lead_us`` device µs from now; returns the start time
+    armed.  A loaded host can take longer than the lead between its ping and the device reading ARM: after a
+    START_IN_PAST the lead doubles, up to ``max_lead_us``, so that no test depends on an idle CPU."""
+    while True:
+        start = (link.device_now_us() + lead_us) % WRAP
+        try:
+            link.arm(start, table=table)
+            return start
+        except DeviceError as err:
+            if err.code != ErrorCode.START_IN_PAST or 2 * lead_us > max_lead_us:
+                raise
+            lead_us *= 2
 
 
 def interpolated(link: Link, codes) -> np.ndarray:

@@ -121,7 +121,7 @@ def test_device_reset_mid_trial(sim_url, link):
     with pytest.raises(LinkError, match="no verified table"):
         arm_soon(link)
     with pytest.raises(DeviceError) as err:  # nor does the device arm the old table by itself
-        link.arm((link.device_now_us() + 50_000) & 0xFFFFFFFF, table=table)
+        arm_soon(link, 50_000, table=table)
     assert err.value.code == ErrorCode.NOT_READY
     assert probe.outputs() == (0, 0)
 

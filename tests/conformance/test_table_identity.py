@@ -14,7 +14,7 @@ import pytest
 from host_ilc.device.link import DeviceError
 from host_ilc.protocol.spec import SPEC, ErrorCode, LutState
 
-from .conftest import WRAP, LossyWrites, device_table, lut_crc, table_name
+from .conftest import LossyWrites, arm_soon, device_table, lut_crc, table_name
 
 PER_CHUNK = SPEC.by_name("LUT_CHUNK").max_tail
 
@@ -40,10 +40,10 @@ def assert_holds_only(link, codes, others=()) -> None:
         if name(other) == name(codes):
             continue
         with pytest.raises(DeviceError) as err:
-            link.arm((link.device_now_us() + 100_000) % WRAP, table=name(other))
+            arm_soon(link, 100_000, table=name(other))
         assert err.value.code == ErrorCode.WRONG_TABLE, err.value
     link.upload_feet([])
-    link.arm((link.device_now_us() + 100_000) % WRAP)  # the intended table is accepted
+    arm_soon(link, 100_000)  # the intended table is accepted
     link.abort()
 
 
@@ -163,7 +163,7 @@ def test_an_arm_acknowledged_with_another_length_is_aborted_at_once(link):
 
     link._take_reply = forged
     with pytest.raises(ReplyMismatch, match="acknowledged ARM with length 31, not 30"):
-        link.arm((link.device_now_us() + 300_000) % WRAP)
+        arm_soon(link, 300_000)
     link._take_reply = real
     st = link.status()
     assert st["state"] not in (DeviceState.ARMED, DeviceState.RUNNING) and (st["output_code"], st["feet"]) == (0, 0)

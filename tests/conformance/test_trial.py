@@ -186,7 +186,7 @@ def test_the_trial_ends_when_the_host_goes_silent(link):
     link.upload_lut(trapezoid(link, n))
     link.upload_feet([(0, 0xF)])
     arm_soon(link)
-    events = events_until(link, "TRIAL_DONE", timeout=10, heartbeat_s=None)  # silent from here on
+    events = events_until(link, "TRIAL_DONE", heartbeat_s=None)  # silent from here on
     done = events[-1]
     assert done["reason"] == DoneReason.HOST_SILENT, done
     assert 0 < done["samples"] < n
