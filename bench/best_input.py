@@ -1,16 +1,22 @@
-"""Benchmark: the best-input solver (``host-ilc plan``) against a slow reference search, on one core.
+"""Benchmark: the best-input solver (``host-ilc plan``) beside a reference search of another method, on one core.
 
-For each trajectory (the paper's S and M, and this bench's ``bump`` and ``stairs``, as in
-bench/learn_model_update.py) and plant (the default, and a ±20 % draw, seed 1: the issue's "draw A"):
+Cases: the paper's S and M and this project's ``bump`` and ``stairs`` (bench/learn_model_update.py), on the
+default plant and on a ±20 % draw (seed 1: the issue's "draw A"): 8 cases.  Every table is scored on the
+exact pipeline (integer codes, the device's interpolation, Vmax, the stick–slip plant).
 
-* the solver as ``plan`` runs it (:func:`host_ilc.learning.best_input.best_input`, default settings): its
-  MAER on the exact pipeline (integer codes, knot interpolation, Vmax, the stick–slip plant) and its time;
-* the reference: the same linearised minimax steps run far longer and on every knot (no thinning, a
-  tolerance 200× tighter, 60 steps), from the solver's answer and from the model's inverse, then a
-  coordinate search on the integer codes of the exact plant: each of the knots within 1 s before the
-  worst errors is moved ±1 and ±3 codes while that lowers the largest error, until a sweep finds nothing.
+* ``plan``: :func:`host_ilc.learning.best_input.best_input` with its defaults (linearised minimax steps, then
+  the p-norm refinement, the polish and the rounding), and its CPU time;
+* ``steps only``: the same without the p-norm refinement (``refine_evaluations=0``: the solver before it);
+* the **reference**: the method an independent check used on the issue, run long and from three starts
+  (the model's inverse, 0.7 × it, and ``plan``'s own table): L-BFGS-B on the p-norm of the knot error, p
+  continued 4 → 16 → … → 4096, its gradient by the adjoint (checked here against central differences of the
+  exact plant), then rounding to the nearest code and an integer coordinate search on the exact plant (each
+  of the knots within 1 s before the five worst errors moved ±1 and ±3 codes while the largest error falls).
+  Unlike ``plan`` it has no linear programmes, no Jacobian-predicted rounding and no budget.
 
-Printed: both MAERs, their ratio (the goal: solver ≤ 1.05 × reference), the solver's time (goal ≤ 5 s on M).
+Printed: the three MAERs, plan ÷ reference (the goal: ≤ 1.002 on M-like trajectories, ≤ 1.05 on S-like ones),
+and plan's time (goal ≤ 5 s on M).  ``plan`` and the reference share the plant, its sensitivity equations
+and the p-norm idea; the linearised steps, the starts, the budgets and the integer stage differ.
 
 Run:  OMP_NUM_THREADS=1 python bench/best_input.py [--quick]
 """
@@ -23,6 +29,7 @@ for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ.setdefault(_var, "1")
 
 import argparse  # noqa: E402
+import math  # noqa: E402
 import time  # noqa: E402
 
 import numpy as np  # noqa: E402
@@ -61,15 +68,62 @@ def coordinate_search(params, pb, y_d, codes, max_sweeps=4):
     return codes, best
 
 
+def gradient_check(params, pb, y_d, columns=4, h=0.5) -> float:
+    """The adjoint gradient against central differences of the exact plant (``columns`` knots, a random
+    weight): the largest relative difference."""
+    plant = pb.plant(params)
+    codes = np.clip(bi.inverse_codes(params, pb, y_d), 2.0, pb.top_code - 2.0)
+    rng = np.random.default_rng(0)
+    w = rng.standard_normal(y_d.size)
+    g = bi.gradient(plant, pb, bi.run_codes(plant, pb, codes, False), w)
+    worst = 0.0
+    for k in rng.choice(y_d.size - 1, columns, replace=False):
+        up, down = codes.copy(), codes.copy()
+        up[k] += h
+        down[k] -= h
+        fd = w @ (
+            pb.at_knots(bi.run_codes(plant, pb, up, False).x) - pb.at_knots(bi.run_codes(plant, pb, down, False).x)
+        )
+        worst = max(worst, abs(fd / (2 * h) - g[k]) / max(abs(g[k]), 1e-12))
+    return worst
+
+
+def pnorm_search(params, pb, y_d, start, exponents=(4, 16, 64, 256, 1024, 4096), per_stage=80):
+    """L-BFGS-B on the p-norm of the knot error from ``start`` (real codes), p continued; the best real codes."""
+    import scipy.optimize
+
+    plant = pb.plant(params)
+    top = float(pb.top_code)
+    c = np.clip(np.asarray(start, float), 0.0, top)
+    scale = float(np.max(np.abs(y_d)))
+    for p in exponents:
+
+        def f(cc, p=p):
+            run = bi.run_codes(plant, pb, cc, False)
+            e = y_d - pb.at_knots(run.x)
+            m = max(float(np.max(np.abs(e))), 1e-15)
+            r = np.abs(e) / m
+            tot = float(np.sum(r**p))
+            w = (r / tot ** (1.0 / p)) ** (p - 1.0) * np.sign(e)
+            return m * tot ** (1.0 / p) / scale, -bi.gradient(plant, pb, run, w) / scale
+
+        res = scipy.optimize.minimize(f, c, jac=True, method="L-BFGS-B", bounds=[(0.0, top)] * c.size,
+                                      options={"maxiter": per_stage, "maxfun": 2 * per_stage, "ftol": 1e-14,
+                                               "gtol": 1e-14})  # fmt: skip
+        c = np.clip(res.x, 0.0, top)
+    return c
+
+
 def reference(params, pb, y_d, solver_codes):
-    best = None
-    for start in (solver_codes.astype(float), None):
-        bi._SOLVED.clear()
-        r = bi.best_input(params, y_d, pb, start=start, max_iterations=60, tolerance=5e-6, row_fraction=0.0)
-        if best is None or r.maer < best.maer:
-            best = r
-    codes, score = coordinate_search(params, pb, y_d, best.codes)
-    return score
+    """The reference's MAER (%): the best of its three starts."""
+    inverse = bi.inverse_codes(params, pb, y_d)
+    best = math.inf
+    for start in (inverse, 0.7 * inverse, solver_codes.astype(float)):
+        real = pnorm_search(params, pb, y_d, start)
+        ints = np.clip(np.round(real), 0, pb.top_code).astype(np.int64)
+        _codes, score = coordinate_search(params, pb, y_d, ints)
+        best = min(best, score)
+    return best
 
 
 def main() -> None:
@@ -81,18 +135,26 @@ def main() -> None:
     refs = {"S": builtin("S").sample(0.04)[1], "M": builtin("M").sample(0.04)[1],
             **{name: y for name, (_t, y) in references().items()}}  # fmt: skip
     cases = [("M", "default")] if args.quick else [(r, p) for p in plants for r in refs]
-    print(f"{'trajectory':<10} {'plant':<8} {'knots':>5}  {'solver %':>9}  {'time s':>6}  {'reference %':>11}  ratio")
+    print(f"adjoint gradient against central differences (M, default): largest relative difference "
+          f"{gradient_check(nominal, Playback.default(nominal.v_max), refs['M']):.1e}")  # fmt: skip
+    print(f"{'trajectory':<10} {'plant':<8} {'knots':>5}  {'plan %':>9}  {'CPU s':>6}  {'steps only %':>12}  "
+          f"{'CPU s':>6}  {'reference %':>11}  {'CPU s':>6}  plan/ref")  # fmt: skip
     for rname, pname in cases:
         params, y_d = plants[pname], refs[rname]
         pb = Playback.default(params.v_max)
         bi._SOLVED.clear()
-        t0 = time.perf_counter()
+        t0 = time.process_time()
         sol = bi.best_input(params, y_d, pb)
-        took = time.perf_counter() - t0
+        took = time.process_time() - t0
+        t0 = time.process_time()
+        steps = bi.best_input(params, y_d, pb, refine_evaluations=0)
+        took_steps = time.process_time() - t0
+        t0 = time.process_time()
         ref = reference(params, pb, y_d, sol.codes)
+        took_ref = time.process_time() - t0
         ratio = sol.maer / ref if ref > 0 else float("nan")
-        print(f"{rname:<10} {pname:<8} {y_d.size:>5}  {sol.maer:9.3f}  {took:6.2f}  {ref:11.3f}  {ratio:5.3f}",
-              flush=True)  # fmt: skip
+        print(f"{rname:<10} {pname:<8} {y_d.size:>5}  {sol.maer:9.4f}  {took:6.2f}  {steps.maer:12.4f}  "
+              f"{took_steps:6.2f}  {ref:11.4f}  {took_ref:6.1f}  {ratio:6.3f}", flush=True)  # fmt: skip
 
 
 if __name__ == "__main__":

@@ -169,3 +169,41 @@ def test_a_programme_cut_short_by_its_iteration_cap_is_dropped_not_waited_for(mo
     capped = bi.best_input(P.replace(zeta=P.zeta * 1.01), y_d, pb)
     assert calls and all(cap == 0 and status != 0 for cap, status in calls)
     assert capped.codes.min() >= 0 and capped.codes.max() <= pb.top_code and np.isfinite(capped.maer)
+
+
+def test_the_adjoint_gradient_is_the_jacobians_transpose_times_the_weight():
+    """``gradient`` chains the interval sensitivities backwards; it must equal ``Jᵀ w`` formed explicitly."""
+    t, y = knots(short_m, 8.0)
+    plant = PB.plant(P)
+    codes = bi.inverse_codes(P, PB, y)
+    run = bi.run_codes(plant, PB, codes, False)
+    w = np.random.default_rng(3).standard_normal(y.size)
+    g = bi.gradient(plant, PB, run, w)
+    ref = bi.jacobian(plant, PB, run).T @ w
+    assert np.max(np.abs(g - ref)) <= 1e-12 * np.max(np.abs(ref))
+
+
+def test_the_pnorm_refinement_never_returns_a_worse_table_than_its_start():
+    t, y = knots(short_m, 8.0)
+    plant = PB.plant(P)
+    start = bi.inverse_codes(P, PB, y)
+    e0 = float(np.max(np.abs(y - PB.at_knots(bi.run_codes(plant, PB, start, False).x))))
+    codes, run, e = bi.pnorm_refine(plant, PB, y, start, float(PB.top_code), evaluations=30)
+    assert e <= e0
+    assert e == pytest.approx(float(np.max(np.abs(y - PB.at_knots(run.x)))))  # the error it reports is its run's
+    assert np.all((codes >= 0) & (codes <= PB.top_code))
+    assert e < e0  # and it does descend from the model's inverse
+
+
+@pytest.mark.slow
+def test_on_m_the_refinement_goes_past_where_the_linearised_steps_stop():
+    """The issue's case: the linearised minimax steps stop at 15.69 % on M (default robot) where an independent
+    p-norm method reached 15.27 %; with the refinement the solver goes below both."""
+    from host_ilc.robot.trajectory import builtin
+
+    pb = Playback.default(P.v_max)
+    _t, y_d = builtin("M").sample(1.0 / pb.knot_rate_hz)
+    slp = bi.best_input(P, y_d, pb, refine_evaluations=0)
+    refined = bi.best_input(P, y_d, pb)
+    assert refined.maer < slp.maer - 0.3
+    assert refined.maer < 15.268  # the issue's independent optimiser

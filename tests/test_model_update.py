@@ -188,6 +188,11 @@ def test_simulate_prints_both_floors_and_refuses_an_out_of_reach_trajectory(tmp_
                  "2", "--mismatch", "0.2", "--seed", "1", "--json"]) == 0  # fmt: skip
     out = json.loads(capsys.readouterr().out)
     truth = draw_mismatch(P, 0.2, np.random.default_rng(1))
-    assert out["floor_maer_nominal"] == pytest.approx(bi.best_input(P, y_d, PB).maer)
-    assert out["floor_maer_true"] == pytest.approx(bi.best_input(truth, y_d, PB).maer, rel=1e-6)
+    # the knots as simulate reads them from the file (its 9 decimals): the solver's refinement follows a path
+    # that a change in the 10th decimal can move
+    from host_ilc.robot.trajectory import load
+
+    y_k = load(str(ref)).sample(1.0 / PB.knot_rate_hz)[1]
+    assert out["floor_maer_nominal"] == pytest.approx(bi.best_input(P, y_k, PB).maer, rel=1e-9)
+    assert out["floor_maer_true"] == pytest.approx(bi.best_input(truth, y_k, PB).maer, rel=1e-9)
     assert out["final_over_floor"] == pytest.approx(out["maer"][-1] / out["floor_maer_true"])

@@ -29,12 +29,21 @@ Method
    ``steps`` slots of an interval, vectorised over the intervals), then
    chained knot to knot.  Events (the instants the robot sticks or breaks
    free) are not differentiated; every step is checked on the exact plant.
-4. **Rounding to integer codes** knot by knot in time order, each knot
+4. **The p-norm refinement.**  The linearised steps stop where the linear
+   programme sees no descent within the trust region, which on M is not a
+   minimum (an independent p-norm optimiser went on from there: issue 25).
+   So L-BFGS-B then minimises the p-norm of the knot error, which tends to
+   the largest error as p grows and unlike it is smooth, with p continued
+   through :data:`PNORM_EXPONENTS` and :data:`PNORM_EVALUATIONS` plant runs
+   in all, the gradient ``Jᵀ·w`` by the adjoint (:func:`gradient`: the
+   interval sensitivities chained backwards, without forming ``J``).  The
+   best point the exact plant scored is kept.
+5. **Rounding to integer codes** knot by knot in time order, each knot
    rounded down or up by which keeps the error the Jacobian predicts for the
    next knots smaller (error feedback, as a noise shaper does), then scored
-   on the exact plant; then single codes near the worst errors moved by one
-   step where the Jacobian predicts a smaller largest error, each round
-   kept only if the exact plant agrees.
+   on the exact plant; then single codes near the worst errors
+   moved by one step where the Jacobian predicts a smaller largest error,
+   each round kept only if the exact plant agrees.
 
 The floor is only as true as the plant: on a robot whose friction or creep
 differs from the model, so does its floor (:func:`describe` says so).
@@ -60,7 +69,7 @@ from host_ilc.robot.playback import Playback
 
 #: Most linearised minimax steps, and the trust region (codes) of the first; it doubles after a step that
 #: lowers the largest error on the exact plant and shrinks fourfold after one that does not.
-MAX_ITERATIONS = 12
+MAX_ITERATIONS = 6
 START_RADIUS = 30.0
 MIN_RADIUS = 0.05
 #: Stop when a step promises less than this fraction of the largest error.
@@ -69,8 +78,14 @@ TOLERANCE = 1e-3
 ROW_FRACTION = 0.5
 #: At most about this many knots in a step's programme (thinned evenly beyond).
 MAX_ROWS = 300
+#: Then the p-norm refinement: L-BFGS-B on the p-norm of the knot error, ``p`` continued through these exponents
+#: (each stage from the last one's answer; a p-norm tends to the largest error as p grows, and unlike it is
+#: smooth, so a quasi-Newton method can follow the curvature the linearised steps cannot see), with at most
+#: this many plant runs and Jacobians in all.
+PNORM_EXPONENTS = (8, 32, 128, 512, 2048, 8192)
+PNORM_EVALUATIONS = 120
 #: Steps that then lower the mean error within the largest one (plus this fraction), and their trust region.
-POLISH_STEPS = 2
+POLISH_STEPS = 1
 POLISH_SLACK = 2e-3
 POLISH_RADIUS = 20.0
 #: A polishing programme drops the Jacobian's entries below this fraction of its largest (the exact plant checks
@@ -219,11 +234,10 @@ def inverse_codes(params: DEAParams, pb: Playback, y_d: np.ndarray) -> np.ndarra
     return np.clip(volts / pb.kv_per_code, 0.0, pb.top_code)
 
 
-def jacobian(plant: VoltagePlant, pb: Playback, run: PlantRun) -> np.ndarray:
-    """``∂x(knot k)/∂c_l`` (cm per code) of the run of real-valued codes, from the sensitivity equations.
-
-    See the module docstring (step 3).  ``run`` must be at the output rate with one plant step per slot.
-    """
+def _interval_sensitivities(plant: VoltagePlant, pb: Playback, run: PlantRun):
+    """Over each knot interval ``i``: the state's sensitivity to the state at its start (``phi[i]``, 5×5) and
+    to the codes of its two knots (``ga[i]``, ``gb[i]``), from the sensitivity equations (module docstring,
+    step 3).  ``run`` must be at the output rate with one plant step per slot."""
     if plant.substeps != 1:
         raise ValueError("the Jacobian needs one plant step per output slot (output rate ≥ 1 kHz)")
     p = plant.params
@@ -261,6 +275,17 @@ def jacobian(plant: VoltagePlant, pb: Playback, run: PlantRun) -> np.ndarray:
                 moved = arr @ ad.T + bd[None, :] * (a * arr[:, 3])[:, None]
                 moved += bd[None, :] * (g * ((1.0 - tau) if kind == "a" else tau))[:, None]
                 arr[:] = np.where(fz[:, None], arr * relax[None, :], moved)
+    return phi, ga, gb
+
+
+def jacobian(plant: VoltagePlant, pb: Playback, run: PlantRun) -> np.ndarray:
+    """``∂x(knot k)/∂c_l`` (cm per code) of the run of real-valued codes, from the sensitivity equations.
+
+    See the module docstring (step 3).  ``run`` must be at the output rate with one plant step per slot.
+    """
+    phi, ga, gb = _interval_sensitivities(plant, pb, run)
+    m = phi.shape[0]
+    n = m + 1
     jac = np.zeros((n, n))
     state = np.zeros((5, n))
     for i in range(m):
@@ -271,6 +296,22 @@ def jacobian(plant: VoltagePlant, pb: Playback, run: PlantRun) -> np.ndarray:
         state[:, :hi] = st
         jac[i + 1, :hi] = st[3]
     return jac
+
+
+def gradient(plant: VoltagePlant, pb: Playback, run: PlantRun, weight: np.ndarray) -> np.ndarray:
+    """``Jᵀ·weight`` (per code) without forming ``J`` (:func:`jacobian`): the sensitivities chained backwards
+    from the last knot (an adjoint), for a cost whose derivative by the knot displacements is ``weight``."""
+    phi, ga, gb = _interval_sensitivities(plant, pb, run)
+    m = phi.shape[0]
+    w = np.asarray(weight, dtype=float)
+    out = np.zeros(m + 1)
+    mu = np.zeros(5)
+    for k in range(m, 0, -1):  # mu_k = w_k e3 + phi[k]ᵀ mu_{k+1}
+        mu = phi[k].T @ mu if k < m else mu
+        mu[3] += w[k]
+        out[k - 1] += mu @ ga[k - 1]
+        out[k] += mu @ gb[k - 1]
+    return out
 
 
 # --------------------------------------------------------------------------- the solver
@@ -319,6 +360,47 @@ def polish_step(jac: np.ndarray, e: np.ndarray, codes: np.ndarray, top: float, r
     if res.status != 0 or res.x is None:
         return None
     return res.x[:n]
+
+
+def pnorm_refine(plant, pb, y_d, codes, top, exponents=PNORM_EXPONENTS, evaluations=PNORM_EVALUATIONS):
+    """Real-valued codes lowering the largest error by minimising the p-norm of the knot error (see
+    :data:`PNORM_EXPONENTS`), the gradient from the sensitivity equations (:func:`jacobian`).  Returns
+    ``(codes, run, largest error in cm)`` of the best point the exact plant scored, the start included."""
+    start = np.clip(np.asarray(codes, dtype=float), 0.0, top)
+    run = run_codes(plant, pb, start, False)
+    best = (float(np.max(np.abs(y_d - pb.at_knots(run.x)))), start, run)
+    left = int(evaluations)
+    c = start
+    scale = max(best[0], 1e-12)
+    for stage, p in enumerate(exponents):
+        if left <= 0:
+            break
+        budget = max(1, left // (len(exponents) - stage))  # the evaluations left, shared by the stages left
+
+        def objective(cc, p=p):
+            nonlocal best
+            r = run_codes(plant, pb, cc, False)
+            e = y_d - pb.at_knots(r.x)
+            top_e = float(np.max(np.abs(e)))
+            if top_e < best[0]:
+                best = (top_e, cc.copy(), r)
+            if top_e <= 0:
+                return 0.0, np.zeros_like(cc)
+            ratio = np.abs(e) / top_e
+            total = float(np.sum(ratio**p))
+            norm = top_e * total ** (1.0 / p)
+            weight = (ratio / total ** (1.0 / p)) ** (p - 1.0) * np.sign(e)  # d‖e‖_p / de
+            # relative to the start's largest error: about 1, so that the optimiser's tolerances mean the same on
+            # every trajectory (they stop nothing here: the evaluation budget does)
+            return norm / scale, -gradient(plant, pb, r, weight) / scale
+
+        res = scipy.optimize.minimize(
+            objective, c, jac=True, method="L-BFGS-B", bounds=[(0.0, top)] * c.size,
+            options={"maxfun": budget, "maxiter": budget, "ftol": 1e-12, "gtol": 1e-12},
+        )  # fmt: skip
+        left -= int(res.nfev)
+        c = np.clip(res.x, 0.0, top)
+    return best[1], best[2], best[0]
 
 
 def _bounds(codes, top, radius, extra):
@@ -387,6 +469,7 @@ def best_input(
     tolerance: float = TOLERANCE,
     row_fraction: float = ROW_FRACTION,
     polish_steps: int = POLISH_STEPS,
+    refine_evaluations: int = PNORM_EVALUATIONS,
 ) -> BestInput:
     """The LUT codes that track ``y_d`` (cm at the knots) best on the plant ``params`` through ``playback``.
 
@@ -414,16 +497,30 @@ def best_input(
         Linear programmes run after the minimax steps to lower the mean error
         within the largest (:data:`POLISH_STEPS`; a warm start from a polished
         table needs fewer).
+    refine_evaluations : int
+        Plant runs (with a Jacobian each) the p-norm refinement may use
+        (:data:`PNORM_EVALUATIONS`; 0 skips it).
     """
     y_d = np.asarray(y_d, dtype=float)
     if y_d.ndim != 1 or y_d.size < 2:
         raise ValueError("y_d must hold at least two knots")
     key = None
     if start is None:  # the same cold problem twice (the floor, then a law's first trial) is solved once
-        key = (repr(params), y_d.tobytes(), playback, max_iterations, tolerance, row_fraction, polish_steps)
+        key = (
+            repr(params),
+            y_d.tobytes(),
+            playback,
+            max_iterations,
+            tolerance,
+            row_fraction,
+            polish_steps,
+            refine_evaluations,
+        )
         if key in _SOLVED:
             return copy.deepcopy(_SOLVED[key])
-    result = _solve(params, y_d, playback, start, max_iterations, tolerance, row_fraction, polish_steps)
+    result = _solve(
+        params, y_d, playback, start, max_iterations, tolerance, row_fraction, polish_steps, refine_evaluations
+    )
     if key is not None:
         _SOLVED[key] = copy.deepcopy(result)
         while len(_SOLVED) > 4:
@@ -434,7 +531,9 @@ def best_input(
 _SOLVED: dict = {}
 
 
-def _solve(params, y_d, playback, start, max_iterations, tolerance, row_fraction, polish_steps) -> BestInput:
+def _solve(
+    params, y_d, playback, start, max_iterations, tolerance, row_fraction, polish_steps, refine_evaluations
+) -> BestInput:
     t0 = time.perf_counter()
     pb = playback
     plant = pb.plant(params)
@@ -480,6 +579,10 @@ def _solve(params, y_d, playback, start, max_iterations, tolerance, row_fraction
             jac = jacobian(plant, pb, run)
         else:
             radius /= 4.0
+    if refine_evaluations > 0 and emax > 0.1 * resolution_cm:
+        codes, run, e_r = pnorm_refine(plant, pb, y_d, codes, top, evaluations=refine_evaluations)
+        if e_r < emax:
+            x, emax = pb.at_knots(run.x), e_r
     cap = emax * (1.0 + POLISH_SLACK)
     mean = float(np.mean(np.abs(y_d - x)))
     for _ in range(polish_steps if emax > 0 else 0):

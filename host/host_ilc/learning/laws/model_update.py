@@ -127,6 +127,14 @@ FIT_DT = 0.001
 #: stopped, so the solve is spread over the trials and an update stays within its time.
 WARM_ITERATIONS = 4
 WARM_POLISH_STEPS = 1
+#: Nor does the law run best_input's p-norm refinement (a few seconds on M), not even for the first trial: its
+#: tables are the linearised steps' (``plan``'s floor, refined, can be lower: issue 25's better first trial is
+#: to change trial 1 anyway).
+WARM_REFINE_EVALUATIONS = 0
+#: Trial 1's solve: the linearised steps and polish as best_input ran them before its refinement (12 and 2), so
+#: that trial 1 is the table bench/learn_outside.py and bench/learn_model_update.py measured.
+INITIAL_ITERATIONS = 12
+INITIAL_POLISH_STEPS = 2
 #: The refit's model evaluations per free parameter (and one) at most: about this many Jacobians, warm-started
 #: from the last estimate (the next trial's refit goes on).
 FIT_EVALUATIONS = 6
@@ -301,7 +309,14 @@ class ModelUpdateLaw:
         # samples' independent ones (the knots times the filter's noise power gain), in deviations
         dof = max(2.0, float(np.sum(self.knot_noise_gain**2)))
         self.residual_sigmas = math.sqrt(2.0 * math.log(2.0 * dof))
-        sol = best_input(self.nominal, self.y_d, self.playback)
+        sol = best_input(
+            self.nominal,
+            self.y_d,
+            self.playback,
+            max_iterations=INITIAL_ITERATIONS,
+            polish_steps=INITIAL_POLISH_STEPS,
+            refine_evaluations=WARM_REFINE_EVALUATIONS,
+        )
         self.state.codes = sol.codes.astype(float)
         volts = sol.volts
         pull_in = self.nominal.pull_in_voltage()
@@ -401,6 +416,7 @@ class ModelUpdateLaw:
             start=st.codes,
             max_iterations=WARM_ITERATIONS,
             polish_steps=WARM_POLISH_STEPS,
+            refine_evaluations=WARM_REFINE_EVALUATIONS,
         )
         st.codes = sol.codes.astype(float)
         u_new = sol.volts**2
