@@ -12,7 +12,9 @@ exact pipeline (integer codes, the device's interpolation, Vmax, the stick–sli
   continued 4 → 16 → … → 4096, its gradient by the adjoint (checked here against central differences of the
   exact plant), then rounding to the nearest code and an integer coordinate search on the exact plant (each
   of the knots within 1 s before the five worst errors moved ±1 and ±3 codes while the largest error falls).
-  Unlike ``plan`` it has no linear programmes, no Jacobian-predicted rounding and no budget.
+  The same integer search also runs from ``plan``'s own table (is it a local minimum of the integer
+  problem?).  Unlike ``plan`` the reference has no linear programmes, no Jacobian-predicted rounding and no
+  budget.
 
 Printed: the three MAERs, plan ÷ reference (the goal: ≤ 1.002 on M-like trajectories, ≤ 1.05 on S-like ones),
 and plan's time (goal ≤ 5 s on M).  ``plan`` and the reference share the plant, its sensitivity equations
@@ -117,7 +119,8 @@ def pnorm_search(params, pb, y_d, start, exponents=(4, 16, 64, 256, 1024, 4096),
 def reference(params, pb, y_d, solver_codes):
     """The reference's MAER (%): the best of its three starts."""
     inverse = bi.inverse_codes(params, pb, y_d)
-    best = math.inf
+    # plan's own integer table, searched on the exact plant: is it a local minimum of the integer problem?
+    best = coordinate_search(params, pb, y_d, np.asarray(solver_codes, dtype=np.int64))[1]
     for start in (inverse, 0.7 * inverse, solver_codes.astype(float)):
         real = pnorm_search(params, pb, y_d, start)
         ints = np.clip(np.round(real), 0, pb.top_code).astype(np.int64)
