@@ -409,3 +409,19 @@ def test_bad_fit_arguments():
         cs.fit(method="lsq")
     with pytest.raises(ClockSyncError, match="window_s"):
         cs.fit(window_s=-1.0)
+
+
+def test_a_failed_interval_programme_leaves_auto_on_the_huber_fit(monkeypatch):
+    """HiGHS once gave up on the interval fit's programme (an unknown status) in a crawl on a loaded host, and
+    the crawl stopped. ``auto`` now keeps the Huber fit then; only ``bounds``, which asks for that fit, fails."""
+    import scipy.optimize
+
+    class GaveUp:
+        status, x, message = 4, None, "HiGHS Status 15: model_status is Unknown"
+
+    monkeypatch.setattr(scipy.optimize, "linprog", lambda *a, **k: GaveUp())
+    fit, (off_err, drift_err, _conv) = run_goal(1, 1300.0, "auto")
+    assert fit.method == "huber"
+    assert abs(off_err) < GOAL_OFFSET_US and abs(drift_err) < GOAL_DRIFT_PPM
+    with pytest.raises(ClockSyncError, match="interval fit failed"):
+        run_goal(1, 1300.0, "bounds")

@@ -107,9 +107,15 @@ def device_url(request) -> str:
     return request.param
 
 
+#: Attempts per request on the emulated firmware: simavr on a loaded host can stall for seconds, longer than the
+#: default 5 attempts' 4 s (a test that loses or corrupts frames on purpose spends some of them).
+EMULATOR_RETRIES = 9
+
+
 @pytest.fixture
-def link(device_url):
-    with Link.open(device_url) as dev:
+def link(request, device_url):
+    emulated = request.node.callspec.params.get("device_url") in (EMU, EMU_DAC, EMU_PIO)
+    with Link.open(device_url, **({"retries": EMULATOR_RETRIES} if emulated else {})) as dev:
         yield dev
 
 

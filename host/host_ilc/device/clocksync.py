@@ -339,7 +339,7 @@ def _fit_bounds(u, w, half):
     a_ub = np.vstack((np.column_stack((ones, u, ones)), np.column_stack((-ones, -u, ones))))
     b_ub = np.concatenate((w + half, half - w))
     res = linprog([0.0, 0.0, -1.0], A_ub=a_ub, b_ub=b_ub, bounds=[(None, None)] * 3, method="highs")
-    if res.status != 0:  # pragma: no cover - the LP is always feasible and bounded for half ≥ 0
+    if res.status != 0:  # feasible and bounded for half ≥ 0, but HiGHS can still give up on it numerically
         raise ClockSyncError(f"the interval fit failed ({res.message}); use method='huber'")
     return tuple(res.x)
 
@@ -563,7 +563,14 @@ class ClockSync:
             (alpha, gamma), cov = _fit_huber(u, w, sigma)
             if method == "huber":
                 return alpha, gamma, "huber"
-        b_alpha, b_gamma, latency = _fit_bounds(u, w, rtt_us * 0.5)
+        try:
+            b_alpha, b_gamma, latency = _fit_bounds(u, w, rtt_us * 0.5)
+        except ClockSyncError:
+            if method == "bounds":
+                raise
+            # the interval programme failed numerically (HiGHS once reported an unknown status for it, in a
+            # crawl on a loaded host): the Huber fit stands, as it does where the two disagree
+            return alpha, gamma, "huber"
         if method == "bounds":
             if latency < -TICK_US:
                 raise ClockSyncError(
