@@ -124,7 +124,10 @@ def test_learn_with_model_update_prints_the_floor_and_resumes(tmp_path, capsys):
     # resume replays the law's refits and solves bit for bit and plays on
     assert main(["learn", "--resume", "--run-dir", str(run_dir), "--trials", "3"]) == 0
     summary = json.loads((run_dir / "summary.json").read_text())
-    assert summary["trials_played"] == 3
+    # three ITNs learned; a loaded host can add a refused attempt (the sim camera's recording a frame short),
+    # which learn plays again and counts apart
+    assert summary["final_itn"] == 2
+    assert summary["trials_played"] == 3 + summary["trials_failed"]
 
 
 def test_evidence_is_one_for_noise_and_grows_with_a_repeating_model_error():
