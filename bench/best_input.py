@@ -101,12 +101,8 @@ def pnorm_search(params, pb, y_d, start, exponents=(4, 16, 64, 256, 1024, 4096),
 
         def f(cc, p=p):
             run = bi.run_codes(plant, pb, cc, False)
-            e = y_d - pb.at_knots(run.x)
-            m = max(float(np.max(np.abs(e))), 1e-15)
-            r = np.abs(e) / m
-            tot = float(np.sum(r**p))
-            w = (r / tot ** (1.0 / p)) ** (p - 1.0) * np.sign(e)
-            return m * tot ** (1.0 / p) / scale, -bi.gradient(plant, pb, run, w) / scale
+            norm, w = bi.pnorm(y_d - pb.at_knots(run.x), p)
+            return norm / scale, -bi.gradient(plant, pb, run, w) / scale
 
         res = scipy.optimize.minimize(f, c, jac=True, method="L-BFGS-B", bounds=[(0.0, top)] * c.size,
                                       options={"maxiter": per_stage, "maxfun": 2 * per_stage, "ftol": 1e-14,

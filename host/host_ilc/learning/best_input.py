@@ -362,9 +362,21 @@ def polish_step(jac: np.ndarray, e: np.ndarray, codes: np.ndarray, top: float, r
     return res.x[:n]
 
 
+def pnorm(e: np.ndarray, p: float) -> tuple[float, np.ndarray]:
+    """``‖e‖_p`` and its derivative by ``e``, computed relative to ``max |e|`` so that a large ``p`` does not
+    overflow; ``(0, 0)`` for an error of exactly zero."""
+    e = np.asarray(e, dtype=float)
+    top_e = float(np.max(np.abs(e)))
+    if top_e <= 0:
+        return 0.0, np.zeros_like(e)
+    ratio = np.abs(e) / top_e
+    total = float(np.sum(ratio**p))
+    return top_e * total ** (1.0 / p), (ratio / total ** (1.0 / p)) ** (p - 1.0) * np.sign(e)
+
+
 def pnorm_refine(plant, pb, y_d, codes, top, exponents=PNORM_EXPONENTS, evaluations=PNORM_EVALUATIONS):
     """Real-valued codes lowering the largest error by minimising the p-norm of the knot error (see
-    :data:`PNORM_EXPONENTS`), the gradient from the sensitivity equations (:func:`jacobian`).  Returns
+    :data:`PNORM_EXPONENTS`), the gradient by the adjoint (:func:`gradient`).  Returns
     ``(codes, run, largest error in cm)`` of the best point the exact plant scored, the start included."""
     start = np.clip(np.asarray(codes, dtype=float), 0.0, top)
     run = run_codes(plant, pb, start, False)
@@ -386,10 +398,7 @@ def pnorm_refine(plant, pb, y_d, codes, top, exponents=PNORM_EXPONENTS, evaluati
                 best = (top_e, cc.copy(), r)
             if top_e <= 0:
                 return 0.0, np.zeros_like(cc)
-            ratio = np.abs(e) / top_e
-            total = float(np.sum(ratio**p))
-            norm = top_e * total ** (1.0 / p)
-            weight = (ratio / total ** (1.0 / p)) ** (p - 1.0) * np.sign(e)  # d‖e‖_p / de
+            norm, weight = pnorm(e, p)
             # relative to the start's largest error: about 1, so that the optimiser's tolerances mean the same on
             # every trajectory (they stop nothing here: the evaluation budget does)
             return norm / scale, -gradient(plant, pb, r, weight) / scale

@@ -130,7 +130,7 @@ WARM_POLISH_STEPS = 1
 #: Nor does the law run best_input's p-norm refinement (a few seconds on M), not even for the first trial: its
 #: tables are the linearised steps' (``plan``'s floor, refined, can be lower: issue 25's better first trial is
 #: to change trial 1 anyway).
-WARM_REFINE_EVALUATIONS = 0
+REFINE_EVALUATIONS = 0
 #: Trial 1's solve: the linearised steps and polish as best_input ran them before its refinement (12 and 2), so
 #: that trial 1 is the table bench/learn_outside.py and bench/learn_model_update.py measured.
 INITIAL_ITERATIONS = 12
@@ -315,7 +315,7 @@ class ModelUpdateLaw:
             self.playback,
             max_iterations=INITIAL_ITERATIONS,
             polish_steps=INITIAL_POLISH_STEPS,
-            refine_evaluations=WARM_REFINE_EVALUATIONS,
+            refine_evaluations=REFINE_EVALUATIONS,
         )
         self.state.codes = sol.codes.astype(float)
         volts = sol.volts
@@ -351,11 +351,12 @@ class ModelUpdateLaw:
             st.optimism = max(0.0, score - st.history[-1]["next_predicted_maer"])
         # 0. how well the model (with its correction) predicted this trial, before it learns from it
         planned = self._predict(st.params, codes, st.residual)
-        prediction = self._ratio(y - planned, sigma)
+        missed = self._rms(y - planned)
+        prediction = self._in_noise(missed, sigma)
         predicted_maer = maer(y_d, planned)
         # a model that has not predicted FALLBACK_AFTER trials in a row is not trusted to plan (noise-free trials are
         # judged against the noise floor here, so that a right model's last code step does not count)
-        st.unexplained = st.unexplained + 1 if self._ratio(y - planned, max(sigma, floor)) > EXPLAINED_RATIO else 0
+        st.unexplained = st.unexplained + 1 if self._in_noise(missed, max(sigma, floor)) > EXPLAINED_RATIO else 0
         # 1. re-identify on the latest trials since the robot last changed (at most FIT_SECONDS of them); the model
         #    moves only as far as they stand out of their noise
         fit_records = [st.records[-1]]
@@ -416,7 +417,7 @@ class ModelUpdateLaw:
             start=st.codes,
             max_iterations=WARM_ITERATIONS,
             polish_steps=WARM_POLISH_STEPS,
-            refine_evaluations=WARM_REFINE_EVALUATIONS,
+            refine_evaluations=REFINE_EVALUATIONS,
         )
         st.codes = sol.codes.astype(float)
         u_new = sol.volts**2
@@ -506,8 +507,15 @@ class ModelUpdateLaw:
     def _ratio(self, err: np.ndarray, sigma: float) -> float:
         """How many noise σ the low-passed error ``err`` (cm at the knots) stands out by (its RMS over the
         filtered noise's): about 1 for noise alone; infinite for any error of noise-free trials."""
+        return self._in_noise(self._rms(err), sigma)
+
+    def _rms(self, err: np.ndarray) -> float:
+        """The RMS of the low-passed error ``err`` (cm at the knots), cm."""
         q = qfilter(np.asarray(err, dtype=float), self.q_cutoff_hz, self.dt)
-        rms = float(np.sqrt(np.mean(q**2)))
+        return float(np.sqrt(np.mean(q**2)))
+
+    def _in_noise(self, rms: float, sigma: float) -> float:
+        """A low-passed RMS (cm) in units of the filtered noise of deviation ``sigma`` (see :meth:`_ratio`)."""
         if sigma <= 0:
             return math.inf if rms > 0 else 0.0
         return rms / (sigma * self.noise_gain)
