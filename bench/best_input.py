@@ -1,24 +1,28 @@
 """Benchmark: the best-input solver (``host-ilc plan``) beside a reference search of another method, on one core.
 
 Cases: the paper's S and M and this project's ``bump`` and ``stairs`` (bench/learn_model_update.py), on the
-default plant and on a ±20 % draw (seed 1: the issue's "draw A"): 8 cases.  Every table is scored on the
-exact pipeline (integer codes, the device's interpolation, Vmax, the stick–slip plant).
+default plant and on two ±20 % draws (seeds 1 and 2: "draw A" is the issue's): 12 cases.  Every table is
+scored on the exact pipeline (integer codes, the device's interpolation, Vmax, the stick–slip plant).
 
-* ``plan``: :func:`host_ilc.learning.best_input.best_input` with its defaults (linearised minimax steps, then
-  the p-norm refinement, the polish and the rounding), and its CPU time;
-* ``steps only``: the same without the p-norm refinement (``refine_evaluations=0``: the solver before it);
+* ``plan``: :func:`host_ilc.learning.best_input.best_input` with its defaults (linearised minimax steps, the
+  p-norm refinement, the polish, the Jacobian-predicted rounding and, where the code step limits the floor,
+  the exact integer p-norm descent), and its CPU time;
+* ``steps only``: the same without the refinement and the integer descent (``refine_evaluations=0,
+  integer_evaluations=0``: the solver before issue 25);
 * the **reference**: the method an independent check used on the issue, run long and from three starts
   (the model's inverse, 0.7 × it, and ``plan``'s own table): L-BFGS-B on the p-norm of the knot error, p
   continued 4 → 16 → … → 4096, its gradient by the adjoint (checked here against central differences of the
-  exact plant), then rounding to the nearest code and an integer coordinate search on the exact plant (each
-  of the knots within 1 s before the five worst errors moved ±1 and ±3 codes while the largest error falls).
-  The same integer search also runs from ``plan``'s own table (is it a local minimum of the integer
-  problem?).  Unlike ``plan`` the reference has no linear programmes, no Jacobian-predicted rounding and no
-  budget.
+  exact plant), then beam rounding on the exact plant (8 partial tables kept, knot by knot) and integer
+  steepest descent on the exact plant (moves of ±1 and ±2 codes at a knot, or +1/−1 at neighbours, within
+  1 s before the five worst errors; the move that lowers the largest error, then the mean of the ten
+  largest, most).  The same descent also runs from ``plan``'s own table (is it a local minimum of the
+  integer problem?).  Unlike ``plan`` the reference has no linear programmes, no Jacobian-predicted rounding,
+  another descent objective and no budget.
 
 Printed: the three MAERs, plan ÷ reference (the goal: ≤ 1.002 on M-like trajectories, ≤ 1.05 on S-like ones),
-and plan's time (goal ≤ 5 s on M).  ``plan`` and the reference share the plant, its sensitivity equations
-and the p-norm idea; the linearised steps, the starts, the budgets and the integer stage differ.
+and the CPU times (goal ≤ 5 s on M for plan).  ``plan`` and the reference share the plant, its sensitivity
+equations and the p-norm idea; the linearised steps, the starts, the rounding, the descent and the budgets
+differ.
 
 Run:  OMP_NUM_THREADS=1 python bench/best_input.py [--quick]
 """
@@ -44,29 +48,68 @@ from host_ilc.robot.trajectory import builtin  # noqa: E402
 from learn_model_update import references  # noqa: E402  (bench/ is the script's folder: its own trajectories)
 
 
-def coordinate_search(params, pb, y_d, codes, max_sweeps=4):
-    """Integer codes moved one knot at a time on the exact plant while the largest error falls."""
+def steepest_descent(params, pb, y_d, codes, top_n=10):
+    """Integer steepest descent on the exact plant: every move of one knot's code by ±1 or ±2, or one up and its
+    neighbour one down, within 1 s before each of the five worst errors, is played; the one that lowers
+    (largest error, mean of the ``top_n`` largest) most, compared in that order, is kept, until none does."""
     plant = pb.plant(params)
-    codes = codes.copy()
-    best = maer(y_d, pb.at_knots(pb.play(plant, codes).x))
-    for _ in range(max_sweeps):
-        x = pb.at_knots(pb.play(plant, codes).x)
-        worst = np.argsort(-np.abs(y_d - x))[:5]
-        knots = sorted({k for w in worst for k in range(max(0, w - pb.knot_rate_hz), w + 1)})
-        improved = False
-        for k in knots:
-            for step in (1, -1, 3, -3):
-                cand = codes.copy()
-                cand[k] = min(max(cand[k] + step, 0), pb.top_code)
-                if cand[k] == codes[k]:
-                    continue
-                score = maer(y_d, pb.at_knots(pb.play(plant, cand).x))
-                if score < best - 1e-12:
-                    codes, best, improved = cand, score, True
+    codes = np.asarray(codes, dtype=np.int64).copy()
+
+    def score(c):
+        a = np.sort(np.abs(y_d - pb.at_knots(pb.play(plant, c).x)))[::-1]
+        return (float(a[0]), float(np.mean(a[:top_n])))
+
+    current = score(codes)
+    while True:
+        e = np.abs(y_d - pb.at_knots(pb.play(plant, codes).x))
+        peaks: list[int] = []
+        for k in np.argsort(-e):
+            if all(abs(int(k) - q) > pb.knot_rate_hz for q in peaks):
+                peaks.append(int(k))
+                if len(peaks) >= 5:
                     break
-        if not improved:
-            break
-    return codes, best
+        best = None
+        for j in sorted({j for k in peaks for j in range(max(0, k - pb.knot_rate_hz), k + 1)}):
+            for d, pair in ((1, False), (-1, False), (2, False), (-2, False), (1, True), (-1, True)):
+                cand = codes.copy()
+                cand[j] += d
+                if pair:
+                    if j + 1 >= cand.size:
+                        continue
+                    cand[j + 1] -= d
+                if cand.min() < 0 or cand.max() > pb.top_code:
+                    continue
+                sc = score(cand)
+                if sc < current and (best is None or sc < best[0]):
+                    best = (sc, cand)
+        if best is None:
+            return codes, maer(y_d, pb.at_knots(pb.play(plant, codes).x))
+        current, codes = best
+
+
+def beam_round(params, pb, y_d, real, width=8):
+    """Real codes rounded knot by knot in time order, down or up, keeping the ``width`` partial tables with the
+    smallest largest error so far on the exact plant (later knots rounded to nearest meanwhile)."""
+    plant = pb.plant(params)
+    top = pb.top_code
+    beams = [np.clip(np.round(real), 0, top).astype(np.int64)]
+    for i in range(real.size):
+        scored, seen = [], set()
+        for c in beams:
+            for v in {int(np.floor(real[i])), int(np.ceil(real[i]))}:
+                if not 0 <= v <= top:
+                    continue
+                cand = c.copy()
+                cand[i] = v
+                key = cand[: i + 1].tobytes()
+                if key in seen:
+                    continue
+                seen.add(key)
+                e = np.abs(y_d - pb.at_knots(pb.play(plant, cand).x))[: i + 2]
+                scored.append((float(np.max(e)), cand))
+        scored.sort(key=lambda z: z[0])
+        beams = [c for _s, c in scored[:width]]
+    return beams[0]
 
 
 def gradient_check(params, pb, y_d, columns=4, h=0.5) -> float:
@@ -112,14 +155,13 @@ def pnorm_search(params, pb, y_d, start, exponents=(4, 16, 64, 256, 1024, 4096),
 
 
 def reference(params, pb, y_d, solver_codes):
-    """The reference's MAER (%): the best of its three starts."""
+    """The reference's MAER (%): the best of its starts."""
     inverse = bi.inverse_codes(params, pb, y_d)
     # plan's own integer table, searched on the exact plant: is it a local minimum of the integer problem?
-    best = coordinate_search(params, pb, y_d, np.asarray(solver_codes, dtype=np.int64))[1]
+    best = steepest_descent(params, pb, y_d, np.asarray(solver_codes, dtype=np.int64))[1]
     for start in (inverse, 0.7 * inverse, solver_codes.astype(float)):
         real = pnorm_search(params, pb, y_d, start)
-        ints = np.clip(np.round(real), 0, pb.top_code).astype(np.int64)
-        _codes, score = coordinate_search(params, pb, y_d, ints)
+        _codes, score = steepest_descent(params, pb, y_d, beam_round(params, pb, y_d, real))
         best = min(best, score)
     return best
 
@@ -129,7 +171,8 @@ def main() -> None:
     parser.add_argument("--quick", action="store_true", help="M on the default plant only")
     args = parser.parse_args()
     nominal = DEAParams.preset("default")
-    plants = {"default": nominal, "draw A": draw_mismatch(nominal, 0.2, np.random.default_rng(1))}
+    plants = {"default": nominal, "draw A": draw_mismatch(nominal, 0.2, np.random.default_rng(1)),
+              "draw B": draw_mismatch(nominal, 0.2, np.random.default_rng(2))}  # fmt: skip
     refs = {"S": builtin("S").sample(0.04)[1], "M": builtin("M").sample(0.04)[1],
             **{name: y for name, (_t, y) in references().items()}}  # fmt: skip
     cases = [("M", "default")] if args.quick else [(r, p) for p in plants for r in refs]
@@ -145,7 +188,7 @@ def main() -> None:
         sol = bi.best_input(params, y_d, pb)
         took = time.process_time() - t0
         t0 = time.process_time()
-        steps = bi.best_input(params, y_d, pb, refine_evaluations=0)
+        steps = bi.best_input(params, y_d, pb, refine_evaluations=0, integer_evaluations=0)
         took_steps = time.process_time() - t0
         t0 = time.process_time()
         ref = reference(params, pb, y_d, sol.codes)

@@ -106,11 +106,7 @@ def closing_lines(out: dict) -> list[str]:
             f"{out['best_denoised_maer']:.3f} %"
             + (f"; noise σ estimated from the frames {sigma:.2g} cm" if sigma else "")
         )
-    if out.get("final_over_floor") is not None:
-        lines.append(
-            f"final / predicted floor: {out['final_over_floor']:.2f}× (floor {out['floor_maer']:.3f} % on plant "
-            f"{out['floor_plant']})"
-        )
+    lines += floor_summary(out)
     floor, alone = out.get("noise_floor_maer"), out.get("noise_maer")
     if out.get("noise_cm") == 0:
         lines.append("noise: none (a noise-free simulated camera): the measured MAER is the true one")
@@ -141,6 +137,26 @@ def closing_lines(out: dict) -> list[str]:
         )
     wrapped = [part for line in lines for part in _wrap(line)]
     return [*wrapped, f"report: host-ilc report {out['run_dir']}"]  # not wrapped: a path to copy
+
+
+def floor_summary(out: dict) -> list[str]:
+    """The final ITN over the floor, naming the MAER (true in a simulation, denoised on hardware) and the plant
+    the floor is on (the identified one where the law identifies it), with the nominal plant's floor beside it."""
+    floor = out.get("floor_maer")
+    if floor is None:
+        return []
+    if out.get("floor_source") == "identified":
+        where = f"the floor on the plant {out['floor_plant']}: {floor:.3f} %"
+        nominal = f"; the nominal plant {out['floor_nominal_plant']}'s floor: {out['floor_nominal_maer']:.3f} %"
+    else:
+        where = f"the predicted floor on the {out['floor_plant']} plant: {floor:.3f} %"
+        nominal = ""
+    if out.get("final_over_floor") is None:
+        return [where[0].upper() + where[1:] + nominal]
+    which = {"true": "true MAER (without the camera's noise)", "denoised": "denoised MAER (the error below 1 Hz)"}
+    return [
+        f"final / floor: {out['final_over_floor']:.2f}× (the final {which[out['over_floor_of']]} over {where}{nominal})"
+    ]
 
 
 def _wrap(line: str, width: int = 79) -> list[str]:

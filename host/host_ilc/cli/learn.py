@@ -93,6 +93,15 @@ def register(sub) -> None:
         help="nominal plant for the law: a preset or a TOML (default: default)",
     )
     lrn.add_argument(
+        "--first-trial",
+        choices=("auto", "probe", "optimum"),
+        default=None,
+        help="how ITN 0's table is chosen. probe: a 20 s sweep with the feet off identifies the robot first "
+        "(saved in RUN_DIR/probe) and ITN 0 plays the best table on it; optimum: the best table on --plant. "
+        "auto (default): probe for the model-update law on a preset plant (not your robot's), optimum for a "
+        "plant file (identify's identified.toml) or another law",
+    )
+    lrn.add_argument(
         "--gait",
         default=None,
         metavar="{default,none,all,PATH.toml}",
@@ -160,6 +169,16 @@ def register(sub) -> None:
     lrn.set_defaults(func=cmd_learn)
 
 
+def first_trial(given: str | None, law: str, plant: str | None) -> str:
+    """``--first-trial``: auto is probe for model-update on a preset plant (the nominal one, not the robot's),
+    optimum for a plant file or another law."""
+    from host_ilc.robot.params import PRESETS
+
+    if given not in (None, "auto"):
+        return given
+    return "probe" if law == "model-update" and (plant or "default") in PRESETS else "optimum"
+
+
 def cmd_learn(args) -> int:
     # the first line before the slow imports (numpy, scipy: about a second), so the terminal is never silent
     say_early = (lambda line: print(line, file=sys.stderr, flush=True)) if args.json else print
@@ -182,7 +201,7 @@ def cmd_learn(args) -> int:
     from host_ilc.robot.params import DEAParams
 
     frozen_keys = ("config", "trajectory", "law", "gain", "q_cutoff", "s_rel", "r_rel", "domain", "duration", "plant",
-                   "gait", "mocap_noise")  # fmt: skip
+                   "gait", "mocap_noise", "first_trial")  # fmt: skip
     if args.resume:
         if args.run_dir is None:
             raise HostILCError("--resume needs --run-dir DIR, the run to continue")
@@ -222,6 +241,7 @@ def cmd_learn(args) -> int:
             # another law: its own defaults, not the norm-optimal ones
             settings.gain = args.gain
             settings.q_cutoff_hz = args.q_cutoff
+        settings.first_trial = first_trial(args.first_trial, settings.law, args.plant)
         removed = []
     for key, attr in (("trials", "trials"), ("target_maer", "target_maer"), ("rest", "rest_s"),
                       ("max_failures", "max_failures"), ("mocap", "mocap"), ("settle_tol", "settle_tol_cm"),

@@ -48,6 +48,14 @@ class LearnError(HostILCError, ValueError):
     """A learning run that cannot start (bad settings, a trajectory the device cannot hold)."""
 
 
+#: How ITN 0's table is chosen: ``optimum``, the best table on the plant file; ``probe``, a probe trial (a
+#: :data:`PROBE_S` s sweep, feet off) first, the model-update law fitted to it, ITN 0 the best table on the fit.
+FIRST_TRIALS = ("optimum", "probe")
+#: The probe: identify's estimation sweep (0.2 → 1 Hz around 3.0 kV, ±0.36 kV) for this long, s, scaled down
+#: where the robot's Vmax or 90 % of the plant's pull-in voltage is below its 3.36 kV peak.
+PROBE_S = 20.0
+
+
 @dataclass
 class LearnSettings:
     """What a run does; frozen into ``run.json`` (units in the names)."""
@@ -71,6 +79,7 @@ class LearnSettings:
     gait: str = "default"
     settle_tol_cm: float = DEFAULT_TOL_CM  # the robot at rest within this of zero before a trial (0: no check)
     settle_timeout_s: float = DEFAULT_TIMEOUT_S  # the longest wait for it, with a live source
+    first_trial: str = "optimum"  # "probe": a probe trial identifies the robot before ITN 0 (model-update)
 
     def check(self) -> None:
         if self.trials < 1:
@@ -85,6 +94,13 @@ class LearnSettings:
             raise LearnError(f"--settle-tol {self.settle_tol_cm}: cm ≥ 0 (0 switches the settle check off)")
         if not (self.settle_timeout_s >= 0 and math.isfinite(self.settle_timeout_s)):
             raise LearnError(f"--settle-timeout {self.settle_timeout_s}: seconds ≥ 0")
+        if self.first_trial not in FIRST_TRIALS:
+            raise LearnError(f"--first-trial {self.first_trial!r}: one of {', '.join(FIRST_TRIALS)}")
+        if self.first_trial == "probe" and self.law != "model-update":
+            raise LearnError(
+                f"--first-trial probe identifies the robot for the model-update law; law {self.law} does not use a "
+                "plant: drop --first-trial, or use --law model-update"
+            )
 
 
 @dataclass
@@ -280,9 +296,21 @@ class Progress:
 
 
 def replay(plan: Plan, run: RunDir) -> Progress:
-    """Restore the law's state from the saved trials by replaying its updates; checks every saved input."""
+    """Restore the law's state from the saved trials by replaying its updates; checks every saved input.  A run
+    with ``first_trial = "probe"`` has its probe applied first (one that crashed before saving its probe has no
+    trials either, and plays it again)."""
+    saved_trials = run.trials()
+    if plan.settings.first_trial == "probe":
+        probe = run.load_probe()
+        if probe is not None:
+            apply_probe(plan, probe)
+        elif saved_trials:
+            raise RunDirError(
+                f"{run.path}: its trials were learned after a probe trial (first_trial probe) but {run.path}/probe is "
+                "missing; restore it, or start a new run"
+            )
     prog = Progress(plan.initial_input(), plan.initial_state())
-    for saved in run.trials():
+    for saved in saved_trials:
         where = f"{run.trials_dir}/{saved.name}"
         if saved.iteration != prog.iteration or saved.number != prog.iteration:
             raise RunDirError(f"{where}: ITN {saved.iteration}, expected {prog.iteration}")
@@ -292,7 +320,7 @@ def replay(plan: Plan, run: RunDir) -> Progress:
                 f"{where}: the saved input differs from the law's replay (another host-ilc version or edited files); "
                 "start a new run"
             )
-        extra = {k: saved.meta[k] for k in ("noise_sigma_cm", "denoised_maer") if k in saved.meta}
+        extra = {k: saved.meta[k] for k in ("noise_sigma_cm", "denoised_maer", "floor_maer") if k in saved.meta}
         _account(prog, saved.meta["status"], saved.maer, saved.meta.get("reason"), saved.meta.get("clamp"),
                  saved.meta.get("true_maer"), extra)  # fmt: skip
         if saved.ok:
@@ -305,6 +333,51 @@ def replay(plan: Plan, run: RunDir) -> Progress:
             _check_target(plan, prog, saved.maer, saved.iteration)
     prog.failures_in_row = 0  # a resumed run gets its full allowance of failures again
     return prog
+
+
+def probe_signal(dt: float, v_max: float, params: DEAParams):
+    """The probe trial's excitation (:data:`PROBE_S`) every ``dt`` s, below ``v_max`` (kV) and 90 % of the
+    plant's pull-in voltage (see :data:`PROBE_S`)."""
+    from host_ilc.lab.excitation import AMPLITUDE_KV, OFFSET_KV, make
+
+    cap = v_max
+    pull_in = params.pull_in_voltage()
+    if math.isfinite(pull_in):
+        cap = min(cap, 0.9 * pull_in)
+    scale = min(1.0, cap / (OFFSET_KV + AMPLITUDE_KV))
+    return make("sweep", dt, PROBE_S, v_max=v_max, amplitude_kv=AMPLITUDE_KV * scale, offset_kv=OFFSET_KV * scale)
+
+
+def apply_probe(plan: Plan, probe: dict) -> dict:
+    """Fit the law to a probe trial ``{"t", "volts", "y"}`` (see ``ModelUpdateLaw.probe``); returns the fit."""
+    return plan.law.probe(probe["t"], probe["volts"], probe["y"])
+
+
+def play_probe(link, source, plan: Plan, run: RunDir, clock, say) -> dict:
+    """Play the probe trial (feet off) and save it in ``run/probe``; retried like a trial (``max_failures`` in a
+    row); returns ``{"t", "volts", "y"}``."""
+    from host_ilc.lab.idrun import codes_for
+
+    exc = probe_signal(plan.dt, plan.v_max, plan.params)
+    codes, played = codes_for(exc, plan.config, plan.v_max)
+    s = plan.settings
+    for attempt in range(1, s.max_failures + 1):
+        res = run_trial(link, 0, codes, [], source, clock, s.lead_s, s.sync_pings)
+        if res.status == "ok" and res.y is not None:
+            meta, csvs = res.files()
+            meta.update(role="probe", signal=exc.name, attempt=attempt)
+            csvs["input.csv"] = {"t_s": exc.t, "v_cmd_kv": exc.volts, "code": codes, "v_played_kv": played}
+            csvs["aligned.csv"] = {"t_s": exc.t, "y_cm": res.y}
+            run.save_probe(meta, csvs)
+            say(f"probe trial ({exc.t[-1]:g} s {exc.name}, feet off): recorded in {run.path / 'probe'}")
+            return {"t": exc.t, "volts": played, "y": res.y}
+        say(f"probe trial attempt {attempt}/{s.max_failures} FAILED: {res.reason}")
+        if res.port_lost:
+            break
+    raise LearnError(
+        f"the probe trial failed {attempt} times (last: {res.reason}); fix the cause and run again, or skip the "
+        "probe with --first-trial optimum"
+    )
 
 
 def _advance(plan: Plan, u, e, y):
@@ -424,9 +497,14 @@ def save(
     return trial_dir_name(prog.iteration, attempt)
 
 
-def summary(plan: Plan, prog: Progress, stop: str) -> dict:
+def summary(plan: Plan, prog: Progress, stop: str, identified: BestInput | None = None) -> dict:
+    """The run's summary (``summary.json``).  Its floor is the identified plant's where the law identifies one
+    (model-update): ``identified``, the full solve at the end of the run, else the last ITN's ``floor_maer``
+    (its update's shorter solve, while the run goes on); else the nominal plant's.  The nominal floor is kept
+    beside it (``floor_nominal_maer``)."""
     ok = [r for r in prog.rows if r["status"] == "ok"]
     best = min(ok, key=lambda r: r["maer"], default=None)
+    floor = _floor(plan, ok, identified)
     return {
         "trajectory": plan.settings.trajectory,
         "law": plan.settings.law,
@@ -449,9 +527,8 @@ def summary(plan: Plan, prog: Progress, stop: str) -> dict:
         "noise_sigma_estimated_cm": float(np.median([r["noise_sigma_cm"] for r in ok]))
         if ok and all("noise_sigma_cm" in r for r in ok)
         else None,
-        "floor_maer": plan.floor.maer,
-        "floor_plant": plan.params.label,
-        "final_over_floor": _over_floor(plan, ok[-1]) if ok else None,
+        **floor,
+        **_over_floor(floor["floor_maer"], ok[-1] if ok else None),
         **noise_figures(plan.noise_cm, plan.y_d),
         "target_maer": plan.settings.target_maer,
         "itn_at_target": prog.itn_at_target,
@@ -459,10 +536,37 @@ def summary(plan: Plan, prog: Progress, stop: str) -> dict:
     }
 
 
-def _over_floor(plan: Plan, row: dict) -> float | None:
-    """The final ITN's MAER over the predicted floor: the true MAER where the source knows it, else the denoised."""
-    value = row.get("true_maer") if row.get("true_maer") is not None else row.get("denoised_maer")
-    return None if value is None or plan.floor.maer <= 0 else value / plan.floor.maer
+def _floor(plan: Plan, ok: list[dict], identified: BestInput | None) -> dict:
+    """The summary's floor fields: the floor and the plant it is on, the nominal floor beside it."""
+    nominal = {"floor_nominal_maer": plan.floor.maer, "floor_nominal_plant": plan.params.label}
+    last = next((r for r in reversed(ok) if r.get("floor_maer") is not None), None)
+    if identified is None and last is None:
+        return {"floor_maer": plan.floor.maer, "floor_plant": f"nominal {plan.params.label}",
+                "floor_source": "nominal", **nominal}  # fmt: skip
+    value, solve = (identified.maer, "full") if identified is not None else (last["floor_maer"], "warm")
+    itn = ok[-1]["itn"]
+    return {
+        "floor_maer": value,
+        "floor_plant": f"identified by {plan.settings.law} after ITN {itn}",
+        "floor_source": "identified",
+        "floor_solve": solve,  # full: best_input's whole solve; warm: the last update's shorter one (an upper bound)
+        "floor_identified_after_itn": itn,
+        **nominal,
+    }
+
+
+def _over_floor(floor_maer: float, row: dict | None) -> dict:
+    """The final ITN's MAER over the floor, and which MAER: the true one where the source knows it (a
+    simulation), else the denoised one (hardware: the measured MAER carries the camera's noise, the floor none)."""
+    if row is None:
+        return {"final_over_floor": None, "over_floor_of": None}
+    if row.get("true_maer") is not None:
+        value, which = row["true_maer"], "true"
+    else:
+        value, which = row.get("denoised_maer"), "denoised"
+    if value is None or not floor_maer > 0:
+        return {"final_over_floor": None, "over_floor_of": None}
+    return {"final_over_floor": value / floor_maer, "over_floor_of": which}
 
 
 @dataclass
@@ -499,6 +603,20 @@ def learn(
     :class:`~host_ilc.lab.live.LiveHub`, is fed the run as it goes (the live view); its Abort raises
     :class:`~host_ilc.lab.live.LiveAbort`, a :class:`KeyboardInterrupt`, here, as Ctrl-C would.
     """
+    if plan.settings.first_trial == "probe" and not getattr(plan.law, "file_plant", None) and not (prog and prog.rows):
+        probe = run.load_probe()
+        if probe is None:
+            say(f"playing a {PROBE_S:g} s probe trial to identify the robot before ITN 0 (--first-trial probe)")
+            clock = TrialClock()
+            clock.resets_seen = link.resets
+            probe = play_probe(link, source, plan, run, clock, say)
+        fitted = apply_probe(plan, probe)
+        prog = None  # ITN 0's table is the best on the probed plant
+        say(
+            "probe fitted ("
+            + ", ".join(f"{k} {v:.3g}" for k, v in fitted["params"].items())
+            + "): ITN 0 plays the best table on it"
+        )
     prog = prog or Progress(plan.initial_input(), plan.initial_state())
     if live is not None:
         live.run_started(live_header(plan, run, prog, link))
@@ -641,6 +759,8 @@ def _trials(link, source, plan: Plan, run: RunDir, prog: Progress, say, status, 
             if (check := prediction_check(plan.law)) is not None:  # infinite (noise-free) is saved as null
                 extra["prediction"] = {k: (None if isinstance(v, float) and math.isinf(v) else v)
                                        for k, v in check.items()}  # fmt: skip
+            if (floor_now := warm_floor(plan.law)) is not None:  # the floor on the plant identified from this ITN on
+                extra["floor_maer"] = floor_now
         res.durations["update_s"] = time.monotonic() - t_update
         name = save(run, plan, res, prog, prog.u, lut, score, clamp, true_score, extra)
         itn = prog.iteration
@@ -663,6 +783,8 @@ def _trials(link, source, plan: Plan, run: RunDir, prog: Progress, say, status, 
             say(f"ITN {itn:>{len(str(last))}}/{last}  MAER {score:7.3f} % {beside}  {clamp_text(clamp)}")
             if (check := prediction_text(plan.law)) is not None:
                 say(" " * (len(str(last)) * 2 + 6) + check)
+            if extra.get("floor_maer") is not None:
+                say(" " * (len(str(last)) * 2 + 6) + floor_text(plan, extra["floor_maer"], true_score, extra))
         else:
             say(f"ITN {itn}/{last}  FAILED (saved as trials/{name}; the same input plays again): {res.reason}")
         if res.port_lost:
@@ -683,9 +805,30 @@ def _trials(link, source, plan: Plan, run: RunDir, prog: Progress, say, status, 
             stop = f"ITN {last} done ({s.trials} trials)"
         if stop is None and live is not None:
             live.check_abort()
-    out = summary(plan, prog, stop)
+    identified = None
+    if prog.iteration > 0 and getattr(plan.law, "identified_floor", None) is not None:
+        say("solving for the floor on the identified plant …")
+        identified = plan.law.identified_floor()
+    out = summary(plan, prog, stop, identified)
     run.write_summary(out)
     return out
+
+
+def warm_floor(law) -> float | None:
+    """The floor (MAER %) on the plant a model-identifying law (model-update) has identified so far, as far as
+    its last update's solve went; None for a law that identifies no plant."""
+    history = getattr(getattr(law, "state", None), "history", None)
+    return history[-1].get("floor_maer") if history else None
+
+
+def floor_text(plan: Plan, floor_now: float, true_score, extra) -> str:
+    """``floor 15.27 % on the plant identified so far (nominal default: 15.69 %); true MAER 1.01× it``."""
+    value, which = (true_score, "true") if true_score is not None else (extra.get("denoised_maer"), "denoised")
+    ratio = f"; {which} MAER {value / floor_now:.2f}× it" if value is not None and floor_now > 0 else ""
+    return (
+        f"floor {floor_now:.3f} % on the plant identified so far (nominal {plan.params.label}: "
+        f"{plan.floor.maer:.3f} %){ratio}"
+    )
 
 
 def prediction_check(law) -> dict | None:

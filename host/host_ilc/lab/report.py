@@ -4,9 +4,12 @@ Figures (PNG, matplotlib), numbered by ITN as everywhere (ITN 0 plays the initia
 
 - ``tracking.png``: desired against measured displacement at chosen ITNs and the best one (like the paper's
   Figures 10–12), with the error e(t) = y_d − y in a panel below and each ITN's MAER in its legend entry;
-- ``maer.png``: MAER by ITN on a log axis with labelled ticks, the best ITN, the target, failed attempts, and
-  where the measurement's noise is known the noise floor (its standard deviation over mean |y_d|) and the
-  MAER noise alone gives a perfect input (:mod:`host_ilc.learning.metrics`), as ``learn`` prints them;
+- ``maer.png``: MAER by ITN on a log axis with labelled ticks, the best ITN, the target, failed attempts, the
+  true MAER (a simulation) or the denoised one (hardware), the floor on the nominal plant and, where the law
+  identifies the robot (model-update), the floor on the identified plant (a line at the run's end, a mark after
+  each ITN), and where the measurement's noise is known the noise floor (its standard deviation over mean
+  |y_d|) and the MAER noise alone gives a perfect input (:mod:`host_ilc.learning.metrics`), as ``learn``
+  prints them;
 - ``voltage.png``: the voltage LUTs played at those ITNs, with v_min and v_max, and the knots held at Vmax marked.
 
 :func:`compare_figures` overlays several runs (MAER by ITN; each run's final tracking): the question after
@@ -65,6 +68,37 @@ class RunReport:
     def true_maer_by_itn(self) -> dict[int, float]:
         """The true MAER (the simulated robot without the camera's noise) by ITN, where the run recorded it."""
         return {tr.iteration: tr.meta["true_maer"] for tr in self.ok if tr.meta.get("true_maer") is not None}
+
+    def denoised_maer_by_itn(self) -> dict[int, float]:
+        """The denoised MAER (the error below 1 Hz: what the camera's noise hides) by ITN, where recorded."""
+        return {tr.iteration: tr.meta["denoised_maer"] for tr in self.ok if tr.meta.get("denoised_maer") is not None}
+
+    def identified_floor_by_itn(self) -> dict[int, float]:
+        """The floor on the plant identified after each ITN (model-update), as far as that update's solve went."""
+        return {tr.iteration: tr.meta["floor_maer"] for tr in self.ok if tr.meta.get("floor_maer") is not None}
+
+    def summary(self) -> dict:
+        """The run's summary.json (rewritten after every trial), or {} where there is none yet."""
+        import json
+
+        path = self.run.path / "summary.json"
+        try:
+            return json.loads(path.read_text())
+        except (OSError, ValueError):
+            return {}
+
+    def floors(self) -> dict:
+        """The floors the summary reports: ``nominal`` (the nominal plant's, before trial 1) and ``identified``
+        (the identified plant's at the end of the run), each ``(MAER %, plant)`` or None."""
+        s = self.summary()
+        nominal = identified = None
+        if s.get("floor_nominal_maer") is not None:
+            nominal = (s["floor_nominal_maer"], s.get("floor_nominal_plant"))
+        elif s.get("floor_maer") is not None:  # a run of an earlier version: its floor was the nominal plant's
+            nominal = (s["floor_maer"], s.get("floor_plant", self.meta.get("plant")))
+        if s.get("floor_source") == "identified":
+            identified = (s["floor_maer"], s.get("floor_plant"))
+        return {"nominal": nominal, "identified": identified}
 
     def best_itn(self) -> int | None:
         by = self.maer_by_itn()
@@ -126,6 +160,9 @@ class RunReport:
             "best_itn": self.best_itn(),
             **self.noise(),
             "target_maer": self.target,
+            "floor_nominal": self.floors()["nominal"],
+            "floor_identified": self.floors()["identified"],
+            "denoised_maer_by_itn": {str(k): v for k, v in self.denoised_maer_by_itn().items()},
             "table2": self.table(),
             "clamp_by_itn": {str(tr.iteration): tr.meta.get("clamp") for tr in self.ok if tr.meta.get("clamp")},
             "failed": [
@@ -150,6 +187,10 @@ class RunReport:
                 lines.append("true %  " + "".join(f"{true[k]:>9.2f}" if k in true else " " * 9 for k in by))
             best = d["best_itn"]
             lines.append(f"final ITN {max(by)}: {by[max(by)]:.3f} %, best ITN {best}: {by[best]:.3f} %")
+            if d["floor_identified"]:
+                lines.append(f"floor on the plant {d['floor_identified'][1]}: {d['floor_identified'][0]:.3f} %")
+            if d["floor_nominal"]:
+                lines.append(f"floor on the nominal plant {d['floor_nominal'][1]}: {d['floor_nominal'][0]:.3f} %")
             if d["noise_cm"] is not None:
                 lines.append(
                     f"noise σ {d['noise_cm']:g} cm: noise floor {d['noise_floor_maer']:.3f} % (σ over mean |y_d|); "
@@ -216,6 +257,26 @@ class RunReport:
                 ax.semilogy(ks, [true[k] for k in ks], "s--", ms=3, color="C0", alpha=0.6,
                             label="true MAER (without the camera's noise)")  # fmt: skip
                 values += list(true.values())
+            denoised = self.denoised_maer_by_itn()
+            if denoised and not true:  # hardware: what the noise hides (a simulation draws the true MAER instead)
+                ks = sorted(denoised)
+                ax.semilogy(ks, [denoised[k] for k in ks], "^--", ms=3, color="C5", alpha=0.8,
+                            label="denoised MAER (the error below 1 Hz)")  # fmt: skip
+                values += list(denoised.values())
+            ident = self.identified_floor_by_itn()
+            if ident:
+                ks = sorted(ident)
+                ax.semilogy(ks, [ident[k] for k in ks], "_", ms=10, mew=1.5, color="C3", alpha=0.7,
+                            label="floor on the plant identified after the ITN")  # fmt: skip
+                values += list(ident.values())
+        floors = self.floors()
+        for (value, plant), style, what in (
+            (floors["identified"] or (None, None), ("C3", "-"), "floor on the plant {}: {:.3g} %"),
+            (floors["nominal"] or (None, None), ("k", "--"), "floor on the nominal plant {}: {:.3g} %"),
+        ):
+            if value:
+                ax.axhline(value, color=style[0], lw=1.2, ls=style[1], alpha=0.8, label=what.format(plant, value))
+                values.append(value)
         failed = sorted({tr.iteration for tr in self.trials if not tr.ok})
         for k in failed:
             ax.axvline(k, color="C7", lw=0.8, ls=":")

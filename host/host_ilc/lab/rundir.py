@@ -226,7 +226,7 @@ class RunDir:
     def clean_partial(self) -> list[str]:
         """Remove half-written trial directories a crash left behind; returns their names."""
         removed = []
-        for p in self.trials_dir.glob(".*.tmp*"):
+        for p in [*self.trials_dir.glob(".*.tmp*"), *self.path.glob(".probe.tmp*")]:
             shutil.rmtree(p, ignore_errors=True)
             removed.append(p.name)
         return removed
@@ -305,6 +305,36 @@ class RunDir:
         os.rename(tmp, final)
         _fsync_dir(self.trials_dir)
         return final
+
+    def save_probe(self, meta: dict, csvs: dict[str, dict[str, np.ndarray]]) -> Path:
+        """Write ``learn``'s probe trial (played before ITN 0) into ``probe/``, all or nothing."""
+        final = self.path / "probe"
+        if final.exists():
+            raise RunDirError(f"{final} exists already: the probe trial would be played twice")
+        tmp = self.path / f".probe.tmp{os.getpid()}"
+        shutil.rmtree(tmp, ignore_errors=True)
+        tmp.mkdir()
+        for file, cols in csvs.items():
+            write_csv(tmp / file, cols, fmt=LOSSLESS)
+        write_text(tmp / "trial.json", json.dumps(meta, indent=2, default=_json_default) + "\n")
+        _fsync_dir(tmp)
+        os.rename(tmp, final)
+        _fsync_dir(self.path)
+        return final
+
+    def load_probe(self) -> dict | None:
+        """The saved probe trial, ``{"t", "volts", "y"}`` (s, kV played, cm at the knots), or None."""
+        d = self.path / "probe"
+        if not d.is_dir():
+            return None
+        try:
+            inp, al = read_csv(d / "input.csv"), read_csv(d / "aligned.csv")
+            out = {"t": inp["t_s"], "volts": inp["v_played_kv"], "y": al["y_cm"]}
+        except (OSError, KeyError, ValueError) as exc:
+            raise RunDirError(f"{d}: cannot read the probe trial ({exc}); the run directory is damaged") from None
+        if not (out["t"].shape == out["volts"].shape == out["y"].shape) or out["t"].size < 2:
+            raise RunDirError(f"{d}: the probe's input.csv and aligned.csv differ in length; the run is damaged")
+        return out
 
     def write_summary(self, summary: dict) -> None:
         write_text(self.path / "summary.json", json.dumps(summary, indent=2, default=_json_default) + "\n")

@@ -54,7 +54,8 @@ from __future__ import annotations
 import copy
 import math
 import time
-from dataclasses import dataclass, field
+from collections.abc import Sequence
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 import scipy.interpolate
@@ -95,6 +96,17 @@ POLISH_DROP = 3e-3
 #: moves per round.
 INTEGER_ROUNDS = 3
 INTEGER_MOVES = 40
+#: Exact integer descent (:func:`integer_descent`): where the rounded table's largest error is within this many of
+#: the largest error one code step at one knot makes (the code step limits the floor: S), codes are moved one
+#: step at a knot, or one up and its neighbour one down, in the :data:`DESCENT_WINDOW_S` before each of the
+#: :data:`DESCENT_PEAKS` worst errors, each move played exactly, while the p-norm of the error falls (p of
+#: :data:`DESCENT_EXPONENTS` in turn: from smooth to nearly the largest error, as the refinement's continuation),
+#: within :data:`INTEGER_EVALUATIONS` plays.
+DESCENT_GATE = 10.0
+DESCENT_WINDOW_S = 0.5
+DESCENT_PEAKS = 4
+DESCENT_EXPONENTS = (8.0, 32.0, 128.0)
+INTEGER_EVALUATIONS = 6000
 #: Knots ahead that the rounding looks at.
 ROUNDING_HORIZON = 3
 #: A stretch of knots counts as limiting where |e| is at least this fraction of the largest error.
@@ -469,6 +481,58 @@ def _integer_search(codes, jac, e, top, window, moves=INTEGER_MOVES):
     return codes if changed else None
 
 
+def integer_descent(plant, pb: Playback, y_d, codes, evaluations, exponents=DESCENT_EXPONENTS):
+    """Integer codes improved on the exact pipeline alone: the move (one code step at one knot, or one up at a
+    knot and one down at the next) that lowers the p-norm of the error most, among those in the
+    :data:`DESCENT_WINDOW_S` before each of the :data:`DESCENT_PEAKS` largest errors, each played exactly, until
+    none does or ``evaluations`` plays are spent; p runs through ``exponents``.  The p-norm moves along the
+    plateaus of the largest error that single moves cannot lower.  Returns ``(codes, largest error cm, plays)``.
+    """
+    window = max(1, round(DESCENT_WINDOW_S * pb.knot_rate_hz))
+    top = pb.top_code
+    codes = np.asarray(codes, dtype=np.int64).copy()
+    e = y_d - pb.at_knots(pb.play(plant, codes).x)
+    best, best_codes = float(np.max(np.abs(e))), codes.copy()
+    used = 0
+    for p in exponents:
+        scale = float(np.max(np.abs(e)))
+        if scale <= 0:
+            break
+        current = float(np.sum((np.abs(e) / scale) ** p))
+        while used < evaluations:
+            peaks: list[int] = []
+            for k in np.argsort(-np.abs(e)):
+                if all(abs(int(k) - q) > window for q in peaks):
+                    peaks.append(int(k))
+                    if len(peaks) >= DESCENT_PEAKS:
+                        break
+            knots = sorted({j for k in peaks for j in range(max(0, k - window), k + 1)})
+            move = None
+            for j in knots:
+                for d in (-1, 1):
+                    for pair in (False, True):
+                        if pair and j + 1 >= codes.size:
+                            continue
+                        cand = codes.copy()
+                        cand[j] += d
+                        if pair:
+                            cand[j + 1] -= d
+                        if cand[j] < 0 or cand[j] > top or (pair and not 0 <= cand[j + 1] <= top):
+                            continue
+                        used += 1
+                        e_c = y_d - pb.at_knots(pb.play(plant, cand).x)
+                        with np.errstate(over="ignore"):  # a much worse move scores inf: refused
+                            score = float(np.sum((np.abs(e_c) / scale) ** p))
+                        if score < current:
+                            move, current, e_move = cand, score, e_c
+            if move is None:
+                break
+            codes, e = move, e_move
+            if (m := float(np.max(np.abs(e)))) < best:
+                best, best_codes = m, codes.copy()
+    return best_codes, best, used
+
+
 def best_input(
     params: DEAParams,
     y_d: np.ndarray,
@@ -479,6 +543,8 @@ def best_input(
     row_fraction: float = ROW_FRACTION,
     polish_steps: int = POLISH_STEPS,
     refine_evaluations: int = PNORM_EVALUATIONS,
+    candidates: Sequence[np.ndarray] = (),
+    integer_evaluations: int = INTEGER_EVALUATIONS,
 ) -> BestInput:
     """The LUT codes that track ``y_d`` (cm at the knots) best on the plant ``params`` through ``playback``.
 
@@ -509,6 +575,12 @@ def best_input(
     refine_evaluations : int
         Plant runs (with a Jacobian each) the p-norm refinement may use
         (:data:`PNORM_EVALUATIONS`; 0 skips it).
+    integer_evaluations : int
+        Exact plays the integer descent may use where the code step limits the floor
+        (:data:`INTEGER_EVALUATIONS`; 0 skips it).
+    candidates : sequence of ndarray, optional
+        Integer code tables known on this plant (the tables a run played): each is played exactly, and the
+        answer is the best of the solve's and theirs, so the floor is never reported above a table one has.
     """
     y_d = np.asarray(y_d, dtype=float)
     if y_d.ndim != 1 or y_d.size < 2:
@@ -524,16 +596,53 @@ def best_input(
             row_fraction,
             polish_steps,
             refine_evaluations,
+            integer_evaluations,
         )
         if key in _SOLVED:
-            return copy.deepcopy(_SOLVED[key])
+            return _best_of(copy.deepcopy(_SOLVED[key]), params, y_d, playback, candidates)
     result = _solve(
-        params, y_d, playback, start, max_iterations, tolerance, row_fraction, polish_steps, refine_evaluations
+        params,
+        y_d,
+        playback,
+        start,
+        max_iterations,
+        tolerance,
+        row_fraction,
+        polish_steps,
+        refine_evaluations,
+        integer_evaluations,
     )
     if key is not None:
         _SOLVED[key] = copy.deepcopy(result)
         while len(_SOLVED) > 4:
             _SOLVED.pop(next(iter(_SOLVED)))
+    return _best_of(result, params, y_d, playback, candidates)
+
+
+def _best_of(result: BestInput, params, y_d, pb: Playback, candidates) -> BestInput:
+    """``result``, or the candidate table that plays better on the plant (exactly, as the device plays it)."""
+    plant = None
+    for cand in candidates:
+        cand = np.asarray(cand)
+        if cand.shape != y_d.shape:
+            raise ValueError(f"a candidate table holds {cand.size} codes for {y_d.size} knots")
+        ints = np.clip(np.round(cand), 0, pb.top_code).astype(np.int64)
+        plant = plant or pb.plant(params)
+        run = pb.play(plant, ints)
+        x = pb.at_knots(run.x)
+        score = maer(y_d, x)
+        if score < result.maer:
+            y_max = float(np.max(np.abs(y_d)))
+            resolution_cm = float(np.max(np.abs(jacobian(plant, pb, run)).sum(axis=1)))
+            result = replace(
+                result,
+                codes=ints,
+                volts=ints * pb.kv_per_code,
+                x=x,
+                maer=score,
+                continuous_maer=min(result.continuous_maer, 100.0 * float(np.max(np.abs(y_d - x))) / y_max),
+                stretches=stretches(pb, y_d, ints, run, resolution_cm),
+            )
     return result
 
 
@@ -541,7 +650,16 @@ _SOLVED: dict = {}
 
 
 def _solve(
-    params, y_d, playback, start, max_iterations, tolerance, row_fraction, polish_steps, refine_evaluations
+    params,
+    y_d,
+    playback,
+    start,
+    max_iterations,
+    tolerance,
+    row_fraction,
+    polish_steps,
+    refine_evaluations,
+    integer_evaluations,
 ) -> BestInput:
     t0 = time.perf_counter()
     pb = playback
@@ -623,6 +741,12 @@ def _solve(
         if not np.max(np.abs(y_d - x_c)) < np.max(np.abs(y_d - x_i)):
             break
         ints, run_i, x_i = cand, run_c, x_c
+    if integer_evaluations > 0 and np.max(np.abs(y_d - x_i)) <= DESCENT_GATE * float(np.max(np.abs(jac))):
+        cand, e_c, _plays = integer_descent(plant, pb, y_d, ints, integer_evaluations)
+        if e_c < np.max(np.abs(y_d - x_i)):
+            ints = cand
+            run_i = pb.play(plant, ints)
+            x_i = pb.at_knots(run_i.x)
     result = BestInput(
         codes=ints,
         volts=ints * pb.kv_per_code,

@@ -74,12 +74,12 @@ After each trial (``update``)
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
 from host_ilc.errors import HostILCError
-from host_ilc.learning.best_input import best_input
+from host_ilc.learning.best_input import BestInput, best_input
 from host_ilc.learning.filters import qfilter
 from host_ilc.learning.identify import Record, fit
 from host_ilc.learning.metrics import maer, noise_sigma
@@ -131,6 +131,9 @@ WARM_POLISH_STEPS = 1
 #: tables are the linearised steps' (``plan``'s floor, refined, can be lower: issue 25's better first trial is
 #: to change trial 1 anyway).
 REFINE_EVALUATIONS = 0
+#: Nor its exact integer descent (seconds on S): the law's next trials lower the code-step error with its own
+#: correction.
+INTEGER_EVALUATIONS = 0
 #: Trial 1's solve: the linearised steps and polish as best_input ran them before its refinement (12 and 2), so
 #: that trial 1 is the table bench/learn_outside.py and bench/learn_model_update.py measured.
 INITIAL_ITERATIONS = 12
@@ -316,6 +319,7 @@ class ModelUpdateLaw:
             max_iterations=INITIAL_ITERATIONS,
             polish_steps=INITIAL_POLISH_STEPS,
             refine_evaluations=REFINE_EVALUATIONS,
+            integer_evaluations=INTEGER_EVALUATIONS,
         )
         self.state.codes = sol.codes.astype(float)
         volts = sol.volts
@@ -323,6 +327,33 @@ class ModelUpdateLaw:
         if math.isfinite(pull_in) and PULL_IN_MARGIN * pull_in < self.playback.v_top:
             volts = np.minimum(volts, PULL_IN_MARGIN * pull_in)
         return volts**2
+
+    def probe(self, t: np.ndarray, volts: np.ndarray, y: np.ndarray) -> dict:
+        """Learn from a probe trial played before trial 1 (``learn --first-trial probe``): fit :data:`FREE` to it
+        with the plant file as prior (±:data:`PRIOR_REL`), and make the fit this law's nominal plant: trial 1's
+        table is then the best on it, and the refits' prior is centred on it.
+
+        Parameters
+        ----------
+        t : ndarray
+            The probe's knot times, s.
+        volts : ndarray
+            The voltage it played at the knots (its output codes times the code step), kV.
+        y : ndarray
+            The measured displacement at the knots, cm.
+
+        Returns the fitted parameters (identify's names) and the fit's percent on the probe.
+        """
+        rec = Record(np.asarray(t, float), np.asarray(volts, float), np.asarray(y, float), name="probe")
+        try:
+            res = fit([rec], self.nominal, self.free, starts=1, sim_dt=FIT_DT, v_max=self.playback.v_top,
+                      allow_vmax=True, drop_weak=True, prior_rel=PRIOR_REL)  # fmt: skip
+        except HostILCError as exc:
+            raise HostILCError(f"the probe trial does not identify the robot ({exc}); play the plant's best table "
+                               "instead with --first-trial optimum, or identify it first (host-ilc identify)") from None  # fmt: skip
+        self.file_plant = self.nominal
+        self.nominal = res.params
+        return {"params": {k: getattr(res.params, k) for k in self.free}, "fit_percent": res.fit_estimation}
 
     def update(self, u: np.ndarray, e: np.ndarray) -> np.ndarray:
         """The next input from this trial's input ``u`` (kV²) and measured error ``e = y_d − y`` (cm)."""
@@ -418,6 +449,7 @@ class ModelUpdateLaw:
             max_iterations=WARM_ITERATIONS,
             polish_steps=WARM_POLISH_STEPS,
             refine_evaluations=REFINE_EVALUATIONS,
+            integer_evaluations=INTEGER_EVALUATIONS,
         )
         st.codes = sol.codes.astype(float)
         u_new = sol.volts**2
@@ -472,6 +504,9 @@ class ModelUpdateLaw:
                 "robot_changed": st.change > CHANGE_LIMIT,
                 "noise_sigma_cm": sigma,
                 "model_maer": sol.maer,
+                # the floor on the plant identified so far (with its correction), as far as this update's warm solve
+                # has gone: its best table's MAER against y_d (identified_floor solves it in full)
+                "floor_maer": maer(y_d, sol.x + st.residual),
                 "next_predicted_maer": next_pred,
                 "step": st.step,
                 "played_step": s,
@@ -493,6 +528,24 @@ class ModelUpdateLaw:
             }
         )
         return nxt
+
+    def identified_floor(self) -> BestInput | None:
+        """The floor on the plant identified so far: the best table for ``y_d`` on the refitted parameters with
+        the learned correction (the model the next trial is planned on), or None before the first update.
+
+        It runs best_input's whole solve (with the p-norm refinement: seconds on M), warm from the last update's
+        table, and never above a table the run has played (as the model predicts it); each update's own, shorter, solve is in the history as ``floor_maer`` (an upper bound that comes
+        down over the trials).  The returned ``x`` and ``maer`` include the correction (the model's
+        displacement, cm, and its MAER against ``y_d``, %).  The law's state is not changed (a resumed run
+        replays to the same tables)."""
+        st = self.state
+        if self.y_d is None or st.trials == 0 or st.codes is None:
+            return None
+        residual = np.zeros_like(self.y_d) if st.residual is None else st.residual
+        played = [np.round(r.volts / self.playback.kv_per_code) for r in st.records]  # tables it has: no floor above
+        sol = best_input(st.params, self.y_d - residual, self.playback, start=st.codes.copy(), candidates=played)
+        x = sol.x + residual
+        return replace(sol, x=x, maer=maer(self.y_d, x))
 
     # ------------------------------------------------------------------ helpers
     def _codes(self, u: np.ndarray) -> np.ndarray:
