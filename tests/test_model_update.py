@@ -116,9 +116,9 @@ def test_learn_with_model_update_prints_the_floor_and_resumes(tmp_path, capsys):
     text = capsys.readouterr().out
     assert "predicted floor" in text and "on plant default" in text
     summary = json.loads((run_dir / "summary.json").read_text())
-    assert summary["floor_maer"] == pytest.approx(bi.best_input(P, y_d, PB).maer)
+    assert summary["floor_nominal_maer"] == pytest.approx(bi.best_input(P, y_d, PB).maer)
     assert summary["final_over_floor"] == pytest.approx(summary["final_true_maer"] / summary["floor_maer"])
-    assert "final / predicted floor" in text
+    assert "final / floor" in text
     row = summary["trials"][-1]
     assert row["noise_sigma_cm"] == pytest.approx(0.002, rel=0.25) and row["denoised_maer"] > 0
     # resume replays the law's refits and solves bit for bit and plays on

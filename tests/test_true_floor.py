@@ -98,6 +98,29 @@ def test_a_better_candidate_replaces_the_solve_and_a_worse_one_does_not():
         bi.best_input(P, y, PB, candidates=[np.zeros(3)])
 
 
+def test_the_identified_floor_is_never_above_a_table_the_run_played_as_the_model_predicts_it():
+    """The law's floor on its identified plant is the best of its solve and of every table it has played, each
+    scored by the model it is on (refitted parameters plus correction)."""
+    from host_ilc.learning.laws.model_update import ModelUpdateLaw
+    from host_ilc.learning.robustness import draw_mismatch
+
+    _t, y_d = knots(short_m, 8.0)
+    truth = PB.plant(draw_mismatch(P, 0.2, np.random.default_rng(3)))
+    law = ModelUpdateLaw(P, DT, PB)
+    rng = np.random.default_rng(0)
+    u = law.initial_input(y_d)
+    for _ in range(3):
+        x = PB.at_knots(PB.play(truth, law._codes(u)).x)
+        u = law.update(u, y_d - (x + 0.002 * rng.standard_normal(x.size)))
+    floor = law.identified_floor()
+    st = law.state
+    for rec in st.records:
+        played = PB.codes_of(rec.volts)
+        assert floor.maer <= maer(y_d, law._predict(st.params, played, st.residual)) + 1e-12
+    # and it is the model's MAER of the table it returns
+    assert floor.maer == pytest.approx(maer(y_d, law._predict(st.params, floor.codes, st.residual)), abs=1e-9)
+
+
 def _reference_csv(tmp_path):
     t, y_d = knots(short_m, 8.0)
     ref = tmp_path / "short-m.csv"
@@ -110,7 +133,7 @@ def test_learns_summary_names_the_plant_its_floor_is_on_and_plan_from_the_run_ag
     run_dir = tmp_path / "run"
     port = f"sim://?config={ROBOT}&speed=40&mocap_noise_cm=0.002"
     assert main(["learn", "--port", port, "--config", str(ROBOT), "--trajectory", str(ref), "--law", "model-update",
-                 "--run-dir", str(run_dir), "--trials", "2"]) == 0  # fmt: skip
+                 "--run-dir", str(run_dir), "--trials", "2", "--first-trial", "optimum"]) == 0  # fmt: skip
     text = capsys.readouterr().out
     s = json.loads((run_dir / "summary.json").read_text())
     nominal = bi.best_input(P, y_d, PB).maer
@@ -119,8 +142,6 @@ def test_learns_summary_names_the_plant_its_floor_is_on_and_plan_from_the_run_ag
     assert s["floor_nominal_maer"] == pytest.approx(nominal) and s["floor_nominal_plant"] == "default"
     assert s["over_floor_of"] == "true"
     assert s["final_over_floor"] == pytest.approx(s["final_true_maer"] / s["floor_maer"])
-    # the floor is never above a table the run played, as its own model predicts it: here the robot is the model
-    assert s["floor_maer"] <= min(r["true_maer"] for r in s["trials"] if r["status"] == "ok") * (1 + 1e-3)
     assert "over the floor on the plant identified by model-update after ITN 1" in " ".join(text.split())
     assert "the nominal plant default's floor" in " ".join(text.split())
     # each ITN line names the floor on the plant identified so far, and the trial saves it
@@ -168,3 +189,60 @@ def test_on_hardware_the_ratio_is_the_denoised_maers_and_says_so():
     (line,) = floor_summary(out)
     assert line.startswith("final / floor: 1.25× (the final denoised MAER (the error below 1 Hz) over the floor")
     assert "identified by model-update after ITN 4: 1.600 %" in line and "default's floor: 2.500 %" in line
+
+
+def _draw_toml(tmp_path, seed=1):
+    from host_ilc.learning.robustness import draw_mismatch
+
+    path = tmp_path / f"draw{seed}.toml"
+    path.write_text(draw_mismatch(P, 0.2, np.random.default_rng(seed)).to_toml())
+    return path
+
+
+def test_the_probe_trial_identifies_an_unseen_robot_before_itn_0_and_resumes(tmp_path, capsys):
+    """On a ±20 % robot the plant file does not describe, ITN 0 after the probe is far closer to the robot's
+    floor than the plant file's best table played as it is; the probe is saved and a resumed run replays it."""
+    truth = _draw_toml(tmp_path)
+    port = f"sim://?config={ROBOT}&speed=100&mocap_noise_cm=0.002&plant={truth}"
+    base = ["learn", "--port", port, "--config", str(ROBOT), "--trajectory", "S"]
+    y_d = knots(y_s, 20.0)[1]
+    true0 = {}
+    for choice in ("optimum", "probe"):
+        run_dir = tmp_path / choice
+        assert main([*base, "--run-dir", str(run_dir), "--trials", "1", "--first-trial", choice]) == 0
+        s = json.loads((run_dir / "summary.json").read_text())
+        true0[choice] = s["trials"][0]["true_maer"]
+        assert (run_dir / "probe").is_dir() == (choice == "probe")
+    text = capsys.readouterr().out
+    assert "probe trial (20 s: sweep, 6 s at 0 V, feet off): recorded" in text
+    assert "ITN 0 plays the best table on it" in text
+    # on S the floor is a code step (0.04 %); the plant file's table misses this robot by tens of percent
+    floor = bi.best_input(DEAParams.from_toml(truth), y_d, PB).maer
+    assert true0["optimum"] > 10 and true0["probe"] < 0.1 * true0["optimum"], (true0, floor)
+    # resumed: the probe is applied again before the replay (the saved ITN 0 input must match), then ITN 1 plays
+    run_dir = tmp_path / "probe"
+    assert main(["learn", "--resume", "--run-dir", str(run_dir), "--trials", "2"]) == 0
+    s = json.loads((run_dir / "summary.json").read_text())
+    assert s["final_itn"] == 1
+    # a run whose probe went missing cannot be replayed, and says which file
+    import shutil
+
+    shutil.rmtree(run_dir / "probe")
+    assert main(["learn", "--resume", "--run-dir", str(run_dir), "--trials", "3"]) == 2
+    assert f"{run_dir}/probe is missing" in capsys.readouterr().err
+
+
+def test_first_trial_auto_probes_only_for_model_update_on_a_preset(tmp_path, capsys):
+    from host_ilc.cli.learn import first_trial
+
+    assert first_trial(None, "model-update", None) == "probe"
+    assert first_trial("auto", "model-update", "paper-table1") == "probe"
+    assert first_trial(None, "model-update", "identified.toml") == "optimum"
+    assert first_trial(None, "norm-optimal", None) == "optimum"
+    assert first_trial("optimum", "model-update", None) == "optimum"
+    ref, _y_d = _reference_csv(tmp_path)
+    args = ["learn", "--port", f"sim://?config={ROBOT}&speed=40", "--config", str(ROBOT), "--trajectory", str(ref),
+            "--run-dir", str(tmp_path / "r"), "--law", "norm-optimal", "--first-trial", "probe"]  # fmt: skip
+    assert main(args) == 2
+    assert "--first-trial probe identifies the robot for the model-update law" in capsys.readouterr().err
+    assert not (tmp_path / "r").exists()

@@ -96,8 +96,9 @@ def register(sub) -> None:
         "--first-trial",
         choices=("auto", "probe", "optimum"),
         default=None,
-        help="how ITN 0's table is chosen. probe: a 20 s sweep with the feet off identifies the robot first "
-        "(saved in RUN_DIR/probe) and ITN 0 plays the best table on it; optimum: the best table on --plant. "
+        help="how ITN 0's table is chosen. probe: a 20 s probe trial (a sweep around 3 kV, then 6 s at 0 V; feet "
+        "off) identifies the robot first (saved in RUN_DIR/probe) and ITN 0 plays the best table on it; optimum: "
+        "the best table on --plant. "
         "auto (default): probe for the model-update law on a preset plant (not your robot's), optimum for a "
         "plant file (identify's identified.toml) or another law",
     )

@@ -19,7 +19,7 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Callable
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from functools import cached_property
 from pathlib import Path
 
@@ -51,9 +51,13 @@ class LearnError(HostILCError, ValueError):
 #: How ITN 0's table is chosen: ``optimum``, the best table on the plant file; ``probe``, a probe trial (a
 #: :data:`PROBE_S` s sweep, feet off) first, the model-update law fitted to it, ITN 0 the best table on the fit.
 FIRST_TRIALS = ("optimum", "probe")
-#: The probe: identify's estimation sweep (0.2 → 1 Hz around 3.0 kV, ±0.36 kV) for this long, s, scaled down
-#: where the robot's Vmax or 90 % of the plant's pull-in voltage is below its 3.36 kV peak.
+#: The probe: identify's estimation sweep (0.2 → 1 Hz over PROBE_S around 3.0 kV, ±0.36 kV; scaled down where
+#: the robot's Vmax or 90 % of the plant's pull-in voltage is below its 3.36 kV peak), its last PROBE_REST_S at
+#: 0 V: the sweep shows the dynamics near the voltages a trial plays, the rest the return (the friction at 0 V
+#: and the creep's recovery) that M-like trajectories end with.  bench/first_trial.py chose the rest: 6 s of 20
+#: put ITN 0 nearer the floor on S and M than the sweep alone.
 PROBE_S = 20.0
+PROBE_REST_S = 6.0
 
 
 @dataclass
@@ -345,7 +349,9 @@ def probe_signal(dt: float, v_max: float, params: DEAParams):
     if math.isfinite(pull_in):
         cap = min(cap, 0.9 * pull_in)
     scale = min(1.0, cap / (OFFSET_KV + AMPLITUDE_KV))
-    return make("sweep", dt, PROBE_S, v_max=v_max, amplitude_kv=AMPLITUDE_KV * scale, offset_kv=OFFSET_KV * scale)
+    exc = make("sweep", dt, PROBE_S, v_max=v_max, amplitude_kv=AMPLITUDE_KV * scale, offset_kv=OFFSET_KV * scale)
+    volts = np.where(exc.t > exc.t[-1] - PROBE_REST_S, 0.0, exc.volts)
+    return replace(exc, name=f"sweep, {PROBE_REST_S:g} s at 0 V", volts=volts)
 
 
 def apply_probe(plan: Plan, probe: dict) -> dict:
@@ -369,7 +375,7 @@ def play_probe(link, source, plan: Plan, run: RunDir, clock, say) -> dict:
             csvs["input.csv"] = {"t_s": exc.t, "v_cmd_kv": exc.volts, "code": codes, "v_played_kv": played}
             csvs["aligned.csv"] = {"t_s": exc.t, "y_cm": res.y}
             run.save_probe(meta, csvs)
-            say(f"probe trial ({exc.t[-1]:g} s {exc.name}, feet off): recorded in {run.path / 'probe'}")
+            say(f"probe trial ({exc.t[-1]:g} s: {exc.name}, feet off): recorded in {run.path / 'probe'}")
             return {"t": exc.t, "volts": played, "y": res.y}
         say(f"probe trial attempt {attempt}/{s.max_failures} FAILED: {res.reason}")
         if res.port_lost:

@@ -15,7 +15,10 @@ Layout (CSV has a header line; JSON is plain; units in the column names)::
         measured.csv    t_source_s, x_cm: the measurement as the source gave it
         aligned.csv     t_s, y_d_cm, y_cm, e_cm: on the knot grid (ok trials)
         aligned_frames.csv  t_s, x_cm: every frame inside the trial, in trial time (for identification)
-    summary.json        per-trial MAER and status, the stop reason (rewritten after every trial)
+    probe/              learn --first-trial probe: the probe trial played before ITN 0 (trial.json, input.csv,
+                        aligned.csv with y_cm, measured.csv), written whole or not at all; not an ITN
+    summary.json        per-trial MAER and status, the floor and its plant, the stop reason (rewritten after
+                        every trial)
     summary.csv         itn, attempt, status, maer_percent, clamped_knots, below_vmin_knots, dir
 
 Every file is written atomically, and a trial's directory is renamed into

@@ -6,10 +6,17 @@ correction for what the structure misses, and guards for a robot that is not the
 drift, creep carried between trials: ``docs/robots.md``).  It learns the squared voltage (``v2`` domain, kV²
 per knot), so ``learn`` and ``simulate`` play its input as they play any ``v2`` law's.
 
+Before trial 1 (``probe``, optional)
+    ``learn --first-trial probe`` plays a probe trial first (a sweep, then 0 V: :func:`host_ilc.lab.learn.probe_signal`)
+    and gives it to :meth:`ModelUpdateLaw.probe`: the free parameters are fitted to it with the plant file as
+    prior, and the fit becomes the law's nominal plant (trial 1's plant, and the centre of the refits' prior).
 Trial 1 (``initial_input``)
     The best table on the nominal plant (:func:`~host_ilc.learning.best_input.best_input`), with its knots
     capped at :data:`PULL_IN_MARGIN` of the nominal plant's pull-in voltage where that is below Vmax (a
     stronger robot than the nominal one would otherwise be driven past its pull-in on the first trial).
+The floor on the identified plant (``identified_floor``)
+    The best table on the refitted parameters with the correction, solved in full, never above a table the
+    law has played as its model predicts it; each update's own shorter solve is ``floor_maer`` in the history.
 After each trial (``update``)
     0. **Check the prediction.**  Before it learns from the trial, the law compares it with what its model
        (and correction) predicted for the table it played: the *prediction ratio* is the RMS of the low-passed
@@ -330,8 +337,10 @@ class ModelUpdateLaw:
 
     def probe(self, t: np.ndarray, volts: np.ndarray, y: np.ndarray) -> dict:
         """Learn from a probe trial played before trial 1 (``learn --first-trial probe``): fit :data:`FREE` to it
-        with the plant file as prior (±:data:`PRIOR_REL`), and make the fit this law's nominal plant: trial 1's
-        table is then the best on it, and the refits' prior is centred on it.
+        with the plant file as prior (±:data:`PRIOR_REL`), and move this law's nominal plant towards the fit by
+        the weight ``1 − 1/E`` (``E``: how far the probe's residual under the plant file stands out of its noise,
+        :func:`evidence`; a robot the plant file describes keeps it): trial 1's table is then the best on it, and
+        the refits' prior is centred on it.
 
         Parameters
         ----------
@@ -351,9 +360,18 @@ class ModelUpdateLaw:
         except HostILCError as exc:
             raise HostILCError(f"the probe trial does not identify the robot ({exc}); play the plant's best table "
                                "instead with --first-trial optimum, or identify it first (host-ilc identify)") from None  # fmt: skip
+        # as the refits: the model moves only as far as the probe's residual under it stands out of its noise
+        # (a robot the plant file describes keeps the plant file's parameters)
+        evidence = self._evidence(self.nominal, [rec], noise_sigma(rec.y))
+        weight = 1.0 - 1.0 / evidence if evidence > 1.0 else 0.0
         self.file_plant = self.nominal
-        self.nominal = res.params
-        return {"params": {k: getattr(res.params, k) for k in self.free}, "fit_percent": res.fit_estimation}
+        self.nominal = shrink(self.nominal, res.params, self.free, weight)
+        return {
+            "params": {k: getattr(self.nominal, k) for k in self.free},
+            "fit_percent": res.fit_estimation,
+            "evidence": evidence,
+            "weight": weight,
+        }
 
     def update(self, u: np.ndarray, e: np.ndarray) -> np.ndarray:
         """The next input from this trial's input ``u`` (kV²) and measured error ``e = y_d − y`` (cm)."""
