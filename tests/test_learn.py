@@ -462,9 +462,11 @@ def test_learn_on_a_sim_device_pty_with_csv_takes(tmp_path):
     # measured through the takes (frames interpolated to the knots, aligned by the sync column): every trial
     # tracks from the first (the old default law, from u0 = 0, is above 30 % after three trials)
     assert max(out["maer"]) < 2.0
-    assert sorted(p.name for p in takes.iterdir()) == ["take-0001.csv", "take-0002.csv", "take-0003.csv"]
+    # one take for the probe trial (learn's default first trial on a preset plant) and one per ITN
+    assert sorted(p.name for p in takes.iterdir()) == [f"take-000{k}.csv" for k in (1, 2, 3, 4)]
+    assert (run_dir / "probe" / "aligned.csv").is_file()
     trial = json.loads((run_dir / "trials" / "0002" / "trial.json").read_text())
-    assert trial["alignment"] == "sync" and trial["measurement"]["origin"].endswith("take-0003.csv")
+    assert trial["alignment"] == "sync" and trial["measurement"]["origin"].endswith("take-0004.csv")
 
 
 @pytest.mark.slow

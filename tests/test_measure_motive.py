@@ -422,5 +422,22 @@ def test_a_mocap_setting_that_does_not_fit_the_export_stops_learn_after_one_tria
         )  # fmt: skip
     assert done.returncode == 1, done.stderr
     out = json.loads(done.stdout)
+    # learn's first trial on a preset plant is the probe: it fails once, and the run stops before ITN 0
+    assert out["trials"] == [] and [a["status"] for a in out["probe"]["attempts"]] == ["failed"]
+    assert "x=X is ambiguous" in out["stop"] and "--resume --mocap" in out["stop"]
+
+
+def test_a_mocap_setting_that_does_not_fit_the_export_stops_learn_after_one_itn(tmp_path):
+    """The same without the probe: ITN 0 fails once and learn stops."""
+    with motive_sim_device(tmp_path) as (port, motive):
+        mocap = f"csv:{motive}?time=Time (Seconds)&x=X&sync=Sync&wait=10"
+        done = subprocess.run(
+            [sys.executable, "-m", "host_ilc.cli", "learn", "--port", port, "--config", str(ROBOT), "--trajectory",
+             "S", "--trials", "3", "--mocap", mocap, "--run-dir", str(tmp_path / "run"), "--json",
+             "--first-trial", "optimum"],
+            capture_output=True, text=True, timeout=120,
+        )  # fmt: skip
+    assert done.returncode == 1, done.stderr
+    out = json.loads(done.stdout)
     assert [r["status"] for r in out["trials"]] == ["failed"]
     assert "x=X is ambiguous" in out["stop"] and "--resume --mocap" in out["stop"]

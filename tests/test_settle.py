@@ -97,7 +97,7 @@ def test_learn_refuses_a_trial_that_starts_off_rest_and_learns_with_the_check_of
     robot = root / "examples" / "robots" / "carried-creep.toml"
     port = f"sim://?config={config}&speed=40&mocap_noise_cm=0.002&robot={robot}"
     base = ["learn", "--port", port, "--config", str(config), "--trajectory", "S", "--trials", "2",
-            "--settle-timeout", "1", "--max-failures", "1"]  # fmt: skip
+            "--settle-timeout", "1", "--max-failures", "1", "--first-trial", "optimum"]  # fmt: skip
     assert main([*base, "--run-dir", str(tmp_path / "checked")]) != 0
     out = capsys.readouterr().out
     assert "did not settle within 1 s" in out

@@ -145,7 +145,7 @@ def test_learns_summary_names_the_plant_its_floor_is_on_and_plan_from_the_run_ag
     assert "over the floor on the plant identified by model-update after ITN 1" in " ".join(text.split())
     assert "the nominal plant default's floor" in " ".join(text.split())
     # each ITN line names the floor on the plant identified so far, and the trial saves it
-    assert text.count("on the plant identified so far (nominal default:") == 2
+    assert text.count("identified floor ") == 2 and text.count(f"(nominal {nominal:.3f} %); true MAER") == 2
     rows = [r for r in s["trials"] if r["status"] == "ok"]
     assert all(r.get("floor_maer") is not None for r in rows)
     # plan --from the run rebuilds the same identified plant and solves the same floor
@@ -214,8 +214,8 @@ def test_the_probe_trial_identifies_an_unseen_robot_before_itn_0_and_resumes(tmp
         true0[choice] = s["trials"][0]["true_maer"]
         assert (run_dir / "probe").is_dir() == (choice == "probe")
     text = capsys.readouterr().out
-    assert "probe trial (20 s: sweep, 6 s at 0 V, feet off): recorded" in text
-    assert "ITN 0 plays the best table on it" in text
+    assert "probe trial recorded (20 s: sweep, 6 s at 0 V, feet off; in the run's probe/)" in text
+    assert "ITN 0 plays its best table" in text
     # on S the floor is a code step (0.04 %); the plant file's table misses this robot by tens of percent
     floor = bi.best_input(DEAParams.from_toml(truth), y_d, PB).maer
     assert true0["optimum"] > 10 and true0["probe"] < 0.1 * true0["optimum"], (true0, floor)

@@ -47,7 +47,7 @@ def register(sub) -> None:
         metavar="RUN_DIR",
         help="the floor on the plant a learn run has identified (law model-update: its refitted parameters and "
         "learned correction after its last ITN, rebuilt by replaying its trials), for the run's own trajectory, "
-        "robot configuration and nominal plant, whose floor is printed beside it",
+        "robot configuration and nominal plant, whose floor is printed beside it (default: none; plan on --plant)",
     )
     p.add_argument(
         "--duration", type=positive_float, default=None, metavar="S", help="trial length, s (default: the trajectory's)"

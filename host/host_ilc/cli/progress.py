@@ -49,7 +49,10 @@ class StatusLine:
         head = f"ITN {status.itn}/{status.last_itn}"
         if status.attempt:
             head += f" (attempt {status.attempt + 1})"
-        if status.phase == "playing":
+        if status.phase == "probing":
+            head = "probe before ITN 0"
+            body = f"playing {min(status.elapsed_s, status.duration_s):6.1f} / {status.duration_s:.1f} s"
+        elif status.phase == "playing":
             body = f"playing {min(status.elapsed_s, status.duration_s):6.1f} / {status.duration_s:.1f} s"
         elif status.phase == "resting":
             body = f"resting, {max(0.0, status.duration_s - status.elapsed_s):.0f} s to go"

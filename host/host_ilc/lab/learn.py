@@ -359,31 +359,48 @@ def apply_probe(plan: Plan, probe: dict) -> dict:
     return plan.law.probe(probe["t"], probe["volts"], probe["y"])
 
 
-def play_probe(link, source, plan: Plan, run: RunDir, clock, say) -> dict:
+def play_probe(link, source, plan: Plan, run: RunDir, clock, say, on_playing=None) -> tuple[dict | None, dict]:
     """Play the probe trial (feet off) and save it in ``run/probe``; retried like a trial (``max_failures`` in a
-    row); returns ``{"t", "volts", "y"}``."""
+    row).  Returns ``({"t", "volts", "y"}, row)``, or ``(None, row)`` with ``row["stop"]``, the reason the run
+    stops, when it failed; ``row`` holds each attempt's status and reason (the summary's ``probe``)."""
     from host_ilc.lab.idrun import codes_for
 
     exc = probe_signal(plan.dt, plan.v_max, plan.params)
     codes, played = codes_for(exc, plan.config, plan.v_max)
     s = plan.settings
+    row: dict = {"signal": exc.name, "seconds": float(exc.t[-1]), "attempts": []}
     for attempt in range(1, s.max_failures + 1):
-        res = run_trial(link, 0, codes, [], source, clock, s.lead_s, s.sync_pings)
+        settle_first(link, source, s, say)
+        res = run_trial(link, 0, codes, [], source, clock, s.lead_s, s.sync_pings, on_playing=on_playing)
+        refuse_off_rest(res, s)  # the fit starts the model at rest
         if res.status == "ok" and res.y is not None:
             meta, csvs = res.files()
             meta.update(role="probe", signal=exc.name, attempt=attempt)
             csvs["input.csv"] = {"t_s": exc.t, "v_cmd_kv": exc.volts, "code": codes, "v_played_kv": played}
             csvs["aligned.csv"] = {"t_s": exc.t, "y_cm": res.y}
             run.save_probe(meta, csvs)
-            say(f"probe trial ({exc.t[-1]:g} s: {exc.name}, feet off): recorded in {run.path / 'probe'}")
-            return {"t": exc.t, "volts": played, "y": res.y}
+            row["attempts"].append({"status": "ok", "reason": None})
+            row["status"] = "ok"
+            say(f"probe trial recorded ({exc.t[-1]:g} s: {exc.name}, feet off; in the run's probe/)")
+            return {"t": exc.t, "volts": played, "y": res.y}, row
+        row["attempts"].append({"status": "failed", "reason": res.reason})
         say(f"probe trial attempt {attempt}/{s.max_failures} FAILED: {res.reason}")
-        if res.port_lost:
+        if res.port_lost or res.setting_error:
             break
-    raise LearnError(
-        f"the probe trial failed {attempt} times (last: {res.reason}); fix the cause and run again, or skip the "
-        "probe with --first-trial optimum"
-    )
+    row["status"] = "failed"
+    if res.port_lost:
+        row["stop"] = f"the port is gone ({res.reason}); reconnect the device and continue with --resume"
+    elif res.setting_error:
+        row["stop"] = (
+            f"the measurement source's options do not fit the export: {res.reason}. Fix them and continue "
+            "with --resume --mocap '...'"
+        )
+    else:
+        row["stop"] = (
+            f"{len(row['attempts'])} probe trials failed in a row; last: {res.reason}. Fix the cause, then "
+            "continue with --resume (a new run with --first-trial optimum skips the probe)"
+        )
+    return None, row
 
 
 def _advance(plan: Plan, u, e, y):
@@ -538,6 +555,7 @@ def summary(plan: Plan, prog: Progress, stop: str, identified: BestInput | None 
         **noise_figures(plan.noise_cm, plan.y_d),
         "target_maer": plan.settings.target_maer,
         "itn_at_target": prog.itn_at_target,
+        "first_trial": plan.settings.first_trial,
         "stop": stop,
     }
 
@@ -582,7 +600,7 @@ class Status:
     itn: int
     last_itn: int
     attempt: int
-    phase: str  # "playing" | "resting" | "settling" | "preparing"
+    phase: str  # "playing" | "resting" | "settling" | "preparing" | "probing"
     elapsed_s: float = 0.0
     duration_s: float = 0.0
     eta_s: float | None = None  # estimated time left in the run
@@ -609,24 +627,19 @@ def learn(
     :class:`~host_ilc.lab.live.LiveHub`, is fed the run as it goes (the live view); its Abort raises
     :class:`~host_ilc.lab.live.LiveAbort`, a :class:`KeyboardInterrupt`, here, as Ctrl-C would.
     """
-    if plan.settings.first_trial == "probe" and not getattr(plan.law, "file_plant", None) and not (prog and prog.rows):
-        probe = run.load_probe()
-        if probe is None:
-            say(f"playing a {PROBE_S:g} s probe trial to identify the robot before ITN 0 (--first-trial probe)")
-            clock = TrialClock()
-            clock.resets_seen = link.resets
-            probe = play_probe(link, source, plan, run, clock, say)
-        fitted = apply_probe(plan, probe)
-        prog = None  # ITN 0's table is the best on the probed plant
-        say(
-            "probe fitted ("
-            + ", ".join(f"{k} {v:.3g}" for k, v in fitted["params"].items())
-            + "): ITN 0 plays the best table on it"
-        )
+    probing = plan.settings.first_trial == "probe" and not getattr(plan.law, "file_plant", None)
+    probing = probing and not (prog and prog.rows)
     prog = prog or Progress(plan.initial_input(), plan.initial_state())
     if live is not None:
         live.run_started(live_header(plan, run, prog, link))
     try:
+        if probing:
+            out = _probe_first(link, source, plan, run, say, status, live)
+            if out is not None:  # the probe failed: the run stops before ITN 0 (--resume plays it again)
+                if live is not None:
+                    live.stopped(f"stopped: {out['stop']}", {k: v for k, v in out.items() if k != "trials"})
+                return out
+            prog = Progress(plan.initial_input(), plan.initial_state())  # ITN 0: the best table on the probed plant
         out = _trials(link, source, plan, run, prog, say, status, ask, live)
     except KeyboardInterrupt as exc:
         if live is not None:
@@ -642,6 +655,35 @@ def learn(
     if live is not None:
         live.stopped(f"stopped: {out['stop']}", {k: v for k, v in out.items() if k != "trials"})
     return out
+
+
+def _probe_first(link, source, plan: Plan, run: RunDir, say, status, live) -> dict | None:
+    """The probe before ITN 0: played (unless the run has it saved) and fitted; None, or the summary of a run
+    that stops because the probe failed."""
+    probe = run.load_probe()
+    if probe is None:
+        say(f"a {PROBE_S:g} s probe trial identifies the robot before ITN 0 (--first-trial probe)")
+        clock = TrialClock()
+        clock.resets_seen = link.resets
+
+        def playing(elapsed, duration):
+            st = Status(0, plan.settings.trials - 1, 0, "probing", elapsed, duration, None)
+            if status is not None:
+                status(st)
+            if live is not None:
+                live.status(**asdict(st))
+                live.check_abort()  # Abort pressed: stop here as Ctrl-C would
+
+        probe, row = play_probe(link, source, plan, run, clock, say, playing)
+        if probe is None:
+            prog = Progress(plan.initial_input(), plan.initial_state())
+            out = {**summary(plan, prog, row["stop"]), "probe": row}
+            run.write_summary(out)
+            return out
+    fitted = apply_probe(plan, probe)
+    say(f"probe fitted (the plant moved {fitted['weight']:.2f} of the way): ITN 0 plays its best table")
+    say("  " + " ".join(f"{k} {v:.3g}" for k, v in fitted["params"].items()))
+    return None
 
 
 def live_header(plan: Plan, run: RunDir, prog: Progress, link) -> dict:
@@ -717,18 +759,7 @@ def _trials(link, source, plan: Plan, run: RunDir, prog: Progress, say, status, 
         first = False
         if s.prompt:
             ask(f"ITN {prog.iteration}: reset the robot to its start, then press Enter ")
-        latest = getattr(source, "latest", None)
-        if latest is not None and s.settle_tol_cm > 0:
-            settle = wait_for_rest(
-                lambda read=latest: read(link), time.monotonic, time.sleep, s.settle_tol_cm, s.settle_timeout_s,
-                show=lambda waited, _x: show("settling", waited, s.settle_timeout_s),
-            )  # fmt: skip
-            where = "?" if settle["x_cm"] is None else f"{settle['x_cm']:+.4f}"
-            if not settle["settled"]:
-                say(f"the robot did not settle within {s.settle_timeout_s:g} s (at {where} cm, tolerance "
-                    f"{s.settle_tol_cm:g} cm): playing; a trial that starts off rest is refused")  # fmt: skip
-            elif settle["waited_s"] > 1.0:  # a window of frames is always taken: say only a real wait
-                say(f"waited {settle['waited_s']:.1f} s for the robot to settle (at {where} cm)")
+        settle_first(link, source, s, say, lambda waited: show("settling", waited, s.settle_timeout_s))
         t_play = time.monotonic()
         show("preparing")
         lut = plan.lut(prog.u, prog.state)
@@ -751,10 +782,7 @@ def _trials(link, source, plan: Plan, run: RunDir, prog: Progress, say, status, 
             on_playing=lambda el, du: show("playing", el, du),
             watch=watch,
         )
-        if res.status == "ok" and res.measurement is not None and res.timing is not None:
-            offset = preroll_offset(res.measurement, res.timing, res.alignment or "")
-            if (why := not_at_rest(offset, s.settle_tol_cm)) is not None:
-                res.status, res.reason = "failed", why  # nothing is learned from it; the same input plays again
+        refuse_off_rest(res, s)  # nothing is learned from a refused trial; the same input plays again
         score = true_score = extra = None
         t_update = time.monotonic()
         if res.status == "ok":
@@ -787,8 +815,11 @@ def _trials(link, source, plan: Plan, run: RunDir, prog: Progress, say, status, 
                 else f"(denoised {extra['denoised_maer']:6.2f} %)"
             )
             say(f"ITN {itn:>{len(str(last))}}/{last}  MAER {score:7.3f} % {beside}  {clamp_text(clamp)}")
-            if (check := prediction_text(plan.law)) is not None:
-                say(" " * (len(str(last)) * 2 + 6) + check)
+            if (check := prediction_text(plan.law)) is not None:  # what comes next on a line of its own (80 columns)
+                head, *nexts = check.split("; next: ")
+                say(" " * (len(str(last)) * 2 + 6) + head)
+                for part in nexts:
+                    say(" " * (len(str(last)) * 2 + 6) + "next: " + part)
             if extra.get("floor_maer") is not None:
                 say(" " * (len(str(last)) * 2 + 6) + floor_text(plan, extra["floor_maer"], true_score, extra))
         else:
@@ -828,13 +859,37 @@ def warm_floor(law) -> float | None:
 
 
 def floor_text(plan: Plan, floor_now: float, true_score, extra) -> str:
-    """``floor 15.27 % on the plant identified so far (nominal default: 15.69 %); true MAER 1.01× it``."""
+    """``identified floor 15.266 % (nominal 15.692 %); true MAER 1.01× it``: the floor on the plant identified so
+    far, the nominal plant's, and the ITN's true (a simulation) or denoised (hardware) MAER over the first."""
     value, which = (true_score, "true") if true_score is not None else (extra.get("denoised_maer"), "denoised")
     ratio = f"; {which} MAER {value / floor_now:.2f}× it" if value is not None and floor_now > 0 else ""
-    return (
-        f"floor {floor_now:.3f} % on the plant identified so far (nominal {plan.params.label}: "
-        f"{plan.floor.maer:.3f} %){ratio}"
-    )
+    return f"identified floor {floor_now:.3f} % (nominal {plan.floor.maer:.3f} %){ratio}"
+
+
+def settle_first(link, source, s: LearnSettings, say, show=None) -> None:
+    """Wait for the robot to come to rest before a trial, where the source reads it live (``--settle-tol``)."""
+    latest = getattr(source, "latest", None)
+    if latest is None or s.settle_tol_cm <= 0:
+        return
+    settle = wait_for_rest(
+        lambda read=latest: read(link), time.monotonic, time.sleep, s.settle_tol_cm, s.settle_timeout_s,
+        show=None if show is None else (lambda waited, _x: show(waited)),
+    )  # fmt: skip
+    where = "?" if settle["x_cm"] is None else f"{settle['x_cm']:+.4f}"
+    if not settle["settled"]:
+        say(f"the robot did not settle within {s.settle_timeout_s:g} s (at {where} cm, tolerance "
+            f"{s.settle_tol_cm:g} cm): playing; a trial that starts off rest is refused")  # fmt: skip
+    elif settle["waited_s"] > 1.0:  # a window of frames is always taken: say only a real wait
+        say(f"waited {settle['waited_s']:.1f} s for the robot to settle (at {where} cm)")
+
+
+def refuse_off_rest(res: TrialResult, s: LearnSettings) -> None:
+    """Mark a trial that did not start at rest (its pre-roll frames off zero by more than ``--settle-tol``)
+    failed, with the reason."""
+    if res.status == "ok" and res.measurement is not None and res.timing is not None:
+        offset = preroll_offset(res.measurement, res.timing, res.alignment or "")
+        if (why := not_at_rest(offset, s.settle_tol_cm)) is not None:
+            res.status, res.reason = "failed", why
 
 
 def prediction_check(law) -> dict | None:

@@ -278,6 +278,7 @@
     if (state === "stopped" || state === "report") return "ready: output 0, feet off";
     if (!st) return "–";
     if (st.phase === "playing") return "playing";
+    if (st.phase === "probing") return "playing the probe trial (before ITN 0)";
     if (st.phase === "preparing") return "uploading, verifying, syncing";
     if (st.phase === "resting") return "ready (resting)";
     if (st.phase === "settling") return "ready (waiting for the robot to settle)";
