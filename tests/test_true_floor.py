@@ -145,9 +145,12 @@ def test_learns_summary_names_the_plant_its_floor_is_on_and_plan_from_the_run_ag
     assert "over the floor on the plant identified by model-update after ITN 1" in " ".join(text.split())
     assert "the nominal plant default's floor" in " ".join(text.split())
     # each ITN line names the floor on the plant identified so far, and the trial saves it
-    assert text.count("identified floor ") == 2 and text.count(f"(nominal {nominal:.3f} %); true MAER") == 2
+    assert text.count("identified floor ≤ ") == 2
+    assert text.count(f"(this update's solve; nominal {nominal:.3f} %)") == 2
     rows = [r for r in s["trials"] if r["status"] == "ok"]
     assert all(r.get("floor_maer") is not None for r in rows)
+    # each ITN's is an upper bound of the full solve's on the plant identified after it (here the last)
+    assert rows[-1]["floor_maer"] >= s["floor_maer"] - 1e-12
     # plan --from the run rebuilds the same identified plant and solves the same floor
     assert main(["plan", "--from", str(run_dir), "--json"]) == 0
     out = json.loads(capsys.readouterr().out.strip().splitlines()[-1])

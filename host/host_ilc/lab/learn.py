@@ -821,7 +821,7 @@ def _trials(link, source, plan: Plan, run: RunDir, prog: Progress, say, status, 
                 for part in nexts:
                     say(" " * (len(str(last)) * 2 + 6) + "next: " + part)
             if extra.get("floor_maer") is not None:
-                say(" " * (len(str(last)) * 2 + 6) + floor_text(plan, extra["floor_maer"], true_score, extra))
+                say(" " * (len(str(last)) * 2 + 6) + floor_text(plan, extra["floor_maer"]))
         else:
             say(f"ITN {itn}/{last}  FAILED (saved as trials/{name}; the same input plays again): {res.reason}")
         if res.port_lost:
@@ -858,12 +858,11 @@ def warm_floor(law) -> float | None:
     return history[-1].get("floor_maer") if history else None
 
 
-def floor_text(plan: Plan, floor_now: float, true_score, extra) -> str:
-    """``identified floor 15.266 % (nominal 15.692 %); true MAER 1.01× it``: the floor on the plant identified so
-    far, the nominal plant's, and the ITN's true (a simulation) or denoised (hardware) MAER over the first."""
-    value, which = (true_score, "true") if true_score is not None else (extra.get("denoised_maer"), "denoised")
-    ratio = f"; {which} MAER {value / floor_now:.2f}× it" if value is not None and floor_now > 0 else ""
-    return f"identified floor {floor_now:.3f} % (nominal {plan.floor.maer:.3f} %){ratio}"
+def floor_text(plan: Plan, floor_now: float) -> str:
+    """``identified floor ≤ 15.281 % (this update's solve; nominal 15.692 %)``: the MAER of the best table the
+    last update found on the plant identified so far (the floor there is at most that; the summary solves it in
+    full), and the nominal plant's floor."""
+    return f"identified floor ≤ {floor_now:.3f} % (this update's solve; nominal {plan.floor.maer:.3f} %)"
 
 
 def settle_first(link, source, s: LearnSettings, say, show=None) -> None:

@@ -560,8 +560,9 @@ class ModelUpdateLaw:
         if self.y_d is None or st.trials == 0 or st.codes is None:
             return None
         residual = np.zeros_like(self.y_d) if st.residual is None else st.residual
-        played = [np.round(r.volts / self.playback.kv_per_code) for r in st.records]  # tables it has: no floor above
-        sol = best_input(st.params, self.y_d - residual, self.playback, start=st.codes.copy(), candidates=played)
+        # the tables it has (those played, and the last update's plan): the floor is never above them
+        known = [np.round(r.volts / self.playback.kv_per_code) for r in st.records] + [np.round(st.codes)]
+        sol = best_input(st.params, self.y_d - residual, self.playback, start=st.codes.copy(), candidates=known)
         x = sol.x + residual
         return replace(sol, x=x, maer=maer(self.y_d, x))
 
