@@ -267,7 +267,7 @@ class RunReport:
             if ident:
                 ks = sorted(ident)
                 ax.semilogy(ks, [ident[k] for k in ks], "_", ms=10, mew=1.5, color="C3", alpha=0.7,
-                            label="floor on the plant identified after the ITN")  # fmt: skip
+                            label="identified floor ≤ (each update's solve)")  # fmt: skip
                 values += list(ident.values())
         floors = self.floors()
         for (value, plant), style, what in (
