@@ -226,7 +226,12 @@ def test_the_probe_trial_identifies_an_unseen_robot_before_itn_0_and_resumes(tmp
     run_dir = tmp_path / "probe"
     assert main(["learn", "--resume", "--run-dir", str(run_dir), "--trials", "2"]) == 0
     s = json.loads((run_dir / "summary.json").read_text())
-    assert s["final_itn"] == 1
+    assert s["final_itn"] == 1 and s["first_trial"] == "probe"
+    capsys.readouterr()
+    assert main(["plan", "--from", str(run_dir), "--json"]) == 0  # the replay applies the probe too
+    assert json.loads(capsys.readouterr().out.strip().splitlines()[-1])["floor_maer_percent"] == pytest.approx(
+        s["floor_maer"], rel=1e-9
+    )
     # a run whose probe went missing cannot be replayed, and says which file
     import shutil
 
