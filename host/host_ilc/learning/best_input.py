@@ -44,6 +44,14 @@ Method
    on the exact plant; then single codes near the worst errors
    moved by one step where the Jacobian predicts a smaller largest error,
    each round kept only if the exact plant agrees.
+6. **Where the code step limits the floor** (S): the real-valued codes also
+   rounded by an exact beam search (:func:`beam_round`), and from both
+   roundings an exact integer descent (:func:`integer_descent`: single codes
+   and neighbour pairs moved near the worst errors while the p-norm of the
+   exact error falls); the best table is kept.  On S this is 0.033 % where
+   step 5 alone gives 0.043 %.
+7. **Known tables** (``candidates``): the answer is never worse than a table
+   given (a run's played tables: the floor is never above one it has).
 
 The floor is only as true as the plant: on a robot whose friction or creep
 differs from the model, so does its floor (:func:`describe` says so).
@@ -101,12 +109,16 @@ INTEGER_MOVES = 40
 #: step at a knot, or one up and its neighbour one down, in the :data:`DESCENT_WINDOW_S` before each of the
 #: :data:`DESCENT_PEAKS` worst errors, each move played exactly, while the p-norm of the error falls (p of
 #: :data:`DESCENT_EXPONENTS` in turn: from smooth to nearly the largest error, as the refinement's continuation),
-#: within :data:`INTEGER_EVALUATIONS` plays.
+#: within :data:`INTEGER_EVALUATIONS` plays from each start (bench/best_input.py: 4 000 reach the reference's
+#: table on its S-like cases within 1.01×, 2 000 do not on stairs, draw A).
 DESCENT_GATE = 10.0
+#: There the real-valued codes are also rounded by an exact beam search keeping this many partial tables
+#: (:func:`beam_round`), and the descent runs from both roundings.
+BEAM_WIDTH = 4
 DESCENT_WINDOW_S = 0.5
 DESCENT_PEAKS = 4
 DESCENT_EXPONENTS = (8.0, 32.0, 128.0)
-INTEGER_EVALUATIONS = 6000
+INTEGER_EVALUATIONS = 4000
 #: Knots ahead that the rounding looks at.
 ROUNDING_HORIZON = 3
 #: A stretch of knots counts as limiting where |e| is at least this fraction of the largest error.
@@ -533,6 +545,30 @@ def integer_descent(plant, pb: Playback, y_d, codes, evaluations, exponents=DESC
     return best_codes, best, used
 
 
+def beam_round(plant, pb: Playback, y_d, codes, width=BEAM_WIDTH) -> np.ndarray:
+    """Real-valued knot codes rounded in time order, each down or up, keeping the ``width`` partial tables whose
+    largest error so far is smallest, each scored exactly (the table up to the knot, played: the displacement at
+    a knot does not depend on later codes)."""
+    top = pb.top_code
+    beams = [np.zeros(0, dtype=np.int64)]
+    for i in range(codes.size):
+        scored, seen = [], set()
+        for c in beams:
+            for v in sorted({math.floor(codes[i]), math.ceil(codes[i])}):
+                if not 0 <= v <= top:
+                    continue
+                cand = np.append(c, np.int64(v))
+                key = cand.tobytes()
+                if key in seen:
+                    continue
+                seen.add(key)
+                x = pb.at_knots(pb.play(plant, cand).x)[: i + 1]
+                scored.append((float(np.max(np.abs(y_d[: i + 1] - x))), cand))
+        scored.sort(key=lambda z: z[0])
+        beams = [c for _s, c in scored[:width]]
+    return beams[0]
+
+
 def best_input(
     params: DEAParams,
     y_d: np.ndarray,
@@ -742,11 +778,14 @@ def _solve(
             break
         ints, run_i, x_i = cand, run_c, x_c
     if integer_evaluations > 0 and np.max(np.abs(y_d - x_i)) <= DESCENT_GATE * float(np.max(np.abs(jac))):
-        cand, e_c, _plays = integer_descent(plant, pb, y_d, ints, integer_evaluations)
-        if e_c < np.max(np.abs(y_d - x_i)):
-            ints = cand
-            run_i = pb.play(plant, ints)
-            x_i = pb.at_knots(run_i.x)
+        # the code step limits the floor: descend on the exact pipeline from this rounding and from an exact beam
+        # rounding of the real-valued codes (each finds minima the other misses), and keep the better
+        for start in (ints, beam_round(plant, pb, y_d, codes)):
+            cand, e_c, _plays = integer_descent(plant, pb, y_d, start, integer_evaluations)
+            if e_c < np.max(np.abs(y_d - x_i)):
+                ints = cand
+                run_i = pb.play(plant, ints)
+                x_i = pb.at_knots(run_i.x)
     result = BestInput(
         codes=ints,
         volts=ints * pb.kv_per_code,
