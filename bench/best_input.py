@@ -24,7 +24,7 @@ and the CPU times (goal ≤ 5 s on M for plan).  ``plan`` and the reference shar
 equations and the p-norm idea; the linearised steps, the starts, the rounding, the descent and the budgets
 differ.
 
-Run:  OMP_NUM_THREADS=1 python bench/best_input.py [--quick]
+Run:  OMP_NUM_THREADS=1 python bench/best_input.py [--quick] [--only M] [--repeat 3]
 """
 
 from __future__ import annotations
@@ -169,6 +169,10 @@ def reference(params, pb, y_d, solver_codes):
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--quick", action="store_true", help="M on the default plant only")
+    parser.add_argument("--only", default=None, metavar="TRAJECTORY", help="one trajectory, on every plant")
+    parser.add_argument("--repeat", type=int, default=1, metavar="N",
+                        help="time plan and steps-only N times and print the median (a shared machine's CPU "
+                        "time varies by 20 %%; default 1)")  # fmt: skip
     args = parser.parse_args()
     nominal = DEAParams.preset("default")
     plants = {"default": nominal, "draw A": draw_mismatch(nominal, 0.2, np.random.default_rng(1)),
@@ -176,6 +180,8 @@ def main() -> None:
     refs = {"S": builtin("S").sample(0.04)[1], "M": builtin("M").sample(0.04)[1],
             **{name: y for name, (_t, y) in references().items()}}  # fmt: skip
     cases = [("M", "default")] if args.quick else [(r, p) for p in plants for r in refs]
+    if args.only is not None:
+        cases = [(r, p) for r, p in cases if r == args.only]
     print(f"adjoint gradient against central differences (M, default): largest relative difference "
           f"{gradient_check(nominal, Playback.default(nominal.v_max), refs['M']):.1e}")  # fmt: skip
     print(f"{'trajectory':<10} {'plant':<8} {'knots':>5}  {'plan %':>9}  {'CPU s':>6}  {'steps only %':>12}  "
@@ -183,13 +189,16 @@ def main() -> None:
     for rname, pname in cases:
         params, y_d = plants[pname], refs[rname]
         pb = Playback.default(params.v_max)
-        bi._SOLVED.clear()
-        t0 = time.process_time()
-        sol = bi.best_input(params, y_d, pb)
-        took = time.process_time() - t0
-        t0 = time.process_time()
-        steps = bi.best_input(params, y_d, pb, refine_evaluations=0, integer_evaluations=0)
-        took_steps = time.process_time() - t0
+        times, times_steps = [], []
+        for _ in range(max(1, args.repeat)):
+            bi._SOLVED.clear()
+            t0 = time.process_time()
+            sol = bi.best_input(params, y_d, pb)
+            times.append(time.process_time() - t0)
+            t0 = time.process_time()
+            steps = bi.best_input(params, y_d, pb, refine_evaluations=0, integer_evaluations=0)
+            times_steps.append(time.process_time() - t0)
+        took, took_steps = float(np.median(times)), float(np.median(times_steps))
         t0 = time.process_time()
         ref = reference(params, pb, y_d, sol.codes)
         took_ref = time.process_time() - t0
