@@ -86,7 +86,10 @@ def test_the_prediction_ratio_is_about_one_where_the_model_is_right_and_large_wh
     hyst = load_dynamics(str(ROOT / "examples" / "robots" / "fourth-creep.toml"), P)
     _, _, wrong = learn_on(hyst, y_d, 1)
     assert wrong.state.history[0]["prediction_ratio"] > 5  # the nominal plan on a robot with a fourth creep element
-    assert wrong.state.history[0]["predicted_maer"] == pytest.approx(best_input(P, y_d, PB).maer, rel=0.3)
+    # its trial 1 is the nominal plant's best table as the law solves it (without plan's refinement and descent)
+    plan = best_input(P, y_d, PB, max_iterations=mu.INITIAL_ITERATIONS, polish_steps=mu.INITIAL_POLISH_STEPS,
+                      refine_evaluations=0, integer_evaluations=0)  # fmt: skip
+    assert wrong.state.history[0]["predicted_maer"] == pytest.approx(plan.maer, rel=0.3)
 
 
 def test_noise_free_trials_do_not_get_worse():
@@ -112,6 +115,7 @@ def test_a_plan_its_model_predicts_worse_than_the_best_is_not_played(monkeypatch
     class Terrible:
         codes = np.zeros(y_d.size, dtype=np.int64)
         volts = np.full(y_d.size, PB.v_top)  # every knot at Vmax
+        x = np.zeros(y_d.size)  # what it claims the plant does
         maer = 0.0
 
     monkeypatch.setattr(mu, "best_input", lambda *a, **k: Terrible())

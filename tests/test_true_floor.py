@@ -241,7 +241,7 @@ def test_the_probe_trial_identifies_an_unseen_robot_before_itn_0_and_resumes(tmp
 
 
 def test_first_trial_auto_probes_only_for_model_update_on_a_preset(tmp_path, capsys):
-    from host_ilc.cli.learn import first_trial
+    from host_ilc.lab.learn import first_trial_for as first_trial
 
     assert first_trial(None, "model-update", None) == "probe"
     assert first_trial("auto", "model-update", "paper-table1") == "probe"

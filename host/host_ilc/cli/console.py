@@ -86,6 +86,19 @@ def floor_lines(plan) -> list[str]:
     return lines
 
 
+def print_outcome(out: dict, as_json: bool) -> None:
+    """A finished run on stdout: its summary as one JSON object, or why it stopped, what the numbers mean and
+    the figures written."""
+    import json
+
+    if as_json:
+        print(json.dumps(out))
+        return
+    print(f"stopped: {out['stop']}")
+    for line in [*closing_lines(out), *(f"wrote {p}" for p in out.get("figures", []))]:
+        print(line)
+
+
 def closing_lines(out: dict) -> list[str]:
     """What the final numbers mean: the final and the best ITN, the noise floor, and what clamping says."""
     if out["final_maer"] is None:

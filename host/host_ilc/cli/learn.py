@@ -3,11 +3,11 @@
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 from pathlib import Path
 
 from host_ilc.cli.common import (
+    add_first_trial_option,
     add_rest_options,
     nonnegative_float,
     positive_float,
@@ -92,16 +92,7 @@ def register(sub) -> None:
         metavar="{default,paper-table1,PATH.toml}",
         help="nominal plant for the law: a preset or a TOML (default: default)",
     )
-    lrn.add_argument(
-        "--first-trial",
-        choices=("auto", "probe", "optimum"),
-        default=None,
-        help="how ITN 0's table is chosen. probe: a 20 s probe trial (a sweep around 3 kV, then 6 s at 0 V; feet "
-        "off) identifies the robot first (saved in RUN_DIR/probe) and ITN 0 plays the best table on it; optimum: "
-        "the best table on --plant. "
-        "auto (default): probe for the model-update law on a preset plant (not your robot's), optimum for a "
-        "plant file (identify's identified.toml) or another law",
-    )
+    add_first_trial_option(lrn)
     lrn.add_argument(
         "--gait",
         default=None,
@@ -170,16 +161,6 @@ def register(sub) -> None:
     lrn.set_defaults(func=cmd_learn)
 
 
-def first_trial(given: str | None, law: str, plant: str | None) -> str:
-    """``--first-trial``: auto is probe for model-update on a preset plant (the nominal one, not the robot's),
-    optimum for a plant file or another law."""
-    from host_ilc.robot.params import PRESETS
-
-    if given not in (None, "auto"):
-        return given
-    return "probe" if law == "model-update" and (plant or "default") in PRESETS else "optimum"
-
-
 def cmd_learn(args) -> int:
     # the first line before the slow imports (numpy, scipy: about a second), so the terminal is never silent
     say_early = (lambda line: print(line, file=sys.stderr, flush=True)) if args.json else print
@@ -191,11 +172,11 @@ def cmd_learn(args) -> int:
 
     import time as _time
 
-    from host_ilc.cli.console import absolute_port, closing_lines, header, port_noise_cm, resume_line
+    from host_ilc.cli.console import absolute_port, header, port_noise_cm, print_outcome, resume_line
     from host_ilc.cli.progress import StatusLine
     from host_ilc.device.link import Link, check_port
     from host_ilc.firmware.robotconfig import RobotConfig
-    from host_ilc.lab.learn import LearnSettings, Plan, learn, reopen, replay, run_meta
+    from host_ilc.lab.learn import LearnSettings, Plan, first_trial_for, learn, reopen, replay, run_meta
     from host_ilc.lab.measure import open_source
     from host_ilc.lab.rundir import RunDir
     from host_ilc.robot import gait as gaits
@@ -242,7 +223,7 @@ def cmd_learn(args) -> int:
             # another law: its own defaults, not the norm-optimal ones
             settings.gain = args.gain
             settings.q_cutoff_hz = args.q_cutoff
-        settings.first_trial = first_trial(args.first_trial, settings.law, args.plant)
+        settings.first_trial = first_trial_for(args.first_trial, settings.law, args.plant)
         removed = []
     for key, attr in (("trials", "trials"), ("target_maer", "target_maer"), ("rest", "rest_s"),
                       ("max_failures", "max_failures"), ("mocap", "mocap"), ("settle_tol", "settle_tol_cm"),
@@ -310,12 +291,5 @@ def cmd_learn(args) -> int:
         from host_ilc.lab.report import RunReport
 
         out["figures"] = [str(p) for p in RunReport.load(run.path).figures(run.path / "report")]
-    if args.json:
-        print(json.dumps(out))
-    else:
-        print(f"stopped: {out['stop']}")
-        for line in closing_lines(out):
-            print(line)
-        for p in out.get("figures", []):
-            print(f"wrote {p}")
+    print_outcome(out, args.json)
     return 0 if clean else 1

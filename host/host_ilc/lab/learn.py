@@ -339,6 +339,16 @@ def replay(plan: Plan, run: RunDir) -> Progress:
     return prog
 
 
+def first_trial_for(given: str | None, law: str, plant: str | None) -> str:
+    """``--first-trial``: ``auto`` (or None) is probe for model-update on a preset plant (the nominal one, not
+    the robot's), optimum for a plant file or another law; probe and optimum are kept."""
+    from host_ilc.robot.params import PRESETS
+
+    if given not in (None, "auto"):
+        return given
+    return "probe" if law == "model-update" and (plant or "default") in PRESETS else "optimum"
+
+
 def probe_signal(dt: float, v_max: float, params: DEAParams):
     """The probe trial's excitation (:data:`PROBE_S`) every ``dt`` s, below ``v_max`` (kV) and 90 % of the
     plant's pull-in voltage (see :data:`PROBE_S`)."""
