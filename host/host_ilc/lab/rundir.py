@@ -295,35 +295,11 @@ class RunDir:
     def save_trial(self, number: int, meta: dict, csvs: dict[str, dict[str, np.ndarray]], attempt: int = 0) -> Path:
         """Write a trial's files into a temporary directory, then rename it into place (all or nothing)."""
         name = trial_dir_name(number, attempt)
-        final = self.trials_dir / name
-        if final.exists():
-            raise RunDirError(f"{final} exists already: trial {name} would be duplicated")
-        tmp = self.trials_dir / f".{name}.tmp{os.getpid()}"
-        shutil.rmtree(tmp, ignore_errors=True)
-        tmp.mkdir()
-        for file, cols in csvs.items():
-            write_csv(tmp / file, cols, fmt=LOSSLESS)
-        write_text(tmp / "trial.json", json.dumps(meta, indent=2, default=_json_default) + "\n")
-        _fsync_dir(tmp)
-        os.rename(tmp, final)
-        _fsync_dir(self.trials_dir)
-        return final
+        return _write_whole(self.trials_dir / name, meta, csvs, f"trial {name} would be duplicated")
 
     def save_probe(self, meta: dict, csvs: dict[str, dict[str, np.ndarray]]) -> Path:
         """Write ``learn``'s probe trial (played before ITN 0) into ``probe/``, all or nothing."""
-        final = self.path / "probe"
-        if final.exists():
-            raise RunDirError(f"{final} exists already: the probe trial would be played twice")
-        tmp = self.path / f".probe.tmp{os.getpid()}"
-        shutil.rmtree(tmp, ignore_errors=True)
-        tmp.mkdir()
-        for file, cols in csvs.items():
-            write_csv(tmp / file, cols, fmt=LOSSLESS)
-        write_text(tmp / "trial.json", json.dumps(meta, indent=2, default=_json_default) + "\n")
-        _fsync_dir(tmp)
-        os.rename(tmp, final)
-        _fsync_dir(self.path)
-        return final
+        return _write_whole(self.path / "probe", meta, csvs, "the probe trial would be played twice")
 
     def load_probe(self) -> dict | None:
         """The saved probe trial, ``{"t", "volts", "y"}`` (s, kV played, cm at the knots), or None."""
@@ -350,6 +326,23 @@ class RunDir:
                 f"{clamp.get('below_vmin', '')},{row.get('dir', '')}"
             )
         write_text(self.path / "summary.csv", "\n".join(lines) + "\n")
+
+
+def _write_whole(final: Path, meta: dict, csvs: dict[str, dict[str, np.ndarray]], twice: str) -> Path:
+    """A trial's files (``csvs`` and ``trial.json``) written into ``.NAME.tmpPID`` beside ``final``, synced, and
+    renamed to ``final``: all or nothing.  ``twice`` says why an existing ``final`` is an error."""
+    if final.exists():
+        raise RunDirError(f"{final} exists already: {twice}")
+    tmp = final.parent / f".{final.name}.tmp{os.getpid()}"
+    shutil.rmtree(tmp, ignore_errors=True)
+    tmp.mkdir()
+    for file, cols in csvs.items():
+        write_csv(tmp / file, cols, fmt=LOSSLESS)
+    write_text(tmp / "trial.json", json.dumps(meta, indent=2, default=_json_default) + "\n")
+    _fsync_dir(tmp)
+    os.rename(tmp, final)
+    _fsync_dir(final.parent)
+    return final
 
 
 def trial_dir_name(number: int, attempt: int = 0) -> str:
