@@ -160,8 +160,7 @@ class RunReport:
             "best_itn": self.best_itn(),
             **self.noise(),
             "target_maer": self.target,
-            "floor_nominal": self.floors()["nominal"],
-            "floor_identified": self.floors()["identified"],
+            **{f"floor_{k}": v for k, v in self.floors().items()},  # floor_nominal, floor_identified
             "denoised_maer_by_itn": {str(k): v for k, v in self.denoised_maer_by_itn().items()},
             "table2": self.table(),
             "clamp_by_itn": {str(tr.iteration): tr.meta.get("clamp") for tr in self.ok if tr.meta.get("clamp")},

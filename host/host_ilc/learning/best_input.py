@@ -622,32 +622,12 @@ def best_input(
     if y_d.ndim != 1 or y_d.size < 2:
         raise ValueError("y_d must hold at least two knots")
     key = None
+    options = (max_iterations, tolerance, row_fraction, polish_steps, refine_evaluations, integer_evaluations)
     if start is None:  # the same cold problem twice (the floor, then a law's first trial) is solved once
-        key = (
-            repr(params),
-            y_d.tobytes(),
-            playback,
-            max_iterations,
-            tolerance,
-            row_fraction,
-            polish_steps,
-            refine_evaluations,
-            integer_evaluations,
-        )
+        key = (repr(params), y_d.tobytes(), playback, *options)
         if key in _SOLVED:
             return _best_of(copy.deepcopy(_SOLVED[key]), params, y_d, playback, candidates)
-    result = _solve(
-        params,
-        y_d,
-        playback,
-        start,
-        max_iterations,
-        tolerance,
-        row_fraction,
-        polish_steps,
-        refine_evaluations,
-        integer_evaluations,
-    )
+    result = _solve(params, y_d, playback, start, *options)
     if key is not None:
         _SOLVED[key] = copy.deepcopy(result)
         while len(_SOLVED) > 4:
