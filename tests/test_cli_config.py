@@ -18,7 +18,10 @@ EXAMPLES = {"pwm": ROOT / "examples" / "robot.toml", "mcp4725": ROOT / "examples
 
 
 def init(capsys, *argv):
-    code = main(["config", "init", *argv])
+    try:
+        code = main(["config", "init", *argv])
+    except SystemExit as stop:  # a usage error (an --out that cannot be written is one)
+        code = stop.code
     out = capsys.readouterr()
     return code, out.out, out.err
 

@@ -4,9 +4,8 @@ from __future__ import annotations
 
 import argparse
 import sys
-from pathlib import Path
 
-from host_ilc.cli.common import EPILOG
+from host_ilc.cli.common import EPILOG, output_file
 from host_ilc.errors import HostILCError
 
 #: amplifier output -> its template in host_ilc.firmware.robot_templates (package data, see pyproject.toml)
@@ -40,7 +39,11 @@ def register(sub) -> None:
         "(default: pwm)",
     )
     init.add_argument(
-        "--out", type=Path, default=None, metavar="PATH", help="write the configuration here (default: print it)"
+        "--out",
+        type=output_file("--out"),
+        default=None,
+        metavar="PATH",
+        help="write the configuration here (default: print it)",
     )
     init.add_argument("--force", action="store_true", help="overwrite --out if it exists (default: refuse)")
     init.set_defaults(func=cmd_config_init)

@@ -8,9 +8,10 @@ import sys
 import time as _time
 from pathlib import Path
 
-from host_ilc.cli.common import positive_float, positive_int, signals_interrupt
+from host_ilc.cli.common import output_dir, positive_float, positive_int, signals_interrupt
 from host_ilc.cli.live import add_live_options, live_view
 from host_ilc.errors import HostILCError
+from host_ilc.outpath import check_output_dir
 
 EPILOG = """\
 how it walks (docs/crawling.md):
@@ -102,7 +103,7 @@ def register(sub) -> None:
     )
     p.add_argument(
         "--run-dir",
-        type=Path,
+        type=output_dir("--run-dir"),
         default=None,
         metavar="DIR",
         help="where the crawl is saved (default: runs/crawl-YYYYmmdd-HHMMSS)",
@@ -194,7 +195,7 @@ def _create(args, config, walking, say, source):
     from host_ilc.robot.params import DEAParams
     from host_ilc.robot.playback import Playback
 
-    run_dir = args.run_dir or Path("runs") / _time.strftime("crawl-%Y%m%d-%H%M%S")
+    run_dir = args.run_dir or check_output_dir(Path("runs") / _time.strftime("crawl-%Y%m%d-%H%M%S"), "--run-dir")
     cdir = CrawlDir(run_dir)
     if cdir.exists():
         raise HostILCError(f"{run_dir} already holds a crawl; continue it with --resume, or choose another --run-dir")

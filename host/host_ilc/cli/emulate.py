@@ -6,7 +6,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from host_ilc.cli.common import EPILOG, nonnegative_float, positive_float
+from host_ilc.cli.common import EPILOG, nonnegative_float, output_file, positive_float
 from host_ilc.errors import HostILCError
 
 
@@ -48,7 +48,7 @@ def register(sub) -> None:
     )
     emu.add_argument(
         "--log",
-        type=Path,
+        type=output_file("--log"),
         default=None,
         metavar="PATH",
         help="write the harness's record (outputs, pins, resets, interrupts) here (default: none written)",

@@ -5,6 +5,7 @@ from __future__ import annotations
 import os
 from pathlib import Path
 
+from host_ilc.cli.common import output_dir
 from host_ilc.errors import HostILCError
 
 
@@ -32,7 +33,11 @@ def register(sub) -> None:
         help="robot configuration TOML (host-ilc config init writes one)",
     )
     gen.add_argument(
-        "--out", type=Path, default=Path("firmware"), metavar="DIR", help="output directory (default: firmware)"
+        "--out",
+        type=output_dir("--out"),
+        default="firmware",
+        metavar="DIR",
+        help="output directory (default: firmware)",
     )
     gen.set_defaults(func=cmd_firmware_generate)
     bld = fw_sub.add_parser(
@@ -43,7 +48,11 @@ def register(sub) -> None:
     )
     bld.add_argument("--config", required=True, type=Path, metavar="PATH", help="robot configuration TOML")
     bld.add_argument(
-        "--out", type=Path, default=Path("firmware"), metavar="DIR", help="output directory (default: firmware)"
+        "--out",
+        type=output_dir("--out"),
+        default="firmware",
+        metavar="DIR",
+        help="output directory (default: firmware)",
     )
     bld.add_argument(
         "--with",

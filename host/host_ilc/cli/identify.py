@@ -8,9 +8,17 @@ import sys
 from pathlib import Path
 
 from host_ilc.atomic import write_text
-from host_ilc.cli.common import nonnegative_float, positive_float, positive_int, signals_interrupt
+from host_ilc.cli.common import (
+    nonnegative_float,
+    output_dir,
+    output_file,
+    positive_float,
+    positive_int,
+    signals_interrupt,
+)
 from host_ilc.cli.live import add_live_options, live_view
 from host_ilc.errors import HostILCError
+from host_ilc.outpath import check_output_dir
 
 IDENTIFY_EPILOG = """\
 identifiability: the motion depends on the force parameters only through their ratios (scaling m, zeta, k,
@@ -119,14 +127,14 @@ def register(sub) -> None:
     )
     ident.add_argument(
         "--run-dir",
-        type=Path,
+        type=output_dir("--run-dir"),
         default=None,
         metavar="DIR",
         help="where the trials go (default runs/identify-YYYYMMDD-HHMMSS)",
     )
     ident.add_argument(
         "--out",
-        type=Path,
+        type=output_file("--out"),
         default=None,
         metavar="PATH",
         help="plant TOML to write (default RUN_DIR/plant-identified.toml)",
@@ -188,7 +196,7 @@ def cmd_identify(args) -> int:
                     f"{(config.lut_capacity - 1) / config.knot_rate_hz:.3g} at most)"
                 )
         source = open_source(args.mocap, args.port)
-        run_dir = args.run_dir or Path("runs") / _time.strftime("identify-%Y%m%d-%H%M%S")
+        run_dir = args.run_dir or check_output_dir(Path("runs") / _time.strftime("identify-%Y%m%d-%H%M%S"), "--run-dir")
         with live_view(args, say) as hub, Link.open(args.port, baud=config.baud) as link:
             link.check_config(config)
             run = RunDir.create(run_dir, identify_meta(args.port, signals, free, base.label),

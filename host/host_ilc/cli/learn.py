@@ -10,6 +10,7 @@ from host_ilc.cli.common import (
     add_first_trial_option,
     add_rest_options,
     nonnegative_float,
+    output_dir,
     positive_float,
     positive_int,
     short_port,
@@ -18,6 +19,7 @@ from host_ilc.cli.common import (
 from host_ilc.cli.console import LEARN_DEFAULT_LAW, LEARN_EPILOG, check_floor, stopped_badly
 from host_ilc.cli.live import abortable_ask, add_live_options, live_view
 from host_ilc.errors import HostILCError
+from host_ilc.outpath import check_output_dir
 
 
 def register(sub) -> None:
@@ -140,7 +142,7 @@ def register(sub) -> None:
     lrn.add_argument("--baud", type=int, default=None, metavar="BAUD", help="baud rate (default: the configuration's)")
     lrn.add_argument(
         "--run-dir",
-        type=Path,
+        type=output_dir("--run-dir"),
         default=None,
         metavar="DIR",
         help="where the run is stored (default runs/learn-YYYYMMDD-HHMMSS)",
@@ -256,7 +258,9 @@ def cmd_learn(args) -> int:
             run.note_resume(absolute_port(args.port), source.name, sys.argv[1:])
             say(resume_line(run.path, prog, settings.trials, removed))
         else:
-            run_dir = args.run_dir or Path("runs") / _time.strftime("learn-%Y%m%d-%H%M%S")
+            run_dir = args.run_dir or check_output_dir(
+                Path("runs") / _time.strftime("learn-%Y%m%d-%H%M%S"), "--run-dir"
+            )
             robot_text = Path(args.config).read_text(encoding="utf-8")
             run = RunDir.create(
                 run_dir,

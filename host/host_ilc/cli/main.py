@@ -130,6 +130,26 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("host-ilc: interrupted", file=sys.stderr)
         return 130
+    except OSError as exc:  # a file or directory the checks at the start could not foresee (e.g. a full disk)
+        print(f"host-ilc: error: {_os_error_line(exc)}", file=sys.stderr)
+        return 2
+
+
+def _os_error_line(exc: OSError) -> str:
+    """One line for an :class:`OSError` the command did not turn into its own message: the path and the cause."""
+    import errno
+
+    where = " -> ".join(str(name) for name in (exc.filename, exc.filename2) if name is not None)
+    cause = exc.strerror or str(exc)
+    advice = {
+        errno.EACCES: "fix the permissions or choose another path",
+        errno.EPERM: "fix the permissions (or the immutable flag: lsattr) or choose another path",
+        errno.ENOTDIR: "a part of the path is a file: choose a path outside it",
+        errno.EEXIST: "a file is in the way: choose another path or move it",
+        errno.ENOSPC: "free some disk space; a run continues with --resume",
+        errno.EROFS: "the file system is read-only: choose another path",
+    }.get(exc.errno, "check the path and try again")
+    return f"{where + ': ' if where else ''}{cause} ({type(exc).__name__}); {advice}"
 
 
 if __name__ == "__main__":  # pragma: no cover

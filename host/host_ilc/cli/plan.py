@@ -6,7 +6,7 @@ import argparse
 import json
 from pathlib import Path
 
-from host_ilc.cli.common import positive_float
+from host_ilc.cli.common import output_file, positive_float
 from host_ilc.errors import HostILCError
 
 EPILOG = """\
@@ -68,7 +68,7 @@ def register(sub) -> None:
     )
     p.add_argument(
         "--out",
-        type=Path,
+        type=output_file("--out"),
         default=None,
         metavar="PATH",
         help="write the table as CSV (t_s, code, kV, x_cm, y_d_cm; default: not written)",

@@ -3,9 +3,9 @@
 from __future__ import annotations
 
 import sys
-from pathlib import Path
 
 from host_ilc.atomic import write_text
+from host_ilc.cli.common import output_file
 
 
 def register(sub) -> None:
@@ -18,7 +18,9 @@ def register(sub) -> None:
     proto_sub = proto.add_subparsers(dest="protocol_command", metavar="ACTION")
     proto_sub.required = True
     header = proto_sub.add_parser("header", help="render the firmware's protocol.h from the spec")
-    header.add_argument("--out", type=Path, default=None, metavar="PATH", help="write here (default: print it)")
+    header.add_argument(
+        "--out", type=output_file("--out"), default=None, metavar="PATH", help="write here (default: print it)"
+    )
     header.set_defaults(func=cmd_protocol_header)
 
 

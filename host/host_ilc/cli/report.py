@@ -6,7 +6,7 @@ import argparse
 import json
 from pathlib import Path
 
-from host_ilc.cli.common import EPILOG, iteration_list
+from host_ilc.cli.common import EPILOG, iteration_list, output_dir
 
 
 def register(sub) -> None:
@@ -31,7 +31,7 @@ def register(sub) -> None:
     )
     rep.add_argument(
         "--out",
-        type=Path,
+        type=output_dir("--out"),
         default=None,
         metavar="DIR",
         help="figure directory (default: RUN_DIR/report; with several runs, ./compare)",

@@ -12,6 +12,7 @@ from host_ilc.cli.common import (
     iteration_list,
     law_from_args,
     nonnegative_float,
+    output_dir,
     positive_float,
     positive_int,
     trial_grid,
@@ -99,7 +100,7 @@ def register(sub) -> None:
     )
     sim.add_argument(
         "--out",
-        type=Path,
+        type=output_dir("--out"),
         default=None,
         metavar="DIR",
         help="write per-iteration CSV, summary.json and figures here (default: write nothing)",
