@@ -37,36 +37,6 @@ def nonnegative_float(text: str) -> float:
     return value
 
 
-def output_dir(option: str):
-    """An argparse type: a directory to write into, checked when the command starts (before any trial)."""
-
-    def parse(text: str) -> Path:
-        from host_ilc.outpath import OutputPathError, check_output_dir
-
-        try:
-            return check_output_dir(text, option)
-        except OutputPathError as exc:
-            raise argparse.ArgumentTypeError(str(exc).removeprefix(f"{option} ")) from None
-
-    parse.__name__ = "directory"
-    return parse
-
-
-def output_file(option: str):
-    """An argparse type: a file to write, checked when the command starts (before any trial)."""
-
-    def parse(text: str) -> Path:
-        from host_ilc.outpath import OutputPathError, check_output_file
-
-        try:
-            return check_output_file(text, option)
-        except OutputPathError as exc:
-            raise argparse.ArgumentTypeError(str(exc).removeprefix(f"{option} ")) from None
-
-    parse.__name__ = "file"
-    return parse
-
-
 def positive_int(text: str) -> int:
     try:
         value = int(text)

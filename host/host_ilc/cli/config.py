@@ -5,7 +5,8 @@ from __future__ import annotations
 import argparse
 import sys
 
-from host_ilc.cli.common import EPILOG, output_file
+from host_ilc.cli.argtypes import output_file
+from host_ilc.cli.common import EPILOG
 from host_ilc.errors import HostILCError
 
 #: amplifier output -> its template in host_ilc.firmware.robot_templates (package data, see pyproject.toml)

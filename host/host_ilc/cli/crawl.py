@@ -8,7 +8,8 @@ import sys
 import time as _time
 from pathlib import Path
 
-from host_ilc.cli.common import output_dir, positive_float, positive_int, signals_interrupt
+from host_ilc.cli.argtypes import output_dir
+from host_ilc.cli.common import positive_float, positive_int, signals_interrupt
 from host_ilc.cli.live import add_live_options, live_view
 from host_ilc.errors import HostILCError
 from host_ilc.outpath import check_output_dir

@@ -6,7 +6,8 @@ import argparse
 import sys
 from pathlib import Path
 
-from host_ilc.cli.common import EPILOG, nonnegative_float, output_file, positive_float
+from host_ilc.cli.argtypes import output_file
+from host_ilc.cli.common import EPILOG, positive_float
 from host_ilc.errors import HostILCError
 
 
@@ -32,7 +33,7 @@ def register(sub) -> None:
     )
     emu.add_argument(
         "--speed",
-        type=nonnegative_float,
+        type=_speed,
         default=1.0,
         metavar="X",
         help="AVR time per wall time (default 1: real time; 0: as fast as this machine can). The firmware's "
@@ -41,7 +42,7 @@ def register(sub) -> None:
     )
     emu.add_argument(
         "--clock-ppm",
-        type=float,
+        type=_clock_ppm,
         default=0.0,
         metavar="PPM",
         help="clock error of the emulated UNO in ppm (its clock runs 1 + ppm*1e-6 times the host's; default 0)",
@@ -78,6 +79,24 @@ def register(sub) -> None:
         help="stop after this many seconds, s (default: run until Ctrl-C)",
     )
     emu.set_defaults(func=cmd_emulate)
+
+
+def _speed(text: str) -> float:
+    from host_ilc.device.rates import speed_problem
+
+    problem = speed_problem(text, unthrottled=True)  # the check sim:// and emu:// make
+    if problem:
+        raise argparse.ArgumentTypeError(problem.replace("speed=", "", 1))
+    return float(text)
+
+
+def _clock_ppm(text: str) -> float:
+    from host_ilc.device.rates import clock_ppm_problem
+
+    problem = clock_ppm_problem(text)
+    if problem:
+        raise argparse.ArgumentTypeError(problem.replace("clock_ppm=", "", 1))
+    return float(text)
 
 
 def cmd_emulate(args) -> int:

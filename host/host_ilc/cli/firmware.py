@@ -5,7 +5,7 @@ from __future__ import annotations
 import os
 from pathlib import Path
 
-from host_ilc.cli.common import output_dir
+from host_ilc.cli.argtypes import output_dir
 from host_ilc.errors import HostILCError
 
 

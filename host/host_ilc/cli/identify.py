@@ -8,14 +8,8 @@ import sys
 from pathlib import Path
 
 from host_ilc.atomic import write_text
-from host_ilc.cli.common import (
-    nonnegative_float,
-    output_dir,
-    output_file,
-    positive_float,
-    positive_int,
-    signals_interrupt,
-)
+from host_ilc.cli.argtypes import output_dir, output_file
+from host_ilc.cli.common import nonnegative_float, positive_float, positive_int, signals_interrupt
 from host_ilc.cli.live import add_live_options, live_view
 from host_ilc.errors import HostILCError
 from host_ilc.outpath import check_output_dir

@@ -6,6 +6,7 @@ import argparse
 import json
 from pathlib import Path
 
+from host_ilc.cli.argtypes import baud_rate
 from host_ilc.cli.common import EPILOG, positive_float
 
 
@@ -34,7 +35,7 @@ def register(sub) -> None:
     )
     info.add_argument(
         "--baud",
-        type=int,
+        type=baud_rate,
         default=250_000,
         metavar="BAUD",
         help="baud rate (default 250000, 0 %% divisor error at 16 MHz)",

@@ -6,16 +6,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from host_ilc.cli.common import (
-    add_first_trial_option,
-    add_rest_options,
-    nonnegative_float,
-    output_dir,
-    positive_float,
-    positive_int,
-    short_port,
-    signals_interrupt,
-)
+from host_ilc.cli import argtypes, common
 from host_ilc.cli.console import LEARN_DEFAULT_LAW, LEARN_EPILOG, check_floor, stopped_badly
 from host_ilc.cli.live import abortable_ask, add_live_options, live_view
 from host_ilc.errors import HostILCError
@@ -59,7 +50,11 @@ def register(sub) -> None:
         help="reference: S (20 s), M (40 s) or a 't,y' CSV (required)",
     )
     lrn.add_argument(
-        "--duration", type=positive_float, default=None, metavar="S", help="trial length, s (default: the trajectory's)"
+        "--duration",
+        type=common.positive_float,
+        default=None,
+        metavar="S",
+        help="trial length, s (default: the trajectory's)",
     )
     lrn.add_argument(
         "--law",
@@ -71,10 +66,14 @@ def register(sub) -> None:
         "simulate defaults to adaptive in u, as its default linear model is driven by the virtual acceleration u",
     )
     lrn.add_argument(
-        "--gain", type=positive_float, default=None, metavar="G", help="learning gain (default 0.7 for the default law)"
+        "--gain",
+        type=common.positive_float,
+        default=None,
+        metavar="G",
+        help="learning gain (default 0.7 for the default law)",
     )
     lrn.add_argument(
-        "--q-cutoff", type=positive_float, default=None, metavar="HZ", help="Q-filter cutoff, Hz (default 1)"
+        "--q-cutoff", type=common.positive_float, default=None, metavar="HZ", help="Q-filter cutoff, Hz (default 1)"
     )
     lrn.add_argument(
         "--s-rel", type=float, default=None, metavar="W", help="norm-optimal input-change weight (default 1e-3)"
@@ -94,7 +93,7 @@ def register(sub) -> None:
         metavar="{default,paper-table1,PATH.toml}",
         help="nominal plant for the law: a preset or a TOML (default: default)",
     )
-    add_first_trial_option(lrn)
+    common.add_first_trial_option(lrn)
     lrn.add_argument(
         "--gait",
         default=None,
@@ -103,23 +102,23 @@ def register(sub) -> None:
     )
     lrn.add_argument(
         "--trials",
-        type=positive_int,
+        type=common.positive_int,
         default=None,
         metavar="N",
         help="successful trials to play, ITN 0 to N-1 (default 10)",
     )
     lrn.add_argument(
         "--target-maer",
-        type=positive_float,
+        type=common.positive_float,
         default=None,
         metavar="P",
         help="stop below P %% MAER (default: play every trial)",
     )
-    add_rest_options(lrn)
+    common.add_rest_options(lrn)
     lrn.add_argument("--prompt", action="store_true", help="ask the operator before each trial ('reset the robot')")
     lrn.add_argument(
         "--max-failures",
-        type=positive_int,
+        type=common.positive_int,
         default=None,
         metavar="N",
         help="stop after this many failed trials in a row (default 3)",
@@ -133,26 +132,24 @@ def register(sub) -> None:
     )
     lrn.add_argument(
         "--mocap-noise",
-        type=nonnegative_float,
+        type=common.nonnegative_float,
         default=None,
         metavar="CM",
         help="the measurement's noise, standard deviation in cm, for the noise floor in the summary and figures "
         "(default: the sim:// port's mocap_noise_cm, else unknown)",
     )
-    lrn.add_argument("--baud", type=int, default=None, metavar="BAUD", help="baud rate (default: the configuration's)")
+    lrn.add_argument(
+        "--baud", type=argtypes.baud_rate, default=None, metavar="BAUD", help="baud rate (default: the configuration's)"
+    )
     lrn.add_argument(
         "--run-dir",
-        type=output_dir("--run-dir"),
+        type=argtypes.output_dir("--run-dir"),
         default=None,
         metavar="DIR",
         help="where the run is stored (default runs/learn-YYYYMMDD-HHMMSS)",
     )
     lrn.add_argument("--resume", action="store_true", help="continue the run in --run-dir after a crash, kill or stop")
-    lrn.add_argument(
-        "--report",
-        action="store_true",
-        help="at the end, write the report's figures into RUN_DIR/report (host-ilc report)",
-    )
+    lrn.add_argument("--report", action="store_true", help="at the end, write the figures into RUN_DIR/report")
     lrn.add_argument(
         "--force",
         action="store_true",
@@ -170,7 +167,9 @@ def cmd_learn(args) -> int:
         raise HostILCError("--resume needs --run-dir DIR, the run to continue")
     what = f"resuming {args.run_dir}" if args.resume else f"trajectory {Path(str(args.trajectory)).name}"
     room = 79 - len(f"host-ilc learn: {what} on ; starting …")
-    say_early(f"host-ilc learn: {what}" + (f" on {short_port(args.port, room)}" if args.port else "") + "; starting …")
+    say_early(
+        f"host-ilc learn: {what}" + (f" on {common.short_port(args.port, room)}" if args.port else "") + "; starting …"
+    )
 
     import time as _time
 
@@ -186,9 +185,7 @@ def cmd_learn(args) -> int:
 
     frozen_keys = ("config", "trajectory", "law", "gain", "q_cutoff", "s_rel", "r_rel", "domain", "duration", "plant",
                    "gait", "mocap_noise", "first_trial")  # fmt: skip
-    if args.resume:
-        if args.run_dir is None:
-            raise HostILCError("--resume needs --run-dir DIR, the run to continue")
+    if args.resume:  # (--run-dir was checked above)
         given = [k for k in frozen_keys if getattr(args, k) is not None]
         if given:
             raise HostILCError(
@@ -275,7 +272,7 @@ def cmd_learn(args) -> int:
             for line in header(plan, args.port, link.info.firmware, run.path):
                 say(line)
         try:
-            with signals_interrupt():
+            with common.signals_interrupt():
                 out = learn(link, source, plan, run, prog, report_line, status_line, abortable_ask(hub), live=hub)
         except KeyboardInterrupt:
             status_line.clear()

@@ -6,7 +6,8 @@ import argparse
 import json
 from pathlib import Path
 
-from host_ilc.cli.common import output_file, positive_float
+from host_ilc.cli.argtypes import output_file
+from host_ilc.cli.common import positive_float
 from host_ilc.errors import HostILCError
 
 EPILOG = """\

@@ -5,7 +5,7 @@ from __future__ import annotations
 import sys
 
 from host_ilc.atomic import write_text
-from host_ilc.cli.common import output_file
+from host_ilc.cli.argtypes import output_file
 
 
 def register(sub) -> None:

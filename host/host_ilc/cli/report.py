@@ -6,7 +6,8 @@ import argparse
 import json
 from pathlib import Path
 
-from host_ilc.cli.common import EPILOG, iteration_list, output_dir
+from host_ilc.cli.argtypes import output_dir
+from host_ilc.cli.common import EPILOG, iteration_list
 
 
 def register(sub) -> None:

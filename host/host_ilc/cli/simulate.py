@@ -6,13 +6,13 @@ import argparse
 import json
 from pathlib import Path
 
+from host_ilc.cli.argtypes import output_dir
 from host_ilc.cli.common import (
     EPILOG,
     add_trajectory_and_law,
     iteration_list,
     law_from_args,
     nonnegative_float,
-    output_dir,
     positive_float,
     positive_int,
     trial_grid,

@@ -6,6 +6,7 @@
 - :mod:`~host_ilc.device.simdevice`: the simulated device (``sim://``) and its pseudo-terminal server;
 - :mod:`~host_ilc.device.native`: the firmware's C core compiled for this machine (``native://``);
 - :mod:`~host_ilc.device.emulator`: the flashed ELF in simavr on a pseudo-terminal (``emu://``);
+- :mod:`~host_ilc.device.rates`: the speed and clock_ppm options of the stand-ins, checked once for all of them;
 - :mod:`~host_ilc.device.cache`: where the native core, the harness and the emulated firmware are built.
 
 Imports :mod:`host_ilc.protocol`, :mod:`host_ilc.firmware` (the stand-ins run generated firmware),

@@ -329,6 +329,8 @@ class Link:
         HandshakeError, SpecMismatch
             No HELLO, or a device generated from another protocol spec.
         """
+        if isinstance(baud, bool) or not isinstance(baud, int) or baud <= 0:  # sim:// would ignore it silently
+            raise PortError(f"{url}: baud={baud!r} is not a baud rate; give a positive whole number, e.g. 250000")
         try:
             port = serial.serial_for_url(url, baudrate=baud, timeout=0.02, write_timeout=2.0)
         except (serial.SerialException, ValueError, OSError) as exc:

@@ -327,6 +327,11 @@ class Emulator:
     def __init__(self, config: RobotConfig, speed: float = 1.0, clock_ppm: float = 0.0, reset_on_open: bool = True,
                  log: Path | None = None, elf: Path | None = None, dac_address: int | None = None,
                  bootloader: bool = False):  # fmt: skip
+        from host_ilc.device.rates import clock_ppm_problem, speed_problem
+
+        problem = speed_problem(speed, unthrottled=True) or clock_ppm_problem(clock_ppm)
+        if problem:  # before the harness sees it: one line, not its usage text
+            raise EmulatorError(f"the emulator's {problem}")
         missing = missing_tools()
         if missing:
             raise EmulatorError(

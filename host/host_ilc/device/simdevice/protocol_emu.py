@@ -38,10 +38,13 @@ def parse_url(url: str) -> tuple[str, float, float, str | None]:
         raise SerialException(unknown_option(url, "emu", unknown[0], OPTIONS))
     if not opts.get("config"):
         raise SerialException(f"{url}: say which firmware to emulate: emu://?config=robot.toml")
-    try:
-        return opts["config"], float(opts.get("speed", 1.0)), float(opts.get("clock_ppm", 0.0)), opts.get("elf") or None
-    except ValueError:
-        raise SerialException(f"{url}: speed and clock_ppm must be numbers") from None
+    from host_ilc.device.rates import clock_ppm_problem, speed_problem
+
+    speed, ppm = opts.get("speed", "1"), opts.get("clock_ppm", "0")
+    problem = speed_problem(speed, unthrottled=True) or clock_ppm_problem(ppm)  # as sim:// and host-ilc emulate
+    if problem:
+        raise SerialException(f"{url}: option {problem}")
+    return opts["config"], float(speed), float(ppm), opts.get("elf") or None
 
 
 class Serial(SerialBase):

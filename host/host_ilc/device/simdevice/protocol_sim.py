@@ -207,10 +207,9 @@ def _apply_planar(config: SimConfig, options: dict, url: str) -> None:
     config.start_pose = (start[0], start[1], math.radians(start[2]))
 
 
-#: option -> (lowest, highest) it may take, both included; every value must also be finite.
+#: option -> (lowest, highest) it may take, both included; every value must also be finite (speed and
+#: clock_ppm: :mod:`host_ilc.device.rates`, shared with emu:// and host-ilc emulate).
 BOUNDS = {
-    "clock_ppm": (-100_000.0, 100_000.0),
-    "speed": (1e-3, 1000.0),
     "host_silence_s": (0.05, 3600.0),
     "mocap_noise_cm": (0.0, 10.0),
     "vmax_kv": (1e-6, 100.0),
@@ -237,6 +236,11 @@ def _check_options(url: str, config: SimConfig, link: dict) -> None:
     values = {key: getattr(config, attr) for key, attr in {**FLOAT_OPTIONS, **INT_OPTIONS}.items()}
     values.update(latency_ms=link["latency_s"] * 1000, jitter_ms=link["jitter_s"] * 1000, corrupt=link["corrupt"],
                   drop=link["drop"], boot_ms=config.boot_s * 1000)  # fmt: skip
+    from host_ilc.device.rates import clock_ppm_problem, speed_problem
+
+    problem = speed_problem(config.speed) or clock_ppm_problem(config.clock_ppm)  # as emu:// and emulate
+    if problem:
+        raise SimURLError(f"{url}: option {problem}")
     for key, (lo, hi) in BOUNDS.items():
         value = values[key]
         if not (math.isfinite(value) and lo <= value <= hi):

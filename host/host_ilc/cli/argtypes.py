@@ -1,0 +1,58 @@
+"""argparse types for what a command writes to and the link it opens: checked when the command starts.
+
+Standard library only at import time (as every module of :mod:`host_ilc.cli`).
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+
+def output_dir(option: str):
+    """An argparse type: a directory to write into, checked when the command starts (before any trial)."""
+
+    def parse(text: str) -> Path:
+        from host_ilc.outpath import OutputPathError, check_output_dir
+
+        try:
+            return check_output_dir(text, option)
+        except OutputPathError as exc:
+            raise argparse.ArgumentTypeError(str(exc).removeprefix(f"{option} ")) from None
+
+    parse.__name__ = "directory"
+    return parse
+
+
+def output_file(option: str):
+    """An argparse type: a file to write, checked when the command starts (before any trial)."""
+
+    def parse(text: str) -> Path:
+        from host_ilc.outpath import OutputPathError, check_output_file
+
+        try:
+            return check_output_file(text, option)
+        except OutputPathError as exc:
+            raise argparse.ArgumentTypeError(str(exc).removeprefix(f"{option} ")) from None
+
+    parse.__name__ = "file"
+    return parse
+
+
+#: the baud rates a generated firmware can be made for ([board] baud in the robot configuration)
+BAUD_RANGE = (1200, 250_000)
+
+
+def baud_rate(text: str) -> int:
+    """An argparse type: a baud rate the firmware can run at (the range ``[board] baud`` allows)."""
+    lo, hi = BAUD_RANGE
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a whole number of baud, e.g. 250000") from None
+    if not lo <= value <= hi:
+        raise argparse.ArgumentTypeError(
+            f"{value} baud is outside {lo}..{hi}, the rates a generated firmware runs at; use the configuration's "
+            "[board] baud (250000 by default)"
+        )
+    return value
