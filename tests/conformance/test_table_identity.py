@@ -167,3 +167,31 @@ def test_an_arm_acknowledged_with_another_length_is_aborted_at_once(link):
     link._take_reply = real
     st = link.status()
     assert st["state"] not in (DeviceState.ARMED, DeviceState.RUNNING) and (st["output_code"], st["feet"]) == (0, 0)
+
+
+def test_a_stale_chunk_resent_over_a_received_region_is_caught_at_commit(link):
+    """BEGIN(t), chunks 0 and 28 of t, chunk 0 of the *previous* table (a stale frame, e.g. a late duplicate),
+    chunk 56 of t, COMMIT(t): the device holds another table than t, so COMMIT must be refused and t never
+    armed. (The running CRC computed as the chunks arrive in order must be dropped when a chunk lands on a
+    region already received; otherwise COMMIT verifies the CRC of the bytes first received, not of the table.)"""
+    previous = codes_of(link, 70, seed=21)
+    link.upload_lut(previous)
+    t = codes_of(link, 70, seed=22)
+    assert not np.array_equal(t[:PER_CHUNK], previous[:PER_CHUNK])
+    link.request("LUT_BEGIN", **table_name(t))
+    for off in (0, PER_CHUNK):
+        assert link.request("LUT_CHUNK", offset=off, tail=[int(c) for c in t[off : off + PER_CHUNK]])["value"] == (
+            off + PER_CHUNK
+        )
+    link.request("LUT_CHUNK", offset=0, tail=[int(c) for c in previous[:PER_CHUNK]])  # the stale one
+    link.request("LUT_CHUNK", offset=2 * PER_CHUNK, tail=[int(c) for c in t[2 * PER_CHUNK :]])
+    with pytest.raises(DeviceError) as err:
+        link.request("LUT_COMMIT", **table_name(t))
+    assert err.value.code == ErrorCode.CRC_MISMATCH, err.value
+    assert link.status()["lut_state"] != LutState.VERIFIED
+    link.upload_feet([])
+    with pytest.raises(DeviceError) as err:
+        arm_soon(link, 100_000, table=name(t))
+    assert err.value.code in (ErrorCode.NOT_READY, ErrorCode.WRONG_TABLE)
+    link.upload_lut(t)  # a clean upload of t then verifies and arms
+    assert_holds_only(link, t, others=[previous])
