@@ -241,6 +241,7 @@ class EmulatorLog:
     status: list[tuple[int, float, float]] = field(default_factory=list)  # (cycle, wall s, speed)
     lags: list[tuple[int, float]] = field(default_factory=list)  # (cycle, ms behind the pace)
     stack: list[tuple[int, int, int]] = field(default_factory=list)  # (cycle, bytes never reached, deepest use)
+    pokes: list[tuple[int, int, int]] = field(default_factory=list)  # (cycle, data address, byte) poked
     _offset: int = 0
     _partial: str = ""
 
@@ -285,6 +286,8 @@ class EmulatorLog:
             self.hangs.append((int(f[0]), f[1]))
         elif kind == "K":
             self.stack.append((int(f[0]), int(f[1]), int(f[2])))
+        elif kind == "W":
+            self.pokes.append((int(f[0]), int(f[1], 16), int(f[2], 16)))
         elif kind == "L":
             self.lags.append((int(f[0]), float(f[1])))
         elif kind == "S":
@@ -411,6 +414,28 @@ class Emulator:
             time.sleep(0.01)
         _c, free, used = self.log.stack[-1]
         return free, used
+
+    def poke(self, address: int, data: bytes, timeout: float = 2.0) -> None:
+        """Write ``data`` into the AVR's data space at ``address`` (SRAM starts at 0x100), as flipped RAM cells
+        would, and return once the harness has done it: how tests reach the firmware's last lines of defence."""
+        before = len(self.log.update().pokes)
+        for i, byte in enumerate(bytes(data)):
+            self.command(f"poke {address + i:x} {byte:x}")
+        deadline = time.monotonic() + timeout
+        while len(self.log.update().pokes) < before + len(data):
+            if time.monotonic() > deadline:
+                raise EmulatorError(f"the harness did not confirm the poke at 0x{address:x}")
+            time.sleep(0.005)
+
+    def symbol(self, name: str) -> tuple[int, int]:
+        """(data-space address, size in bytes) of the ELF's RAM variable ``name`` (a static one too), from
+        ``avr-nm``; LTO's suffixes (``name.lto_priv.0``) are matched."""
+        out = subprocess.run(["avr-nm", "-S", str(self.elf)], check=True, capture_output=True, text=True).stdout
+        for line in out.splitlines():
+            parts = line.split()
+            if len(parts) == 4 and parts[2] in "bBdD" and parts[3].split(".")[0] == name:
+                return int(parts[0], 16) - 0x800000, int(parts[1], 16)
+        raise EmulatorError(f"no RAM symbol {name!r} in {self.elf}")
 
     def hang(self, interrupts_off: bool = True) -> None:
         self.command("hang" if interrupts_off else "spin")

@@ -15,8 +15,9 @@
  *   the bootloader writes the flash itself (SPM), so avrdude can upload through the pseudo-terminal;
  * - takes commands, one per line, from `--control-fd N`: "reset" (external reset), "hang" (the CPU
  *   spins with interrupts off), "spin" (the main program spins, interrupts stay as they are),
- *   "stack" (record the stack's deepest use so far), "quit". End of file on the control fd quits
- *   too (the parent is gone).
+ *   "stack" (record the stack's deepest use so far), "poke ADDR VALUE" (write one byte of the data space,
+ *   hex, as a flipped RAM cell would: the tests' way past the firmware's own checks), "quit". End of file
+ *   on the control fd quits too (the parent is gone).
  *
  * Build: gcc -O2 harness.c $(pkg-config --cflags --libs simavrparts simavr) -lelf -lpthread -lutil
  *
@@ -36,6 +37,7 @@
  *                                         use (--stack-paint-start _end; on "stack" and at exit)
  *   S <cycle> <wall_s> <speed>            a status line every second of AVR time
  *   L <cycle> <lag_ms>                    the run fell more than 1 ms behind the pace here (host too busy)
+ *   W <cycle> <addr> <value>              a byte of the data space was poked (hex; "poke")
  */
 #define _GNU_SOURCE
 #include <errno.h>
@@ -430,6 +432,16 @@ static void log_stack(void) {
     logline("K %llu %ld %ld\n", (unsigned long long)avr->cycle, a - paint_start, top - a + 1);
 }
 
+static void poke(const char *args) {
+    unsigned addr, value;
+    if (sscanf(args, "%x %x", &addr, &value) != 2 || addr > avr->ramend || value > 0xFFu) {
+        fprintf(stderr, "hilc-emu: poke needs ADDR VALUE in hex, ADDR <= %x and VALUE <= ff\n", avr->ramend);
+        return;
+    }
+    avr->data[addr] = (uint8_t)value;
+    logline("W %llu %x %x\n", (unsigned long long)avr->cycle, addr, value);
+}
+
 static char ctl_buf[256];
 static size_t ctl_len;
 static void service_control(void) {
@@ -446,7 +458,8 @@ static void service_control(void) {
         else if (!strcmp(ctl_buf, "spin")) inject_hang(0);
         else if (!strcmp(ctl_buf, "quit")) stop_requested = 1;
         else if (!strcmp(ctl_buf, "stack")) log_stack();
-        else if (ctl_buf[0]) fprintf(stderr, "hilc-emu: unknown command '%s' (reset, hang, spin, quit)\n", ctl_buf);
+        else if (!strncmp(ctl_buf, "poke ", 5)) poke(ctl_buf + 5);
+        else if (ctl_buf[0]) fprintf(stderr, "hilc-emu: unknown command '%s' (reset, hang, spin, stack, poke, quit)\n", ctl_buf);
         size_t used = (size_t)(nl - ctl_buf) + 1;
         memmove(ctl_buf, ctl_buf + used, ctl_len - used);
         ctl_len -= used;
