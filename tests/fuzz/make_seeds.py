@@ -27,6 +27,26 @@ def frame(op: int, seq: int, payload: bytes) -> bytes:
     return bytes([op, seq, len(payload)]) + payload
 
 
+DEFINE, BEGIN_SLOT, CHUNK_SLOT, COMMIT_SLOT, ARM_SLOT = 0x34, 0x35, 0x36, 0x37, 0x38
+PER_CHUNK = 28
+
+
+def define(slot: int, knots: int, seed: int) -> bytes:
+    return bytes([DEFINE, slot, knots - 2, seed])
+
+
+def chunked(slot: int, knots: int, order=None) -> bytes:
+    """A slot's upload frame by frame: BEGIN, the chunks (in ``order``, default ascending), COMMIT."""
+    order = range(-(-knots // PER_CHUNK)) if order is None else order
+    return (
+        bytes([BEGIN_SLOT, slot]) + b"".join(bytes([CHUNK_SLOT, slot, k]) for k in order) + bytes([COMMIT_SLOT, slot])
+    )
+
+
+def arm(slot: int) -> bytes:
+    return bytes([ARM_SLOT, slot, 0])
+
+
 SEEDS = {
     "play": upload(50) + bytes([ARM, 0, 0]) + wait(2500),
     "abort": upload(50) + bytes([ARM, 0, 0]) + wait(700) + frame(ABORT, 200, b"") + wait(400),
@@ -38,6 +58,13 @@ SEEDS = {
     + bytes([ARM, 0, 0]) + wait(2000),
     "chunk-while-running": upload(60) + bytes([ARM, 0, 0]) + wait(700) + frame(LUT_CHUNK, 150, b"\x00\x00\x10\x00") + wait(2000),
     "garbage": bytes([0x50]) + bytes(range(7, 23)) + upload(10) + bytes([ARM, 0, 0]) + wait(700),
+    # whole uploads frame by frame, of two tables of one length (what learn does trial after trial)
+    "two-tables": define(0, 70, 1) + define(1, 70, 2) + chunked(0, 70) + arm(0) + wait(3200)
+    + chunked(1, 70) + arm(1) + wait(3200),
+    "resent-frames": define(0, 70, 3) + define(1, 70, 4) + chunked(0, 70) + bytes([BEGIN_SLOT, 1, BEGIN_SLOT, 1])
+    + bytes([CHUNK_SLOT, 1, 0, CHUNK_SLOT, 1, 1, CHUNK_SLOT, 1, 1, CHUNK_SLOT, 1, 2, COMMIT_SLOT, 1, COMMIT_SLOT, 1])
+    + arm(1) + wait(3200),
+    "out-of-order": define(2, 90, 5) + chunked(2, 90, order=[3, 1, 0, 2]) + arm(2) + wait(4000),
 }  # fmt: skip
 
 if __name__ == "__main__":
