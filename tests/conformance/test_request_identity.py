@@ -12,10 +12,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from host_ilc.device.link import DeviceTimeout, LinkError
+from host_ilc.device.link import DeviceError, DeviceTimeout, LinkError
 from host_ilc.protocol.codec import decode, encode
 from host_ilc.protocol.framing import FrameDecoder
-from host_ilc.protocol.spec import SPEC, DeviceState, LutState
+from host_ilc.protocol.spec import SPEC, DeviceState, ErrorCode, LutState
 
 from .conftest import LossyWrites, arm_soon
 
@@ -103,3 +103,34 @@ def test_the_seq_counter_never_uses_zero(link):
     link.upload_feet([])
     arm_soon(link, 100_000)
     link.abort()
+
+
+def test_a_resent_arm_is_stamped_anew(link):
+    """The first ARM frame is lost; its resend, a reply timeout later, carries a new start time as far ahead
+    as the first did, and the device plays from that one (TRIAL_STARTED says which)."""
+    import time
+
+    a = np.arange(20) % (link.info.vmax_code + 1)
+    link.upload_lut(a)
+    link.upload_feet([])
+    for lead_us in (150_000, 600_000, 2_400_000):  # a loaded host: a longer lead
+        base_us, base_host = link.device_now_us(), time.monotonic()
+        stamps = []
+
+        def start_us(base_us=base_us, base_host=base_host, lead_us=lead_us, stamps=stamps):
+            stamps.append((base_us + int((time.monotonic() - base_host) * 1e6) + lead_us) % (1 << 32))
+            return stamps[-1]
+
+        try:
+            with LossyWrites(link, drop={0}):
+                sent = link.arm(start_us)
+            break
+        except DeviceError as err:
+            if err.code != ErrorCode.START_IN_PAST:
+                raise
+    assert len(stamps) >= 2 and sent == stamps[-1] != stamps[0]
+    started = link.wait_event("TRIAL_STARTED", timeout=5)
+    period_us = 1e6 / link.info.output_rate_hz  # the firmware starts on its own tick (micros() counts by 4 µs)
+    assert abs(((started["start_us"] - sent + (1 << 31)) % (1 << 32)) - (1 << 31)) < period_us
+    assert abs(((sent - stamps[0] + (1 << 31)) % (1 << 32)) - (1 << 31)) > 0.2e6  # not the lost frame's
+    link.wait_event("TRIAL_DONE", timeout=10)

@@ -114,12 +114,12 @@ class ReplyMismatch(LinkError):
 class DeviceError(LinkError):
     """The device refused a request (see :attr:`code`)."""
 
-    def __init__(self, request: str, code: int, detail: int):
+    def __init__(self, request: str, code: int, detail: int, hint: str | None = None):
         self.request = request
         self.code = ErrorCode(code) if code in ErrorCode._value2member_map_ else code
         self.detail = detail
         name = self.code.name if isinstance(self.code, ErrorCode) else f"code {code}"
-        advice = ERROR_ADVICE.get(self.code, "see the protocol spec")
+        advice = hint or ERROR_ADVICE.get(self.code, "see the protocol spec")
         super().__init__(f"device refused {request}: {name} (detail {detail}): {advice}.")
 
 
@@ -468,8 +468,12 @@ class Link:
                     boot_reason=reason,
                 )
 
-    def request(self, name: str, tail=(), expect: int | None = None, **values) -> Frame:
+    def request(self, name: str, tail=(), expect: int | None = None, restamp=None, **values) -> Frame:
         """Send one request and return its reply, retrying with backoff.
+
+        ``restamp``, if given, is called before every send (the first and each resend) and returns fields that
+        replace ``values``' (ARM's start time: a resend then starts as far ahead as the first did). A resend
+        keeps the seq, so a device that did get the first answers the resend with its cached reply.
 
         A reply counts only when it is the request's own (its type, and for ACK and ERROR the request's type
         in ``ref_type``): one with the same seq but another type is a stale reply from 255 requests ago and is
@@ -487,10 +491,14 @@ class Link:
         seq = self._next_seq()
         self._replies.pop(seq, None)  # a stale duplicate reply from 255 requests ago
         frame_bytes = encode(name, seq, tail=tail, **values)
+
+        def send() -> None:
+            self._write(frame_bytes if restamp is None else encode(name, seq, tail=tail, **{**values, **restamp()}))
+
         wait = self.reply_timeout
         attempts = 0
         for _attempt in range(self.retries + 1):
-            self._write(frame_bytes)
+            send()
             attempts += 1
             last_write = self.clock()
             garbled = self._garbled
@@ -507,7 +515,7 @@ class Link:
                 # the device reported a frame it could not read: perhaps ours, so resend at once, but at most
                 # every 20 ms (a burst of such reports from earlier line garbage must not flood the line)
                 if self._garbled != garbled and self.clock() - last_write >= 0.02:
-                    self._write(frame_bytes)
+                    send()
                     attempts += 1
                     last_write = self.clock()
                     garbled = self._garbled
@@ -727,9 +735,13 @@ class Link:
                     entry[2] = now + entry[4]
                     self._write(entry[1])
 
-    def arm(self, start_us: int, table: tuple[int, int] | None = None) -> None:
+    def arm(self, start_us, table: tuple[int, int] | None = None) -> int:
         """Schedule knot 0 of the table ``table`` (length, CRC-32; default: the one :meth:`upload_lut`
-        verified, :attr:`table`) at device time ``start_us`` (uint32 µs).
+        verified, :attr:`table`) at device time ``start_us`` (uint32 µs); returns the start time last sent.
+
+        ``start_us`` may be a callable, called at every send: a resent ARM (its first frame lost) is then
+        stamped anew, as far ahead as the first, instead of arriving after its start time. Whichever ARM the
+        device took, its TRIAL_STARTED event reports the start it plays from.
 
         The device refuses to arm any other table (WRONG_TABLE) or none (NOT_READY): it can never play a
         table other than the one named.
@@ -745,13 +757,18 @@ class Link:
         if table is None:
             raise LinkError("no verified table to arm: upload one first (upload_lut), since a reset forgets it")
         length, crc32 = table
+        sent = []
+
+        def stamp() -> dict:
+            sent.append(int(start_us() if callable(start_us) else start_us) & 0xFFFFFFFF)
+            return {"start_us": sent[-1]}
+
         try:
-            self.request(
-                "ARM", expect=int(length), start_us=int(start_us) & 0xFFFFFFFF, length=int(length), crc32=crc32
-            )
+            self.request("ARM", expect=int(length), restamp=stamp, start_us=0, length=int(length), crc32=crc32)
         except ReplyMismatch:
             self.abort()  # the device armed, but not as meant: stop it before it plays
             raise
+        return sent[-1]
 
     def abort(self) -> None:
         """Stop any trial: output zero, feet off."""

@@ -36,7 +36,7 @@ from host_ilc.errors import HostILCError
 from host_ilc.lab.paths import FloorPath
 from host_ilc.lab.pose import Pose
 from host_ilc.lab.rundir import lock_dir, read_csv
-from host_ilc.lab.trial import TrialClock
+from host_ilc.lab.trial import TrialClock, arm_ahead
 from host_ilc.learning.stepping import Step, StepModel, choose, update_offsets
 from host_ilc.protocol.spec import DoneReason
 from host_ilc.robot.gait import Gait, turning_points
@@ -135,9 +135,9 @@ def play_cycle(link, clock: TrialClock, level_table, codes, events, lead_s: floa
     link.upload_feet(events)
     clock.refresh(link, 1)
     fit = clock.sync.fit()
-    start_host = time.monotonic() + lead_s
     link.events.clear()
-    link.arm(int(fit.host_to_device_us(start_host)))
+    notes: list[str] = []
+    start_host, _start_us = arm_ahead(link, fit, lead_s, notes=notes)  # a lost ARM or a stall: armed again
     t_armed = time.monotonic()
     started = link.wait_event("TRIAL_STARTED", timeout=lead_s + 2.0, beat=lambda: clock.ping(link))
     knot0 = float(fit.device_us_to_host(int(started["start_us"]), near_host_s=start_host))
@@ -165,6 +165,7 @@ def play_cycle(link, clock: TrialClock, level_table, codes, events, lead_s: floa
         "end_host_s": end_host,
         "done": dict(done.fields),
         "events": events_seen,
+        "notes": notes,
     }
 
 

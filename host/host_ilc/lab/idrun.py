@@ -93,6 +93,8 @@ def _play_signals(link, config, signals, source, run: RunDir, say, rest_s, v_max
                 live.check_abort()
 
         res = run_trial(link, number, codes, [], source, clock, on_playing=on_playing, watch=watch)
+        for note in res.notes:
+            say(f"trial {number}: {note}")
         if watch is not None:
             row = {"itn": number, "attempt": 0, "status": res.status, "maer": None, "true_maer": None,
                    "reason": res.reason, "role": role, "signal": exc.name}  # fmt: skip

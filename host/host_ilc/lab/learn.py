@@ -383,6 +383,8 @@ def play_probe(link, source, plan: Plan, run: RunDir, clock, say, on_playing=Non
         settle_first(link, source, s, say)
         res = run_trial(link, 0, codes, [], source, clock, s.lead_s, s.sync_pings, on_playing=on_playing)
         refuse_off_rest(res, s)  # the fit starts the model at rest
+        for note in res.notes:
+            say(f"probe trial: {note}")
         if res.status == "ok" and res.y is not None:
             meta, csvs = res.files()
             meta.update(role="probe", signal=exc.name, attempt=attempt)
@@ -793,6 +795,8 @@ def _trials(link, source, plan: Plan, run: RunDir, prog: Progress, say, status, 
             watch=watch,
         )
         refuse_off_rest(res, s)  # nothing is learned from a refused trial; the same input plays again
+        for note in res.notes:  # what went wrong and was recovered, e.g. ARM armed again with a longer lead
+            say(f"ITN {prog.iteration}: {note}")
         score = true_score = extra = None
         t_update = time.monotonic()
         if res.status == "ok":

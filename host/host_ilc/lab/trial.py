@@ -26,7 +26,54 @@ from host_ilc.lab.measure import (
     frames_on_trial_time,
     unix_minus_monotonic,
 )
-from host_ilc.protocol.spec import DoneReason
+from host_ilc.protocol.spec import DoneReason, ErrorCode
+
+#: The longest lead an ARM is retried with after START_IN_PAST, s: a host stalled longer fails the trial.
+ARM_MAX_LEAD_S = 2.0
+
+
+def arm_ahead(link, fit, lead_s: float, max_lead_s: float = ARM_MAX_LEAD_S, notes: list | None = None):
+    """Arm the verified table ``lead_s`` host seconds ahead; returns ``(start_host_s, start_us)`` as armed.
+
+    Every send of ARM is stamped when it is written (:meth:`Link.arm` with a callable), so a lost ARM frame
+    costs its resend, not the trial. If the device still gets ARM after its start (START_IN_PAST: a host
+    stalled between stamping and writing, or a line slower than the lead), it is armed again with twice the
+    lead, up to ``max_lead_s``; each retry is said in ``notes``. Only a START_IN_PAST at ``max_lead_s`` is
+    raised (as the :class:`DeviceError` it is).
+
+    Parameters
+    ----------
+    fit : ClockFit
+        The clock fit that maps host time to device µs.
+    lead_s, max_lead_s : float
+        The first lead and the longest, host s.
+    """
+    lead = lead_s
+    while True:
+        stamp: dict = {}
+
+        def start_us(lead=lead, stamp=stamp) -> int:
+            stamp["host"] = time.monotonic() + lead
+            stamp["us"] = int(fit.host_to_device_us(stamp["host"]))
+            return stamp["us"]
+
+        try:
+            link.arm(start_us)
+            return stamp["host"], stamp["us"]
+        except DeviceError as exc:
+            if exc.code != ErrorCode.START_IN_PAST or lead >= max_lead_s:
+                if exc.code == ErrorCode.START_IN_PAST:
+                    raise DeviceError(exc.request, exc.code, exc.detail, hint=(
+                        f"ARM reached the device after its start even with a {lead * 1000:.0f} ms lead (the "
+                        f"longest tried): the host stalled longer than that, or the line is that slow"
+                    )) from None  # fmt: skip
+                raise
+            lead = min(2 * lead, max_lead_s)
+            if notes is not None:
+                notes.append(
+                    f"ARM reached the device after its start (a lost frame or a stalled host): armed again with "
+                    f"a {lead * 1000:.0f} ms lead"
+                )
 
 
 @dataclass
@@ -49,6 +96,7 @@ class TrialResult:
     frames: tuple[np.ndarray, np.ndarray] | None = None  # (trial time s, x cm) of every frame inside the trial
     clock: dict | None = None
     durations: dict[str, float] = field(default_factory=dict)
+    notes: list[str] = field(default_factory=list)  # what went wrong and was recovered (e.g. ARM retried)
 
     def files(self) -> tuple[dict, dict[str, dict[str, np.ndarray]]]:
         """What every stored trial records about its playback: ``trial.json`` fields and the measurement's CSVs
@@ -66,6 +114,7 @@ class TrialResult:
             "clock": self.clock,
             "durations": self.durations,
             "events": self.events,
+            "notes": self.notes,
         }
         csvs: dict[str, dict[str, np.ndarray]] = {}
         m = self.measurement
@@ -125,13 +174,16 @@ def run_trial(
     end_pings: int = 3,
     on_playing=None,
     watch=None,
+    max_lead_s: float = ARM_MAX_LEAD_S,
 ) -> TrialResult:
     """Play ``codes`` (the LUT, output codes) with the foot sequence ``feet`` and measure the trial.
 
     Parameters
     ----------
     lead_s : float
-        Host seconds between arming and knot 0 (covers the ARM round trip).
+        Host seconds between arming and knot 0 (covers the ARM round trip; a resent ARM is stamped anew).
+    max_lead_s : float
+        After START_IN_PAST the trial is armed again with twice the lead, up to this (:func:`arm_ahead`).
     sync_pings : int
         Pings before arming (the clock sync keeps earlier trials' pings too).
     beat_s : float
@@ -168,12 +220,10 @@ def run_trial(
         fit = clock.sync.fit()
         lap("sync_s")
         source.before_trial(trial)
-        start_host = time.monotonic() + lead_s
-        start_us = int(fit.host_to_device_us(start_host))
+        start_host, start_us = arm_ahead(link, fit, lead_s, max_lead_s, result.notes)
         per_knot = np.arange(len(codes)) / info.knot_rate_hz  # device s after knot 0
         knot_host = start_host + per_knot / fit.rate
         result.timing = TrialTiming(trial, start_us, info.knot_rate_hz, knot_host, unix_minus_monotonic())
-        link.arm(start_us)
         lap("arm_s")
         duration_host = float(knot_host[-1] - knot_host[0])
         started = link.wait_event("TRIAL_STARTED", timeout=lead_s + 2.0, beat=lambda: clock.ping(link))
