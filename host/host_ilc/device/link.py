@@ -651,6 +651,7 @@ class Link:
             ErrorCode.WRONG_TABLE,
         )
         self.table = None
+        refused_in_transit = None  # OVER_VMAX or TOO_LARGE for a table the host checked: a frame corrupted on the way
         for _round in range(self.retries + 1):
             try:
                 self._pipeline(frames, window)
@@ -658,7 +659,15 @@ class Link:
                 return self.table
             except (DeviceError, ReplyMismatch) as exc:
                 # a lost BEGIN or chunk shows up as one of these: let the line drain and stream it all again
-                if isinstance(exc, DeviceError) and exc.code not in restartable:
+                if isinstance(exc, DeviceError) and exc.code in (ErrorCode.OVER_VMAX, ErrorCode.TOO_LARGE):
+                    # every code is within 0..vmax_code and the length within the capacity (checked above), so
+                    # the device read another table than the one sent: a frame changed on the line whose CRC-16
+                    # still held. Once is bad luck: upload again from BEGIN; twice is the line or the device
+                    if refused_in_transit is not None:
+                        raise DeviceError(exc.request, exc.code, exc.detail, hint=_refused_in_transit(
+                            exc, int(table.size), int(codes.max()), info)) from None  # fmt: skip
+                    refused_in_transit = exc
+                elif isinstance(exc, DeviceError) and exc.code not in restartable:
                     raise
                 self._pump(2 * self.reply_timeout)
                 self._replies.clear()
@@ -847,6 +856,21 @@ def _stand_in_mismatch(url: str, scheme: str, source: str, ours: str, theirs: st
         device = {"sim": "the simulated device", "emu": "the emulated firmware", "native": "the native core"}[scheme]
         what = f"{device} was made from config={given[-1]}, another configuration than --config"
     return f"{url!r} reports another robot configuration ({theirs}) than {ours}: {what}. Use --port '{fixed}'"
+
+
+def _refused_in_transit(exc: DeviceError, length: int, top: int, info: DeviceInfo) -> str:
+    """Why the device refused, twice, a table the host had checked: the advice of that :class:`DeviceError`."""
+    what = (
+        f"a code above its Vmax code {info.vmax_code} at knot {exc.detail}"
+        if exc.code == ErrorCode.OVER_VMAX
+        else f"a table longer than its capacity {info.lut_capacity}"
+    )
+    return (
+        f"the device read {what}, but the table sent has {length} knots and codes up to {top}, within its limits: "
+        "a frame arrived changed with a valid CRC-16, twice (uploaded again from LUT_BEGIN once). The table is "
+        "not at fault: check the USB cable, its ground and electrical noise near the high-voltage amplifier "
+        "(host-ilc info --port ... shows the line's error counts), or the firmware if it persists"
+    )
 
 
 def _check_ack(request: str, reply: Frame, expected: int | None) -> None:
