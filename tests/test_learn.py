@@ -470,29 +470,46 @@ def test_learn_on_a_sim_device_pty_with_csv_takes(tmp_path):
 
 
 @pytest.mark.slow
+def _saved_trials(run_dir) -> int:
+    trials = run_dir / "trials"
+    return len([p for p in trials.iterdir() if not p.name.startswith(".")]) if trials.is_dir() else 0
+
+
 def test_repeated_kills_at_random_moments_then_resume(tmp_path):
-    """Killed at random moments (mid-trial, mid-save, between trials), resumed each time: trials 0..N-1, once each."""
+    """Killed at random moments (mid-trial, mid-save, between trials), resumed each time: trials 0..N-1, once each.
+
+    Each kill comes at a random moment after the attempt has saved a trial of its own (progress is waited for,
+    however long a loaded machine takes, never a fixed time), so every attempt is killed while it works and the
+    outcome does not depend on how fast this machine is.
+    """
     run_dir = tmp_path / "run"
     env = {**os.environ, "PYTHONUNBUFFERED": "1"}
     rng = np.random.default_rng(7)
     first = ["--config", str(ROBOT), "--trajectory", "S", "--trials", "5"]
     kills = 0
     for attempt in range(4):
+        before = _saved_trials(run_dir)
+        if before >= 4:  # leave the last trial to the final resume
+            break
         args = first if attempt == 0 else ["--resume"]
         proc = subprocess.Popen(_learn_cmd(run_dir, *args), stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, env=env)
-        if attempt == 0:  # a run killed before it exists has nothing to resume: kill only once it does
-            deadline = time.monotonic() + 300.0  # however long start-up takes on a loaded machine
-            while not (run_dir / "run.json").exists() and proc.poll() is None and time.monotonic() < deadline:
-                time.sleep(0.05)
-        time.sleep(float(rng.uniform(0.5, 3.0)))  # a trial takes ~2.3 s at speed 10
+        while _saved_trials(run_dir) <= before and proc.poll() is None:  # this attempt's first saved trial
+            time.sleep(0.02)
+        # then a random moment within about one trial (2.3 s at speed 10): the next trial's play, its save, or
+        # the gap between two trials
+        moment = time.monotonic() + float(rng.uniform(0.0, 2.5))
+        while time.monotonic() < moment and proc.poll() is None:
+            time.sleep(0.01)
         if proc.poll() is None:
             proc.send_signal(signal.SIGKILL)
             kills += 1
         proc.wait()
+        err = proc.stderr.read().decode(errors="replace")
+        assert proc.returncode in (0, -signal.SIGKILL), err  # never a crash of its own
     done = subprocess.run(_learn_cmd(run_dir, "--resume", "--json"), capture_output=True, text=True, env=env)
     assert done.returncode == 0, done.stderr
     out = json.loads(done.stdout)
-    assert kills >= 3
+    assert kills >= 2
     assert [r["itn"] for r in out["trials"] if r["status"] == "ok"] == [0, 1, 2, 3, 4]
     assert not [p for p in (run_dir / "trials").iterdir() if p.name.startswith(".")]  # no half-written trial left
     for row in out["trials"]:

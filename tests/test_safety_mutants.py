@@ -164,3 +164,23 @@ def test_resume_refuses_an_edited_input_and_names_the_file(tmp_path, capsys):
 
 def test_errors_from_the_run_directory_are_the_users_to_fix():
     assert issubclass(rundir_module.RunDirError, HostILCError)
+
+
+@pytest.mark.skipif(not HAVE_CC, reason="needs a C compiler for native://")
+def test_the_native_output_log_keeps_every_change_past_65536():
+    """The native shim's output log stopped silently at 65 536 entries; it grows now (or fails loudly)."""
+    from host_ilc.device.native import NativeDevice
+
+    device = NativeDevice(RobotConfig.from_toml(ROBOT))
+    lib = device.lib
+    lib.hilc_platform_output.argtypes = [ctypes.c_uint16]
+    lib.hilc_platform_feet.argtypes = [ctypes.c_uint8]
+    n = 70_000
+    for i in range(n):  # the platform as the core calls it: the output, then the feet; each a change
+        lib.shim_set_time(i * 1000)
+        lib.hilc_platform_output(1 + i % 2)
+        lib.hilc_platform_feet(0)
+    log = device.output_log
+    assert len(log) == n + 1  # the boot entry, then every change
+    assert [code for _t, code, _f in log[-3:]] == [1 + (n - 3) % 2, 1 + (n - 2) % 2, 1 + (n - 1) % 2]
+    assert not lib.shim_log_failed()

@@ -40,6 +40,10 @@ class NativeBuildError(HostILCError, RuntimeError):
     """The firmware core could not be compiled for the host."""
 
 
+class NativeLogError(RuntimeError):
+    """The native core's output record is incomplete (its log could not grow)."""
+
+
 def build(config: RobotConfig, cache_dir: Path | None = None) -> Path:
     """Compile the firmware core with a host shim into a shared library; returns its path (cached by content)."""
     cc = shutil.which("cc") or shutil.which("gcc")
@@ -85,6 +89,7 @@ class NativeDevice:
         lib.hilc_table_get.restype = ctypes.c_uint16
         lib.hilc_table_get.argtypes = [ctypes.c_uint16]
         lib.shim_log_len.restype = ctypes.c_size_t
+        lib.shim_log_failed.restype = ctypes.c_uint8
         lib.shim_reset()  # one library per process: forget an earlier session's bytes and log
         self.period = 1.0 / config.output_rate_hz
         self._buf = ctypes.create_string_buffer(65536)
@@ -149,6 +154,11 @@ class NativeDevice:
 
     @property
     def output_log(self) -> list[tuple[float, int, int]]:
+        if self.lib.shim_log_failed():
+            raise NativeLogError(
+                f"the native core's output log could not grow past {self.lib.shim_log_len()} changes (out of "
+                "memory): the record of the outputs is incomplete"
+            )
         t, code, feet = ctypes.c_uint32(), ctypes.c_uint16(), ctypes.c_uint8()
         out = [(self.boot_host, 0, 0)]
         for i in range(self.lib.shim_log_len()):
