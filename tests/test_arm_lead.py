@@ -57,6 +57,13 @@ class ArmWrites:
         self.link.port.write = self._inner
 
 
+def near(start_us: int, stamp_us: int, link) -> bool:
+    """The device starts from the stamp, on its own µs grid: within one output period (the other stamps are
+    a reply timeout, 250 ms, away)."""
+    diff = (start_us - stamp_us + (1 << 31)) % (1 << 32) - (1 << 31)
+    return abs(diff) < 1e6 / link.info.output_rate_hz
+
+
 def codes(link, n: int = 40) -> np.ndarray:
     return np.linspace(0, link.info.vmax_code // 2, n).round().astype(int)
 
@@ -72,7 +79,7 @@ def test_a_lost_arm_frame_is_resent_stamped_anew_and_the_trial_plays():
         gap_us = (arms.starts[1] - arms.starts[0]) % (1 << 32)
         assert gap_us >= 0.8 * link.reply_timeout * 1e6
         started = next(e for e in res.events if e["name"] == "TRIAL_STARTED")
-        assert started["start_us"] == arms.starts[1] == res.timing.start_us
+        assert near(started["start_us"], arms.starts[1], link) and res.timing.start_us == started["start_us"]
         assert res.notes == []  # recovered by the resend alone
         assert np.max(np.abs(res.y - res.y_true)) < 0.01  # the record is placed on the right start
 
@@ -87,7 +94,7 @@ def test_a_stalled_host_gets_a_longer_lead_and_the_trial_plays():
         assert res.notes and "armed again with a 160 ms lead" in res.notes[0]
         assert all("START_IN_PAST" not in (n or "") for n in [res.reason])
         started = next(e for e in res.events if e["name"] == "TRIAL_STARTED")
-        assert started["start_us"] == arms.starts[-1]
+        assert near(started["start_us"], arms.starts[-1], link)
 
 
 def test_past_the_bound_the_trial_fails_and_says_which_lead_was_tried():
