@@ -15,10 +15,10 @@ import pytest
 
 from conftest import require_emulator
 from host_ilc.device.emulator import F_CPU, Emulator, EmulatorError, EmulatorLog
-from host_ilc.device.link import DeviceReset, Link
+from host_ilc.device.link import DeviceError, DeviceReset, Link
 from host_ilc.firmware.codegen import uno_port
 from host_ilc.firmware.robotconfig import RobotConfig
-from host_ilc.protocol.spec import BootReason, DoneReason
+from host_ilc.protocol.spec import BootReason, DoneReason, ErrorCode
 
 ROBOT = Path(__file__).resolve().parents[1] / "examples" / "robot.toml"
 WRAP = 1 << 32
@@ -58,14 +58,36 @@ def firmware_interpolation(codes, steps: int) -> list[int]:
     return out
 
 
+def _arm_soon(link, lead_us: int) -> int:
+    """Arm ``lead_us`` device µs from now; after START_IN_PAST (a loaded host took longer than the lead between
+    its ping and the ARM) again with twice the lead, up to 4 s: no test depends on an idle CPU."""
+    while True:
+        start = (link.device_now_us() + lead_us) % WRAP
+        try:
+            link.arm(start)
+            return start
+        except DeviceError as err:
+            if err.code != ErrorCode.START_IN_PAST or lead_us > 2_000_000:
+                raise
+            lead_us *= 2
+
+
+def _wait_for(condition, what: str, timeout: float = 60.0) -> None:
+    """Wait until ``condition()`` holds (however long a loaded machine takes, up to ``timeout`` s)."""
+    deadline = time.monotonic() + timeout
+    while not condition():
+        if time.monotonic() > deadline:
+            raise AssertionError(f"{what} did not happen within {timeout:g} s")
+        time.sleep(0.01)
+
+
 def _trial(emu, link, codes, feet, load=False):
     """Play ``codes`` with ``feet``; returns (start_us, done event, output writes, port changes) of the trial."""
     link.upload_lut(codes)
     link.upload_feet(feet)
     n_out, n_port = len(emu.output_writes()), len(emu.log.ports)
-    start = (link.device_now_us() + 150_000) % WRAP
-    link.arm(start)
-    deadline = time.monotonic() + len(codes) / link.info.knot_rate_hz + 5
+    start = _arm_soon(link, 150_000)
+    deadline = time.monotonic() + len(codes) / link.info.knot_rate_hz + 30
     done = None
     while done is None and time.monotonic() < deadline:
         if load:  # keep the UART and its interrupts busy while the table plays
@@ -250,12 +272,14 @@ def _hang_mid_trial(emu, config, code, feet, interrupts_off):
     with Link.open(emu.port) as link:
         link.upload_lut(np.full(5 * config.knot_rate_hz, code))
         link.upload_feet([(0, feet)] if feet else [])
-        link.arm((link.device_now_us() + 100_000) % WRAP)
-        link.wait_event("TRIAL_STARTED", timeout=2)
+        _arm_soon(link, 100_000)
+        link.wait_event("TRIAL_STARTED", timeout=30)
         if feet:
-            link.wait_event("FOOT", timeout=2)
+            link.wait_event("FOOT", timeout=30)
+        hangs = len(emu.log.update().hangs)
         emu.hang(interrupts_off=interrupts_off)
-        time.sleep(config.watchdog_ms / 1e3 * 2 + 0.3)
+        _wait_for(lambda: len(emu.log.update().hangs) > hangs and emu.log.boots[-1][0] > emu.log.hangs[-1][0],
+                  "the watchdog reset after the hang")  # fmt: skip
         with pytest.raises(DeviceReset) as exc:
             link.status()
         assert exc.value.boot_reason == BootReason.WATCHDOG and "watchdog" in str(exc.value)
@@ -291,10 +315,9 @@ def test_host_silence_ends_the_trial_safely(emu, config):
         n = int((config.host_silence_s + 3) * config.knot_rate_hz)
         link.upload_lut(np.full(n, 300))
         link.upload_feet([(0, 0x5)])
-        start = (link.device_now_us() + 100_000) % WRAP
         t0 = time.monotonic()  # before the arm, the last frame the host sends: the device's silence starts later
-        link.arm(start)
-        done = link.wait_event("TRIAL_DONE", timeout=config.host_silence_s + 2, heartbeat_s=None)
+        _arm_soon(link, 100_000)
+        done = link.wait_event("TRIAL_DONE", timeout=config.host_silence_s + 30, heartbeat_s=None)
         silent_for = time.monotonic() - t0
         assert done["reason"] == DoneReason.HOST_SILENT
         assert done["samples"] < n
@@ -475,11 +498,18 @@ def test_dac_holds_through_a_reset_until_the_firmware_zeroes_it(emu_dac):
     with Link.open(emu_dac.port) as link:
         link.upload_lut(np.full(100, 1000))
         link.upload_feet([])
-        link.arm((link.device_now_us() + 50_000) % WRAP)
-        link.wait_event("TRIAL_STARTED", timeout=2)
-        time.sleep(0.1)
+        _arm_soon(link, 50_000)
+        link.wait_event("TRIAL_STARTED", timeout=30)
+        _wait_for(lambda: any(code == 1000 for _c, code, _pd in emu_dac.log.update().dac), "the DAC at 1000")
+        resets = sum(reason == "external" for _c, reason in emu_dac.log.boots)
         emu_dac.reset()
-        time.sleep(0.2)
+
+        def zeroed_after_the_reset() -> bool:
+            log = emu_dac.log.update()
+            boots = [c for c, reason in log.boots if reason == "external"]
+            return len(boots) > resets and any(c > boots[-1] and code == 0 for c, code, _pd in log.dac)
+
+        _wait_for(zeroed_after_the_reset, "the DAC zeroed after the reset")
     log = emu_dac.log.update()
     boot = [c for c, reason in log.boots if reason == "external"][-1]
     before = [code for c, code, _pd in log.dac if c < boot][-1]
@@ -512,8 +542,8 @@ def test_a_dac_that_does_not_answer_ends_the_trial_with_a_fault(dac_config):
     with Emulator(dac_config, dac_address=dac_config.i2c_address + 1) as emu, Link.open(emu.port) as link:
         link.upload_lut(np.full(50, 500))
         link.upload_feet([(0, 0xF)])
-        link.arm((link.device_now_us() + 50_000) % WRAP)
-        done = link.wait_event("TRIAL_DONE", timeout=2)
+        _arm_soon(link, 50_000)
+        done = link.wait_event("TRIAL_DONE", timeout=30)
         assert done["reason"] == DoneReason.FAULT
         st = link.status()
         assert (st["output_code"], st["feet"]) == (0, 0)
