@@ -39,9 +39,24 @@ def ramp(vmax: int, n: int = 12) -> np.ndarray:
     return np.linspace(vmax // 4, vmax, n).round().astype(int)
 
 
+def arm_soon(link, lead_us: int = 60_000) -> None:
+    """Arm ``lead_us`` from now, doubling the lead after START_IN_PAST (a loaded host), up to 4 s."""
+    from host_ilc.device.link import DeviceError
+    from host_ilc.protocol.spec import ErrorCode
+
+    while True:
+        try:
+            link.arm((link.device_now_us() + lead_us) & 0xFFFFFFFF)
+            return
+        except DeviceError as err:
+            if err.code != ErrorCode.START_IN_PAST or lead_us > 2_000_000:
+                raise
+            lead_us *= 2
+
+
 def play_to_the_end(link, n: int) -> None:
     link.upload_feet([])
-    link.arm((link.device_now_us() + 60_000) & 0xFFFFFFFF)
+    arm_soon(link)
     link.wait_event("TRIAL_DONE", timeout=5 + 2 * n / link.info.knot_rate_hz)
 
 
@@ -75,7 +90,7 @@ def test_the_simulated_device_clamps_what_it_plays_and_what_drives_its_robot():
         with link.port.sim._cond:
             device.lut[[3, 7]] = vmax + 200  # corrupted after verification
         link.upload_feet([])
-        link.arm((link.device_now_us() + 60_000) & 0xFFFFFFFF)
+        arm_soon(link)
         with link.port.sim._cond:
             assert device.trial.out_codes.max() == vmax  # what the simulated robot is driven with
         link.wait_event("TRIAL_DONE", timeout=10)
