@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 
 from conftest import require_emulator
-from host_ilc.device.emulator import F_CPU, Emulator, EmulatorError, EmulatorLog
+from host_ilc.device.emulator import F_CPU, Emulator, EmulatorError, EmulatorLog, EmulatorProbe
 from host_ilc.device.link import DeviceError, DeviceReset, Link
 from host_ilc.firmware.codegen import uno_port
 from host_ilc.firmware.robotconfig import RobotConfig
@@ -612,3 +612,19 @@ def test_emulate_command_prints_a_port_that_host_commands_use(tmp_path):
         proc.terminate()
         proc.wait(10)
     assert (tmp_path / "emu.log").read_text().startswith("# host-ilc emulator log")
+
+
+def test_the_mark_barrier_puts_every_earlier_record_in_the_log(emu):
+    """EmulatorProbe.outputs() waits for the harness's "mark" (was a 2 ms sleep, too short on a loaded host):
+    after it, the log holds the outputs the firmware set before its last reply."""
+    with Link.open(emu.port) as link:
+        link.upload_lut(np.full(50, 300))
+        link.upload_feet([(0, 0x5)])
+        _arm_soon(link, 100_000)
+        link.wait_event("FOOT", timeout=30)
+        before = len(emu.log.update().marks)
+        emu.barrier()
+        assert len(emu.log.marks) == before + 1
+        assert EmulatorProbe(emu).output_log()[-1][1:] == (300, 0x5)
+        link.abort()
+        assert EmulatorProbe(emu).outputs() == (0, 0)

@@ -242,6 +242,7 @@ class EmulatorLog:
     lags: list[tuple[int, float]] = field(default_factory=list)  # (cycle, ms behind the pace)
     stack: list[tuple[int, int, int]] = field(default_factory=list)  # (cycle, bytes never reached, deepest use)
     pokes: list[tuple[int, int, int]] = field(default_factory=list)  # (cycle, data address, byte) poked
+    marks: list[int] = field(default_factory=list)  # cycles of "mark" barriers
     _offset: int = 0
     _partial: str = ""
 
@@ -286,6 +287,8 @@ class EmulatorLog:
             self.hangs.append((int(f[0]), f[1]))
         elif kind == "K":
             self.stack.append((int(f[0]), int(f[1]), int(f[2])))
+        elif kind == "M":
+            self.marks.append(int(f[0]))
         elif kind == "W":
             self.pokes.append((int(f[0]), int(f[1], 16), int(f[2], 16)))
         elif kind == "L":
@@ -414,6 +417,17 @@ class Emulator:
             time.sleep(0.01)
         _c, free, used = self.log.stack[-1]
         return free, used
+
+    def barrier(self, timeout: float = 30.0) -> None:
+        """Return once the harness has written every record up to now (its "mark"): what the firmware did before
+        the host's last reply is then in :attr:`log`, however far behind a loaded machine runs the harness."""
+        before = len(self.log.update().marks)
+        self.command("mark")
+        deadline = time.monotonic() + timeout
+        while len(self.log.update().marks) == before:
+            if time.monotonic() > deadline or not self.running:
+                raise EmulatorError("the harness did not answer 'mark' (is it running?)")
+            time.sleep(0.002)
 
     def poke(self, address: int, data: bytes, timeout: float = 2.0) -> None:
         """Write ``data`` into the AVR's data space at ``address`` (SRAM starts at 0x100), as flipped RAM cells
@@ -630,7 +644,7 @@ class EmulatorProbe:
         return [(c / F_CPU, code, feet) for c, code, feet in log]
 
     def outputs(self) -> tuple[int, int]:
-        time.sleep(0.002)  # the harness flushes its log every 250 µs of AVR time
+        self.emulator.barrier()  # what the firmware did before the last reply is in the log (was a 2 ms sleep)
         return self.output_log()[-1][1:]
 
     def device_us(self, t: float) -> int:

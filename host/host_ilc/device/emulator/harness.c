@@ -15,7 +15,7 @@
  *   the bootloader writes the flash itself (SPM), so avrdude can upload through the pseudo-terminal;
  * - takes commands, one per line, from `--control-fd N`: "reset" (external reset), "hang" (the CPU
  *   spins with interrupts off), "spin" (the main program spins, interrupts stay as they are),
- *   "stack" (record the stack's deepest use so far), "poke ADDR VALUE" (write one byte of the data space,
+ *   "stack" (record the stack's deepest use so far), "mark" (log M now and flush: a barrier), "poke ADDR VALUE" (write one byte of the data space,
  *   hex, as a flipped RAM cell would: the tests' way past the firmware's own checks), "quit". End of file
  *   on the control fd quits too (the parent is gone).
  *
@@ -38,6 +38,7 @@
  *   S <cycle> <wall_s> <speed>            a status line every second of AVR time
  *   L <cycle> <lag_ms>                    the run fell more than 1 ms behind the pace here (host too busy)
  *   W <cycle> <addr> <value>              a byte of the data space was poked (hex; "poke")
+ *   M <cycle>                             "mark": every record before it is in the file (a barrier)
  */
 #define _GNU_SOURCE
 #include <errno.h>
@@ -459,6 +460,10 @@ static void service_control(void) {
         else if (!strcmp(ctl_buf, "quit")) stop_requested = 1;
         else if (!strcmp(ctl_buf, "stack")) log_stack();
         else if (!strncmp(ctl_buf, "poke ", 5)) poke(ctl_buf + 5);
+        else if (!strcmp(ctl_buf, "mark")) {  /* a barrier: every record before now is in the file */
+            logline("M %llu\n", (unsigned long long)avr->cycle);
+            if (rec) fflush(rec);
+        }
         else if (ctl_buf[0]) fprintf(stderr, "hilc-emu: unknown command '%s' (reset, hang, spin, stack, poke, quit)\n", ctl_buf);
         size_t used = (size_t)(nl - ctl_buf) + 1;
         memmove(ctl_buf, ctl_buf + used, ctl_len - used);
