@@ -9,34 +9,29 @@ import argparse
 from pathlib import Path
 
 
-def output_dir(option: str):
-    """An argparse type: a directory to write into, checked when the command starts (before any trial)."""
+def _checked_path(check_name: str, option: str, kind: str):
+    """An argparse type that runs :mod:`host_ilc.outpath`'s ``check_name`` on the value of ``option``."""
 
     def parse(text: str) -> Path:
-        from host_ilc.outpath import OutputPathError, check_output_dir
+        from host_ilc import outpath
 
         try:
-            return check_output_dir(text, option)
-        except OutputPathError as exc:
+            return getattr(outpath, check_name)(text, option)
+        except outpath.OutputPathError as exc:
             raise argparse.ArgumentTypeError(str(exc).removeprefix(f"{option} ")) from None
 
-    parse.__name__ = "directory"
+    parse.__name__ = kind
     return parse
+
+
+def output_dir(option: str):
+    """An argparse type: a directory to write into, checked when the command starts (before any trial)."""
+    return _checked_path("check_output_dir", option, "directory")
 
 
 def output_file(option: str):
     """An argparse type: a file to write, checked when the command starts (before any trial)."""
-
-    def parse(text: str) -> Path:
-        from host_ilc.outpath import OutputPathError, check_output_file
-
-        try:
-            return check_output_file(text, option)
-        except OutputPathError as exc:
-            raise argparse.ArgumentTypeError(str(exc).removeprefix(f"{option} ")) from None
-
-    parse.__name__ = "file"
-    return parse
+    return _checked_path("check_output_file", option, "file")
 
 
 #: the baud rates a generated firmware can be made for ([board] baud in the robot configuration)
