@@ -279,6 +279,16 @@ class Pumped:
         self.sender.close()
 
 
+def transits(receiver, offset: float):
+    """The receiver's buffered frames and each one's transit, s: its arrival on the host's clock less its transmit
+    stamp read on the host's clock (the mocap clock less ``offset``). A loaded machine makes these long, never
+    negative; the receiver's offset estimate is ``offset`` less the least of them."""
+    frames = receiver.snapshot()
+    hz = receiver.server_info.clock_hz
+    sent = [f.frame.timestamp + (f.frame.stamp_transmit - f.frame.stamp_mid_exposure) / hz for f in frames]
+    return frames, np.array([f.recv_host - (s - offset) for f, s in zip(frames, sent, strict=True)])
+
+
 def planar_stream(t0: float, offset: float, n: int = 60, rate: float = 120.0):
     """A MocapStream with a planar pose published by hand: frames from host time t0 on."""
     mocap = MocapStream()
@@ -310,14 +320,17 @@ def test_the_pose_source_reads_the_simulated_stream_over_udp():
             i = 30
             got = source.pose(None, after_host=float(t[i]) - 1e-4)
             j = int(np.argmin(abs(t - got.t_host)))
-            assert got.t_host == pytest.approx(t[j], abs=3e-3)  # the frame's exposure, on the host's clock
+            frames, transit = transits(source.receiver, offset)
+            assert transit.min() >= -1e-6 and transit.max() < 1.0
+            # the frame's exposure, on the host's clock: late by the offset's error, the least transit at most
+            assert 0.0 - 1e-6 <= got.t_host - t[j] <= transit.max() + 1e-6
             assert j >= i - 1
             assert (got.x, got.y) == pytest.approx((pose["x"][j], pose["y"][j]), abs=2e-5)  # float32 of metres
             assert got.heading == pytest.approx(pose["heading"][j], abs=1e-6)
             assert got.feet == pytest.approx(pose["feet"][j], abs=2e-5)
             assert got.truth is None
-            offset_est = source.receiver.offset_s()
-            assert offset_est == pytest.approx(offset, abs=3e-3)
+            frames, transit = transits(source.receiver, offset)
+            assert source.receiver.offset_s(frames) == pytest.approx(offset - transit.min(), abs=1e-6)
             # after the stream's last frame the camera keeps filming the robot where it stopped
             last = source.pose(None, after_host=float(t[-1]) + 0.1)
             assert (last.x, last.heading) == pytest.approx((pose["x"][-1], pose["heading"][-1]), abs=2e-5)
@@ -347,7 +360,11 @@ def test_a_1d_stream_is_sent_as_feet_1_and_3_and_the_source_measures_their_dista
             timing = TrialTiming(0, 0, 25, knots, 0.0)
             meas = source.collect(timing, None)
             assert meas.sync_t is None and meas.timebase == "host"
-            assert meas.host_offset_s == pytest.approx(offset, abs=3e-3)
+            frames, transit = transits(source.receiver, offset)
+            assert transit.min() >= -1e-6 and transit.max() < 1.0
+            # the offset the trial used: offset less the least transit of the frames it had (some of these)
+            assert offset - transit.max() - 1e-6 <= meas.host_offset_s <= offset + 1e-6
+            late = offset - meas.host_offset_s  # s: the host times of the frames are this much late
             t_m = t + offset  # the frames' NatNet times
             inside = meas.t >= t_m[0]
             k = np.round((meas.t[inside] - t_m[0]) * 120.0).astype(int)
@@ -359,8 +376,8 @@ def test_a_1d_stream_is_sent_as_feet_1_and_3_and_the_source_measures_their_dista
             assert meas.x[~inside] == pytest.approx(0.0, abs=1e-5)
             y, method = align(meas, timing)
             assert method == "timestamps"
-            slope = 0.4 * 12.0  # cm/s at most: a timing error of 1 ms is 0.005 cm
-            assert y == pytest.approx(np.interp(knots, t, x), abs=slope * 1e-3 + 1e-5)
+            slope = 0.4 * 12.0  # cm/s at most: the frames' host times are `late` s late
+            assert y == pytest.approx(np.interp(knots, t, x), abs=slope * late + 1e-5)
         finally:
             source.close()
     finally:
@@ -380,13 +397,17 @@ def test_a_learn_trial_on_the_sim_device_measured_over_natnet():
             res = run_trial(link, 0, codes, [], source, TrialClock(), lead_s=0.2)
             assert res.status == "ok", res.reason
             assert res.alignment == "timestamps"
-            assert res.measurement.host_offset_s == pytest.approx(offset, abs=3e-3)
+            frames, transit = transits(source.receiver, offset)
+            assert transit.min() >= -1e-6 and transit.max() < 1.0
+            assert offset - transit.max() - 1e-6 <= res.measurement.host_offset_s <= offset + 1e-6
+            late = offset - res.measurement.host_offset_s  # s: the host times of the frames are this much late
             # the same trial as the simulated device's own stream measures it, aligned on its sync pulse
             mocap = link.port.sim.device.mocap
             _n, t, x = mocap.frames(time.monotonic())
             own, _ = align(Measurement(t, x, mocap.sync_times[-1], "host"), res.timing)
             assert np.ptp(own) > 0.01  # it moved
-            assert res.y == pytest.approx(own, abs=2e-3 * np.ptp(own) + 1e-5)
+            slope = np.max(np.abs(np.diff(x) / np.diff(t)))  # cm/s: a timing error of `late` s is this × late
+            assert res.y == pytest.approx(own, abs=2e-3 * np.ptp(own) + slope * late + 1e-5)
             assert res.y[0] == pytest.approx(0.0, abs=1e-6)  # the displacement at knot 0 is the origin
             assert source.receiver.stats.malformed == 0
         finally:
@@ -555,7 +576,20 @@ def test_the_pty_server_streams_natnet_from_its_loop():
             assert pose.heading == pytest.approx(math.radians(30), abs=1e-6)
             assert pose.feet.shape == (4, 2)
             assert np.hypot(*(pose.feet[0] - (20.0, -7.0))) == pytest.approx(config.planar.radius_cm, abs=1e-4)
-            assert source.receiver.offset_s() == pytest.approx(-3.0, abs=3e-3)
+            # The stream is on the mocap clock (host + mocap_offset_s): every frame arrives after the server's
+            # transmit stamp, read on that clock, and well within a second of it (the host's own clock is 3 s
+            # away). The offset is the one the frames' leads give: -3 s less the least transit of a frame, however
+            # long a loaded machine kept the receiver from its socket (no bound on how small that least is).
+            receiver = source.receiver
+            assert receiver.wait(lambda frames: len(frames) >= 30, timeout=5.0)
+            frames = receiver.snapshot()
+            hz = receiver.server_info.clock_hz
+            transits = [
+                f.recv_host - (f.frame.timestamp + (f.frame.stamp_transmit - f.frame.stamp_mid_exposure) / hz + 3.0)
+                for f in frames
+            ]
+            assert min(transits) >= -1e-6 and max(transits) < 1.0
+            assert receiver.offset_s(frames) == pytest.approx(-3.0 - min(transits), abs=1e-6)
         finally:
             source.close()
     finally:
