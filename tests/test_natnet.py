@@ -237,12 +237,14 @@ def _qmul(a, b):
 # ---------------------------------------------------------------- options
 def test_the_spec_and_its_defaults():
     o = nn.NatNetOptions.parse("natnet:192.168.1.10")
-    assert (o.server, o.data_port, o.command_port, o.multicast, o.body, o.up, o.markers) == (
-        "192.168.1.10", 1511, 1510, "239.255.42.99", 1, "y", (1, 3)
+    assert (o.server, o.data_port, o.command_port, o.multicast, o.body, o.up, o.zero) == (
+        "192.168.1.10", 1511, 1510, "239.255.42.99", 1, "y", True
     )  # fmt: skip
+    # the default is the DEA's displacement: the markers on its rim beside feet 1 and 3, not the feet
+    assert (o.x.op, [str(p) for p in o.x.points], o.axis) == ("distance", ["marker:5", "marker:6"], None)
     o = nn.NatNetOptions.parse("natnet:127.0.0.1:6001?body=3&up=z&version=4.0&multicast=0&markers=2,4&model=any")
-    assert (o.data_port, o.command_port, o.body, o.up, o.version, o.multicast, o.markers, o.model) == (
-        6001, 6000, 3, "z", (4, 0), None, (2, 4), None
+    assert (o.data_port, o.command_port, o.body, o.up, o.version, o.multicast, o.x.markers, o.model) == (
+        6001, 6000, 3, "z", (4, 0), None, [2, 4], None
     )  # fmt: skip
     assert nn.NatNetOptions.parse("natnet:h?body=5").model == 5  # the feet are the body's markers by default
     with pytest.raises(MeasurementSettingError, match="did you mean 'body'"):
@@ -595,3 +597,41 @@ def test_the_pty_server_streams_natnet_from_its_loop():
     finally:
         thread.join(timeout=5)
     assert not thread.is_alive() and server.natnet.sent > 0
+
+
+def test_a_trial_with_the_default_gait_over_natnet_measures_the_deas_displacement():
+    """Feet 1 and 3 hold in turn as the DEA expands and contracts (the default gait): the default measurement,
+    the markers on the DEA's rim, sees the whole stroke; the feet's own distance sees only part of it."""
+    from host_ilc.device.link import Link
+    from host_ilc.lab.trial import TrialClock, run_trial
+    from host_ilc.robot import gait as gaits
+
+    port = free_pair()
+    offset = -7.25
+    n = 51  # 2 s at 25 Hz
+    codes = np.round(680 * np.sin(np.linspace(0, np.pi, n)) ** 2).astype(int)
+    t = np.arange(n) / 25.0
+    feet = gaits.load("default").events(t, codes / 680.0)
+    assert any(mask & 0b101 for _k, mask in feet)  # feet 1 or 3 hold during the trial
+    with Link.open(f"sim://?natnet=127.0.0.1:{port}&mocap_offset_s={offset}") as link:
+        source = nn.NatNetSource(f"natnet:127.0.0.1:{port}?multicast=0")
+        feet13 = nn.NatNetSource(f"natnet:127.0.0.1:{port}?multicast=0&markers=1,3", receiver=source.receiver)
+        try:
+            res = run_trial(link, 0, codes, feet, source, TrialClock(), lead_s=0.2)
+            assert res.status == "ok", res.reason
+            frames, transit = transits(source.receiver, offset)
+            late = offset - res.measurement.host_offset_s  # s: the frames' host times are this much late
+            assert 0 <= late + 1e-6 and late <= transit.max() + 1e-6
+            # the simulated robot's displacement as its own camera films it, aligned on the sync pulse
+            mocap = link.port.sim.device.mocap
+            _n, tf, xf = mocap.frames(time.monotonic())
+            own, _ = align(Measurement(tf, xf, mocap.sync_times[-1], "host"), res.timing)
+            own = own - own[0]  # zero=1: the displacement from knot 0 on
+            assert np.ptp(own) > 0.01  # it moved
+            slope = np.max(np.abs(np.diff(xf) / np.diff(tf)))
+            assert res.y == pytest.approx(own, abs=2e-3 * np.ptp(own) + slope * late + 1e-5)
+            # the feet's distance, markers 1 and 3, misses what a holding foot does not pass on
+            y13, _ = align(feet13.collect(res.timing), res.timing)
+            assert np.max(np.abs(y13 - own)) > 0.3 * np.ptp(own)
+        finally:
+            source.close()

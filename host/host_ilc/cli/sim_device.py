@@ -63,8 +63,8 @@ def register(sub) -> None:
         metavar="HOST:PORT",
         help="stream the motion capture as OptiTrack Motive does: NatNet 4.1 frames (UDP, unicast to HOST:PORT, "
         "e.g. 127.0.0.1:1511) at the frame rate, rigid body 1 the robot's body (heading as a yaw), labeled "
-        "markers 1-4 its feet; metres, Motive's Y-up axes (floor x -> X, floor y -> -Z, height -> Y); NatNet "
-        "time = the mocap clock. Answers NAT_CONNECT on PORT-1. learn/crawl read it with --mocap "
+        "markers 1-4 its feet and 5-6 the DEA's rim beside feet 1 and 3 (what learn measures); metres, "
+        "Motive's Y-up axes (floor x -> X, floor y -> -Z, height -> Y); NatNet time = the mocap clock. Answers NAT_CONNECT on PORT-1. learn/crawl read it with --mocap "
         "natnet:HOST:PORT (default: none sent)",
     )
     simdev.add_argument(

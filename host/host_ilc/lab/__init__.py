@@ -4,7 +4,8 @@
 - :mod:`~host_ilc.lab.measure`: measurement sources (simulated, emulated, motion-capture CSV) and alignment
   to the knot grid; :mod:`~host_ilc.lab.motive`: the CSV exports' tables (OptiTrack Motive's header rows,
   column addresses, ``x=`` expressions); :mod:`~host_ilc.lab.natnet`: OptiTrack's live NatNet stream (its
-  decoder, and the displacement and pose sources on it);
+  decoder, and the displacement and pose sources on it; :mod:`~host_ilc.lab.natnet_expr`: what it measures,
+  the ``x=`` expressions on its numbered markers and bodies);
 - :mod:`~host_ilc.lab.learn`: ``learn``, the ILC loop on a device; :mod:`~host_ilc.lab.reach`: the predicted
   floor before trial 1, and the refusal of a trajectory out of reach; :mod:`~host_ilc.lab.settle`: the robot
   at rest near zero before a trial (the wait with a live source, the check of the frames before knot 0);

@@ -28,6 +28,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from host_ilc.lab.measure import Measurement, MeasurementError, MeasurementSettingError, TrialTiming
+from host_ilc.lab.natnet_expr import DEA_MARKERS, DEFAULT_X, ExprError, NatNetX, Point
 from host_ilc.lab.pose import POSE_WAIT_S, Pose
 from host_ilc.robot.units import CM_PER_M
 
@@ -458,7 +459,7 @@ class NatNetOptions:
     body: int = 1
     up: str = "y"
     model: int | None = 1
-    markers: tuple[int, int] = (1, 3)
+    x: NatNetX = field(default_factory=lambda: NatNetX.parse(DEFAULT_X))
     axis: str | None = None
     zero: bool = True
     latency_s: float = 0.0
@@ -476,6 +477,7 @@ class NatNetOptions:
         "command",
         "connect",
         "model",
+        "x",
         "markers",
         "axis",
         "zero",
@@ -545,13 +547,26 @@ class NatNetOptions:
             out.connect_s = _float(opts["connect"], spec, "connect", 0.0)
         if "model" in opts:
             out.model = None if opts["model"] == "any" else _int(opts["model"], spec, "model")
+        given = [k for k in ("x", "markers", "axis") if k in opts]
+        if len(given) > 1:
+            raise MeasurementSettingError(
+                f"--mocap {spec!r}: {' and '.join(k + '=' for k in given)} both say what is measured: give one "
+                f"(x= takes the others' place: markers=A,B is x=distance(marker:A,marker:B))"
+            )
+        if "x" in opts:
+            try:
+                out.x = NatNetX.parse(opts["x"])
+            except ExprError as exc:
+                raise MeasurementSettingError(f"--mocap {spec!r}: {exc}") from None
         if "markers" in opts:
             parts = opts["markers"].split(",")
             if len(parts) != 2:
                 raise MeasurementSettingError(
-                    f"--mocap {spec!r}: markers={opts['markers']!r}: give two labeled markers' ids, e.g. markers=1,3"
+                    f"--mocap {spec!r}: markers={opts['markers']!r}: give two labeled markers' ids, e.g. "
+                    f"markers={DEA_MARKERS[0]},{DEA_MARKERS[1]}"
                 )
-            out.markers = (_int(parts[0], spec, "markers"), _int(parts[1], spec, "markers"))
+            a, b = (_int(part, spec, "markers") for part in parts)
+            out.x = NatNetX.parse(f"distance(marker:{a},marker:{b})")
         if "axis" in opts:
             if opts["axis"] not in ("x", "y", "-x", "-y"):
                 raise MeasurementSettingError(
@@ -944,16 +959,18 @@ def _seen(frames: list[Received]) -> tuple[list[int], list[tuple[int, int]]]:
     return bodies, markers
 
 
-def _missing_body(frames: list[Received], o: NatNetOptions) -> str:
+def _missing_body(frames: list[Received], o: NatNetOptions, body: int | None = None) -> str:
+    body = o.body if body is None else body
     bodies, _ = _seen(frames)
-    if o.body in bodies:
+    if body in bodies:
         return (
-            f"rigid body {o.body} is never tracked in them (Motive sees the body but not its pose: markers hidden "
+            f"rigid body {body} is never tracked in them (Motive sees the body but not its pose: markers hidden "
             "or the body out of the cameras' volume)"
         )
     listed = ", ".join(map(str, bodies)) or "none"
+    where = "body=" if body == o.body else "x= (body:N)"
     return (
-        f"none holds rigid body {o.body} (bodies in the frames: {listed}): give body= its Streaming ID (Motive's "
+        f"none holds rigid body {body} (bodies in the frames: {listed}): give {where} its Streaming ID (Motive's "
         "Assets pane, rigid body properties), and stream rigid bodies (Streaming pane)"
     )
 
@@ -964,7 +981,8 @@ def _missing_marker(frames: list[Received], marker_id: int, o: NatNetOptions) ->
     model = "any model" if o.model is None else f"model {o.model}"
     return (
         f"labeled marker {marker_id} of {model} is not seen in them (labeled markers as model:marker: {listed}): "
-        "give markers= and model= (model=any for any model), and stream labeled markers (Streaming pane)"
+        f"give x= (default {DEFAULT_X}: the markers on the DEA's rim beside feet 1 and 3) and model= (model=any "
+        "for any model), and stream labeled markers (Streaming pane)"
     )
 
 
@@ -1035,8 +1053,9 @@ class NatNetPoseSource:
 
 # ---------------------------------------------------------------- the displacement source (learn)
 class NatNetSource:
-    """A trial's displacement from a NatNet stream: the distance between two labeled markers (``markers=1,3``,
-    the feet EA1 and EA3), or with ``axis=`` the rigid body's floor coordinate, less its value at knot 0."""
+    """A trial's displacement from a NatNet stream: the ``x=`` expression (:mod:`host_ilc.lab.natnet_expr`;
+    default the distance of the markers on the DEA's rim beside feet 1 and 3, the DEA's displacement), or with
+    ``axis=`` the rigid body's floor coordinate; less its value at knot 0 (``zero=1``, the default)."""
 
     name = "natnet"
 
@@ -1060,11 +1079,13 @@ class NatNetSource:
                 return math.nan
             x, y, _ = to_floor(rb.position, o.up)
             return {"x": x, "-x": -x, "y": y, "-y": -y}[o.axis]
-        a = _marker_xyz(frame, o.markers[0], o)
-        b = _marker_xyz(frame, o.markers[1], o)
-        if a is None or b is None:
-            return math.nan
-        return math.dist(a, b) * CM_PER_M
+        return o.x.value(frame, self._locate)
+
+    def _locate(self, frame: Frame, point: Point) -> tuple[float, float, float] | None:
+        if point.kind == "marker":
+            return _marker_xyz(frame, point.id, self.options)
+        rb = frame.rigid_body(point.id)
+        return rb.position if rb is not None and rb.tracking_valid else None
 
     def before_trial(self, trial: int) -> None:
         self._armed_host = time.monotonic()
@@ -1103,8 +1124,7 @@ class NatNetSource:
         x = np.array([self.value(f.frame) for f in frames])
         ok = np.isfinite(x)
         if not ok.any():
-            need = _missing_body(frames, o) if o.axis else _missing_marker(frames, self._lost_marker(frames), o)
-            raise MeasurementError(r.diagnose(since, need))
+            raise MeasurementError(r.diagnose(since, self._missing(frames)))
         if o.zero:
             t0 = float(timing.knot_host[0]) + offset
             if not (t[ok][0] <= t0 <= t[ok][-1]):
@@ -1123,11 +1143,17 @@ class NatNetSource:
             origin=f"natnet {o.server}:{o.data_port} frames {first}..{last}",
         )
 
-    def _lost_marker(self, frames: list[Received]) -> int:
-        for m in self.options.markers:
-            if all(_marker_xyz(f.frame, m, self.options) is None for f in frames):
-                return m
-        return self.options.markers[0]
+    def _missing(self, frames: list[Received]) -> str:
+        """Which point of the expression no frame shows, and what to do."""
+        o = self.options
+        if o.axis is not None:
+            return _missing_body(frames, o)
+        for p in o.x.points:
+            if all(self._locate(f.frame, p) is None for f in frames):
+                if p.kind == "marker":
+                    return _missing_marker(frames, p.id, o)
+                return _missing_body(frames, o, p.id)
+        return f"x={o.x.text} is seen in no single frame whole (its points never at once)"
 
 
 __all__ = [

@@ -45,6 +45,18 @@ import numpy as np
 FOOT_UNIT = np.array([[1.0, 0.0], [0.0, 1.0], [-1.0, 0.0], [0.0, -1.0]])
 #: The eight step headings (body frame, degrees): 0 towards foot 1, 90 towards foot 2, ...
 HEADINGS_DEG = tuple(range(0, 360, 45))
+#: Marker ids (labeled markers of the robot's rigid body's model) on the DEA's rim at the junctions of feet 1
+#: and 3: their distance is ``2R + x`` whatever the feet hold, the DEA's displacement (:func:`dea_rim`). Feet 1-4
+#: are markers 1-4. What a NatNet source measures by default and what the simulated stream carries.
+DEA_RIM_MARKERS = (5, 6)
+
+
+def dea_rim(cx: float, cy: float, heading: float, radius_cm: float, x: float) -> tuple[tuple[float, float], ...]:
+    """The floor positions (cm) of the DEA's rim beside feet 1 and 3 (:data:`DEA_RIM_MARKERS`): the centre plus
+    and minus ``(R + x/2)`` along the heading, for a body of rest radius ``radius_cm`` and stroke ``x`` cm."""
+    r = radius_cm + x / 2.0
+    c, s = math.cos(heading), math.sin(heading)
+    return (cx + r * c, cy + r * s), (cx - r * c, cy - r * s)
 
 
 @dataclass(frozen=True)

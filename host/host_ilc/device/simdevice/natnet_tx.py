@@ -7,7 +7,9 @@ port (PORT - 1, Motive's pair 1510/1511) with NAT_SERVERINFO.  Between trials th
 robot where it stands, so frames keep coming at the frame rate.
 
 What a frame holds (``docs/natnet.md``): rigid body 1, the robot's body (centre, and its heading as a yaw
-about the up axis); labeled markers 1-4, the feet (model id 1, the body's); positions in m, Motive's axes
+about the up axis); labeled markers 1-4, the feet, and 5 and 6, the DEA's rim beside feet 1 and 3 (their
+distance is the DEA's rest diameter plus its displacement, whatever the feet hold: what ``learn`` measures by
+default), all of model id 1 (the body's); positions in m, Motive's axes
 with Y up by default (floor x -> X, floor y -> -Z, height -> Y; ``up="z"``: x -> X, y -> Y, height -> Z);
 the NatNet timestamp is the mocap time (host ``time.monotonic()`` + ``mocap_offset_s``), and the
 high-resolution stamps (10 MHz ticks) say when the frame was exposed and when it was sent.  A 1D robot (no
@@ -28,7 +30,10 @@ import threading
 import time
 from dataclasses import dataclass, field
 
+import numpy as np
+
 from host_ilc.errors import HostILCError
+from host_ilc.robot.planar import DEA_RIM_MARKERS, dea_rim
 
 CONNECT, SERVERINFO, REQUEST, RESPONSE, REQUEST_MODELDEF, MODELDEF = 0, 1, 2, 3, 4, 5
 FRAMEOFDATA, KEEPALIVE, UNRECOGNIZED_REQUEST = 7, 10, 100
@@ -232,6 +237,7 @@ class NatNetSender:
         up: str = "y",
         hold: bool = True,
         clock=time.monotonic,
+        radius_cm: float = REST_RADIUS_CM,
     ) -> None:
         if tuple(version) not in TX_VERSIONS:
             raise ValueError(f"NatNet {version} is not a layout this sender writes ({TX_VERSIONS})")
@@ -245,12 +251,13 @@ class NatNetSender:
         self.up = up
         self.hold = hold
         self.clock = clock
+        self.radius_cm = float(radius_cm)
         self.sent = 0
         self.send_errors = 0
         self.clients: list[tuple[str, int]] = []
         self._number = 0
         self._last_t = -math.inf
-        self._state = None  # the latest pose sent: (x, y, heading, feet or None) or a 1D displacement
+        self._state = None  # the latest pose sent: (x, y, heading, feet or None, stroke) or a 1D displacement
         self._lock = threading.Lock()
         self._thread: threading.Thread | None = None
         self._stop = threading.Event()
@@ -330,11 +337,14 @@ class NatNetSender:
             new = t > self._last_t
             return [(float(tt), float(xx)) for tt, xx in zip(t[new], x[new], strict=True)], int(t.size)
         _n, t, pose = got
+        _n, t_x, stroke = self.mocap.frames(now)  # the DEA's stroke at the same frames (the rim markers)
+        if t_x.size < t.size or not np.array_equal(t_x[: t.size], t):
+            stroke = np.zeros(t.size)  # a trial published between the two reads: sent on the next pump
         feet = pose.get("feet")
         out = []
         for i in map(int, (t > self._last_t).nonzero()[0]):
             state = (float(pose["x"][i]), float(pose["y"][i]), float(pose["heading"][i]))
-            out.append((float(t[i]), (*state, None if feet is None else feet[i].tolist())))
+            out.append((float(t[i]), (*state, None if feet is None else feet[i].tolist(), float(stroke[i]))))
         return out, int(t.size)
 
     def frame(self, t_mocap: float, state, now_m: float) -> TxFrame:
@@ -342,10 +352,10 @@ class NatNetSender:
         and sent now."""
         up = self.up
         if isinstance(state, tuple):
-            x, y, heading, feet = state
+            x, y, heading, feet, stroke = state
         else:  # a 1D robot: feet 1 and 3 on the x axis, the displacement between them
-            x, y, heading = 0.0, 0.0, 0.0
-            r = REST_RADIUS_CM + state / 2.0
+            x, y, heading, stroke = 0.0, 0.0, 0.0, state
+            r = self.radius_cm + state / 2.0
             feet = [(r, 0.0), None, (-r, 0.0), None]
         body = TxRigidBody(
             self.body_id, floor_to_natnet(x, y, BODY_HEIGHT_CM, up), yaw_quaternion(heading, up), 0.0002, 1
@@ -355,6 +365,8 @@ class NatNetSender:
             for i, f in enumerate(feet or [])
             if f is not None
         ]
+        for m, (px, py) in zip(DEA_RIM_MARKERS, dea_rim(x, y, heading, self.radius_cm, stroke), strict=True):
+            markers.append(TxMarker(marker_id(self.body_id, m), floor_to_natnet(px, py, 0.0, up), residual=0.0001))
         self._number += 1
         stamps = (_ticks(t_mocap), _ticks(now_m), _ticks(self.clock() + self.mocap.offset_s))
         return TxFrame(self._number, t_mocap, rigid_bodies=[body], labeled_markers=markers, stamps=stamps)

@@ -50,7 +50,11 @@ class PtyServer:
             from host_ilc.device.simdevice.natnet_tx import NatNetSender
 
             self.natnet = NatNetSender(
-                transport.device.mocap, natnet, rate_hz=transport.config.mocap_rate_hz, clock=transport.clock
+                transport.device.mocap,
+                natnet,
+                rate_hz=transport.config.mocap_rate_hz,
+                clock=transport.clock,
+                radius_cm=transport.config.planar.radius_cm,
             )
         self.master, self.slave = os.openpty()
         tty.setraw(self.slave, termios.TCSANOW)

@@ -121,7 +121,13 @@ class SimTransport:
             from host_ilc.device.simdevice.natnet_tx import NatNetSender
 
             try:
-                sender = NatNetSender(self.device.mocap, natnet, rate_hz=self.config.mocap_rate_hz, clock=clock)
+                sender = NatNetSender(
+                    self.device.mocap,
+                    natnet,
+                    rate_hz=self.config.mocap_rate_hz,
+                    clock=clock,
+                    radius_cm=self.config.planar.radius_cm,
+                )
             except BaseException:
                 self.close()
                 raise
