@@ -170,7 +170,7 @@ def test_csv_export_with_metadata_bom_dropouts_and_sync(tmp_path):
         lines.append(f"{i},{tt:.4f},{z},{s:g}")
     path = tmp_path / "take.csv"
     path.write_text("\ufeff" + "\n".join(lines) + "\n", encoding="utf-8")
-    src = CsvSource(f"csv:{tmp_path}?time=Time (Seconds)&x=Z (mm)&scale=-0.1&sync=Sync")
+    src = CsvSource(f"csv:{tmp_path}?time=Time (Seconds)&x=Z (mm)&scale=-0.1&sync=Sync&zero=0")  # as exported
     m = src.read(path)
     assert m.sync_t == pytest.approx(0.505, abs=0.003)  # between the frames at 0.50 and 0.51
     assert np.isnan(m.x[300]) and m.x[100] == pytest.approx(0.02 * 1.0)
@@ -603,16 +603,23 @@ def test_damaged_run_directories_give_errors_that_name_the_file(tmp_path, config
 
 def test_sigterm_mid_trial_aborts_at_once(tmp_path):
     """kill (SIGTERM) makes learn abort the trial itself, not leave it to the firmware's host-silence timeout."""
-    with sim_device_pty(f"config={ROBOT}&speed=1", "--duration", "60") as (port, _):
+    import socket
+
+    frames = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)  # the camera's frames: the first trial is playing
+    frames.bind(("127.0.0.1", 0))
+    frames.settimeout(120.0)  # however loaded the machine: the frames come once the trial plays
+    udp = f"127.0.0.1:{frames.getsockname()[1]}"
+    with frames, sim_device_pty(f"config={ROBOT}&speed=1", "--duration", "180", "--mocap-udp", udp) as (port, _):
         proc = subprocess.Popen(
             [sys.executable, "-m", "host_ilc.cli", "learn", "--port", port, "--config", str(ROBOT), "--trajectory",
              "S", "--mocap", f"csv:{tmp_path}?sync=sync", "--run-dir", str(tmp_path / "run")],
             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
         )  # fmt: skip
-        for line in proc.stdout:  # the header ends with the run directory; the first trial starts right after it
-            if line.startswith("run in"):
-                break
-        time.sleep(2.0)  # inside the 20 s trial
+        moving = False
+        while not moving:  # the camera films the robot at rest from the start: wait until it moves
+            lines = frames.recv(65536).decode().split()
+            moving = any(abs(float(line.split(",")[2])) > 1e-3 for line in lines)
+        time.sleep(1.0)  # well inside the first (20 s) trial, which has begun to move the robot
         proc.send_signal(signal.SIGTERM)
         _out, err = proc.communicate(timeout=10)
         assert proc.returncode == 130 and "--resume" in err

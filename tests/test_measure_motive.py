@@ -157,7 +157,9 @@ def export_pair(directory: Path, take, name: str = "trial001", **kw) -> Path:
 
 
 def src(directory: Path, query: str) -> CsvSource:
-    return CsvSource(f"csv:{directory}?{query}")
+    """A CSV source; without zero= in the query, zero=0: these tests read the columns as exported (the
+    default, zero=1, is tested on its own)."""
+    return CsvSource(f"csv:{directory}?{query}" + ("" if "zero=" in query else "&zero=0"))
 
 
 def plain_y(tmp_path: Path, take) -> np.ndarray:

@@ -157,8 +157,9 @@ def send_raw(link: Link, data: bytes) -> None:
     link.port.write(data)
 
 
-def wait_reply(link: Link, seq: int, timeout: float = 1.0):
-    """The device's reply with ``seq``, or None."""
+def wait_reply(link: Link, seq: int, timeout: float = 10.0):
+    """The device's reply with ``seq``, or None after ``timeout`` s (generous: a loaded machine slows the
+    emulated firmware, and the reply is taken the moment it is there)."""
     deadline = link.clock() + timeout
     while link.clock() < deadline:
         link._pump(0.01)

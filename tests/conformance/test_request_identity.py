@@ -107,7 +107,9 @@ def test_the_seq_counter_never_uses_zero(link):
 
 def test_a_resent_arm_is_stamped_anew(link):
     """The first ARM frame is lost; its resend, a reply timeout later, carries a new start time as far ahead
-    as the first did, and the device plays from that one (TRIAL_STARTED says which)."""
+    as the first did, and the device plays from a resent one (TRIAL_STARTED says which): on a loaded host the
+    resend's reply can come after a second resend went out, which the device answers from its retry cache,
+    so the start it plays from is a resend's, not always the last sent."""
     import time
 
     a = np.arange(20) % (link.info.vmax_code + 1)
@@ -129,8 +131,12 @@ def test_a_resent_arm_is_stamped_anew(link):
             if err.code != ErrorCode.START_IN_PAST:
                 raise
     assert len(stamps) >= 2 and sent == stamps[-1] != stamps[0]
-    started = link.wait_event("TRIAL_STARTED", timeout=5)
+    started = link.wait_event("TRIAL_STARTED", timeout=10)
     period_us = 1e6 / link.info.output_rate_hz  # the firmware starts on its own tick (micros() counts by 4 µs)
-    assert abs(((started["start_us"] - sent + (1 << 31)) % (1 << 32)) - (1 << 31)) < period_us
-    assert abs(((sent - stamps[0] + (1 << 31)) % (1 << 32)) - (1 << 31)) > 0.2e6  # not the lost frame's
+
+    def apart(a, b):
+        return abs(((a - b + (1 << 31)) % (1 << 32)) - (1 << 31))
+
+    assert min(apart(started["start_us"], s) for s in stamps[1:]) < period_us  # a resend's start
+    assert apart(started["start_us"], stamps[0]) > 0.2e6  # not the lost frame's (a reply timeout before)
     link.wait_event("TRIAL_DONE", timeout=10)

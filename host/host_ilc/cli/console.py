@@ -16,9 +16,11 @@ trial) or a file template such as takes/trial{trial:03d}.csv. Options map the co
 'time', else Motive's 'Time (Seconds)'), x= (default 'x'; or distance(A,B), diff(A,B,AXIS) of two markers or
 rigid bodies, diff(A,B) of two columns), scale= (factor to cm: 0.1 for mm; default: the file's Length Units),
 sync= (the column recording the device's sync output; its first rising edge is knot 0; not in the export: in
-the take's analog file, analog=, default {stem}_*.csv), zero=1 (subtract x at knot 0), threshold=,
-clock=unix (no sync column: Unix timestamps), offset=, wait= (s to wait for the export, default 120). Motive's
-columns are NAME/KIND/AXIS (robot:EA3/Position/X); without column names, #N (#1 the first). See docs/learn.md.
+the take's analog file, analog=, default {stem}_*.csv), zero= (1, the default: subtract x at knot 0; 0: as
+exported), threshold=, clock=unix (no sync column: Unix timestamps), offset=, wait= (s to wait for the export,
+default 120). Motive's columns are NAME/KIND/AXIS (robot:EA3/Position/X); without column names, #N (#1 the
+first). Before a trial reaches the law its measurement must be plausible (finite, zeroed, within 2 cm, 0.2-5x
+the model's prediction): else learn refuses it and stops; fix --mocap and --resume. See docs/learn.md.
 
 gait (--gait): which feet hold while the trial plays, chosen per run (the firmware plays what the host uploads).
 default: feet 1 and 3 hold while the body expands, 2 and 4 while it contracts, switched at the trajectory's

@@ -9,6 +9,7 @@
 - :mod:`~host_ilc.lab.learn`: ``learn``, the ILC loop on a device; :mod:`~host_ilc.lab.reach`: the predicted
   floor before trial 1, and the refusal of a trajectory out of reach; :mod:`~host_ilc.lab.settle`: the robot
   at rest near zero before a trial (the wait with a live source, the check of the frames before knot 0);
+  :mod:`~host_ilc.lab.plausible`: whether a trial's measurement can be the DEA's displacement at all;
 - :mod:`~host_ilc.lab.excitation`, :mod:`~host_ilc.lab.idrun`: system identification's signals and its
   recording (the fit is :mod:`host_ilc.learning.identify`);
 - :mod:`~host_ilc.lab.crawl`: ``crawl``, walking a path cycle by cycle and learning it from run to run;

@@ -28,6 +28,7 @@ import numpy as np
 from host_ilc._version import __version__
 from host_ilc.errors import HostILCError
 from host_ilc.firmware.robotconfig import FEET_CAPACITY, RobotConfig
+from host_ilc.lab.plausible import implausible
 from host_ilc.lab.reach import predict_floor
 from host_ilc.lab.rundir import RunDir, RunDirError, trial_dir_name
 from host_ilc.lab.settle import DEFAULT_TIMEOUT_S, DEFAULT_TOL_CM, not_at_rest, preroll_offset, wait_for_rest
@@ -183,6 +184,12 @@ class Plan:
     def floor(self) -> BestInput:
         """The best table on the nominal plant, as the device plays it: its MAER is the predicted floor."""
         return predict_floor(self.params, self.y_d, Playback.of(self.config, self.params.v_max))
+
+    def predicted(self, codes: np.ndarray) -> np.ndarray:
+        """The nominal plant's displacement (cm) at the knots for a table of output codes, as the device plays
+        it (from rest): what a trial's measurement is checked against (:func:`refuse_implausible`)."""
+        pb = Playback.of(self.config, self.params.v_max)
+        return pb.at_knots(pb.play(pb.plant(self.params), np.asarray(codes)).x)
 
     @property
     def v_max(self) -> float:
@@ -382,6 +389,7 @@ def play_probe(link, source, plan: Plan, run: RunDir, clock, say, on_playing=Non
     for attempt in range(1, s.max_failures + 1):
         settle_first(link, source, s, say)
         res = run_trial(link, 0, codes, [], source, clock, s.lead_s, s.sync_pings, on_playing=on_playing)
+        refuse_implausible(res, plan, codes)  # a fit of a measurement that is not the DEA's is no robot's
         refuse_off_rest(res, s)  # the fit starts the model at rest
         for note in res.notes:
             say(f"probe trial: {note}")
@@ -397,11 +405,13 @@ def play_probe(link, source, plan: Plan, run: RunDir, clock, say, on_playing=Non
             return {"t": exc.t, "volts": played, "y": res.y}, row
         row["attempts"].append({"status": "failed", "reason": res.reason})
         say(f"probe trial attempt {attempt}/{s.max_failures} FAILED: {res.reason}")
-        if res.port_lost or res.setting_error:
+        if res.port_lost or res.setting_error or res.implausible:
             break
     row["status"] = "failed"
     if res.port_lost:
         row["stop"] = f"the port is gone ({res.reason}); reconnect the device and continue with --resume"
+    elif res.implausible:
+        row["stop"] = IMPLAUSIBLE_STOP
     elif res.setting_error:
         row["stop"] = (
             f"the measurement source's options do not fit the export: {res.reason}. Fix them and continue "
@@ -794,6 +804,7 @@ def _trials(link, source, plan: Plan, run: RunDir, prog: Progress, say, status, 
             on_playing=lambda el, du: show("playing", el, du),
             watch=watch,
         )
+        refuse_implausible(res, plan, lut[1])  # nothing is learned from it, and learning stops: fix the source
         refuse_off_rest(res, s)  # nothing is learned from a refused trial; the same input plays again
         for note in res.notes:  # what went wrong and was recovered, e.g. ARM armed again with a longer lead
             say(f"ITN {prog.iteration}: {note}")
@@ -836,10 +847,14 @@ def _trials(link, source, plan: Plan, run: RunDir, prog: Progress, say, status, 
                     say(" " * (len(str(last)) * 2 + 6) + "next: " + part)
             if extra.get("floor_maer") is not None:
                 say(" " * (len(str(last)) * 2 + 6) + floor_text(plan, extra["floor_maer"]))
+        elif res.implausible:
+            say(f"ITN {itn}/{last}  REFUSED (saved as trials/{name}; nothing learned from it): {res.reason}")
         else:
             say(f"ITN {itn}/{last}  FAILED (saved as trials/{name}; the same input plays again): {res.reason}")
         if res.port_lost:
             stop = f"the port is gone ({res.reason}); reconnect the device and continue with --resume"
+        elif res.implausible:
+            stop = IMPLAUSIBLE_STOP
         elif res.setting_error:
             stop = (
                 f"the measurement source's options do not fit the export: {res.reason}. Fix them and continue "
@@ -894,6 +909,26 @@ def settle_first(link, source, s: LearnSettings, say, show=None) -> None:
             f"{s.settle_tol_cm:g} cm): playing; a trial that starts off rest is refused")  # fmt: skip
     elif settle["waited_s"] > 1.0:  # a window of frames is always taken: say only a real wait
         say(f"waited {settle['waited_s']:.1f} s for the robot to settle (at {where} cm)")
+
+
+#: Why learning stops at a refused measurement (the refusal's reason is on the line before).
+IMPLAUSIBLE_STOP = (
+    "the measurement is not the DEA's displacement (see the refusal above); fix the source's options and continue "
+    "with --resume --mocap '...'"
+)
+
+
+def refuse_implausible(res: TrialResult, plan: Plan, codes: np.ndarray) -> None:
+    """Mark a trial whose measurement cannot be the DEA's displacement (:func:`host_ilc.lab.plausible.implausible`:
+    not finite, not zeroed, beyond the trajectories' limit, or off the model's prediction by more than 5×)
+    failed and implausible, with the reason."""
+    if res.status != "ok" or res.y is None:
+        return
+    pre = None
+    if res.measurement is not None and res.timing is not None:
+        pre = preroll_offset(res.measurement, res.timing, res.alignment or "")
+    if (why := implausible(res.y, plan.dt, plan.predicted(codes), pre)) is not None:
+        res.status, res.reason, res.implausible = "failed", why, True
 
 
 def refuse_off_rest(res: TrialResult, s: LearnSettings) -> None:

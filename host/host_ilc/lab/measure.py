@@ -355,8 +355,10 @@ class CsvSource:
     ``clock``      ``sync`` (default with a sync column) or ``unix`` (time is Unix time, s: aligned by the
                    host's clock, to the accuracy of its wall clock against the motion-capture PC's)
     ``offset``     seconds added to every time value (default 0)
-    ``zero``       1: subtract the displacement at knot 0 (interpolated at the sync edge; clock=unix: at knot 0's
-                   time) from every frame, e.g. for a distance between markers (default 0)
+    ``zero``       1 (the default, as on every source): subtract the displacement at knot 0 (interpolated at
+                   the sync edge; clock=unix: at knot 0's time) from every frame, so that a distance between
+                   markers or a position becomes the displacement from the trial's start; 0: the values as
+                   exported (a column that is already the displacement from rest)
     ``wait``       seconds to wait for the export after the trial ends (default 120)
 
     Lines before the header (metadata rows of some exporters) are skipped;
@@ -391,7 +393,7 @@ class CsvSource:
         self.clock = opts.get("clock", "sync" if self.sync_col else "")
         if opts.get("zero", "0") not in ("0", "1"):
             raise MeasurementError(f"--mocap {spec!r}: zero is 1 (subtract the displacement at knot 0) or 0")
-        self.zero = opts.get("zero") == "1"
+        self.zero = opts.get("zero", "1") == "1"
         if self.clock not in ("sync", "unix"):
             raise MeasurementError(
                 f"--mocap {spec!r}: say how to place knot 0: a sync column (sync=COLUMN) or clock=unix"

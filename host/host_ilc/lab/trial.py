@@ -86,6 +86,7 @@ class TrialResult:
     fault: str | None = None  # the exception class of a failure
     port_lost: bool = False
     setting_error: bool = False  # the measurement source's options do not fit the export (no retry can help)
+    implausible: bool = False  # the measurement cannot be the DEA's displacement (lab.plausible: no retry can help)
     timing: TrialTiming | None = None
     events: list[dict] = field(default_factory=list)
     done: dict | None = None
