@@ -169,6 +169,9 @@ def cmd_firmware_flash(args) -> int:
     import shutil
     import subprocess
 
+    from host_ilc.device.link import check_not_in_use
+
+    check_not_in_use(args.port)  # avrdude takes no lock: a port another program holds is refused here
     if args.offline:
         from host_ilc.firmware.pio import upload
         from host_ilc.firmware.robotconfig import RobotConfig

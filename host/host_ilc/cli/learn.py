@@ -233,11 +233,12 @@ def cmd_learn(args) -> int:
         settings.prompt = True
     if settings.prompt and not sys.stdin.isatty():
         raise HostILCError("--prompt asks the operator before each trial and needs a terminal on stdin")
+    # a missing, mistyped or taken port is named before the floor is predicted (seconds) and the measurement source
+    check_port(args.port)
     plan = Plan.build(settings, config, params, frozen, gait)
     plan.noise_cm = noise
     if not args.resume:
         check_floor(plan, args.force, say_early)
-    check_port(args.port)  # a missing port or a mistyped sim:// option is named before the measurement source
     source = open_source(settings.mocap, args.port)
     say = (
         (lambda line: print(line, file=sys.stderr, flush=True)) if args.json else (lambda line: print(line, flush=True))

@@ -2,6 +2,8 @@
 
 - :mod:`~host_ilc.device.link`: :class:`~host_ilc.device.link.Link`, the protocol over a serial port or URL
   (handshake, verified LUT upload, arm, events, heartbeats);
+- :mod:`~host_ilc.device.portuse`: who holds a serial port (its lock, its open files), for the message when
+  one is in use;
 - :mod:`~host_ilc.device.clocksync`: the device clock's offset and drift from pings;
 - :mod:`~host_ilc.device.simdevice`: the simulated device (``sim://``) and its pseudo-terminal server;
 - :mod:`~host_ilc.device.native`: the firmware's C core compiled for this machine (``native://``);

@@ -70,6 +70,10 @@ class PortError(LinkError):
     """The serial port cannot be opened or has gone away."""
 
 
+class PortInUse(PortError):
+    """Another process holds the port: its exclusive lock refused ours (or, before flashing, it has it open)."""
+
+
 class HandshakeError(LinkError):
     """No valid HELLO from the device."""
 
@@ -186,6 +190,10 @@ def port_error(url: str, exc: BaseException) -> PortError:
     """
     scheme = _scheme(url)
     detail = str(exc)
+    if not scheme and getattr(exc, "errno", None) in (errno.EAGAIN, errno.EWOULDBLOCK) and "lock" in detail:
+        from host_ilc.device.portuse import holders, in_use
+
+        return PortInUse(in_use(url, holders(url)))  # pyserial's exclusive=True: another process holds the port
     if scheme:  # host-ilc's own URLs say what is wrong with them; other pyserial URLs in pyserial's words
         return PortError(f"cannot open {url!r}: {detail.removeprefix(url + ': ')}")
     problem = _path_problem(url, getattr(exc, "errno", None), detail)
@@ -197,9 +205,9 @@ def port_error(url: str, exc: BaseException) -> PortError:
 def check_port(url: str) -> None:
     """Refuse ``url`` at once, without opening it, when it cannot be a port (:class:`PortError`).
 
-    Catches a device path that does not exist, is no device or may not be opened, and a ``sim://`` or ``emu://``
-    URL with an unknown or malformed option, before anything else is set up (a measurement source, a run
-    directory). Opening a real UNO's port resets the board, so this never opens it; :meth:`Link.open` reports
+    Catches a device path that does not exist, is no device, may not be opened or another process holds locked
+    (:class:`PortInUse`), and a ``sim://`` or ``emu://`` URL with an unknown or malformed option, before anything
+    else is set up (a measurement source, a run directory). Opening a real UNO's port resets the board, so this never opens it; :meth:`Link.open` reports
     whatever only opening can find.
     """
     scheme = _scheme(url)
@@ -221,6 +229,25 @@ def check_port(url: str) -> None:
         problem = NOT_ALLOWED.format(port=url)
     if problem is not None:
         raise PortError(f"cannot open serial port {url!r}: {problem}")
+    from host_ilc.device.portuse import holders, in_use, lockers
+
+    if lockers(url):  # what Link.open's lock would refuse, said before the measurement source or a run starts
+        raise PortInUse(in_use(url, holders(url)))
+
+
+def check_not_in_use(url: str) -> None:
+    """Refuse a device path another process holds (:class:`PortInUse`, naming it), without opening it.
+
+    For ``host-ilc firmware flash``: avrdude takes no lock, so it would flash a board under a serial monitor or
+    another host-ilc (and break both). Best effort (:mod:`~host_ilc.device.portuse`); URLs pass.
+    """
+    if _scheme(url) or os.name != "posix":
+        return
+    from host_ilc.device.portuse import holders, in_use
+
+    found = holders(url)
+    if found:
+        raise PortInUse(in_use(url, found))
 
 
 @dataclass(frozen=True)
@@ -325,14 +352,20 @@ class Link:
         Raises
         ------
         PortError
-            The port cannot be opened (names the port and what to check).
+            The port cannot be opened (names the port and what to check); :class:`PortInUse` where another
+            process holds it (names that process where it can be read).
         HandshakeError, SpecMismatch
             No HELLO, or a device generated from another protocol spec.
         """
         if isinstance(baud, bool) or not isinstance(baud, int) or baud <= 0:  # sim:// would ignore it silently
             raise PortError(f"{url}: baud={baud!r} is not a baud rate; give a positive whole number, e.g. 250000")
+        # a device path is opened exclusively (an flock): a second host-ilc on the port is refused, not let in
+        # to share it and break both. URLs are not asked to: host-ilc's own open no port of the caller's
+        # (sim://, native://) or lock the pty they open themselves (emu://); pyserial's loop:// and socket://
+        # have no device (its spy://, alt:// and hwgrep://, around a device path, are left as they were)
+        exclusive = {} if _scheme(url) else {"exclusive": True}
         try:
-            port = serial.serial_for_url(url, baudrate=baud, timeout=0.02, write_timeout=2.0)
+            port = serial.serial_for_url(url, baudrate=baud, timeout=0.02, write_timeout=2.0, **exclusive)
         except (serial.SerialException, ValueError, OSError) as exc:
             raise port_error(url, exc) from None
         link = cls(port, **kwargs)

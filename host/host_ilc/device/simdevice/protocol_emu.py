@@ -71,8 +71,12 @@ class Serial(SerialBase):
                 self.emulator.stop()
                 raise SerialException(f"{self._port}: the ELF {elf}: {exc}") from None
         try:
-            self._inner = serial.Serial(
-                self.emulator.port, baudrate=self._baudrate, timeout=self._timeout, write_timeout=self._write_timeout
+            self._inner = serial.Serial(  # exclusive, as Link.open opens a device path: no second client
+                self.emulator.port,
+                baudrate=self._baudrate,
+                timeout=self._timeout,
+                write_timeout=self._write_timeout,
+                exclusive=True,
             )
         except BaseException:
             self.emulator.stop()

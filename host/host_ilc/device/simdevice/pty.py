@@ -1,7 +1,9 @@
 """Serve the simulated device on a pseudo-terminal (``host-ilc sim-device``).
 
 A second process (``host-ilc info --port /dev/pts/N``, a serial terminal,
-``learn``) then talks to it as to a real UNO.  The motion-capture stream of
+``learn``) then talks to it as to a real UNO, one at a time: host-ilc locks
+the port it opens, so another host-ilc on the same pseudo-terminal is refused,
+naming the first (:mod:`host_ilc.device.portuse`).  The motion-capture stream of
 the simulated robot can be sent as UDP datagrams (``--mocap-udp HOST:PORT``),
 one line per frame: ``frame,time_s,x_cm``, or written after each trial as
 a CSV export ``take-NNNN.csv`` into a directory (``--mocap-dir DIR``) with
@@ -52,6 +54,9 @@ class PtyServer:
             self.natnet = NatNetSender(
                 transport.device.mocap, natnet, rate_hz=transport.config.mocap_rate_hz, clock=transport.clock
             )
+        # the slave end stays open here (the master sees no hang-up when a client closes) and unlocked: each
+        # client opens the path anew and locks its own open file (Link.open's exclusive=True), so the first
+        # client gets the port and a second is refused; a lock taken here would refuse the first
         self.master, self.slave = os.openpty()
         tty.setraw(self.slave, termios.TCSANOW)
         self.path = os.ttyname(self.slave)
