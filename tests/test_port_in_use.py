@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import contextlib
 import errno
-import fcntl
 import os
 import subprocess
 import sys
@@ -33,12 +32,13 @@ WAIT = 120  # s: generous, for a loaded machine; every wait below ends on a cond
 
 linux_only = pytest.mark.skipif(sys.platform != "linux", reason="pseudo-terminals and /proc as on Linux")
 
-#: A first process: holds the port with Link.open (its lock) until its stdin closes.
+#: A first process: holds the port with Link.open (its lock) until its stdin closes; pings the device for each line.
 HOLD_LINK = (
     "import sys\nfrom host_ilc.device.link import Link\n"
-    "with Link.open(sys.argv[1]):\n    print('open', flush=True)\n    sys.stdin.read()\n"
+    "with Link.open(sys.argv[1]) as dev:\n    print('open', flush=True)\n"
+    "    for _line in sys.stdin:\n        dev.ping()\n        print('ping', flush=True)\n"
 )
-#: A first process that opens the port as a serial terminal without a lock does (avrdude, screen).
+#: A first process that opens the port without a lock, as avrdude or screen does.
 HOLD_FILE = (
     "import os, sys\nfd = os.open(sys.argv[1], os.O_RDWR | os.O_NOCTTY)\nprint('open', flush=True)\nsys.stdin.read()\n"
 )
@@ -61,6 +61,13 @@ def holding(code: str, path: str):
     finally:
         proc.stdin.close()
         proc.wait(timeout=WAIT)
+
+
+def still_talks(first: subprocess.Popen) -> None:
+    """The first process's session is whole: a ping through its link is answered (the refusal broke nothing)."""
+    first.stdin.write("\n")
+    first.stdin.flush()
+    assert first.stdout.readline().strip() == "ping", first.stderr.read() if first.poll() is not None else ""
 
 
 def host_ilc(*argv: str, timeout: float = 240) -> subprocess.CompletedProcess:
@@ -103,7 +110,7 @@ def test_a_second_process_on_a_held_pty_is_refused_in_one_line_naming_the_first(
     }[command_name]  # fmt: skip
     with holding(HOLD_LINK, pty_port) as first:
         second = host_ilc(*argv)
-        assert first.poll() is None  # the first still holds it: the refusal did not break it
+        still_talks(first)
     assert second.returncode == 2, second.stdout + second.stderr
     assert_refused(second.stderr, pty_port, first.pid)
     assert not (tmp_path / "run").exists()  # refused before a run directory was made
@@ -148,6 +155,8 @@ def fake_pio(tmp_path, monkeypatch):
 def test_flash_refuses_a_port_another_process_holds(pty_port, fake_pio, capsys, hold):
     with holding(hold, pty_port) as first:
         code = main(["firmware", "flash", "--port", pty_port, "--project", str(ROOT)])
+        if hold == HOLD_LINK:
+            still_talks(first)
     assert code == 2
     assert_refused(capsys.readouterr().err, pty_port, first.pid)
     assert not fake_pio.exists()  # PlatformIO never ran
@@ -219,6 +228,7 @@ def fake_proc(root: Path, locks: str = "", procs: dict | None = None) -> Path:
     return root
 
 
+@linux_only
 def test_lockers_reads_the_flocks_on_the_ports_inode_from_proc_locks(tmp_path):
     port = tmp_path / "ttyACM0"
     port.write_text("")
@@ -239,6 +249,7 @@ def test_lockers_reads_the_flocks_on_the_ports_inode_from_proc_locks(tmp_path):
     assert lockers(str(port), tmp_path / "no-proc") == set()
 
 
+@linux_only
 def test_openers_follow_the_fd_links_skip_this_process_and_a_ptys_server(tmp_path):
     port = tmp_path / "ttyACM0"
     port.write_text("")
@@ -276,6 +287,7 @@ def test_command_is_the_short_command_line_on_one_line(tmp_path):
     assert command(5, proc) == "" and command(99, proc) == ""
 
 
+@linux_only
 def test_holders_prefers_the_locker_to_those_that_only_have_it_open(tmp_path):
     port = tmp_path / "ttyACM0"
     port.write_text("")
@@ -302,6 +314,8 @@ def test_the_real_proc_names_a_process_that_locks_or_opens_a_file(tmp_path):
     with holding(HOLD_FILE, str(path)) as first:
         assert lockers(str(path)) == set() and [h.pid for h in holders(str(path))] == [first.pid]
     assert holders(str(path)) == []
+    import fcntl
+
     with open(path) as f:  # this process's own open file is not another's
         fcntl.flock(f, fcntl.LOCK_EX)
         assert openers(str(path)) == set() and lockers(str(path)) == {os.getpid()}
