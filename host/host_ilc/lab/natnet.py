@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import collections
 import difflib
+import itertools
 import math
 import select
 import socket
@@ -200,15 +201,32 @@ class Packet:
 
 
 # ---------------------------------------------------------------- the decoder
-class _Reader:
-    """Reads little-endian fields from a payload; every read names what it reads when the bytes run out."""
+#: The most items (marker sets, markers, bodies, skeletons, samples: every counted thing, nested ones too) one
+#: packet may hold: a Motive frame holds a few hundred, and the decoder's time is linear in them (a 64 KiB
+#: datagram of 13 000 empty marker sets took 0.2 s; ``bench/natnet_decode.py`` prints the bound's cost).
+MAX_ITEMS = 2000
 
-    __slots__ = ("buf", "pos", "end")
+
+class _Reader:
+    """Reads little-endian fields from a payload; every read names what it reads when the bytes run out, and
+    every count is charged to the packet's budget of :data:`MAX_ITEMS` items."""
+
+    __slots__ = ("buf", "pos", "end", "items")
 
     def __init__(self, buf: bytes | memoryview, pos: int = 0, end: int | None = None) -> None:
-        self.buf = buf
+        self.buf = bytes(buf)  # one copy of the payload (≤ 64 KiB): every read is then in place
         self.pos = pos
         self.end = len(buf) if end is None else end
+        self.items = 0
+
+    def charge(self, n: int, what: str) -> None:
+        """Count ``n`` more items against :data:`MAX_ITEMS` (before any is read)."""
+        self.items += n
+        if self.items > MAX_ITEMS:
+            raise NatNetDecodeError(
+                f"{what}: {n} items bring the packet to {self.items}, more than the {MAX_ITEMS} a packet may hold "
+                "(a Motive frame holds a few hundred): a malformed or hostile packet"
+            )
 
     @property
     def left(self) -> int:
@@ -233,6 +251,7 @@ class _Reader:
                 f"{what} = {n} at offset {self.pos - 4} cannot fit in the {self.left} bytes left "
                 "(another NatNet version's layout?)"
             )
+        self.charge(n, what)
         return n
 
     def xyz(self, what: str) -> tuple[float, float, float]:
@@ -242,11 +261,11 @@ class _Reader:
         return self.take(struct.Struct(f"<{n}f"), what) if n else ()
 
     def cstring(self, what: str) -> str:
-        i = bytes(self.buf[self.pos : self.end]).find(b"\0")
+        i = self.buf.find(b"\0", self.pos, self.end)  # in place: a copy of the rest per name was quadratic
         if i < 0:
             raise NatNetDecodeError(f"{what}: no terminating NUL after offset {self.pos}")
-        s = bytes(self.buf[self.pos : self.pos + i]).decode("utf-8", "replace")
-        self.pos += i + 1
+        s = self.buf[self.pos : i].decode("utf-8", "replace")
+        self.pos = i + 1
         return s
 
 
@@ -260,6 +279,7 @@ def _section(r: _Reader, name: str, version: tuple[int, int], item_bytes: int, r
             raise NatNetDecodeError(f"{name}: byte count {size} at offset {r.pos - 4}, {r.left} bytes left")
     if n < 0 or n * item_bytes > (r.left if size is None else size):
         raise NatNetDecodeError(f"{name} count = {n} cannot fit in the bytes left (another NatNet version's layout?)")
+    r.charge(n, f"{name} count")
     start = r.pos
     items = tuple(read_item(r, f"{name} {i}") for i in range(n))
     if size is not None and r.pos - start != size:
@@ -635,6 +655,37 @@ def _version(value: str, spec: str) -> tuple[int, int]:
     return v
 
 
+# ---------------------------------------------------------------- frames stamped in the future
+#: A frame whose lead (NatNet time less arrival) exceeds its neighbours' by more than this, s, is stamped ahead
+#: of its time (network jitter only ever lowers a lead; a frame period is 3-8 ms).
+FUTURE_S = 0.05
+#: The longest run of frames taken for such outliers; a longer one is the server's clock moving on.
+FUTURE_RUN = 3
+
+
+def future_run(frames, lead: float, timestamp: float) -> int:
+    """How many of the newest ``frames`` (``.lead``, ``.frame.timestamp``) a frame that arrives with ``lead``
+    and an earlier or equal ``timestamp`` shows to be stamped in the future: the trailing run, at most
+    :data:`FUTURE_RUN` long, of frames stamped after it that lead it by more than :data:`FUTURE_S`, with the
+    frame before the run (if any) no such outlier; 0 when there is none (a repeat, a reordered frame)."""
+    m = 0
+    while m < len(frames) and m <= FUTURE_RUN:
+        f = frames[len(frames) - 1 - m]
+        if not (f.lead > lead + FUTURE_S and f.frame.timestamp > timestamp):
+            break
+        m += 1
+    return m if m <= FUTURE_RUN else 0
+
+
+def robust_lead(leads: list[float]) -> float:
+    """The largest of ``leads`` (oldest first), but for a run of up to :data:`FUTURE_RUN` newest ones that all
+    lie more than :data:`FUTURE_S` above every older one (frames stamped ahead, not yet given away)."""
+    for k in range(min(FUTURE_RUN, len(leads) - 1), 0, -1):
+        if min(leads[-k:]) > max(leads[:-k]) + FUTURE_S:
+            return max(leads[:-k])
+    return max(leads)
+
+
 # ---------------------------------------------------------------- the receiver
 @dataclass
 class Received:
@@ -652,6 +703,7 @@ class ReceiverStats:
     frames: int = 0
     malformed: int = 0
     stale: int = 0
+    future: int = 0  # frames stamped ahead of their time, dropped (future_run)
     early: int = 0
     restarts: int = 0
     other: int = 0
@@ -828,8 +880,15 @@ class NatNetReceiver:
                 st.other += 1
 
     def _add(self, frame: Frame, recv_host: float) -> None:
-        """Buffer a frame (under the lock): drop repeats and ones out of order, start again after a restart."""
+        """Buffer a frame (under the lock): drop repeats and ones out of order, and frames stamped in the
+        future (:func:`future_run`), start again after a restart."""
         st = self.stats
+        lead = frame.timestamp + self._server_latency(frame) - recv_host
+        if self._frames and frame.timestamp <= self._frames[-1].frame.timestamp:
+            m = future_run(self._frames, lead, frame.timestamp)
+            for _ in range(m):  # the frames before this one were stamped ahead of their time: drop them
+                self._frames.pop()
+            st.future += m
         if self._frames:
             last = self._frames[-1].frame.timestamp
             if frame.timestamp < last - 1.0:
@@ -838,7 +897,6 @@ class NatNetReceiver:
             elif frame.timestamp <= last:
                 st.stale += 1
                 return
-        lead = frame.timestamp + self._server_latency(frame) - recv_host
         self._frames.append(Received(recv_host, frame, lead))
         st.frames += 1
         self._cond.notify_all()
@@ -861,18 +919,21 @@ class NatNetReceiver:
         within :data:`OFFSET_WINDOW_S` of the newest, plus ``latency_ms`` (the network's, which no frame carries).
 
         A frame's lead is the clock offset less its network latency, never more: the largest lead is the offset
-        less the least latency, whatever the jitter of the others."""
+        less the least latency, whatever the jitter of the others.  A frame stamped in the future leads by more;
+        the next frame's stamp gives it away and the receiver drops it (:func:`future_run`), and until then the
+        newest frames' lead, up to :data:`FUTURE_RUN` of them, is not taken where it is more than
+        :data:`FUTURE_S` above all the others' (:func:`robust_lead`)."""
         with self._cond:
             src = self._frames if frames is None else frames
             if not src:
                 return None
             newest = src[-1].recv_host
-            best = -math.inf
+            leads = []
             for f in reversed(src):
                 if f.recv_host < newest - OFFSET_WINDOW_S:
                     break
-                best = max(best, f.lead)
-        return best + self.options.latency_s
+                leads.append(f.lead)
+        return robust_lead(leads[::-1]) + self.options.latency_s
 
     def wait(self, predicate, timeout: float) -> bool:
         """Wait up to ``timeout`` s for ``predicate(frames)`` to hold (checked on every new frame)."""
@@ -935,13 +996,22 @@ class NatNetReceiver:
 
 
 # ---------------------------------------------------------------- what the sources read from a frame
-def _body_state(frame: Frame, o: NatNetOptions) -> RigidBody | None:
-    rb = frame.rigid_body(o.body)
-    return rb if rb is not None and rb.tracking_valid else None
+def _finite(values) -> bool:
+    return all(math.isfinite(v) for v in values)
+
+
+def _body_state(frame: Frame, o: NatNetOptions, body: int | None = None) -> RigidBody | None:
+    """The rigid body (``body=`` by default) where it is tracked with a finite pose, else None: a NaN or an
+    infinity in its position or rotation counts as not tracked (a pose, a heading or a displacement of NaN
+    never leaves the source)."""
+    rb = frame.rigid_body(o.body if body is None else body)
+    if rb is None or not rb.tracking_valid or not (_finite(rb.position) and _finite(rb.rotation)):
+        return None
+    return rb
 
 
 def _marker_xyz(frame: Frame, marker_id: int, o: NatNetOptions) -> tuple[float, float, float] | None:
-    found = [m for m in frame.markers(marker_id, o.model) if not m.occluded]
+    found = [m for m in frame.markers(marker_id, o.model) if not m.occluded and _finite(m.position)]
     if len(found) != 1:
         if len(found) > 1:
             models = sorted({m.model_id for m in found})
@@ -964,8 +1034,8 @@ def _missing_body(frames: list[Received], o: NatNetOptions, body: int | None = N
     bodies, _ = _seen(frames)
     if body in bodies:
         return (
-            f"rigid body {body} is never tracked in them (Motive sees the body but not its pose: markers hidden "
-            "or the body out of the cameras' volume)"
+            f"rigid body {body} is never tracked in them with a finite pose (Motive sees the body but not its "
+            "pose: markers hidden or the body out of the cameras' volume; or its position is not a number)"
         )
     listed = ", ".join(map(str, bodies)) or "none"
     where = "body=" if body == o.body else "x= (body:N)"
@@ -1028,8 +1098,11 @@ class NatNetPoseSource:
             if not frames:
                 return False
             offset = r.offset_s()
+            now = time.monotonic()
             for rec in reversed(frames):
                 t = rec.frame.timestamp - offset
+                if t > now + FUTURE_S:
+                    continue  # stamped in the future: not a pose yet (the receiver drops it at the next frame)
                 if after_host is not None and t < after_host:
                     return False
                 pose = self.pose_of(rec, offset)
@@ -1084,8 +1157,8 @@ class NatNetSource:
     def _locate(self, frame: Frame, point: Point) -> tuple[float, float, float] | None:
         if point.kind == "marker":
             return _marker_xyz(frame, point.id, self.options)
-        rb = frame.rigid_body(point.id)
-        return rb.position if rb is not None and rb.tracking_valid else None
+        rb = _body_state(frame, self.options, point.id)
+        return None if rb is None else rb.position
 
     def before_trial(self, trial: int) -> None:
         self._armed_host = time.monotonic()
@@ -1098,7 +1171,12 @@ class NatNetSource:
         def past_end(frames) -> bool:
             if not frames:
                 return False
-            return frames[-1].frame.timestamp - r.offset_s() >= end_host
+            offset, now = r.offset_s(), time.monotonic()
+            for rec in itertools.islice(reversed(frames), FUTURE_RUN + 1):  # the newest not stamped ahead
+                t = rec.frame.timestamp - offset
+                if t <= now + FUTURE_S:
+                    return t >= end_host
+            return False
 
         left = end_host + o.wait_s - time.monotonic()
         if not r.wait(past_end, max(left, 0.0)):
