@@ -178,3 +178,15 @@ def test_thirteen_thousand_empty_marker_sets_are_refused_at_their_count():
     assert len(data) <= 65535
     with pytest.raises(nn.NatNetDecodeError, match="marker sets count: 13000 items"):
         nn.decode_packet(data, (4, 1))
+
+
+@pytest.mark.parametrize("field", ["t_host", "x", "y", "heading"])
+def test_crawl_refuses_a_pose_that_is_not_finite_from_any_source(field):
+    from host_ilc.lab.measure import MeasurementError
+    from host_ilc.lab.pose import Pose
+
+    values = {"t_host": 1.0, "x": 2.0, "y": 3.0, "heading": 0.5}
+    assert Pose(**values).finite("here") == Pose(**values)
+    values[field] = math.nan
+    with pytest.raises(MeasurementError, match=f"here: the robot's pose has {field}=nan"):
+        Pose(**values).finite("here")

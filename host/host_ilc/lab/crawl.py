@@ -382,7 +382,7 @@ def _crawl(link, source, crawl_dir: CrawlDir, gaits, on_run, on_cycle, live) -> 
                 continue
             model, offsets = learned_state(meta, crawl_dir, run - 1, grid)
             cycles = crawl_dir.cycles(run)
-            pose = source.pose(link)
+            pose = source.pose(link).finite(f"--mocap {getattr(source, 'name', '?')}, before run {run}")
             if not any(c["phase"] == "path" for c in cycles):
                 # back to the start first (not part of the run's figures)
                 back = FloorPath("return", np.array([pose.xy, start])) if run > 1 else None
@@ -478,7 +478,9 @@ def _cycle(link, clock, source, crawl_dir, run, cycles, phase, path, sigma, pose
         live.trial_started(itn, 0, t_knots, level.codes * link.info.kv_per_code, events, label=label)
         beat = live.check_abort
     timing = play_cycle(link, clock, tables[step.level], level.codes, events, beat=beat)
-    after = source.pose(link, after_host=timing["end_host_s"])
+    after = source.pose(link, after_host=timing["end_host_s"]).finite(
+        f"--mocap {getattr(source, 'name', '?')}, after cycle {number}"
+    )
     s, e = path.project(after.xy, lo=sigma - reach, hi=sigma + 3 * reach)
     rec = {
         "run": run,

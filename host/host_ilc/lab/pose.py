@@ -56,6 +56,18 @@ class Pose:
     def xy(self) -> np.ndarray:
         return np.array([self.x, self.y])
 
+    def finite(self, where: str) -> Pose:
+        """This pose, if its time, centre and heading are finite numbers; else a :class:`MeasurementError`
+        naming ``where`` it came from (a source that let a NaN through must not steer the robot)."""
+        values = {"t_host": self.t_host, "x": self.x, "y": self.y, "heading": self.heading}
+        bad = [k for k, v in values.items() if not np.isfinite(v)]
+        if bad:
+            raise MeasurementError(
+                f"{where}: the robot's pose has {', '.join(f'{k}={values[k]}' for k in bad)}: not a number, so no "
+                "step can be planned from it. Check the motion capture tracks the body (its markers in view)"
+            )
+        return self
+
     def to_dict(self) -> dict:
         out = {"t_host_s": self.t_host, "x_cm": self.x, "y_cm": self.y, "heading_rad": self.heading}
         if self.feet is not None:
