@@ -49,7 +49,7 @@ class Parser(argparse.ArgumentParser):
     """
 
     def error(self, message: str):
-        hint = _near_choice(message)
+        hint = _near_choice(message) or _near_option(message, list(self._option_string_actions))
         where = "the commands" if " " not in self.prog else "the actions" if self._subparsers else "the options"
         self.exit(2, f"{self.prog}: error: {message}{hint}\n({self.prog} --help for {where})\n")
 
@@ -65,6 +65,23 @@ def _near_choice(message: str) -> str:
     choices = re.findall(r"'([^']*)'", match.group(2))
     near = difflib.get_close_matches(match.group(1), choices, n=1, cutoff=0.6)
     return f"; did you mean {near[0]!r}?" if near else ""
+
+
+def _near_option(message: str, options: list[str]) -> str:
+    """``; did you mean --trials?`` for argparse's "unrecognized arguments: --trails 3" where a long option of
+    the command is near the first unknown one, else ``""``."""
+    import difflib
+    import re
+
+    match = re.match(r"unrecognized arguments: (.*)$", message)
+    if match is None:
+        return ""
+    for word in match.group(1).split():
+        if word.startswith("--"):
+            name = word.split("=", 1)[0]
+            near = difflib.get_close_matches(name, [o for o in options if o.startswith("--")], n=1, cutoff=0.6)
+            return f"; did you mean {near[0]}?" if near else ""
+    return ""
 
 
 class _Subcommands:

@@ -29,6 +29,7 @@ for the interface.
 
 from __future__ import annotations
 
+import difflib
 import fnmatch
 import glob
 import math
@@ -377,7 +378,11 @@ class CsvSource:
         opts = {k: v[-1] for k, v in urllib.parse.parse_qs(parts.query, keep_blank_values=True).items()}
         unknown = sorted(set(opts) - set(CSV_OPTIONS))
         if unknown:
-            raise MeasurementError(f"--mocap {spec!r}: unknown option {unknown[0]!r}; known: {', '.join(CSV_OPTIONS)}")
+            near = difflib.get_close_matches(unknown[0], CSV_OPTIONS, n=1, cutoff=0.6)
+            hint = f"; did you mean {near[0]!r}?" if near else ""
+            raise MeasurementError(
+                f"--mocap {spec!r}: unknown option {unknown[0]!r}{hint} (options: {', '.join(CSV_OPTIONS)})"
+            )
         self.time_refs = (opts["time"],) if "time" in opts else ("time", MOTIVE_TIME)
         self.time_col = self.time_refs[0]
         try:
