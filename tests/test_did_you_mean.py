@@ -37,3 +37,10 @@ def test_a_mistyped_csv_key_names_the_near_one(tmp_path):
         CsvSource(f"csv:{tmp_path}?synk=Sync")
     with pytest.raises(MeasurementError, match=r"unknown option 'colour' \(options: time, x,"):
         CsvSource(f"csv:{tmp_path}?colour=red")
+
+
+def test_a_one_trial_run_is_not_itn_0_of_0():
+    from host_ilc.lab.learn import itn_label
+
+    assert itn_label(0, 0) == "ITN 0"
+    assert (itn_label(3, 10), itn_label(10, 10), itn_label(0, 1)) == ("ITN  3/10", "ITN 10/10", "ITN 0/1")

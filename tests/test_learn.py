@@ -262,10 +262,10 @@ def test_learning_on_the_simulated_device_reaches_the_target(tmp_path, config, p
     # the run directory has everything, readable without host-ilc
     rows = (run.path / "summary.csv").read_text().splitlines()
     assert rows[0] == "itn,attempt,status,maer_percent,clamped_knots,below_vmin_knots,dir"
-    assert len(rows) == out["trials_played"] + 1 and rows[2].startswith("1,0,ok,") and rows[2].endswith(",0001")
+    assert len(rows) == out["trials_played"] + 1 and rows[2].startswith("1,1,ok,") and rows[2].endswith(",0001")
     trial = json.loads((run.trials_dir / "0001" / "trial.json").read_text())
     assert trial["status"] == "ok" and trial["alignment"] == "sync" and trial["done"]["samples"] == plan.t.size
-    assert trial["itn"] == 1 and trial["attempt"] == 0 and "trial" not in trial
+    assert trial["itn"] == 1 and trial["attempt"] == 1 and "trial" not in trial  # attempts count from 1
     assert [e["name"] for e in trial["events"]][0] == "TRIAL_STARTED" and trial["events"][-1]["name"] == "TRIAL_DONE"
     assert {e["sample"] for e in trial["events"] if e["name"] == "FOOT"} == {k for k, _ in plan.feet}
     for name in ("input.csv", "measured.csv", "aligned.csv"):
@@ -313,13 +313,15 @@ def test_device_reset_mid_trial_fails_the_trial_keeps_it_and_learning_continues(
     out, run, device = _run_with_fault(tmp_path, config, params, lambda sim: sim.reset())
     statuses = [r["status"] for r in out["trials"]]
     assert statuses == ["ok", "failed", "ok", "ok"]
-    # ITN 1 failed once (trials/0001-failed1), its retry is trials/0001: one numbering, the paper's ITN
+    # ITN 1 failed once (trials/0001-failed1, attempt 1), its retry is trials/0001, attempt 2: one numbering,
+    # the paper's ITN, and attempts counted from 1
     assert [(r["itn"], r["attempt"], r["dir"]) for r in out["trials"]] == [
-        (0, 0, "0000"), (1, 1, "0001-failed1"), (1, 0, "0001"), (2, 0, "0002")
+        (0, 1, "0000"), (1, 1, "0001-failed1"), (1, 2, "0001"), (2, 1, "0002")
     ]  # fmt: skip
     failed = json.loads((run.trials_dir / "0001-failed1" / "trial.json").read_text())
     assert failed["fault"] == "DeviceReset" and "reset" in failed["reason"] and failed["itn"] == 1
     assert failed["attempt"] == 1
+    assert json.loads((run.trials_dir / "0001" / "trial.json").read_text())["attempt"] == 2  # the next attempt
     assert [e["name"] for e in failed["events"]][:2] == ["TRIAL_STARTED", "FOOT"]  # what came before the reset
     assert (run.trials_dir / "0001-failed1" / "input.csv").exists()
     # the retry plays the same input again (the law learned nothing from the failed trial)

@@ -46,8 +46,8 @@ class StatusLine:
     def __call__(self, status) -> None:
         if not self.enabled:
             return
-        head = f"ITN {status.itn}/{status.last_itn}"
-        if status.attempt:
+        head = f"ITN {status.itn}/{status.last_itn}" if status.last_itn > 0 else f"ITN {status.itn}"
+        if status.attempt:  # the failed attempts so far: this is the next one
             head += f" (attempt {status.attempt + 1})"
         if status.phase == "probing":
             head = "probe before ITN 0"

@@ -429,10 +429,17 @@ def _advance(plan: Plan, u, e, y):
     return plan.law.update(u, e), (y, measured_velocity(y, plan.dt))
 
 
-def _attempt(prog: Progress, status: str) -> int:
-    """The attempt number of a trial just played at ``prog.iteration``: 0 if it succeeded (its directory is
-    NNNN), else its failed attempts so far (NNNN-failedJ)."""
-    return 0 if status == "ok" else prog.attempt + 1
+def _attempt(prog: Progress, status: str) -> tuple[int, int]:
+    """``(attempt, directory key)`` of a trial just played at ``prog.iteration``: its attempt counts from 1 (a
+    retry is the next attempt, in files, ``summary.csv`` and messages); its directory is ``NNNN`` if it
+    succeeded (key 0), else ``NNNN-failedJ`` for the J-th failed attempt (key J, which is its attempt)."""
+    attempt = prog.attempt + 1
+    return attempt, 0 if status == "ok" else attempt
+
+
+def itn_label(itn: int, last: int) -> str:
+    """``ITN  3/10`` (this ITN of the run's last), or ``ITN 0`` for a one-trial run (not "0/0")."""
+    return f"ITN {itn:>{len(str(last))}}/{last}" if last > 0 else f"ITN {itn}"
 
 
 def noise_estimate(plan: Plan, res) -> dict:
@@ -445,11 +452,11 @@ def noise_estimate(plan: Plan, res) -> dict:
 
 def _account(prog: Progress, status, score, reason, clamp, true_score=None, extra=None) -> dict:
     """Add the trial just played (or replayed) at ``prog.iteration`` to the rows; returns its row."""
-    attempt = _attempt(prog, status)
+    attempt, key = _attempt(prog, status)
     row = {
         "itn": prog.iteration,
         "attempt": attempt,
-        "dir": trial_dir_name(prog.iteration, attempt),
+        "dir": trial_dir_name(prog.iteration, key),
         "status": status,
         "maer": score,
         "true_maer": true_score,
@@ -463,7 +470,7 @@ def _account(prog: Progress, status, score, reason, clamp, true_score=None, extr
         prog.attempt = 0
         prog.failures_in_row = 0
     else:
-        prog.attempt = attempt
+        prog.attempt = key
         prog.failures_in_row += 1
     return row
 
@@ -518,7 +525,7 @@ def save(
     """Save the trial just played at ``prog.iteration``; returns its directory's name."""
     v_cmd, codes, v_played = lut
     meta, csvs = res.files()
-    attempt = _attempt(prog, res.status)
+    attempt, key = _attempt(prog, res.status)
     meta.pop("trial", None)
     meta = {"itn": prog.iteration, "attempt": attempt, **meta}
     meta.update(
@@ -538,8 +545,8 @@ def save(
         csvs["aligned.csv"] = {"t_s": plan.t, "y_d_cm": plan.y_d, "y_cm": res.y, "e_cm": plan.y_d - res.y}
         if res.y_true is not None:
             csvs["aligned.csv"]["y_true_cm"] = res.y_true
-    run.save_trial(prog.iteration, meta, csvs, attempt)
-    return trial_dir_name(prog.iteration, attempt)
+    run.save_trial(prog.iteration, meta, csvs, key)
+    return trial_dir_name(prog.iteration, key)
 
 
 def summary(plan: Plan, prog: Progress, stop: str, identified: BestInput | None = None) -> dict:
@@ -839,7 +846,7 @@ def _trials(link, source, plan: Plan, run: RunDir, prog: Progress, say, status, 
                 if true_score is not None
                 else f"(denoised {extra['denoised_maer']:6.2f} %)"
             )
-            say(f"ITN {itn:>{len(str(last))}}/{last}  MAER {score:7.3f} % {beside}  {clamp_text(clamp)}")
+            say(f"{itn_label(itn, last)}  MAER {score:7.3f} % {beside}  {clamp_text(clamp)}")
             if (check := prediction_text(plan.law)) is not None:  # what comes next on a line of its own (80 columns)
                 head, *nexts = check.split("; next: ")
                 say(" " * (len(str(last)) * 2 + 6) + head)
@@ -848,9 +855,11 @@ def _trials(link, source, plan: Plan, run: RunDir, prog: Progress, say, status, 
             if extra.get("floor_maer") is not None:
                 say(" " * (len(str(last)) * 2 + 6) + floor_text(plan, extra["floor_maer"]))
         elif res.implausible:
-            say(f"ITN {itn}/{last}  REFUSED (saved as trials/{name}; nothing learned from it): {res.reason}")
+            say(f"{itn_label(itn, last)}  REFUSED (attempt {row['attempt']}, saved as trials/{name}; nothing learned "
+                f"from it): {res.reason}")  # fmt: skip
         else:
-            say(f"ITN {itn}/{last}  FAILED (saved as trials/{name}; the same input plays again): {res.reason}")
+            say(f"{itn_label(itn, last)}  FAILED (attempt {row['attempt']}, saved as trials/{name}; the same input "
+                f"plays again): {res.reason}")  # fmt: skip
         if res.port_lost:
             stop = f"the port is gone ({res.reason}); reconnect the device and continue with --resume"
         elif res.implausible:

@@ -10,7 +10,8 @@ Layout (CSV has a header line; JSON is plain; units in the column names)::
     trials/0000/        one directory per trial, named by its ITN (the paper's iteration number: ITN 0 plays the
                         initial input), written whole or not at all; a failed attempt at ITN 3 is
                         trials/0003-failed1/ (then -failed2, ...), and the attempt that succeeds is trials/0003/
-        trial.json      itn, attempt, status (ok | failed) and why, MAER, clamping, timing, clock sync, device events
+        trial.json      itn, attempt (from 1: a retry is the next attempt), status (ok | failed) and why, MAER,
+                        clamping, timing, clock sync, device events
         input.csv       t_s, u (the law's input), v_cmd_kv, code, v_played_kv: the LUT as played
         measured.csv    t_source_s, x_cm: the measurement as the source gave it
         aligned.csv     t_s, y_d_cm, y_cm, e_cm: on the knot grid (ok trials)
