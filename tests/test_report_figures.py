@@ -198,3 +198,30 @@ def test_resume_from_elsewhere_uses_the_runs_port_and_redoes_a_report_it_was_ask
     assert main(["learn", "--resume", "--run-dir", str(run), "--trials", "2", "--json"]) == 0
     assert (run / "report" / "maer.png").exists()
     assert json.loads((run / "run.json").read_text())["resumes"][-1]["port"] == meta["port"]
+
+
+def test_on_hardware_the_ratio_is_the_denoised_maers_and_maer_png_draws_every_floor(run, tmp_path):
+    """A run without the simulated robot's truth, as on hardware: the summary's final / floor is the denoised
+    MAER's (the measured one is noise-dominated near the floor), and maer.png draws the denoised MAER, the
+    predicted floor, the noise floor and noise alone, each named in the legend."""
+    import shutil
+
+    from host_ilc.cli.console import floor_summary
+    from host_ilc.lab.learn import _over_floor
+
+    hw = tmp_path / "hardware"
+    shutil.copytree(run, hw)
+    for path in (hw / "trials").glob("*/trial.json"):
+        meta = json.loads(path.read_text())
+        meta["true_maer"] = None  # what a real robot's trials hold: no truth
+        path.write_text(json.dumps(meta))
+    rep = RunReport.load(hw)
+    assert not rep.true_maer_by_itn() and rep.denoised_maer_by_itn()  # the measured and the denoised only
+    legend = _legend(rep.maer_figure().axes[0])
+    for what in ("denoised MAER (the error below 1 Hz)", "floor on the nominal plant", "noise floor", "noise alone"):
+        assert any(what in entry for entry in legend), (what, legend)
+    row = {"maer": 3.0, "true_maer": None, "denoised_maer": 0.6}
+    ratio = _over_floor(0.2, row)
+    assert ratio == {"final_over_floor": pytest.approx(3.0), "over_floor_of": "denoised"}  # 0.6 / 0.2, not 3 / 0.2
+    line = floor_summary({"floor_maer": 0.2, "floor_plant": "default", **ratio})[0]
+    assert line.startswith("final / floor: 3.00× (the final denoised MAER (the error below 1 Hz) over")
