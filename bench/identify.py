@@ -28,9 +28,9 @@ from host_ilc.device.link import Link
 from host_ilc.firmware.robotconfig import RobotConfig
 from host_ilc.lab import excitation
 from host_ilc.lab.idrun import identify_meta, record_signals, records_from_run
-from host_ilc.lab.measure import SimMocapSource
 from host_ilc.lab.rundir import RunDir
 from host_ilc.learning.identify import DEFAULT_FREE, fit, fit_percent, model_output
+from host_ilc.measurement.sources import SimMocapSource
 from host_ilc.robot.params import DEAParams
 from host_ilc.robot.plant import VoltagePlant
 

@@ -39,10 +39,10 @@ from host_ilc.cli.main import main as cli  # noqa: E402
 from host_ilc.device.link import Link  # noqa: E402
 from host_ilc.firmware.robotconfig import RobotConfig  # noqa: E402
 from host_ilc.lab.learn import LearnSettings, Plan, learn, run_meta  # noqa: E402
-from host_ilc.lab.measure import SimMocapSource  # noqa: E402
 from host_ilc.lab.rundir import RunDir  # noqa: E402
 from host_ilc.learning.best_input import best_input  # noqa: E402
 from host_ilc.learning.robustness import draw_mismatch  # noqa: E402
+from host_ilc.measurement.sources import SimMocapSource  # noqa: E402
 from host_ilc.robot.params import DEAParams  # noqa: E402
 from host_ilc.robot.playback import Amplifier, Playback  # noqa: E402
 

@@ -36,8 +36,8 @@ from host_ilc.device.emulator import missing_tools
 from host_ilc.device.link import Link
 from host_ilc.firmware.robotconfig import RobotConfig
 from host_ilc.lab.learn import LearnSettings, Plan, learn, run_meta
-from host_ilc.lab.measure import open_source
 from host_ilc.lab.rundir import RunDir
+from host_ilc.measurement.sources import open_source
 from host_ilc.robot.params import DEAParams
 
 ROBOT = Path(__file__).resolve().parents[1] / "examples" / "robot.toml"

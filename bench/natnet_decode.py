@@ -1,7 +1,7 @@
 """Benchmark: the NatNet decoder's time per packet, at its item budget, beside the frame period.
 
 A datagram holds at most 64 KiB, and the decoder's time is linear in the items it counts (marker sets,
-markers, bodies, skeletons, analog samples): :data:`host_ilc.lab.natnet.MAX_ITEMS` bounds them per packet, so
+markers, bodies, skeletons, analog samples): :data:`host_ilc.measurement.natnet.MAX_ITEMS` bounds them per packet, so
 the worst packet the decoder reads is the budget of the dearest item. This prints the time per packet for a
 typical frame (one rigid body, six labeled markers) and for packets that spend the whole budget on one kind
 of item (what a hostile or broken sender could send), and the time to refuse a packet over the budget
@@ -17,7 +17,7 @@ import argparse
 import time
 
 from host_ilc.device.simdevice import natnet_tx as tx
-from host_ilc.lab import natnet as nn
+from host_ilc.measurement import natnet as nn
 
 V = (4, 1)
 

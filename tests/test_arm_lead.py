@@ -15,8 +15,8 @@ import numpy as np
 import pytest
 
 from host_ilc.device.link import DeviceError, Link
-from host_ilc.lab.measure import SimMocapSource
 from host_ilc.lab.trial import TrialClock, arm_ahead, run_trial
+from host_ilc.measurement.sources import SimMocapSource
 from host_ilc.protocol.codec import decode
 from host_ilc.protocol.framing import FrameDecoder
 from host_ilc.protocol.spec import ErrorCode

@@ -173,8 +173,8 @@ def test_the_simulated_device_walks_as_the_model_says_it_should():
     """One cycle on sim://: the device's true pose against the planar model run on the plant's own output."""
     from host_ilc.device.link import Link
     from host_ilc.lab.crawl import _crc, play_cycle
-    from host_ilc.lab.pose import SimPoseSource
     from host_ilc.lab.trial import TrialClock
+    from host_ilc.measurement.pose import SimPoseSource
     from host_ilc.robot.params import DEAParams
     from host_ilc.robot.playback import Playback
 
@@ -292,7 +292,7 @@ def test_ctrl_c_during_a_crawl_aborts_the_device_and_leaves_it_resumable(tmp_pat
     from host_ilc.cli.crawl import _create
     from host_ilc.device.link import Link
     from host_ilc.lab.crawl import CrawlDir, CrawlInterrupted, crawl
-    from host_ilc.lab.pose import SimPoseSource
+    from host_ilc.measurement.pose import SimPoseSource
 
     port = f"sim://?config={CONFIG}&speed=100"
 
@@ -431,7 +431,7 @@ def test_the_live_view_shows_each_cycle_and_its_abort_stops_the_crawl_as_ctrl_c(
     from host_ilc.firmware.robotconfig import RobotConfig
     from host_ilc.lab.crawl import CrawlDir, CrawlInterrupted, crawl
     from host_ilc.lab.live import LiveHub
-    from host_ilc.lab.pose import SimPoseSource
+    from host_ilc.measurement.pose import SimPoseSource
 
     port = f"sim://?config={CONFIG}&speed=20"
 

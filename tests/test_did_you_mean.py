@@ -5,7 +5,8 @@ from __future__ import annotations
 import pytest
 
 from host_ilc.cli import main
-from host_ilc.lab.measure import CsvSource, MeasurementError
+from host_ilc.measurement.base import MeasurementError
+from host_ilc.measurement.sources import CsvSource
 
 
 @pytest.mark.parametrize(

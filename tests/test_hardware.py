@@ -45,8 +45,8 @@ def test_small_table_plays_and_ends_safe(dev):
 def test_one_trial_is_measured_and_aligned_by_the_lab_motion_capture(dev):
     """A 2 s trial at 5 % of Vmax (below actuation: the robot stays put) through the lab's own measurement source."""
     from host_ilc.firmware.robotconfig import RobotConfig
-    from host_ilc.lab.measure import open_source
     from host_ilc.lab.trial import TrialClock, run_trial
+    from host_ilc.measurement.sources import open_source
 
     dev.check_config(RobotConfig.from_toml(os.environ["HOST_ILC_CONFIG"]))
     codes = np.round(np.linspace(0, 0.05, 2 * dev.info.knot_rate_hz + 1) * dev.info.vmax_code).astype(int)

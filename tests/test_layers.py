@@ -27,8 +27,9 @@ ALLOWED = {
     "learning": {"base", "robot", "learning"},
     "firmware": {"base", "protocol", "firmware"},
     "device": {"base", "protocol", "robot", "firmware", "device"},
-    "lab": {"base", "protocol", "robot", "learning", "firmware", "device", "lab"},
-    "cli": {"base", "protocol", "robot", "learning", "firmware", "device", "lab", "cli"},
+    "measurement": {"base", "protocol", "robot", "firmware", "device", "measurement"},
+    "lab": {"base", "protocol", "robot", "learning", "firmware", "device", "measurement", "lab"},
+    "cli": {"base", "protocol", "robot", "learning", "firmware", "device", "measurement", "lab", "cli"},
 }
 
 
@@ -248,3 +249,81 @@ def test_the_new_names_import_without_warnings():
         "print(json.dumps(len(names)))\n"
     )
     assert json.loads(_run(code)) > 40
+
+
+def import_graph() -> dict[str, set[str]]:
+    """host_ilc module -> the host_ilc modules it imports (lazy imports too; a name in a package counts for
+    the package's module that defines it, else the package)."""
+    mods = {module: path for path, module in package_modules()}
+    graph = {}
+    for module, path in mods.items():
+        deps = set()
+        for _line, target in imports_of(path.read_text(encoding="utf-8"), module, path.name == "__init__.py"):
+            while target and target not in mods:
+                target = target.rpartition(".")[0]
+            if target and target not in (module, "host_ilc"):
+                deps.add(target)
+        graph[module] = deps
+    return graph
+
+
+def cycles(graph: dict[str, set[str]]) -> list[list[str]]:
+    """The strongly connected components of more than one module (Tarjan's algorithm, without recursion)."""
+    index, low, on, stack, found, counter = {}, {}, set(), [], [], 0
+    for root in sorted(graph):
+        if root in index:
+            continue
+        work = [(root, iter(sorted(graph.get(root, ()))))]
+        index[root] = low[root] = counter
+        counter += 1
+        stack.append(root)
+        on.add(root)
+        while work:
+            v, children = work[-1]
+            for w in children:
+                if w not in index:
+                    index[w] = low[w] = counter
+                    counter += 1
+                    stack.append(w)
+                    on.add(w)
+                    work.append((w, iter(sorted(graph.get(w, ())))))
+                    break
+                if w in on:
+                    low[v] = min(low[v], index[w])
+            else:
+                work.pop()
+                if work:
+                    low[work[-1][0]] = min(low[work[-1][0]], low[v])
+                if low[v] == index[v]:
+                    comp = []
+                    while True:
+                        w = stack.pop()
+                        on.discard(w)
+                        comp.append(w)
+                        if w == v:
+                            break
+                    if len(comp) > 1:
+                        found.append(sorted(comp))
+    return found
+
+
+def test_no_two_modules_import_each_other_however_indirectly():
+    found = cycles(import_graph())
+    assert not found, "break these import cycles (a module of its own for what both need): " + "; ".join(
+        " <-> ".join(c) for c in found
+    )
+
+
+def test_the_cycle_check_finds_a_circle_and_only_it():
+    graph = {"a": {"b"}, "b": {"c"}, "c": {"a", "d"}, "d": set(), "e": {"d"}, "f": {"f"}}
+    assert cycles(graph) == [["a", "b", "c"]]  # a self-import is no cycle between modules
+    assert cycles({"x": {"y"}, "y": set()}) == []
+
+
+def test_the_measurement_room_never_imports_the_lab_and_stays_small():
+    graph = import_graph()
+    room = {m for m in graph if m.startswith("host_ilc.measurement")}
+    assert room and not {d for m in room for d in graph[m] if d.startswith("host_ilc.lab")}
+    lines = sum(len((PACKAGE / "measurement" / f"{m.rpartition('.')[2]}.py").read_text().splitlines())
+                for m in room if m != "host_ilc.measurement")  # fmt: skip
+    assert lines < 3000, f"the measurement room holds {lines} lines: split it by concern"

@@ -18,8 +18,9 @@ from host_ilc.cli import main
 from host_ilc.device.link import Link
 from host_ilc.firmware.robotconfig import RobotConfig
 from host_ilc.lab.learn import LearnError, LearnSettings, Plan, input_to_lut, learn, replay, run_meta
-from host_ilc.lab.measure import Measurement, MeasurementError, SimMocapSource, TrialTiming, align
 from host_ilc.lab.rundir import RunDir, RunDirError
+from host_ilc.measurement.base import Measurement, MeasurementError, TrialTiming, align
+from host_ilc.measurement.sources import SimMocapSource
 from host_ilc.protocol.spec import DeviceState
 from host_ilc.robot.gait import GaitError
 from host_ilc.robot.params import DEAParams
@@ -160,7 +161,7 @@ def test_alignment_errors_say_what_is_wrong(t, x, sync, match):
 
 # ---------------------------------------------------------------- CSV exports
 def test_csv_export_with_metadata_bom_dropouts_and_sync(tmp_path):
-    from host_ilc.lab.measure import CsvSource
+    from host_ilc.measurement.sources import CsvSource
 
     t = np.arange(0, 5, 0.01)
     sync = ((t >= 0.503) & (t < 0.52)).astype(float) * 5.0
@@ -188,7 +189,7 @@ def test_csv_export_with_metadata_bom_dropouts_and_sync(tmp_path):
     ],
 )
 def test_csv_export_errors_name_the_file_line_and_column(tmp_path, text, spec, match):
-    from host_ilc.lab.measure import CsvSource
+    from host_ilc.measurement.sources import CsvSource
 
     (tmp_path / "take.csv").write_text(text)
     with pytest.raises(MeasurementError, match=match):
@@ -196,7 +197,7 @@ def test_csv_export_errors_name_the_file_line_and_column(tmp_path, text, spec, m
 
 
 def test_csv_source_waits_for_the_export_and_says_where(tmp_path):
-    from host_ilc.lab.measure import CsvSource
+    from host_ilc.measurement.sources import CsvSource
 
     src = CsvSource(f"csv:{tmp_path}/trial{{trial:03d}}.csv?sync=sync&wait=0.2")
     with pytest.raises(MeasurementError, match=r"trial003\.csv"):
@@ -525,7 +526,7 @@ def test_a_plant_vmax_below_the_firmwares_is_never_exceeded_by_rounding(config, 
 
 
 def test_csv_source_never_takes_a_stale_or_used_export(tmp_path):
-    from host_ilc.lab.measure import CsvSource
+    from host_ilc.measurement.sources import CsvSource
 
     old = tmp_path / "trial000.csv"
     old.write_text("time,x,sync\n0,0,0\n0.1,0,1\n")
@@ -551,7 +552,7 @@ def test_csv_source_never_takes_a_stale_or_used_export(tmp_path):
      ("csv:{d}?sync=s&threshold=inf", "finite")],
 )  # fmt: skip
 def test_csv_source_options_are_checked_up_front(tmp_path, spec, match):
-    from host_ilc.lab.measure import CsvSource
+    from host_ilc.measurement.sources import CsvSource
 
     with pytest.raises(MeasurementError, match=match):
         CsvSource(spec.format(d=tmp_path))

@@ -11,8 +11,8 @@ from conftest import require_emulator
 from host_ilc.device.link import Link
 from host_ilc.firmware.robotconfig import RobotConfig
 from host_ilc.lab.learn import LearnSettings, Plan, learn, run_meta
-from host_ilc.lab.measure import EmulatedRobotSource
 from host_ilc.lab.rundir import RunDir
+from host_ilc.measurement.emulated import EmulatedRobotSource
 from host_ilc.robot.params import DEAParams
 
 ROBOT = Path(__file__).resolve().parents[1] / "examples" / "robot.toml"

@@ -35,9 +35,9 @@ from host_ilc.lab.live import (
     failure_banner,
     parse_address,
 )
-from host_ilc.lab.measure import SimMocapSource
 from host_ilc.lab.rundir import RunDir
 from host_ilc.lab.trial import TrialResult
+from host_ilc.measurement.sources import SimMocapSource
 from host_ilc.protocol.spec import DeviceState
 from host_ilc.robot.params import DEAParams
 

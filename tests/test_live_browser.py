@@ -25,8 +25,8 @@ from host_ilc.device.link import Link
 from host_ilc.firmware.robotconfig import RobotConfig
 from host_ilc.lab.learn import LearnSettings, Plan, learn, run_meta
 from host_ilc.lab.live import LiveAbort, LiveHub, LiveServer
-from host_ilc.lab.measure import SimMocapSource
 from host_ilc.lab.rundir import RunDir
+from host_ilc.measurement.sources import SimMocapSource
 from host_ilc.robot.params import DEAParams
 
 pytestmark = pytest.mark.browser

@@ -28,7 +28,8 @@ import pytest
 from conftest import sim_device_pty
 from host_ilc.device.link import Link
 from host_ilc.device.simdevice.pty import PRE_ROLL_S, write_take
-from host_ilc.lab.measure import CsvSource, MeasurementError, TrialTiming, align
+from host_ilc.measurement.base import MeasurementError, TrialTiming, align
+from host_ilc.measurement.sources import CsvSource
 
 ROOT = Path(__file__).resolve().parents[1]
 ROBOT = ROOT / "examples" / "robot.toml"

@@ -1,4 +1,4 @@
-"""OptiTrack NatNet: the decoder (lab.natnet) against bytes packed by hand from the layout and against the
+"""OptiTrack NatNet: the decoder (measure.natnet) against bytes packed by hand from the layout and against the
 simulated device's encoder (device.simdevice.natnet_tx), and the live sources over UDP on loopback."""
 
 from __future__ import annotations
@@ -14,8 +14,8 @@ import pytest
 
 from host_ilc.device.simdevice import natnet_tx as tx
 from host_ilc.device.simdevice.device import MocapStream
-from host_ilc.lab import natnet as nn
-from host_ilc.lab.measure import Measurement, MeasurementError, MeasurementSettingError, TrialTiming, align
+from host_ilc.measurement import natnet as nn
+from host_ilc.measurement.base import Measurement, MeasurementError, MeasurementSettingError, TrialTiming, align
 
 F32 = dict(rel=1e-6, abs=1e-7)  # what a float32 keeps of a number
 

@@ -6,9 +6,9 @@ import math
 
 import pytest
 
-from host_ilc.lab import natnet as nn
-from host_ilc.lab.measure import MeasurementSettingError
-from host_ilc.lab.natnet_expr import DEA_MARKERS, DEFAULT_X, ExprError, NatNetX, Point
+from host_ilc.measurement import natnet as nn
+from host_ilc.measurement.base import MeasurementSettingError
+from host_ilc.measurement.natnet_expr import DEA_MARKERS, DEFAULT_X, ExprError, NatNetX, Point
 from host_ilc.robot.planar import dea_rim
 
 POSITIONS = {  # m, Motive's axes

@@ -11,7 +11,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from host_ilc.device.simdevice import natnet_tx as tx
-from host_ilc.lab import natnet as nn
+from host_ilc.measurement import natnet as nn
 
 OFFSET = 777.25
 RATE = 120.0
@@ -182,8 +182,8 @@ def test_thirteen_thousand_empty_marker_sets_are_refused_at_their_count():
 
 @pytest.mark.parametrize("field", ["t_host", "x", "y", "heading"])
 def test_crawl_refuses_a_pose_that_is_not_finite_from_any_source(field):
-    from host_ilc.lab.measure import MeasurementError
-    from host_ilc.lab.pose import Pose
+    from host_ilc.measurement.base import MeasurementError
+    from host_ilc.measurement.pose import Pose
 
     values = {"t_host": 1.0, "x": 2.0, "y": 3.0, "heading": 0.5}
     assert Pose(**values).finite("here") == Pose(**values)

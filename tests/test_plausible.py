@@ -14,9 +14,9 @@ import pytest
 from host_ilc.device.link import Link
 from host_ilc.firmware.robotconfig import RobotConfig
 from host_ilc.lab.learn import IMPLAUSIBLE_STOP, LearnSettings, Plan, learn, replay, run_meta
-from host_ilc.lab.measure import SimMocapSource
 from host_ilc.lab.plausible import LIMIT_CM, MIN_PREDICTED_CM, SCALE_BAND, implausible
 from host_ilc.lab.rundir import RunDir
+from host_ilc.measurement.sources import SimMocapSource
 from host_ilc.robot.params import DEAParams
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -106,9 +106,16 @@ def test_learn_refuses_a_measurement_ten_times_too_large_learns_nothing_and_resu
 
 
 def test_zero_is_1_by_default_on_every_source(tmp_path):
-    from host_ilc.lab.measure import CsvSource
-    from host_ilc.lab.natnet import NatNetOptions
+    from host_ilc.measurement.natnet import NatNetOptions
+    from host_ilc.measurement.sources import CsvSource
 
     assert CsvSource(f"csv:{tmp_path}?sync=s").zero is True
     assert CsvSource(f"csv:{tmp_path}?sync=s&zero=0").zero is False
     assert NatNetOptions.parse("natnet:h").zero is True
+
+
+def test_a_refused_measurement_ends_learn_with_exit_status_1():
+    from host_ilc.cli.console import stopped_badly
+
+    assert stopped_badly(IMPLAUSIBLE_STOP)  # not a clean finish: the run needs --resume once the source is fixed
+    assert not stopped_badly("ITN 9 done (10 trials)")

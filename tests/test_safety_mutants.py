@@ -19,9 +19,9 @@ from host_ilc.errors import HostILCError
 from host_ilc.firmware.robotconfig import RobotConfig
 from host_ilc.lab import rundir as rundir_module
 from host_ilc.lab.learn import LearnSettings, Plan, quantise, run_meta
-from host_ilc.lab.measure import SimMocapSource
 from host_ilc.lab.rundir import RunDir
 from host_ilc.lab.trial import TrialClock, run_trial
+from host_ilc.measurement.sources import SimMocapSource
 from host_ilc.protocol.spec import DoneReason
 from host_ilc.robot.params import DEAParams
 

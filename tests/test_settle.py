@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from host_ilc.lab.measure import Measurement, TrialTiming
 from host_ilc.lab.settle import WINDOW_S, not_at_rest, preroll_offset, wait_for_rest
+from host_ilc.measurement.base import Measurement, TrialTiming
 
 
 def timing(knot0: float = 10.0, n: int = 26) -> TrialTiming:

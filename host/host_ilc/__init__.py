@@ -38,7 +38,7 @@ name                   what it is
 ``LearnSettings``      learn's settings (:mod:`host_ilc.lab.learn`)
 ``Plan``               a learning run's grid, law and LUT plan (:mod:`host_ilc.lab.learn`)
 ``run_meta``           a run's metadata for ``RunDir.create`` (:mod:`host_ilc.lab.learn`)
-``open_source``        a measurement source by ``--mocap`` spec (:mod:`host_ilc.lab.measure`)
+``open_source``        a measurement source by ``--mocap`` spec (:mod:`host_ilc.measurement.sources`)
 ``RunDir``             a run directory (:mod:`host_ilc.lab.rundir`)
 ``RunReport``          a run's MAER table and figures (:mod:`host_ilc.lab.report`)
 ``HostILCError``       the base of every error that is the user's to fix (:mod:`host_ilc.errors`)
@@ -66,7 +66,7 @@ _EXPORTS = {
     "LearnSettings": "host_ilc.lab.learn",
     "Plan": "host_ilc.lab.learn",
     "run_meta": "host_ilc.lab.learn",
-    "open_source": "host_ilc.lab.measure",
+    "open_source": "host_ilc.measurement.sources",
     "RunDir": "host_ilc.lab.rundir",
     "RunReport": "host_ilc.lab.report",
     "HostILCError": "host_ilc.errors",

@@ -42,7 +42,7 @@ MOVED: dict[str, str] = {
     "emulator": "device.emulator",
     "native": "device.native",
     "trial": "lab.trial",
-    "measure": "lab.measure",
+    "measure": "measurement.sources",
     "learn": "lab.learn",
     "rundir": "lab.rundir",
     "idrun": "lab.idrun",

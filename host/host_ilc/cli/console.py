@@ -47,7 +47,8 @@ LEARN_DEFAULT_LAW = "model-update"
 
 def stopped_badly(stop: str) -> bool:
     """Whether ``learn`` stopped for a failure (exit status 1), not at its target or trial count."""
-    return stop.startswith(("the port is gone", "the measurement source's options")) or "failed in a row" in stop
+    refused = ("the port is gone", "the measurement source's options", "the measurement is not the DEA's")
+    return stop.startswith(refused) or "failed in a row" in stop
 
 
 def check_floor(plan, force: bool, say) -> None:

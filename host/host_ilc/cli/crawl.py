@@ -120,7 +120,7 @@ def run(args) -> int:
     from host_ilc.device.link import Link, check_port
     from host_ilc.firmware.robotconfig import RobotConfig
     from host_ilc.lab.crawl import CrawlDir, CrawlInterrupted, crawl
-    from host_ilc.lab.pose import open_pose_source
+    from host_ilc.measurement.sources import open_pose_source
     from host_ilc.robot import gait as gaits
 
     say = (

@@ -165,7 +165,7 @@ def cmd_identify(args) -> int:
     else:
         from host_ilc.device.link import Link, check_port
         from host_ilc.firmware.robotconfig import RobotConfig
-        from host_ilc.lab.measure import open_source
+        from host_ilc.measurement.sources import open_source
 
         check_port(args.port)  # a missing port or a mistyped sim:// option, named before the measurement source
         if args.config is None:

@@ -178,8 +178,8 @@ def cmd_learn(args) -> int:
     from host_ilc.device.link import Link, check_port
     from host_ilc.firmware.robotconfig import RobotConfig
     from host_ilc.lab.learn import LearnSettings, Plan, first_trial_for, learn, reopen, replay, run_meta
-    from host_ilc.lab.measure import open_source
     from host_ilc.lab.rundir import RunDir
+    from host_ilc.measurement.sources import open_source
     from host_ilc.robot import gait as gaits
     from host_ilc.robot.params import DEAParams
 

@@ -217,7 +217,7 @@ def check_port(url: str) -> None:
 
             parse_url(url)
         elif scheme == "emu":
-            from host_ilc.device.simdevice.protocol_emu import parse_url
+            from host_ilc.device.simdevice.emu_url import parse_url
 
             parse_url(url)
     except (ValueError, serial.SerialException) as exc:

@@ -1,11 +1,9 @@
 """The lab: the experiment at the robot, trial by trial, and what it leaves behind.
 
 - :mod:`~host_ilc.lab.trial`: one trial over a link (upload, sync, arm, play, events);
-- :mod:`~host_ilc.lab.measure`: measurement sources (simulated, emulated, motion-capture CSV) and alignment
-  to the knot grid; :mod:`~host_ilc.lab.motive`: the CSV exports' tables (OptiTrack Motive's header rows,
-  column addresses, ``x=`` expressions); :mod:`~host_ilc.lab.natnet`: OptiTrack's live NatNet stream (its
-  decoder, and the displacement and pose sources on it; :mod:`~host_ilc.lab.natnet_expr`: what it measures,
-  the ``x=`` expressions on its numbered markers and bodies);
+- the measurements it reads come from :mod:`host_ilc.measurement` (the sources, their interface and the
+  alignment to the knot grid), a room of its own that never imports the lab;
+- :mod:`~host_ilc.lab.quantise`: voltages as the firmware plays them (output codes, never above Vmax);
 - :mod:`~host_ilc.lab.learn`: ``learn``, the ILC loop on a device; :mod:`~host_ilc.lab.reach`: the predicted
   floor before trial 1, and the refusal of a trajectory out of reach; :mod:`~host_ilc.lab.settle`: the robot
   at rest near zero before a trial (the wait with a live source, the check of the frames before knot 0);
@@ -13,8 +11,7 @@
 - :mod:`~host_ilc.lab.excitation`, :mod:`~host_ilc.lab.idrun`: system identification's signals and its
   recording (the fit is :mod:`host_ilc.learning.identify`);
 - :mod:`~host_ilc.lab.crawl`: ``crawl``, walking a path cycle by cycle and learning it from run to run;
-  :mod:`~host_ilc.lab.pose`: the pose sources it reads (:mod:`~host_ilc.lab.crawl_emu` on the emulated
-  firmware's pins); :mod:`~host_ilc.lab.paths`: the floor paths; :mod:`~host_ilc.lab.crawl_step`: the built-in
+  :mod:`~host_ilc.lab.paths`: the floor paths; :mod:`~host_ilc.lab.crawl_step`: the built-in
   step reference; :mod:`~host_ilc.lab.crawl_report`: its figure;
 - :mod:`~host_ilc.lab.rundir`: run directories, written atomically and resumable;
 - :mod:`~host_ilc.lab.report`, :mod:`~host_ilc.lab.plotting`: tables and figures;

@@ -34,10 +34,10 @@ from host_ilc.atomic import write_csv, write_text
 from host_ilc.device.link import DeviceError, DeviceReset, DeviceTimeout, LinkError
 from host_ilc.errors import HostILCError
 from host_ilc.lab.paths import FloorPath
-from host_ilc.lab.pose import Pose
 from host_ilc.lab.rundir import lock_dir, read_csv
 from host_ilc.lab.trial import TrialClock, arm_ahead
 from host_ilc.learning.stepping import Step, StepModel, choose, update_offsets
+from host_ilc.measurement.pose import Pose
 from host_ilc.protocol.spec import DoneReason
 from host_ilc.robot.gait import Gait, turning_points
 

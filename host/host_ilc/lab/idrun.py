@@ -18,6 +18,7 @@ import numpy as np
 
 from host_ilc._version import __version__
 from host_ilc.lab.excitation import Excitation
+from host_ilc.lab.quantise import quantise
 from host_ilc.lab.rundir import RunDir
 from host_ilc.lab.trial import TrialClock, run_trial
 from host_ilc.learning.identify import IdentificationError, Record
@@ -25,8 +26,6 @@ from host_ilc.learning.identify import IdentificationError, Record
 
 def codes_for(exc: Excitation, config, v_max: float | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Output codes (nearest, never above ``v_max`` kV nor the firmware's Vmax code) and the kV they play."""
-    from host_ilc.lab.learn import quantise
-
     return quantise(exc.volts, config, config.vmax_code * config.kv_per_code if v_max is None else v_max)
 
 

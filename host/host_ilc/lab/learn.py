@@ -29,6 +29,7 @@ from host_ilc._version import __version__
 from host_ilc.errors import HostILCError
 from host_ilc.firmware.robotconfig import FEET_CAPACITY, RobotConfig
 from host_ilc.lab.plausible import implausible
+from host_ilc.lab.quantise import quantise
 from host_ilc.lab.reach import predict_floor
 from host_ilc.lab.rundir import RunDir, RunDirError, trial_dir_name
 from host_ilc.lab.settle import DEFAULT_TIMEOUT_S, DEFAULT_TOL_CM, not_at_rest, preroll_offset, wait_for_rest
@@ -230,13 +231,6 @@ def input_to_lut(u, domain: str, params: DEAParams, config: RobotConfig, v_max: 
         volts = np.clip(u, 0.0, v_max)
     volts = np.clip(np.nan_to_num(volts, nan=0.0), 0.0, v_max)
     return (volts, *quantise(volts, config, v_max))
-
-
-def quantise(volts, config: RobotConfig, v_max: float) -> tuple[np.ndarray, np.ndarray]:
-    """Nearest output codes for ``volts`` (kV), never above ``v_max`` nor the firmware's Vmax code; and the kV they play."""
-    top = min(config.vmax_code, math.floor(v_max / config.kv_per_code + 1e-9))
-    codes = np.clip(np.round(np.asarray(volts, dtype=float) / config.kv_per_code), 0, top).astype(np.int64)
-    return codes, codes * config.kv_per_code
 
 
 @dataclass

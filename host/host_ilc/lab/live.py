@@ -347,7 +347,7 @@ class TrialWatch:
     :meth:`trial_ended` once it is saved.
 
     Each beat while the trial plays (at most every ``every_s``) it publishes the frames the measurement source has
-    so far (a source with ``live_frames(link)``, which returns a :class:`~host_ilc.lab.measure.Measurement` of the
+    so far (a source with ``live_frames(link)``, which returns a :class:`~host_ilc.measurement.base.Measurement` of the
     frames so far or None), placed on trial time as ``learn`` aligns them (by the sync pulse, else by
     timestamps), the FOOT events the device reported, and the clock sync's figures.  When the trial ends, the
     frames the beats did not reach (all of them, for a source without ``live_frames``) follow.
@@ -379,7 +379,7 @@ class TrialWatch:
         method = "sync" if m.sync_t is not None else "timestamps"
         if method == "timestamps" and m.host_offset_s is None:
             return
-        from host_ilc.lab.measure import frames_on_trial_time
+        from host_ilc.measurement.base import frames_on_trial_time
 
         tau, x = frames_on_trial_time(m, timing, method)
         new = tau > self._tau

@@ -23,7 +23,7 @@ from collections.abc import Callable
 
 import numpy as np
 
-from host_ilc.lab.measure import Measurement, TrialTiming
+from host_ilc.measurement.base import Measurement, TrialTiming
 
 #: Default tolerance on the displacement at rest, cm (30 µm: a few times a good camera's noise averaged over
 #: the window, and a few % of the paper's 0.12–0.25 cm references).

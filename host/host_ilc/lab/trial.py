@@ -16,7 +16,7 @@ import numpy as np
 
 from host_ilc.device.clocksync import ClockSync, ClockSyncError
 from host_ilc.device.link import DeviceError, DeviceReset, DeviceTimeout, LinkError, PortError
-from host_ilc.lab.measure import (
+from host_ilc.measurement.base import (
     Measurement,
     MeasurementError,
     MeasurementSettingError,
@@ -199,7 +199,7 @@ def run_trial(
         raises (a :class:`KeyboardInterrupt`: Ctrl-C, the live view's Abort) ends the trial as Ctrl-C does.
     watch : callable, optional
         ``watch(timing, fit)`` each beat while the trial plays, with the trial's planned
-        :class:`~host_ilc.lab.measure.TrialTiming` and the clock fit it was armed with (a live view reads the
+        :class:`~host_ilc.measurement.base.TrialTiming` and the clock fit it was armed with (a live view reads the
         frames so far: :func:`host_ilc.lab.live.trial_watch`).
     """
     result = TrialResult(trial, "failed")

@@ -17,7 +17,7 @@ planar pose in the stream) is sent as the body at the origin and feet 1 and 3 on
 cm further apart than at rest.
 
 The encoder is written from the layout (NaturalPoint's NatNet SDK samples, see ``docs/natnet.md``), apart
-from the decoder in :mod:`host_ilc.lab.natnet`, which this room may not import: the tests check each against
+from the decoder in :mod:`host_ilc.measurement.natnet`, which this room may not import: the tests check each against
 the other and against bytes packed by hand.
 """
 

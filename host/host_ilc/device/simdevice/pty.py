@@ -187,7 +187,7 @@ class PtyServer:
 def write_take(path: Path, t: np.ndarray, x_cm: np.ndarray, sync: np.ndarray, pose: dict | None = None) -> None:
     """Write frames as a motion-capture take (columns ``time,x,sync``; s, cm, 0/1), atomically.
 
-    The columns are the defaults of ``host_ilc.lab.measure.CsvSource``, so ``learn --mocap csv:DIR?sync=sync``
+    The columns are the defaults of ``host_ilc.measurement.sources.CsvSource``, so ``learn --mocap csv:DIR?sync=sync``
     reads these takes as it reads a real system's exports.
     """
     write_csv(path, {"time": t, "x": x_cm, "sync": sync, **(pose or {})}, fmt="%.12g")

@@ -1,30 +1,17 @@
-"""Measurement sources: where a trial's displacement comes from, and how it is put on the trial grid.
+"""The displacement and pose sources by name: :func:`open_source` (``learn``, ``identify``) and
+:func:`open_pose_source` (``crawl``) build one from a ``--mocap`` spec; the simulated device's camera and the
+CSV exports live here.
 
-A source returns a :class:`Measurement`: frame times in the source's own
-clock (s), displacement (cm), and, where the source saw it, the time of the
-device's sync pulse (knot 0) in that clock.  :func:`align` puts it on the
-knot grid:
-
-``sync``
-    The sync pulse marks knot 0; knot ``j`` lies ``j / knot_rate`` device
-    seconds later, converted to the source's time scale through the clock
-    sync (sources whose clock ticks like the host's, ``timebase="host"``)
-    or directly (``timebase="device"``).
-``timestamps``
-    No sync pulse: the source's clock is related to the host's by a known
-    offset (:attr:`Measurement.host_offset_s`), e.g. Unix timestamps; knot
-    ``j`` is placed at its host time from the clock sync.
-
-Sources (:func:`open_source` builds one from a ``--mocap`` spec):
+Sources:
 
 ``sim``      the in-process simulated device's motion-capture stream (``sim://`` ports)
-``emu``      the simulated robot driven by the emulated firmware's output (``emu://`` ports)
+``emu``      the simulated robot driven by the emulated firmware's output (``emu://`` ports;
+             :mod:`~host_ilc.measurement.emulated`, :mod:`~host_ilc.measurement.crawl_emu`)
 ``csv:...``  a CSV export per trial from a motion-capture system (see :class:`CsvSource`)
-``natnet:...`` OptiTrack Motive's live NatNet stream (:class:`host_ilc.lab.natnet.NatNetSource`;
-             ``docs/natnet.md``)
+``natnet:...`` OptiTrack Motive's live NatNet stream (:mod:`host_ilc.measurement.natnet`; ``docs/natnet.md``)
 
-Another live source implements the same two methods; see ``docs/learn.md``
-for the interface.
+Another live source implements the same two methods (:class:`~host_ilc.measurement.base.MeasurementSource`); see
+``docs/learn.md`` for the interface.
 """
 
 from __future__ import annotations
@@ -35,169 +22,21 @@ import glob
 import math
 import time
 import urllib.parse
-from dataclasses import dataclass
 from pathlib import Path
-from typing import Protocol
 
 import numpy as np
 
-from host_ilc.errors import HostILCError
-
-#: Largest gap between usable frames (s of source time) accepted inside a trial (marker dropouts).
-MAX_GAP_S = 0.25
-
-
-class MeasurementError(HostILCError, ValueError):
-    """A trial's measurement is missing, malformed, or does not cover the trial."""
-
-
-class MeasurementSettingError(MeasurementError):
-    """The measurement source's options do not fit the export (a column that is not there or is ambiguous, a
-    scale that contradicts the file): no trial can succeed until they are fixed, so ``learn`` stops at once."""
-
-
-@dataclass
-class Measurement:
-    """Displacement frames of one trial, in the source's clock.
-
-    Attributes
-    ----------
-    t : ndarray
-        Frame times, s (source clock), increasing.
-    x : ndarray
-        Displacement, cm.
-    sync_t : float or None
-        Source time of the device's sync pulse (knot 0), s, if the source recorded it.
-    timebase : {"host", "device"}
-        Whether source seconds tick like the host's (a real motion-capture
-        system, the simulated device's stream) or like the device's own clock
-        (the robot simulated on the emulated firmware's output).
-    host_offset_s : float or None
-        Source time minus host ``time.monotonic()`` time, s, when known
-        (sources without a sync pulse).
-    origin : str
-        Where the frames came from (a file name, "sim", "emu").
-    truth_at_knots : ndarray or None
-        The true displacement at every knot, cm, where the source knows it (the simulated robot without the
-        camera's noise); None for a real robot.
-    """
-
-    t: np.ndarray
-    x: np.ndarray
-    sync_t: float | None
-    timebase: str = "host"
-    host_offset_s: float | None = None
-    origin: str = ""
-    truth_at_knots: np.ndarray | None = None
-
-
-@dataclass(frozen=True)
-class TrialTiming:
-    """When a trial's knots were played.
-
-    ``start_us`` is the device clock (µs, uint32) of knot 0 and ``knot_host``
-    the host ``time.monotonic()`` time (s) of every knot, from the clock sync.
-    """
-
-    trial: int
-    start_us: int
-    knot_rate_hz: int
-    knot_host: np.ndarray
-    unix_minus_monotonic_s: float
-
-    @property
-    def n_knots(self) -> int:
-        return int(self.knot_host.size)
-
-
-class MeasurementSource(Protocol):
-    """What ``learn`` needs from a measurement source."""
-
-    name: str
-
-    def before_trial(self, trial: int) -> None:
-        """Called just before trial ``trial`` is armed (remember what exists, start recording)."""
-        ...
-
-    def collect(self, timing: TrialTiming, link) -> Measurement:
-        """The trial's frames, once the device has reported TRIAL_DONE."""
-        ...
-
-
-def align(meas: Measurement, timing: TrialTiming) -> tuple[np.ndarray, str]:
-    """The displacement (cm) at every knot of the trial, and the method used (``sync`` or ``timestamps``).
-
-    Raises
-    ------
-    MeasurementError
-        Too few frames, no way to place knot 0, a measurement that does not
-        cover the trial, or a gap longer than :data:`MAX_GAP_S`.
-    """
-    t = np.asarray(meas.t, dtype=float)
-    x = np.asarray(meas.x, dtype=float)
-    ok = np.isfinite(t) & np.isfinite(x)
-    t, x = t[ok], x[ok]
-    where = meas.origin or "the measurement"
-    if t.size < 2:
-        raise MeasurementError(f"{where}: fewer than two usable frames in trial {timing.trial}")
-    if np.any(np.diff(t) <= 0):
-        i = int(np.flatnonzero(np.diff(t) <= 0)[0])
-        raise MeasurementError(f"{where}: frame times do not increase at t = {t[i + 1]:.6f} s (frame {i + 1})")
-    if meas.timebase == "device":
-        rel = np.arange(timing.n_knots) / timing.knot_rate_hz
-    elif meas.timebase == "host":
-        rel = timing.knot_host - timing.knot_host[0]
-    else:
-        raise MeasurementError(f"{where}: unknown timebase {meas.timebase!r}")
-    if meas.sync_t is not None:
-        query, method = meas.sync_t + rel, "sync"
-    elif meas.host_offset_s is not None and meas.timebase == "host":
-        query, method = timing.knot_host + meas.host_offset_s, "timestamps"
-    else:
-        raise MeasurementError(
-            f"{where}: no sync pulse and no clock relation to the host, so knot 0 cannot be placed. Record the "
-            "device's sync output in the export (sync=COLUMN), or give timestamps the host can relate (clock=unix)."
-        )
-    frame = float(np.median(np.diff(t)))
-    # 1.5 frames, plus 0.1 % of the trial for the clock sync's rate error at the far end
-    tol = 1.5 * frame + 1e-9
-    tol_end = tol + 1e-3 * float(query[-1] - query[0])
-    if query[0] < t[0] - tol or query[-1] > t[-1] + tol_end:
-        raise MeasurementError(
-            f"{where}: the frames cover {t[0]:.3f}..{t[-1]:.3f} s but trial {timing.trial} needs "
-            f"{query[0]:.3f}..{query[-1]:.3f} s ({method} alignment): the recording started late or stopped early"
-        )
-    inside = (t >= query[0] - tol) & (t <= query[-1] + tol)
-    gaps = np.diff(t[inside])
-    if gaps.size and gaps.max() > max(MAX_GAP_S, tol):
-        i = int(np.argmax(gaps))
-        raise MeasurementError(
-            f"{where}: no frames for {gaps[i]:.3f} s after t = {t[inside][i]:.3f} s in trial {timing.trial} "
-            f"(limit {MAX_GAP_S} s): the markers were lost; repeat the trial"
-        )
-    return np.interp(query, t, x), method
-
-
-def frames_on_trial_time(meas: Measurement, timing: TrialTiming, method: str) -> tuple[np.ndarray, np.ndarray]:
-    """The frames inside the trial, their times converted to trial time (device s after knot 0).
-
-    The inverse of :func:`align`'s mapping, for users of every frame (system
-    identification) rather than the knot grid's resampling.
-    """
-    t = np.asarray(meas.t, dtype=float)
-    x = np.asarray(meas.x, dtype=float)
-    ok = np.isfinite(t) & np.isfinite(x)
-    t, x = t[ok], x[ok]
-    duration = (timing.n_knots - 1) / timing.knot_rate_hz
-    if meas.timebase == "device":
-        rate = 1.0
-    else:
-        span = float(timing.knot_host[-1] - timing.knot_host[0])
-        rate = duration / span if span > 0 else 1.0  # device s per source s
-    origin = meas.sync_t if method == "sync" else timing.knot_host[0] + (meas.host_offset_s or 0.0)
-    tau = (t - origin) * rate
-    inside = (tau >= 0) & (tau <= duration + 1e-9)
-    return tau[inside], x[inside]
+from host_ilc.measurement.base import (
+    Measurement,
+    MeasurementError,
+    MeasurementSettingError,
+    MeasurementSource,
+    TrialTiming,
+    align,
+    frames_on_trial_time,
+)
+from host_ilc.measurement.emulated import EmulatedRobotSource
+from host_ilc.measurement.pose import PoseSource, SimPoseSource
 
 
 # ---------------------------------------------------------------- simulated device
@@ -244,90 +83,6 @@ class SimMocapSource:
         return Measurement(t, x, mocap.sync_times[-1], "host", origin="sim mocap", truth_at_knots=truth)
 
 
-# ---------------------------------------------------------------- emulated firmware
-class EmulatedRobotSource:
-    """The simulated robot driven by the emulated firmware's amplifier output (``emu://`` ports).
-
-    The harness records every output write in AVR cycles; the amplifier
-    output (code × kV per code) is sampled once per output slot from the
-    sync pulse on and played into :class:`~host_ilc.robot.plant.VoltagePlant`; the
-    displacement is "filmed" at ``rate_hz`` in AVR seconds, with the sync
-    pulse's rising edge as knot 0 (as a motion-capture system with a sync
-    input would see it).
-    """
-
-    name = "emu"
-
-    def __init__(self, plant: str = "default", rate_hz: float = 120.0, noise_cm: float = 0.0, seed: int = 0):
-        from host_ilc.robot.params import DEAParams
-
-        self.params = DEAParams.load(plant)
-        self.rate_hz = rate_hz
-        self.noise_cm = noise_cm
-        self.rng = np.random.default_rng(seed)
-
-    def before_trial(self, trial: int) -> None:
-        pass
-
-    def while_playing(self, link) -> None:
-        """Digest the harness's record as it grows, so that little is left to read after the trial."""
-        emu = getattr(link.port, "emulator", None)
-        if emu is not None:
-            emu.timeline()
-
-    def collect(self, timing: TrialTiming, link) -> Measurement:
-        from host_ilc.device.emulator import F_CPU
-        from host_ilc.robot.plant import VoltagePlant
-
-        emu, timeline, rising = emulator_record(link)
-        config = emu.config
-        if not rising:
-            raise MeasurementError("the emulated firmware raised no sync pulse in this trial")
-        c0 = rising[-1]
-        codes, _feet = played_slots(config, timeline, c0, timing.n_knots)
-        n_out = codes.size
-        run = VoltagePlant(self.params, 1.0 / config.output_rate_hz, require_drivable=False).run(
-            codes * config.kv_per_code
-        )
-        t_out = np.arange(n_out) / config.output_rate_hz
-        t_frames = np.arange(0.0, t_out[-1] + 1e-12, 1.0 / self.rate_hz)
-        x = np.interp(t_frames, t_out, run.x)
-        if self.noise_cm > 0:
-            x = x + self.noise_cm * self.rng.standard_normal(x.size)
-        return Measurement(c0 / F_CPU + t_frames, x, c0 / F_CPU, "device", origin="emulated robot")
-
-
-def played_slots(config, timeline, c0: int, n_knots: int, extra: int = 0) -> tuple[np.ndarray, np.ndarray]:
-    """The output codes and the feet the emulated firmware held in each output slot of a trial of ``n_knots``
-    knots whose sync edge is at AVR cycle ``c0``, sampled mid-slot, and in ``extra`` slots after its end.
-
-    ``timeline`` is the harness's ``(cycle, output code, feet, sync)`` at every change (see
-    :func:`emulator_record`).
-    """
-    from host_ilc.device.emulator import F_CPU
-
-    slot = F_CPU // config.output_rate_hz
-    n_out = (n_knots - 1) * config.output_rate_hz // config.knot_rate_hz + 1
-    cycles = np.array([c for c, *_ in timeline])
-    at = c0 + slot // 2 + slot * np.arange(n_out + extra)  # mid-slot: what the amplifier and feet hold in slot i
-    idx = np.searchsorted(cycles, at, side="right") - 1
-    codes = np.array([timeline[i][1] for i in idx])
-    feet = np.array([timeline[i][2] for i in idx], dtype=int)
-    return codes, feet
-
-
-def emulator_record(link):
-    """``(emulator, timeline, sync rising edges in AVR cycles)`` of an ``emu://`` port's harness, read after its
-    log is flushed; :class:`MeasurementError` for another port."""
-    emu = getattr(link.port, "emulator", None)
-    if emu is None:
-        raise MeasurementError("--mocap emu needs an emu:// port (the emulated firmware run in-process)")
-    time.sleep(0.005)  # the harness flushes its log every 250 µs of AVR time
-    timeline = emu.timeline()
-    rising = [c for (c, _o, _f, s), prev in zip(timeline[1:], timeline[:-1], strict=True) if s and not prev[3]]
-    return emu, timeline, rising
-
-
 # ---------------------------------------------------------------- CSV exports
 CSV_OPTIONS = ("time", "x", "scale", "sync", "threshold", "clock", "offset", "wait", "zero", "analog")
 #: Where a Motive take's analog (NI-DAQ) channels are, next to its export: ``{stem}`` is the export's name
@@ -341,7 +96,7 @@ class CsvSource:
     Spec ``csv:WHERE?option=value&...``.  ``WHERE`` is a directory (the
     newest ``*.csv`` that appears there after the trial is taken) or a file
     name template with ``{trial}`` (e.g. ``takes/trial{trial:03d}.csv``).
-    Options (the column mapping; columns are addressed as in :mod:`~host_ilc.lab.motive`:
+    Options (the column mapping; columns are addressed as in :mod:`~host_ilc.measurement.motive`:
     a name, Motive's ``NAME/KIND/AXIS`` such as ``robot:EA3/Position/X``, or ``#N``):
 
     ``time``       time column, s (default ``time``, else Motive's ``Time (Seconds)``)
@@ -369,7 +124,7 @@ class CsvSource:
     name = "csv"
 
     def __init__(self, spec: str):
-        from host_ilc.lab.motive import MOTIVE_TIME, XSpec
+        from host_ilc.measurement.motive import MOTIVE_TIME, XSpec
 
         parts = urllib.parse.urlsplit(spec, allow_fragments=False)  # '#N' addresses a column by number
         if parts.scheme != "csv" or not (parts.netloc or parts.path):
@@ -511,7 +266,7 @@ class CsvSource:
         ``clock=unix``; ``wait_until`` (``time.monotonic()``) is how long to
         wait for a separate analog file written after the trial was armed.
         """
-        from host_ilc.lab.motive import Table
+        from host_ilc.measurement.motive import Table
 
         path = Path(path)
         table = Table.read(path, self.time_refs, [self.time_col, *self.x.columns])
@@ -549,7 +304,7 @@ class CsvSource:
         return table.resolve(next((r for r in refs if table.has(r)), refs[0]), "time")
 
     def _analog_time_refs(self) -> tuple[str, ...]:
-        from host_ilc.lab.motive import MOTIVE_TIME
+        from host_ilc.measurement.motive import MOTIVE_TIME
 
         return tuple(dict.fromkeys((*self.time_refs, MOTIVE_TIME, "Time", "time")))
 
@@ -605,7 +360,7 @@ def _settled(path: Path) -> bool:
 
 
 def _known_units() -> list[str]:
-    from host_ilc.lab.motive import UNITS_CM
+    from host_ilc.measurement.motive import UNITS_CM
 
     return list(UNITS_CM)
 
@@ -679,7 +434,7 @@ def open_source(spec: str, port: str, **emu_options) -> MeasurementSource:
     if spec.startswith("csv:"):
         return CsvSource(spec)
     if spec.startswith("natnet:"):
-        from host_ilc.lab.natnet import NatNetSource
+        from host_ilc.measurement.natnet import NatNetSource
 
         return NatNetSource(spec)
     raise MeasurementError(
@@ -687,20 +442,42 @@ def open_source(spec: str, port: str, **emu_options) -> MeasurementSource:
     )
 
 
-def unix_minus_monotonic() -> float:
-    """Unix time minus ``time.monotonic()``, s (for sources stamped with wall-clock time)."""
-    return time.time() - time.monotonic()
+def open_pose_source(spec: str, port: str, **options) -> PoseSource:
+    """The pose source for a ``--mocap`` spec; ``auto`` picks ``sim`` for sim:// and ``emu`` for emu:// ports."""
+    if spec == "auto":
+        scheme = urllib.parse.urlsplit(port).scheme
+        if scheme in ("sim", "emu"):
+            spec = scheme
+        else:
+            raise MeasurementError(
+                f"--port {port}: say where the robot's pose comes from, e.g. --mocap natnet:127.0.0.1 for "
+                "OptiTrack Motive's NatNet stream (see 'host-ilc crawl --help')"
+            )
+    if spec == "sim":
+        return SimPoseSource()
+    if spec == "emu":
+        from host_ilc.measurement.crawl_emu import EmulatedPoseSource
+
+        return EmulatedPoseSource(**options)
+    if spec.startswith("natnet:"):
+        from host_ilc.measurement.natnet import NatNetPoseSource
+
+        return NatNetPoseSource(spec)
+    raise MeasurementError(f"--mocap {spec!r}: unknown pose source; use auto, sim, emu or natnet:HOST[?options]")
 
 
-__all__ = [
+__all__ = [  # the interface's names too (host-ilc 0.1's host_ilc.measure forwards here)
+    "CSV_OPTIONS",
     "CsvSource",
     "EmulatedRobotSource",
     "Measurement",
     "MeasurementError",
+    "MeasurementSettingError",
     "MeasurementSource",
     "SimMocapSource",
     "TrialTiming",
     "align",
     "frames_on_trial_time",
+    "open_pose_source",
     "open_source",
 ]

@@ -39,7 +39,7 @@ from pathlib import Path
 
 import numpy as np
 
-from host_ilc.lab.measure import MeasurementError, MeasurementSettingError
+from host_ilc.measurement.base import MeasurementError, MeasurementSettingError
 
 #: Motive's time column.
 MOTIVE_TIME = "Time (Seconds)"

@@ -28,9 +28,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from host_ilc.lab.measure import Measurement, MeasurementError, MeasurementSettingError, TrialTiming
-from host_ilc.lab.natnet_expr import DEA_MARKERS, DEFAULT_X, ExprError, NatNetX, Point
-from host_ilc.lab.pose import POSE_WAIT_S, Pose
+from host_ilc.measurement.base import Measurement, MeasurementError, MeasurementSettingError, TrialTiming
+from host_ilc.measurement.natnet_expr import DEA_MARKERS, DEFAULT_X, ExprError, NatNetX, Point
+from host_ilc.measurement.pose import POSE_WAIT_S, Pose
 from host_ilc.robot.units import CM_PER_M
 
 # ---------------------------------------------------------------- the protocol's numbers
@@ -1089,7 +1089,7 @@ class NatNetPoseSource:
 
     def pose(self, link=None, after_host: float | None = None) -> Pose:
         """The latest pose, from a frame taken at or after host time ``after_host`` (waiting up to
-        :data:`~host_ilc.lab.pose.POSE_WAIT_S` for it)."""
+        :data:`~host_ilc.measurement.pose.POSE_WAIT_S` for it)."""
         r = self.receiver
         asked = time.monotonic()
         found: list[Pose] = []
@@ -1126,7 +1126,7 @@ class NatNetPoseSource:
 
 # ---------------------------------------------------------------- the displacement source (learn)
 class NatNetSource:
-    """A trial's displacement from a NatNet stream: the ``x=`` expression (:mod:`host_ilc.lab.natnet_expr`;
+    """A trial's displacement from a NatNet stream: the ``x=`` expression (:mod:`host_ilc.measurement.natnet_expr`;
     default the distance of the markers on the DEA's rim beside feet 1 and 3, the DEA's displacement), or with
     ``axis=`` the rigid body's floor coordinate; less its value at knot 0 (``zero=1``, the default)."""
 

@@ -13,8 +13,8 @@ import time
 
 import numpy as np
 
-from host_ilc.lab.measure import emulator_record, played_slots
-from host_ilc.lab.pose import Pose
+from host_ilc.measurement.emulated import emulator_record, played_slots
+from host_ilc.measurement.pose import Pose
 from host_ilc.robot.planar import PlanarParams, integrate
 
 

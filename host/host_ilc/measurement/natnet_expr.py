@@ -1,6 +1,6 @@
 """What a NatNet source measures: the ``x=`` expression of ``--mocap natnet:...?x=...``, evaluated on a frame.
 
-The grammar is the CSV source's (:class:`host_ilc.lab.motive.XSpec`), with NatNet's points, which a frame
+The grammar is the CSV source's (:class:`host_ilc.measurement.motive.XSpec`), with NatNet's points, which a frame
 names by number rather than by name:
 
 ``marker:N``  labeled marker ``N`` of the model given by ``model=`` (default: the robot's rigid body's id)
@@ -61,7 +61,7 @@ class NatNetX:
     @classmethod
     def parse(cls, text: str) -> NatNetX:
         """Raises :class:`ExprError` naming what is wrong."""
-        from host_ilc.lab.motive import XSpec
+        from host_ilc.measurement.motive import XSpec
 
         try:
             spec = XSpec.parse(text)

@@ -4,24 +4,23 @@ A pose source answers one question between cycles: where is the robot now?  It r
 (cm, rad, host ``time.monotonic()`` seconds).  The world frame is the floor's: x and y in cm, heading
 counter-clockwise from the world x axis, the body's x axis pointing at foot 1 (``docs/crawling.md``).
 
-Sources (:func:`open_pose_source` builds one from a ``--mocap`` spec):
+Sources (:func:`host_ilc.measurement.sources.open_pose_source` builds one from a ``--mocap`` spec):
 
 ``sim``         the in-process simulated device's motion capture (``sim://`` ports)
 ``emu``         the planar robot driven by the emulated firmware's output and feet (``emu://`` ports)
 ``natnet:...``  an OptiTrack NatNet stream (Motive, or ``host-ilc sim-device --natnet``): see
-                :mod:`host_ilc.lab.natnet`
+                :mod:`host_ilc.measurement.natnet`
 """
 
 from __future__ import annotations
 
 import time
-import urllib.parse
 from dataclasses import dataclass
 from typing import Protocol
 
 import numpy as np
 
-from host_ilc.lab.measure import MeasurementError
+from host_ilc.measurement.base import MeasurementError
 
 #: How long a source waits for a frame taken at or after the time asked for, host s.
 POSE_WAIT_S = 1.0
@@ -126,28 +125,4 @@ class SimPoseSource:
         return Pose(t, x, y, th, feet, true_pose)
 
 
-def open_pose_source(spec: str, port: str, **options) -> PoseSource:
-    """The pose source for a ``--mocap`` spec; ``auto`` picks ``sim`` for sim:// and ``emu`` for emu:// ports."""
-    if spec == "auto":
-        scheme = urllib.parse.urlsplit(port).scheme
-        if scheme in ("sim", "emu"):
-            spec = scheme
-        else:
-            raise MeasurementError(
-                f"--port {port}: say where the robot's pose comes from, e.g. --mocap natnet:127.0.0.1 for "
-                "OptiTrack Motive's NatNet stream (see 'host-ilc crawl --help')"
-            )
-    if spec == "sim":
-        return SimPoseSource()
-    if spec == "emu":
-        from host_ilc.lab.crawl_emu import EmulatedPoseSource
-
-        return EmulatedPoseSource(**options)
-    if spec.startswith("natnet:"):
-        from host_ilc.lab.natnet import NatNetPoseSource
-
-        return NatNetPoseSource(spec)
-    raise MeasurementError(f"--mocap {spec!r}: unknown pose source; use auto, sim, emu or natnet:HOST[?options]")
-
-
-__all__ = ["POSE_WAIT_S", "Pose", "PoseSource", "SimPoseSource", "open_pose_source"]
+__all__ = ["POSE_WAIT_S", "Pose", "PoseSource", "SimPoseSource"]
