@@ -115,12 +115,14 @@ def test_abort_when_idle_is_acknowledged(link):
 
 
 def test_requests_refused_while_armed_and_running(link, probe):
-    n = knots(link)
+    # a 4 s trial: the six refusals while it runs take a few round trips, which a loaded host can stretch past
+    # a short one (a 0.4 s trial had ended, and the ARM was judged on its start time, not refused as BUSY)
+    n = int(min(link.info.lut_capacity, 4 * link.info.knot_rate_hz + 1))
     codes = trapezoid(link, n)
     link.upload_lut(codes)
     link.upload_feet([(1, 0x1)])
     log_start = len(probe.output_log())
-    arm_soon(link, lead_us=200_000)
+    arm_soon(link, lead_us=1_000_000)  # armed a while: the status below comes before the start, however loaded
 
     def busy_checks():
         refused(link, ErrorCode.BUSY, link.arm, (link.device_now_us() + 100_000) % WRAP)
@@ -135,6 +137,7 @@ def test_requests_refused_while_armed_and_running(link, probe):
     events = events_until(link, "FOOT")  # running now
     assert link.status()["state"] == DeviceState.RUNNING
     busy_checks()
+    assert link.status()["state"] == DeviceState.RUNNING  # still: every refusal above was made while it ran
     events += events_until(link, "TRIAL_DONE")
     # the refusals changed nothing: the trial played the whole table
     done = events[-1]
