@@ -180,6 +180,9 @@ def cmd_firmware_flash(args) -> int:
             config = RobotConfig.from_toml(args.config)
             print(f"flashing firmware for {args.config} (config hash {config.config_hash:08x}, Vmax {config.v_max} kV)")
         log = upload(args.port, args.env, args.project, platform_dir=args.platform, robot_config=args.config)
+        for line in log.splitlines():
+            if line.startswith("avrdude missed the bootloader"):  # retried: say so (pio.upload)
+                print(line)
         verified = [line for line in log.splitlines() if "bytes of flash verified" in line]
         print(verified[-1].strip() if verified else log.strip().splitlines()[-1])
         return 0

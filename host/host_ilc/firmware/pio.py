@@ -232,6 +232,12 @@ def build(
     return PioBuild(env_name, elf, hexfile, seconds, log)
 
 
+#: Uploads tried when avrdude gets no sync from the bootloader: Optiboot listens for about 1 s after the reset
+#: that opening the port causes, and a busy host (or a slow USB adapter) can miss that window; a new open
+#: resets the board and opens a new one, as a user would retry by hand.
+UPLOAD_ATTEMPTS = 3
+
+
 def upload(
     port: str,
     env_name: str = "uno",
@@ -253,4 +259,15 @@ def upload(
     pty = Path(port).resolve().parent == Path("/dev/pts")
     args = ["-e", env_name, "-t", "upload", "--upload-port", port]
     options = "board_upload.disable_flushing = yes\n" if pty else ""
-    return _run(project, core_dir, platform_dir, robot_config, args, env_options=options)[1]
+    missed = []
+    for _attempt in range(UPLOAD_ATTEMPTS):
+        try:
+            log = _run(project, core_dir, platform_dir, robot_config, args, env_options=options)[1]
+        except PioError as exc:
+            if "not in sync" not in str(exc):
+                raise
+            missed.append(exc)  # the bootloader's window after the reset was missed: opening again resets it
+            continue
+        notes = [f"avrdude missed the bootloader (not in sync) {len(missed)} time(s); the next open reset it"]
+        return ("\n".join(notes) + "\n" + log) if missed else log
+    raise missed[-1]
