@@ -228,13 +228,19 @@ def fake_proc(root: Path, locks: str = "", procs: dict | None = None) -> Path:
     return root
 
 
-@linux_only
-def test_lockers_reads_the_flocks_on_the_ports_inode_from_proc_locks(tmp_path):
+def fake_port(tmp_path):
+    """A file standing for a port, its /proc/locks key (MAJOR:MINOR:INODE, hex device numbers) and another
+    inode's key on the same device."""
     port = tmp_path / "ttyACM0"
     port.write_text("")
     st = os.stat(port)
-    key = f"{os.major(st.st_dev):02x}:{os.minor(st.st_dev):02x}:{st.st_ino}"
-    other = f"{os.major(st.st_dev):02x}:{os.minor(st.st_dev):02x}:{st.st_ino + 1}"
+    dev = f"{os.major(st.st_dev):02x}:{os.minor(st.st_dev):02x}"
+    return port, f"{dev}:{st.st_ino}", f"{dev}:{st.st_ino + 1}"
+
+
+@linux_only
+def test_lockers_reads_the_flocks_on_the_ports_inode_from_proc_locks(tmp_path):
+    port, key, other = fake_port(tmp_path)
     locks = (
         f"1: FLOCK  ADVISORY  WRITE 101 {key} 0 EOF\n"
         f"1: -> FLOCK  ADVISORY  WRITE 102 {key} 0 EOF\n"  # waiting for it, not holding it
@@ -289,10 +295,7 @@ def test_command_is_the_short_command_line_on_one_line(tmp_path):
 
 @linux_only
 def test_holders_prefers_the_locker_to_those_that_only_have_it_open(tmp_path):
-    port = tmp_path / "ttyACM0"
-    port.write_text("")
-    st = os.stat(port)
-    key = f"{os.major(st.st_dev):02x}:{os.minor(st.st_dev):02x}:{st.st_ino}"
+    port, key, _other = fake_port(tmp_path)
     procs = {400: {"fd": {3: str(port)}, "cmdline": b"minicom\0"}, 401: {"fd": {3: str(port)}, "cmdline": b"hi\0"}}
     locked = fake_proc(tmp_path / "a", f"1: FLOCK  ADVISORY  WRITE 401 {key} 0 EOF\n", procs)
     assert holders(str(port), locked) == [Holder(401, "hi")]
