@@ -205,7 +205,8 @@ def _crawl_args(port, learned_step, run_dir):
     import argparse
 
     return argparse.Namespace(port=port, config=CONFIG, path="line", size=None, from_run=learned_step, runs=1,
-                              steps=None, gaits=None, mocap="auto", gain=None, run_dir=run_dir, report=False)  # fmt: skip
+                              steps=None, max_length=None, max_points=None, gaits=None, mocap="auto", gain=None,
+                              run_dir=run_dir, report=False)  # fmt: skip
 
 
 def _crawl(args, cwd, **kw):

@@ -75,6 +75,10 @@ def register(sub) -> None:
         "built-in step reference, into RUN_DIR/step-learn)",
     )
     p.add_argument("--runs", type=positive_int, default=None, metavar="N", help="times the path is walked (default 5)")
+    p.add_argument("--max-length", type=positive_float, default=None, metavar="CM",
+                   help="refuse a path longer than this, cm (default 1000: 10 m, about 10 000 steps)")  # fmt: skip
+    p.add_argument("--max-points", type=positive_int, default=None, metavar="N",
+                   help="refuse a path CSV with more rows than this (default 100000)")  # fmt: skip
     p.add_argument(
         "--steps",
         type=positive_int,
@@ -129,7 +133,7 @@ def run(args) -> int:
     if args.resume:
         if args.run_dir is None:
             raise HostILCError("--resume needs --run-dir DIR, the crawl to continue")
-        for opt in ("path", "from_run", "runs", "steps", "gaits", "gain", "size", "config"):
+        for opt in ("path", "from_run", "runs", "steps", "gaits", "gain", "size", "config", "max_length", "max_points"):
             if getattr(args, opt) not in (None, False):
                 raise HostILCError(f"--resume continues with the crawl's settings; drop --{opt.replace('_', '-')} "
                                    f"(they are in {args.run_dir}/crawl.json)")  # fmt: skip
@@ -200,7 +204,9 @@ def _create(args, config, walking, say, source):
     cdir = CrawlDir(run_dir)
     if cdir.exists():
         raise HostILCError(f"{run_dir} already holds a crawl; continue it with --resume, or choose another --run-dir")
-    floor_paths.load(args.path, args.size or 1.0)  # a bad --path is named before anything is learned
+    bounds = {"max_length_cm": args.max_length or floor_paths.MAX_LENGTH_CM,
+              "max_points": args.max_points or floor_paths.MAX_POINTS}  # fmt: skip
+    floor_paths.load(args.path, args.size or 1.0, **bounds)  # a bad --path is named before anything is learned
     learn_dir = args.from_run
     if learn_dir is None:
         learn_dir = Path(run_dir) / "step-learn"
@@ -216,7 +222,7 @@ def _create(args, config, walking, say, source):
     say(f"step: {learn_dir} trial {best.number} (MAER {best.maer:.2f} %); solving the shorter levels ...")
     levels = make_levels(best.codes, best.y, y_d, params, playback)
     size = args.size or SIZE_IN_STROKES * max(lv.stroke for lv in levels)
-    fpath = floor_paths.load(args.path, size)
+    fpath = floor_paths.load(args.path, size, **bounds)
     meta = {
         "port": args.port,
         "config": str(Path(args.config).resolve()),

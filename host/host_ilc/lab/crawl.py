@@ -36,7 +36,7 @@ from host_ilc.errors import HostILCError
 from host_ilc.lab.paths import FloorPath
 from host_ilc.lab.rundir import lock_dir, read_csv
 from host_ilc.lab.trial import TrialClock, arm_ahead
-from host_ilc.learning.stepping import Step, StepModel, choose, update_offsets
+from host_ilc.learning.stepping import FOLLOW_SLACK, FOLLOW_TIE_CM, Step, StepModel, choose, update_offsets
 from host_ilc.measurement.pose import Pose
 from host_ilc.protocol.spec import DoneReason
 from host_ilc.robot.gait import Gait, turning_points
@@ -49,7 +49,8 @@ LEAD_S = 0.03
 #: What a crawl directory may hold before it is created: the step learned for it (``crawl`` without
 #: ``--from-run``).
 LEARNED_HERE = ("step-learn", "step.csv")
-#: A run ends when the robot is within this fraction of the longest stroke of the path's end.
+#: A run ends when the robot's progress along the path is within this fraction of the longest stroke of the
+#: path's end (:func:`walked_to_end`).
 END_TOLERANCE = 0.5
 
 
@@ -481,7 +482,7 @@ def _cycle(link, clock, source, crawl_dir, run, cycles, phase, path, sigma, pose
     after = source.pose(link, after_host=timing["end_host_s"]).finite(
         f"--mocap {getattr(source, 'name', '?')}, after cycle {number}"
     )
-    s, e = path.project(after.xy, lo=sigma - reach, hi=sigma + 3 * reach)
+    s, e = progress(path, after.xy, sigma, pose.xy, choice.sigma, reach)
     rec = {
         "run": run,
         "cycle": len(cycles) + 1,
@@ -499,8 +500,7 @@ def _cycle(link, clock, source, crawl_dir, run, cycles, phase, path, sigma, pose
         "gap_s": (timing["knot0_host_s"] - last_end) if last_end is not None else None,
         **timing,
     }
-    end = np.asarray(path.points[-1])
-    rec["at_end"] = bool(np.hypot(*(after.xy - end)) <= END_TOLERANCE * reach or s >= path.length - 1e-9)
+    rec["at_end"] = walked_to_end(path, s, reach)
     crawl_dir.save_cycle(run, rec["cycle"], rec)
     if live is not None:
         for ev in rec["events"]:
@@ -512,10 +512,27 @@ def _cycle(link, clock, source, crawl_dir, run, cycles, phase, path, sigma, pose
     return after, timing["end_host_s"], rec
 
 
+def progress(path: FloorPath, xy, sigma: float, came_from, expected: float, reach: float) -> tuple[float, float]:
+    """``(arc length, signed cross-track)`` (cm) of a robot at ``xy`` that moved there from ``came_from`` at arc
+    length ``sigma``, expected at arc length ``expected``: progress along the path
+    (:meth:`~host_ilc.lab.paths.FloorPath.follow`), for a robot whose longest stroke is ``reach`` cm."""
+    xy, came_from = np.asarray(xy, dtype=float), np.asarray(came_from, dtype=float)
+    off0 = float(np.hypot(*(came_from - path.at(sigma))))
+    s, e = path.follow(xy, sigma, float(np.hypot(*(xy - came_from))), expected, off0, FOLLOW_SLACK * reach,
+                       FOLLOW_TIE_CM)  # fmt: skip
+    return float(s[0]), float(e[0])
+
+
+def walked_to_end(path: FloorPath, sigma: float, reach: float) -> bool:
+    """Whether progress ``sigma`` (cm) has walked the whole path, to within :data:`END_TOLERANCE` strokes of its
+    end (progress, not distance: a figure-8 passes its end point half-way)."""
+    return bool(sigma >= path.length - END_TOLERANCE * reach)
+
+
 def _pose_dict(pose: Pose, path, sigma, reach) -> dict:
     d = pose.to_dict()
     if pose.truth is not None:
-        _s, e = path.project(pose.truth.xy, lo=sigma - reach, hi=sigma + 3 * reach)
+        _s, e = progress(path, pose.truth.xy, sigma, pose.xy, sigma, reach)
         d["true_cross_track_cm"] = e
     return d
 
@@ -531,5 +548,7 @@ __all__ = [
     "feet_events",
     "make_levels",
     "play_cycle",
+    "progress",
     "run_figures",
+    "walked_to_end",
 ]

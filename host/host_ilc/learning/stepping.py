@@ -16,7 +16,12 @@ rules; in short:
   landing point ``p'`` is scored by ``J = (e(p') - c(σ'))² + w·(σ* - σ')²``: ``e`` the signed cross-track
   error and ``σ'`` the arc length of ``p'`` on the path, ``c`` the learned lateral offset at that station,
   ``σ* = min(σ + L_max, length)`` one full stroke of progress ahead.  The smallest ``J`` wins: with
-  :data:`PROGRESS_WEIGHT` = 0.1 a cm off the path weighs as much as 3.2 cm of progress lost.
+  :data:`PROGRESS_WEIGHT` = 0.1 a cm off the path weighs as much as 3.2 cm of progress lost.  ``σ'`` is
+  progress, not the nearest point (:meth:`host_ilc.lab.paths.FloorPath.follow`): a step of length ``d`` can
+  only reach the stretches of the path within ``d`` (plus the distances off the path and a slack of
+  :data:`FOLLOW_SLACK` strokes) of where the robot is, and stretches that are equally near (within
+  :data:`FOLLOW_TIE_CM`: an exact reversal) are decided by the progress aimed for, so crossings, closed loops
+  and exact hairpins are walked in order.
 * **Learning from run to run.**  After each run, (1) :meth:`StepModel.refit` re-estimates every gait's
   factor by least squares from all the measured cycles so far (what each step really did, in the body
   frame); (2) :func:`update_offsets` corrects the lateral offsets ``c`` along the path by the run's measured
@@ -36,6 +41,15 @@ import numpy as np
 PROGRESS_WEIGHT = 0.1
 #: The run-to-run gain of the lateral offsets.
 LEARNING_GAIN = 0.5
+#: Progress's slack, in strokes: an arc is longer than its chord (by 0.1 % for a stroke on a 1 cm circle) and a
+#: step lands off its prediction by a few % of a stroke; a quarter of a stroke covers both and is still far
+#: shorter than the legs of a hairpin a robot can tell apart.
+FOLLOW_SLACK = 0.25
+#: Stretches of the path whose distances from a point differ by less than this (cm) are one place, and progress
+#: decides between them: an exact reversal (a hairpin back along its own leg), up to rounding.  Anything
+#: farther apart is told apart by distance, within what continuity allows (a tie tolerance any wider would let
+#: progress jump by it along a hairpin's tip).
+FOLLOW_TIE_CM = 1e-6
 
 
 def ideal_step(heading_deg: float) -> complex:
@@ -169,8 +183,10 @@ def choose(
             vecs.append(z)
             steps += [Step(a, b, float(lam), level) for lam in blends]
     z = np.concatenate(vecs)
-    pts = np.asarray(xy, dtype=float) + np.stack([z.real, z.imag], -1)
-    s, e = path.project_many(pts, lo=sigma - reach, hi=sigma + 3 * reach)
+    xy = np.asarray(xy, dtype=float)
+    pts = xy + np.stack([z.real, z.imag], -1)
+    off0 = float(np.hypot(*(xy - path.at(sigma))))
+    s, e = path.follow(pts, sigma, np.abs(z), goal, off0, FOLLOW_SLACK * reach, FOLLOW_TIE_CM)
     cost = (e - offset_at(grid, offsets, s)) ** 2 + weight * (goal - s) ** 2
     i = int(np.argmin(cost))
     return Choice(steps[i], (float(pts[i, 0]), float(pts[i, 1])), float(s[i]), float(e[i]), float(cost[i]))
@@ -192,6 +208,8 @@ def update_offsets(grid: np.ndarray, offsets: np.ndarray, sigmas, errors, gain: 
 
 __all__ = [
     "BLENDS",
+    "FOLLOW_SLACK",
+    "FOLLOW_TIE_CM",
     "LEARNING_GAIN",
     "Step",
     "adjacent_pairs",
