@@ -264,6 +264,56 @@ def test_crawl_c_path_with_slip_and_heading_bias_meets_the_goal(tmp_path, learne
     assert Path(s["figure"]).stat().st_size > 10_000
 
 
+def test_crawl_walks_a_figure_8_through_its_crossing_and_an_exact_hairpin_on_the_device(tmp_path, learned_step):
+    """The issue's cases on sim:// (default imperfections): a figure-8 whose crossing is its start and end (the
+    robot used to stop there after one lobe, reached_end true), and 0,0 / L,0 / 0,0 (it used to dither at the
+    turn up to the step limit)."""
+    t = np.linspace(0.0, 2 * math.pi, 801)
+    eight = tmp_path / "eight.csv"
+    eight.write_text("x,y\n" + "".join(f"{0.5 * math.sin(u):.6f},{0.5 * math.sin(u) * math.cos(u):.6f}\n" for u in t))
+    pin = tmp_path / "pin.csv"
+    pin.write_text("x,y\n0,0\n0.5,0\n0,0\n")
+    port = f"sim://?config={CONFIG}&speed=200"
+    for csv in (eight, pin):
+        run_dir = tmp_path / csv.stem
+        out = _crawl(["--port", port, "--config", str(CONFIG), "--path", str(csv), "--from-run", str(learned_step),
+                      "--runs", "1", "--run-dir", str(run_dir), "--json"], tmp_path)  # fmt: skip
+        assert out.returncode == 0, out.stderr
+        run = json.loads(out.stdout)["runs"][0]
+        assert run["reached_end"], (csv.stem, run)
+        path = FloorPath("p", np.loadtxt(run_dir / "path.csv", delimiter=",", skiprows=1))
+        cyc = [json.loads(f.read_text()) for f in sorted((run_dir / "runs" / "01" / "cycles").glob("*.json"))]
+        walked = np.array([[c["after"]["truth"]["x_cm"], c["after"]["truth"]["y_cm"]] for c in cyc])
+        # the whole path was walked: each of its points (but the last half step) lies near the walked track
+        step = run["step_cm"]
+        far = max(np.min(np.hypot(*(walked - q).T)) for q in path.points[path.s < path.length - 0.5 * step][::5])
+        assert far < step, (csv.stem, far)
+        assert run["cycles"] < 3 * path.length / step + 10, (csv.stem, run["cycles"])
+        if csv is pin:
+            _check_figure(run_dir, step)
+
+
+def _check_figure(run_dir: Path, step: float) -> None:
+    """The crawl figure's rules (host_ilc.lab.crawl_report) on a straight hairpin, the case that squashed it."""
+    from host_ilc.lab.crawl_report import MIN_SPAN_STEPS, figure
+
+    fig = figure(run_dir)
+    fig.canvas.draw()
+    plan, robot, err = fig.axes[:3]
+    for ax in (plan, robot):
+        desired = [ln for ln in ax.get_lines() if ln.get_label() == "desired path"]
+        assert desired and desired[0].get_zorder() > max(ln.get_zorder() for ln in ax.get_lines() if ln not in desired
+                                                          and ln.get_label() != "start")  # fmt: skip
+        (x0, x1), (y0, y1) = ax.get_xlim(), ax.get_ylim()
+        assert x1 - x0 == pytest.approx(y1 - y0) and x1 - x0 >= MIN_SPAN_STEPS * step  # square, not squashed
+        assert ax.get_aspect() == 1.0
+        box = ax.get_window_extent()
+        assert ax.get_legend().get_window_extent().y1 <= box.y0 + 1  # the legend sits below the axes, not on the data
+    assert len(robot.patches) >= 2  # the body drawn at scale
+    labels = [t.get_text() for t in err.get_yticklabels() + err.get_yticklabels(minor=True) if t.get_text()]
+    assert labels and not any("times" in s or "^" in s or "×" in s for s in labels), labels
+
+
 def test_crawl_resumes_after_a_kill_without_losing_or_repeating_a_cycle(tmp_path, learned_step):
     port = f"sim://?config={CONFIG}&speed=100"
     run_dir = tmp_path / "c"

@@ -151,6 +151,7 @@ def play_cycle(link, clock: TrialClock, level_table, codes, events, lead_s: floa
             beat()
         try:
             done = link.wait_event("TRIAL_DONE", timeout=min(0.25, left), heartbeat_s=None)
+            t_done = time.monotonic()
             break
         except DeviceTimeout:
             clock.ping(link)
@@ -162,7 +163,9 @@ def play_cycle(link, clock: TrialClock, level_table, codes, events, lead_s: floa
         raise LinkError(f"the device ended the cycle early: {why} after {done['samples']} knots")
     return {
         "prepare_s": t_armed - t_begin,
+        "armed_host_s": t_armed,
         "knot0_host_s": knot0,
+        "done_host_s": t_done,
         "end_host_s": end_host,
         "done": dict(done.fields),
         "events": events_seen,
@@ -482,6 +485,7 @@ def _cycle(link, clock, source, crawl_dir, run, cycles, phase, path, sigma, pose
     after = source.pose(link, after_host=timing["end_host_s"]).finite(
         f"--mocap {getattr(source, 'name', '?')}, after cycle {number}"
     )
+    t_pose = time.monotonic()
     s, e = progress(path, after.xy, sigma, pose.xy, choice.sigma, reach)
     rec = {
         "run": run,
@@ -497,6 +501,8 @@ def _cycle(link, clock, source, crawl_dir, run, cycles, phase, path, sigma, pose
         "heading_before": pose.heading,
         "moved": (after.xy - pose.xy).tolist(),
         "choose_s": t_chosen - t0,
+        "t0_host_s": t0,
+        "pose_host_s": t_pose,
         "gap_s": (timing["knot0_host_s"] - last_end) if last_end is not None else None,
         **timing,
     }
