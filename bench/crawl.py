@@ -25,6 +25,7 @@ import os
 import subprocess
 import sys
 import tempfile
+import time
 from pathlib import Path
 
 import numpy as np
@@ -116,7 +117,9 @@ def main() -> None:
     ap.add_argument("--runs", type=int, default=5)
     ap.add_argument("--realtime-cycles", type=int, default=8, help="cycles of the speed-1 gap measurement (0: skip)")
     ap.add_argument("--hogs", type=int, default=2, help="CPU hogs beside the loaded gap measurement (0: skip it)")
-    ap.add_argument("--loaded-cycles", type=int, default=80, help="cycles of the loaded gap measurement")
+    ap.add_argument("--loaded-cycles", type=int, default=150, help="cycles of the loaded gap measurement")
+    ap.add_argument("--warm", type=float, default=60.0,
+                    help="seconds the hogs run before the loaded measurement, so that the load average shows them")  # fmt: skip
     args = ap.parse_args()
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
@@ -148,12 +151,14 @@ def main() -> None:
         print_parts(gap_parts(tmp / "c"), f"at speed {args.speed:g}, the C's {args.runs} runs, beside nothing")
         if args.hogs:
             with hogs(args.hogs):
+                time.sleep(args.warm)
+                load0 = os.getloadavg()[0]
                 host_ilc("crawl", "--port", port, "--config", str(CONFIG), "--path", "line", "--size", "5",
                          "--from-run", str(tmp / "step"), "--runs", "1", "--steps", str(args.loaded_cycles),
                          "--run-dir", str(tmp / "loaded"), "--json")  # fmt: skip
                 load = os.getloadavg()[0]
             print_parts(gap_parts(tmp / "loaded"), f"at speed {args.speed:g} on a line, beside {args.hogs} CPU hogs "
-                        f"(load {load:.1f} on {os.cpu_count()} cores)")  # fmt: skip
+                        f"(1-min load {load0:.1f} at its start, {load:.1f} at its end, on {os.cpu_count()} cores)")  # fmt: skip
         if args.realtime_cycles:
             out = host_ilc("crawl", "--port", f"sim://?config={CONFIG}&speed=1", "--config", str(CONFIG), "--path",
                            "line", "--size", "0.15", "--from-run", str(tmp / "step"), "--runs", "1", "--steps",

@@ -201,3 +201,82 @@ def test_crawl_refuses_a_path_beyond_its_bound_before_it_learns_or_creates_anyth
     out = subprocess.run([sys.executable, "-m", "host_ilc", "crawl", "--resume", "--run-dir", str(tmp_path / "c"),
                           "--max-length", "5"], capture_output=True, text=True, timeout=120)  # fmt: skip
     assert out.returncode != 0 and "drop --max-length" in out.stderr
+
+
+def test_a_cycle_is_armed_on_the_pings_it_has_unless_they_are_stale_or_the_device_rebooted():
+    """Between cycles the clock is pinged only when its latest ping is older than PING_MAX_AGE_S (the ping's round
+    trip and pacing were 10 ms of every gap), after a reboot, or with fewer than 3 points."""
+    import time
+
+    from host_ilc.device.link import PingSample
+    from host_ilc.lab.crawl import PING_MAX_AGE_S
+    from host_ilc.lab.trial import TrialClock
+
+    class Link:
+        resets = 0
+        pings = 0
+
+        def ping(self):
+            self.pings += 1
+            now = time.monotonic()
+            return PingSample(now - 1e-4, int(now * 1e6) % (1 << 32), now)
+
+    link, clock = Link(), TrialClock()
+    clock.keep_fresh(link, PING_MAX_AGE_S)
+    assert link.pings == 3  # a new clock needs 3 points
+    clock.keep_fresh(link, PING_MAX_AGE_S)
+    assert link.pings == 3  # fresh: armed on what it has
+    clock.last_ping_s -= 2 * PING_MAX_AGE_S
+    clock.keep_fresh(link, PING_MAX_AGE_S)
+    assert link.pings == 4  # stale: one more
+    link.resets = 1
+    clock.keep_fresh(link, PING_MAX_AGE_S)
+    assert link.pings == 7 and clock.resets_seen == 1  # rebooted: the sync starts again
+
+
+def test_the_step_model_learns_a_floor_that_drags_along_one_axis_and_predicts_it_at_a_new_heading():
+    """Body-frame factors alone cannot hold a drag along the floor's y once the body has turned (the crawl's
+    runs start at different headings); the floor map can.  Checked on cycles at headings 0-90 deg, predicted at
+    150-200 deg."""
+    from host_ilc.learning.stepping import Step, ideal_step
+
+    heads = {"a": 0.0, "b": 90.0, "c": 180.0, "d": 270.0}
+    true_f = {"a": 0.8, "b": 0.95 * complex(math.cos(0.05), math.sin(0.05)), "c": 1.0, "d": 0.9}
+    drag = (0.0, 0.25)  # the floor keeps 75 % of every step's y
+
+    def moved(step, theta):
+        z = S * (step.lam * true_f[step.a] * ideal_step(heads[step.a])
+                 + (1 - step.lam) * true_f[step.b] * ideal_step(heads[step.b]))  # fmt: skip
+        z *= complex(math.cos(theta), math.sin(theta))
+        return [z.real * (1 - drag[0]), z.imag * (1 - drag[1])]
+
+    rng = np.random.default_rng(3)
+    names = list(heads)
+
+    def cycles(lo_deg, hi_deg, n):
+        out = []
+        for _ in range(n):
+            a = names[rng.integers(4)]
+            b = names[(names.index(a) + 1) % 4]
+            st = Step(a, b, float(rng.random()), 0)
+            th = math.radians(rng.uniform(lo_deg, hi_deg))
+            out.append({"step": st.to_dict(), "stroke_cm": S, "heading_before": th, "moved": moved(st, th)})
+        return out
+
+    train, test = cycles(0, 90, 120), cycles(150, 200, 40)
+
+    def error(model):
+        e = []
+        for c in test:
+            st = Step(**c["step"])
+            z = model.body_step(st, heads, S) * complex(math.cos(c["heading_before"]), math.sin(c["heading_before"]))
+            z = complex(model.on_floor(z))
+            e.append(abs(z - complex(*c["moved"])))
+        return float(np.mean(e))
+
+    with_floor = StepModel.refit(train, heads)
+    without = StepModel.refit(train, heads, rounds=0)
+    assert with_floor.floor[3] / with_floor.floor[0] == pytest.approx(0.75, rel=0.02)
+    assert error(with_floor) < 0.02 * S
+    assert error(without) > 3 * error(with_floor)
+    assert StepModel.from_dict(with_floor.to_dict()) == with_floor

@@ -46,6 +46,9 @@ FORMAT = "host-ilc-crawl/1"
 LEVEL_FRACTIONS = (1.0, 0.9, 0.8, 0.7, 0.6, 0.5, 0.4, 0.3, 0.2)
 #: Host seconds between arming and knot 0 (the ARM round trip, with margin).
 LEAD_S = 0.03
+#: The oldest ping a cycle is armed on without pinging again (host s): a crystal's 100 ppm moves the fit by
+#: 50 µs in that time, a thousandth of a 40 ms knot.
+PING_MAX_AGE_S = 0.5
 #: What a crawl directory may hold before it is created: the step learned for it (``crawl`` without
 #: ``--from-run``).
 LEARNED_HERE = ("step-learn", "step.csv")
@@ -134,7 +137,7 @@ def play_cycle(link, clock: TrialClock, level_table, codes, events, lead_s: floa
     if link.table != level_table:
         link.upload_lut(codes)
     link.upload_feet(events)
-    clock.refresh(link, 1)
+    clock.keep_fresh(link, PING_MAX_AGE_S)
     fit = clock.sync.fit()
     link.events.clear()
     notes: list[str] = []
@@ -225,8 +228,16 @@ class CrawlDir:
         return meta
 
     def path_points(self) -> FloorPath:
-        cols = read_csv(self.path / "path.csv")
-        return FloorPath(self.meta["path"]["name"], np.stack([cols["x_cm"], cols["y_cm"]], -1))
+        """The desired path (read with numpy's own parser: a 100 m path is 500 000 rows)."""
+        p = self.path / "path.csv"
+        try:
+            with open(p, encoding="utf-8") as f:
+                head = f.readline().strip().split(",")
+                pts = np.loadtxt(f, delimiter=",", ndmin=2)
+            cols = [head.index("x_cm"), head.index("y_cm")]
+        except (OSError, ValueError) as exc:
+            raise CrawlError(f"{p} cannot be read ({exc}); the crawl directory is damaged") from None
+        return FloorPath(self.meta["path"]["name"], pts[:, cols])
 
     def levels(self) -> list[Level]:
         meta = self.meta

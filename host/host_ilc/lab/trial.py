@@ -139,10 +139,20 @@ class TrialClock:
         # wide drift guard: a simulated device's speed factor looks like a drift of (speed − 1)
         self.sync = ClockSync(max_drift_ppm=1e9, window_s=120.0)
         self.resets_seen = 0
+        self.last_ping_s: float | None = None  # host time of the latest reply
 
     def ping(self, link) -> None:
         s = link.ping()
         self.sync.add(s.t_send, s.device_us, s.t_recv)
+        self.last_ping_s = s.t_recv
+
+    def keep_fresh(self, link, max_age_s: float) -> None:
+        """Ping once only if the latest ping is older than ``max_age_s`` (host s), the device rebooted, or the
+        sync has fewer than 3 points: between a crawl's cycles, where the pings during the cycle already keep
+        the fit, so the round trip (and :meth:`refresh`'s pacing) stays off the critical path."""
+        stale = self.last_ping_s is None or time.monotonic() - self.last_ping_s > max_age_s
+        if stale or link.resets != self.resets_seen or self.sync.n_samples < 3:
+            self.refresh(link, 1)
 
     def refresh(self, link, pings: int, rate_hz: float = 100.0) -> None:
         if link.resets != self.resets_seen:  # the device rebooted: its clock started again

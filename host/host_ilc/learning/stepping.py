@@ -63,6 +63,8 @@ def ideal_step(heading_deg: float) -> complex:
 BLENDS = np.linspace(0.0, 1.0, 21)
 #: Ridge weight pulling a gait's factor towards the others' mean where its cycles say little.
 RIDGE = 1e-3
+#: Rounds of the alternating fit of the gaits' factors and the floor map (:meth:`StepModel.refit`).
+FLOOR_ROUNDS = 20
 
 
 @dataclass(frozen=True)
@@ -80,13 +82,23 @@ class Step:
 
 @dataclass
 class StepModel:
-    """Each gait's complex factor (see the module docstring); gaits not yet seen use ``default``."""
+    """Each gait's complex factor (see the module docstring); gaits not yet seen use ``default``.  ``floor`` is
+    the floor's own 2×2 map of a step in the floor's frame (row-major ``a11, a12, a21, a22``; identity: a floor
+    the same in every direction): a floor that drags more along one axis shortens the steps along it whatever
+    the body's heading, which no body-frame factor can say once the body has turned."""
 
     factors: dict[str, complex] = field(default_factory=dict)
     default: complex = 1.0 + 0.0j
+    floor: tuple[float, float, float, float] = (1.0, 0.0, 0.0, 1.0)
 
     def factor(self, gait: str) -> complex:
         return self.factors.get(gait, self.default)
+
+    def on_floor(self, z):
+        """A step ``z`` (floor frame, complex cm; an array or a number) as the floor turns it."""
+        a11, a12, a21, a22 = self.floor
+        z = np.asarray(z, dtype=complex)
+        return (a11 * z.real + a12 * z.imag) + 1j * (a21 * z.real + a22 * z.imag)
 
     def body_step(self, step: Step, headings: dict[str, float], stroke_cm: float) -> complex:
         """The predicted displacement of the centre in the body frame, cm (complex)."""
@@ -95,10 +107,26 @@ class StepModel:
         return stroke_cm * (step.lam * za + (1.0 - step.lam) * zb)
 
     @staticmethod
-    def refit(cycles: list[dict], headings: dict[str, float]) -> StepModel:
-        """Least-squares factors from measured cycles: each a dict with ``step`` (:meth:`Step.to_dict`),
-        ``stroke_cm``, ``heading_before`` (rad) and ``moved`` (the centre's measured displacement, floor
-        frame, cm), for gaits named in ``headings``."""
+    def refit(cycles: list[dict], headings: dict[str, float], rounds: int = FLOOR_ROUNDS) -> StepModel:
+        """Least-squares factors and floor map from measured cycles: each a dict with ``step``
+        (:meth:`Step.to_dict`), ``stroke_cm``, ``heading_before`` (rad) and ``moved`` (the centre's measured
+        displacement, floor frame, cm), for gaits named in ``headings``.  The two are bilinear, so they are
+        fitted in turn (``rounds`` times): the factors with the floor map undone, then the floor map on the
+        factors' predictions, pulled towards the identity where the cycles' directions say little."""
+        model = StepModel._refit_factors(cycles, headings, (1.0, 0.0, 0.0, 1.0))
+        for _ in range(rounds):
+            floor = _fit_floor(cycles, headings, model)
+            if floor is None:
+                break
+            model = StepModel._refit_factors(cycles, headings, floor)
+        return model
+
+    @staticmethod
+    def _refit_factors(cycles: list[dict], headings: dict[str, float], floor) -> StepModel:
+        """The factors with the floor map ``floor`` undone from each measured step."""
+        a11, a12, a21, a22 = floor
+        det = a11 * a22 - a12 * a21
+        inv = (a22 / det, -a12 / det, -a21 / det, a11 / det)
         names = sorted(headings)
         col = {g: i for i, g in enumerate(names)}
         rows, rhs = [], []
@@ -110,9 +138,11 @@ class StepModel:
             row[col[st["a"]]] += c["stroke_cm"] * st["lam"] * ideal_step(headings[st["a"]])
             row[col[st["b"]]] += c["stroke_cm"] * (1.0 - st["lam"]) * ideal_step(headings[st["b"]])
             rows.append(row)
-            rhs.append(complex(*c["moved"]) * complex(math.cos(-c["heading_before"]), math.sin(-c["heading_before"])))
+            mx, my = c["moved"]
+            off = complex(inv[0] * mx + inv[1] * my, inv[2] * mx + inv[3] * my)  # the floor map undone
+            rhs.append(off * complex(math.cos(-c["heading_before"]), math.sin(-c["heading_before"])))
         if not rows:
-            return StepModel()
+            return StepModel(floor=tuple(floor))
         a = np.array(rows)
         b = np.array(rhs)
         default = complex(np.vdot(a.sum(1), b) / max(np.vdot(a.sum(1), a.sum(1)).real, 1e-30))
@@ -121,17 +151,44 @@ class StepModel:
         b = np.concatenate([b, scale * np.full(len(names), default)])
         z, *_ = np.linalg.lstsq(a, b, rcond=None)
         seen = np.abs(np.array(rows)).sum(0) > 0
-        return StepModel({g: complex(z[i]) for g, i in col.items() if seen[i]}, default)
+        return StepModel({g: complex(z[i]) for g, i in col.items() if seen[i]}, default, tuple(floor))
 
     def to_dict(self) -> dict:
         return {
             "factors": {g: [z.real, z.imag] for g, z in sorted(self.factors.items())},
             "default": [self.default.real, self.default.imag],
+            "floor": list(self.floor),
         }
 
     @classmethod
     def from_dict(cls, d: dict) -> StepModel:
-        return cls({g: complex(*v) for g, v in d["factors"].items()}, complex(*d["default"]))
+        floor = tuple(float(v) for v in d.get("floor", (1.0, 0.0, 0.0, 1.0)))
+        return cls({g: complex(*v) for g, v in d["factors"].items()}, complex(*d["default"]), floor)
+
+
+def _fit_floor(cycles: list[dict], headings: dict[str, float], model: StepModel):
+    """The floor map that best turns ``model``'s predicted steps (floor frame, no floor map) into the measured
+    ones: least squares, with a ridge of :data:`RIDGE` towards the identity; None without cycles."""
+    w, m = [], []
+    for c in cycles:
+        st = c["step"]
+        if st["a"] not in headings or st["b"] not in headings:
+            continue
+        z = model.body_step(Step(st["a"], st["b"], st["lam"], st["level"]), headings, c["stroke_cm"])
+        z *= complex(math.cos(c["heading_before"]), math.sin(c["heading_before"]))
+        w.append((z.real, z.imag))
+        m.append(c["moved"])
+    if not w:
+        return None
+    w, m = np.array(w, dtype=float), np.array(m, dtype=float)
+    scale = math.sqrt(RIDGE) * float(np.abs(w).max() or 1.0)
+    a = np.vstack([w, scale * np.eye(2)])
+    out = []
+    for k in range(2):  # each row of the map: m_k = A[k] · w
+        b = np.concatenate([m[:, k], scale * np.eye(2)[k]])
+        row, *_ = np.linalg.lstsq(a, b, rcond=None)
+        out += [float(row[0]), float(row[1])]
+    return tuple(out)
 
 
 @dataclass(frozen=True)
@@ -182,7 +239,7 @@ def choose(
             z = stroke * (blends * za + (1.0 - blends) * zb) * turn
             vecs.append(z)
             steps += [Step(a, b, float(lam), level) for lam in blends]
-    z = np.concatenate(vecs)
+    z = model.on_floor(np.concatenate(vecs))
     xy = np.asarray(xy, dtype=float)
     pts = xy + np.stack([z.real, z.imag], -1)
     off0 = float(np.hypot(*(xy - path.at(sigma))))
