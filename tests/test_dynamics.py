@@ -646,3 +646,31 @@ def test_sim_device_on_a_pty_plays_its_robot(tmp_path):
             assert np.all(before == 0.0)  # at rest before its first trial
         else:
             assert before.min() > 0.005  # not at 0: the first trial's creep, relaxing
+
+
+@pytest.mark.parametrize("knots, reason", [(26, "COMPLETE"), (76, "HOST_SILENT")])
+def test_a_late_poll_ends_the_trial_by_whichever_came_first_the_end_or_the_host_silence(knots, reason):
+    """The device thread of sim:// can run late on a loaded machine.  Polled only after both the trial's end and
+    the silence limit, it must report what came first: a 1 s trial (26 knots) that ended before the 2 s limit is
+    COMPLETE with every knot (it used to be HOST_SILENT 'after 26 knots'); a 3 s one is HOST_SILENT at 2 s."""
+    from host_ilc.device.simdevice.device import DeviceState
+    from host_ilc.protocol.codec import decode
+    from host_ilc.protocol.framing import FrameDecoder
+    from host_ilc.protocol.spec import DoneReason
+
+    dev = SimDevice(SimConfig(host_silence_s=2.0))
+    dev.poll(0.0)
+    dev.take_output()
+    dev.last_host_frame = 0.0  # the ARM: the host's last frame
+    trial = arm(dev, np.full(knots, 400), start=0.1, armed=0.0)
+    dev.state = DeviceState.ARMED
+    dev.poll(0.1)  # started
+    dev.poll(5.0)  # the next poll comes late: after the end and after the silence limit
+    frames = [decode(f, direction="device") for f in FrameDecoder().feed(dev.take_output())]
+    done = [f for f in frames if f.name == "TRIAL_DONE"][-1]
+    assert DoneReason(done["reason"]).name == reason
+    if reason == "COMPLETE":
+        assert done["samples"] == knots and done.device_time_us == dev.device_us(trial.end_host)
+    else:
+        assert done["samples"] == int(np.searchsorted(trial.knot_host, 2.0, side="right")) < knots
+    assert dev.output_code == 0 and dev.feet == 0

@@ -459,7 +459,9 @@ class SimDevice:
             trial.next_foot += 1
             self._set_outputs(t_foot, self.output_code, state)
             self._event("FOOT", t_foot, sample=sample, state=state)
-        if silent_since is not None and now > silent_since:
+        # the earlier of the two ends wins: a device thread that polls late (a loaded host) must not turn a trial
+        # that completed before the silence limit into a HOST_SILENT one (the firmware judges both as they come)
+        if silent_since is not None and now > silent_since and silent_since < trial.end_host:
             self._finish(max(silent_since, trial.start_host), DoneReason.HOST_SILENT)
             return
         if now >= trial.end_host:
