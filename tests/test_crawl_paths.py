@@ -90,6 +90,17 @@ def spiral() -> FloorPath:
     return FloorPath("spiral", _dense(pts - pts[0]))
 
 
+def near_hairpin(off: float):
+    """Out 0.6 cm, across by ``off`` and back: the two legs closer than the pursuit can aim (the reviewer's case:
+    10 µm to 0.1 mm apart used to stall at the tip)."""
+
+    def make() -> FloorPath:
+        return FloorPath(f"pin-{off:g}", _dense(np.array([[0.0, 0.0], [0.6, 0.0], [0.6, off], [0.0, off]])))
+
+    make.__name__ = f"near_hairpin_{off:g}"
+    return make
+
+
 def hairpin(tmp_path) -> FloorPath:
     f = tmp_path / "hairpin.csv"
     f.write_text("x,y\n0,0\n0.6,0\n0,0\n")
@@ -97,7 +108,9 @@ def hairpin(tmp_path) -> FloorPath:
 
 
 @pytest.mark.parametrize(
-    "make", [figure8, closed_loop, spiral, "hairpin"], ids=["figure-8", "loop", "spiral", "hairpin"]
+    "make",
+    [figure8, closed_loop, spiral, "hairpin", *(near_hairpin(o) for o in (1e-5, 1e-3, 1e-2, 0.03))],
+    ids=["figure-8", "loop", "spiral", "hairpin", "hairpin-1e-5", "hairpin-1e-3", "hairpin-1e-2", "hairpin-0.03"],
 )
 def test_a_path_with_crossings_reversals_or_a_closed_end_is_walked_end_to_end(make, tmp_path):
     path = hairpin(tmp_path) if make == "hairpin" else make()
@@ -105,8 +118,9 @@ def test_a_path_with_crossings_reversals_or_a_closed_end_is_walked_end_to_end(ma
     assert done, f"stopped at {sigmas[-1]:.3f} of {path.length:.3f} cm"
     # progress only moves on by what a step can make (no jump across a crossing or a hairpin's other leg)
     assert np.all(np.abs(np.diff(np.concatenate([[0.0], sigmas]))) <= 1.6 * S)
-    # every part of the path was walked: none of it is farther than a third of a stroke from the track
-    assert coverage(path, centres) < S / 3
+    # every part of the path was walked: none of it is farther than a third of a stroke from the track, but a
+    # hairpin's tip, which like the end is walked to within half a stroke (the legs are one place there)
+    assert coverage(path, centres) < (END_TOLERANCE * S if "pin" in path.name else S / 3)
     # and it got there without dithering: no more cycles than the length in strokes allows with the shorter
     # levels near the turns (the issue's hairpin dithered for 80 cycles at the turn)
     assert sigmas.size < 2.5 * path.length / S + 10

@@ -36,7 +36,7 @@ from host_ilc.errors import HostILCError
 from host_ilc.lab.paths import FloorPath
 from host_ilc.lab.rundir import lock_dir, read_csv
 from host_ilc.lab.trial import TrialClock, arm_ahead
-from host_ilc.learning.stepping import FOLLOW_SLACK, FOLLOW_TIE_CM, Step, StepModel, choose, update_offsets
+from host_ilc.learning.stepping import FOLLOW_SLACK, FOLLOW_TIE, Step, StepModel, choose, update_offsets
 from host_ilc.measurement.pose import Pose
 from host_ilc.protocol.spec import DoneReason
 from host_ilc.robot.gait import Gait, turning_points
@@ -536,7 +536,7 @@ def progress(path: FloorPath, xy, sigma: float, came_from, expected: float, reac
     xy, came_from = np.asarray(xy, dtype=float), np.asarray(came_from, dtype=float)
     off0 = float(np.hypot(*(came_from - path.at(sigma))))
     s, e = path.follow(xy, sigma, float(np.hypot(*(xy - came_from))), expected, off0, FOLLOW_SLACK * reach,
-                       FOLLOW_TIE_CM)  # fmt: skip
+                       FOLLOW_TIE * reach)  # fmt: skip
     return float(s[0]), float(e[0])
 
 

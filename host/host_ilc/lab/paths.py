@@ -14,8 +14,8 @@ Progress along a path (:meth:`FloorPath.follow`) is an arc length that moves con
 ``d + |e₀| + e₁ + slack`` of ``σ`` (``e₀``, ``e₁`` its distance from the path before and after; the triangle
 inequality, with ``slack`` for chords shorter than arcs).  So a figure-8's crossing, a closed loop's start and
 end, and the two legs of a hairpin are told apart by where the robot came from, not by which is nearest; two
-stretches equally near (within ``tie``: an exact reversal, where both legs are one line) are the same place, and
-progress picks the one nearer the arc length expected.  Work per point is bounded by that window (a binary search on the arc length),
+stretches equally near (within ``tie``: a reversal, where both legs are one line or nearly) are the same place,
+and progress picks the one nearer the arc length expected.  Work per point is bounded by that window (a binary search on the arc length),
 not by the path's length.
 
 Bounds: a path is at most :data:`MAX_LENGTH_CM` long and a CSV at most :data:`MAX_POINTS` rows (``crawl
@@ -46,6 +46,8 @@ MAX_LENGTH_CM = 1000.0
 MAX_POINTS = 100_000
 #: The spacing (cm) a path is densified to: a few µm of chord error on the built-in curves.
 SPACING_CM = 0.02
+#: Points :meth:`FloorPath.follow` measures at once (its arrays are points × segments in the window).
+CHUNK = 128
 
 
 @dataclass(frozen=True)
@@ -157,19 +159,28 @@ class FloorPath:
         m = pts.shape[0]
         moved = np.broadcast_to(np.abs(np.asarray(moved, dtype=float)), (m,))
         prefer = np.broadcast_to(np.asarray(prefer, dtype=float), (m,))
+        sigma = min(max(float(sigma), 0.0), self.length)
         bound = moved + abs(off0) + slack
         # the point at sigma is at most moved + off0 from each point, so the winner is no farther than that,
         # and its arc length within bound + (moved + off0) of sigma
         w = float(np.max(bound + moved)) + abs(off0)
         lo, hi = max(sigma - w, 0.0), min(sigma + w, self.length)
-        sig, dist, side = self._nearest(pts, lo, hi)
-        ok = np.abs(sig - sigma) <= bound[:, None] + dist + 1e-12
-        ok[~ok.any(1)] = True
-        d = np.where(ok, dist, np.inf)
-        near = d <= d.min(1, keepdims=True) + tie
-        pick = np.argmin(np.where(near, np.abs(sig - prefer[:, None]), np.inf), axis=1)
-        rows = np.arange(m)
-        return sig[rows, pick], side[rows, pick] * dist[rows, pick]
+        s_out, e_out = np.empty(m), np.empty(m)
+        for c in range(0, m, CHUNK):  # a robot far off the path widens the window: bound the arrays by chunks
+            sl = slice(c, min(c + CHUNK, m))
+            sig, dist, side = self._nearest(pts[sl], lo, hi)
+            ok = np.abs(sig - sigma) <= bound[sl, None] + dist + 1e-12
+            ok[~ok.any(1)] = True
+            d = np.where(ok, dist, np.inf)
+            # ties only between stretches: the nearest point of each (a local minimum of the distance along the
+            # path), never a neighbour of the nearest point on the same stretch
+            inf = np.full((d.shape[0], 1), np.inf)
+            local = (d <= np.hstack([inf, d[:, :-1]])) & (d <= np.hstack([d[:, 1:], inf]))
+            near = local & (d <= d.min(1, keepdims=True) + tie)
+            pick = np.argmin(np.where(near, np.abs(sig - prefer[sl, None]), np.inf), axis=1)
+            rows = np.arange(pick.size)
+            s_out[sl], e_out[sl] = sig[rows, pick], side[rows, pick] * dist[rows, pick]
+        return s_out, e_out
 
     def to_columns(self) -> dict[str, np.ndarray]:
         return {"x_cm": self.points[:, 0], "y_cm": self.points[:, 1]}

@@ -19,9 +19,9 @@ rules; in short:
   :data:`PROGRESS_WEIGHT` = 0.1 a cm off the path weighs as much as 3.2 cm of progress lost.  ``σ'`` is
   progress, not the nearest point (:meth:`host_ilc.lab.paths.FloorPath.follow`): a step of length ``d`` can
   only reach the stretches of the path within ``d`` (plus the distances off the path and a slack of
-  :data:`FOLLOW_SLACK` strokes) of where the robot is, and stretches that are equally near (within
-  :data:`FOLLOW_TIE_CM`: an exact reversal) are decided by the progress aimed for, so crossings, closed loops
-  and exact hairpins are walked in order.
+  :data:`FOLLOW_SLACK` strokes) of where the robot is, and stretches that are about equally near (within
+  :data:`FOLLOW_TIE` strokes: a hairpin's two legs) are decided by the progress aimed for, so crossings, closed
+  loops and hairpins are walked in order.
 * **Learning from run to run.**  After each run, (1) :meth:`StepModel.refit` re-estimates every gait's
   factor by least squares from all the measured cycles so far (what each step really did, in the body
   frame); (2) :func:`update_offsets` corrects the lateral offsets ``c`` along the path by the run's measured
@@ -45,11 +45,11 @@ LEARNING_GAIN = 0.5
 #: step lands off its prediction by a few % of a stroke; a quarter of a stroke covers both and is still far
 #: shorter than the legs of a hairpin a robot can tell apart.
 FOLLOW_SLACK = 0.25
-#: Stretches of the path whose distances from a point differ by less than this (cm) are one place, and progress
-#: decides between them: an exact reversal (a hairpin back along its own leg), up to rounding.  Anything
-#: farther apart is told apart by distance, within what continuity allows (a tie tolerance any wider would let
-#: progress jump by it along a hairpin's tip).
-FOLLOW_TIE_CM = 1e-6
+#: Stretches of the path whose distances from a point differ by less than this (strokes) are one place, and
+#: progress decides between them: a hairpin back along its own leg, exactly or within a fifth of a stroke (the
+#: pursuit's blends cannot aim at one of two legs closer than that: a step back read as on the other leg
+#: is progress lost, and the robot dithered at the tip).  Continuity keeps the two legs apart away from the tip.
+FOLLOW_TIE = 0.2
 
 
 def ideal_step(heading_deg: float) -> complex:
@@ -65,6 +65,8 @@ BLENDS = np.linspace(0.0, 1.0, 21)
 RIDGE = 1e-3
 #: Rounds of the alternating fit of the gaits' factors and the floor map (:meth:`StepModel.refit`).
 FLOOR_ROUNDS = 20
+#: The smallest determinant a fitted floor map may have (below it the fit keeps the map it had).
+FLOOR_MIN_DET = 1e-3
 
 
 @dataclass(frozen=True)
@@ -118,7 +120,13 @@ class StepModel:
             floor = _fit_floor(cycles, headings, model)
             if floor is None:
                 break
-            model = StepModel._refit_factors(cycles, headings, floor)
+            a11, a12, a21, a22 = floor
+            det = a11 * a22 - a12 * a21
+            if not det > FLOOR_MIN_DET:  # a floor that blocks a direction, or mirrors: keep the last good map
+                break
+            # only the product of map and factors is measured: the map keeps determinant 1, the factors the scale
+            c = math.sqrt(det)
+            model = StepModel._refit_factors(cycles, headings, (a11 / c, a12 / c, a21 / c, a22 / c))
         return model
 
     @staticmethod
@@ -243,7 +251,7 @@ def choose(
     xy = np.asarray(xy, dtype=float)
     pts = xy + np.stack([z.real, z.imag], -1)
     off0 = float(np.hypot(*(xy - path.at(sigma))))
-    s, e = path.follow(pts, sigma, np.abs(z), goal, off0, FOLLOW_SLACK * reach, FOLLOW_TIE_CM)
+    s, e = path.follow(pts, sigma, np.abs(z), goal, off0, FOLLOW_SLACK * reach, FOLLOW_TIE * reach)
     cost = (e - offset_at(grid, offsets, s)) ** 2 + weight * (goal - s) ** 2
     i = int(np.argmin(cost))
     return Choice(steps[i], (float(pts[i, 0]), float(pts[i, 1])), float(s[i]), float(e[i]), float(cost[i]))
@@ -266,7 +274,7 @@ def update_offsets(grid: np.ndarray, offsets: np.ndarray, sigmas, errors, gain: 
 __all__ = [
     "BLENDS",
     "FOLLOW_SLACK",
-    "FOLLOW_TIE_CM",
+    "FOLLOW_TIE",
     "LEARNING_GAIN",
     "Step",
     "adjacent_pairs",
