@@ -58,6 +58,17 @@ def gaps(run_dir: Path) -> dict:
     }
 
 
+def learn_step(port: str, run_dir: Path, run=None) -> Path:
+    """Learn the crawl's step into ``run_dir``: ``host-ilc learn`` on the built-in step reference, 4 trials, gait
+    periodic (``run``: how host-ilc is run, default :func:`host_ilc`)."""
+    from host_ilc.lab.crawl_step import write_step_reference
+
+    ref = write_step_reference(run_dir.parent / "step.csv")
+    (run or host_ilc)("learn", "--port", port, "--config", str(CONFIG), "--trajectory", str(ref), "--trials", "4",
+                      "--gait", "periodic", "--run-dir", str(run_dir))  # fmt: skip
+    return run_dir
+
+
 #: The parts of a gap, from one cycle's last knot to the next one's knot 0, in order (host s).
 PARTS = (
     ("TRIAL_DONE", "the last knot to TRIAL_DONE read"),
@@ -123,12 +134,8 @@ def main() -> None:
     args = ap.parse_args()
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
-        from host_ilc.lab.crawl_step import write_step_reference
-
-        ref = write_step_reference(tmp / "step.csv")
         port = f"sim://?config={CONFIG}&speed={args.speed:g}"
-        host_ilc("learn", "--port", port, "--config", str(CONFIG), "--trajectory", str(ref), "--trials", "4",
-                 "--gait", "periodic", "--run-dir", str(tmp / "step"))  # fmt: skip
+        learn_step(port, tmp / "step", host_ilc)
         out = host_ilc("crawl", "--port", port, "--config", str(CONFIG), "--path", "C", "--from-run",
                        str(tmp / "step"), "--runs", str(args.runs), "--run-dir", str(tmp / "c"), "--json")  # fmt: skip
         s = json.loads(out.stdout)

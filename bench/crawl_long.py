@@ -23,6 +23,8 @@ from pathlib import Path
 
 import numpy as np
 
+from crawl import learn_step  # bench/crawl.py, beside this script
+
 ROOT = Path(__file__).resolve().parents[1]
 CONFIG = ROOT / "examples" / "robot.toml"
 WRAP = (
@@ -60,12 +62,8 @@ def main() -> None:
     lengths = [float(x) for x in args.lengths.split(",")]
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
-        from host_ilc.lab.crawl_step import write_step_reference
-
-        ref = write_step_reference(tmp / "step.csv")
         port = f"sim://?config={CONFIG}&speed={args.speed:g}"
-        host_ilc("learn", "--port", port, "--config", str(CONFIG), "--trajectory", str(ref), "--trials", "4",
-                 "--gait", "periodic", "--run-dir", str(tmp / "step"))  # fmt: skip
+        learn_step(port, tmp / "step", host_ilc)
         print(f"straight paths on sim:// (speed {args.speed:g}), {args.cycles} cycles each")
         print("| length | points | gap median s | gap p95 s | gap max s | choose median ms | peak memory MB |")
         print("|---:|---:|---:|---:|---:|---:|---:|")
