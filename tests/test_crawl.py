@@ -489,7 +489,8 @@ def test_the_live_view_shows_each_cycle_and_its_abort_stops_the_crawl_as_ctrl_c(
     a = _crawl_args(port, learned_step, tmp_path / "c")
     walking = {n: g for n, g in gaits.library().items() if n.startswith("heading-")}
     cdir = _create(a, RobotConfig.from_toml(CONFIG), walking, lambda line: None, SimPoseSource())
-    hub = LiveHub()
+    hub = LiveHub(client_queue=100_000)
+    client, _snapshot = hub.subscribe()
 
     def press_abort():  # once two cycles are in the table, while the third plays
         while len(hub.state["rows"]) < 2:
@@ -508,3 +509,10 @@ def test_the_live_view_shows_each_cycle_and_its_abort_stops_the_crawl_as_ctrl_c(
     assert hub.state["header"]["kind"] == "crawl" and hub.state["stop"]["interrupted"]
     saved = sorted(p.name for p in (cdir.path / "runs" / "01" / "cycles").glob("*.json"))
     assert saved[:2] == ["0001.json", "0002.json"]
+    # each cycle reads uploading, armed, playing on the page, each after the device's reply; the last, aborted
+    states = []
+    while not client.queue.empty():
+        m = json.loads(client.queue.get_nowait())
+        states += ["uploading"] if m["kind"] == "trial" else [m["phase"]] if m["kind"] == "phase" else []
+    assert states[:6] == ["uploading", "armed", "playing"] * 2
+    assert hub.state["trial"]["status"] == "aborted"

@@ -17,6 +17,7 @@ import urllib.error
 import urllib.request
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from conftest import sim_device_pty
@@ -261,14 +262,30 @@ def test_abort_mid_trial_stops_learn_as_ctrl_c_does_and_the_run_resumes(tmp_path
         aborter = _abort_when(srv, mid_second_trial, stop)
         with Link.open(url) as link:
             device = link.port.sim.device
+            played = {}
+            real_abort = link.abort
+
+            def abort():  # what the camera would have filmed had the trial played on, and when it was stopped
+                played.update(t=device.mocap._t.copy(), x=device.mocap._true.copy(), at=link.clock())
+                real_abort()
+
+            link.abort = abort
             try:
                 with pytest.raises(LiveAbort):
                     learn(link, SimMocapSource(), plan, run, say=lambda _line: None, live=hub)
+                # learn raised with the link still open: the device aborted already (output 0, feet off)
+                assert device.trial is None and device.outputs() == (0, 0)
+                # and the camera films the robot at 0 V from the abort on, not the rest of the trial
+                after = played["t"][-1] - device.mocap.offset_s  # the end of the trial as it was armed
+                _n, t, x = device.mocap.frames(after)
+                later = (t - device.mocap.offset_s > played["at"] + 0.05) & (t - device.mocap.offset_s <= after)
+                rest = [device.rest_displacement(tt - device.mocap.offset_s) for tt in t[later]]
+                assert later.sum() > 10 and x[later] == pytest.approx(rest, abs=1e-9)
+                unaborted = np.interp(t[later], played["t"], played["x"])
+                assert np.abs(unaborted - x[later]).max() > 0.02  # cm: the trial would have gone on moving it
             finally:
                 stop.set()
                 run.unlock()
-        # the link closed as after Ctrl-C: the device aborted the trial
-        assert device.trial is None and device.outputs() == (0, 0)
         aborter.join(10)
         state = hub.snapshot()
     rows = state["rows"]
@@ -449,3 +466,42 @@ def test_the_prompt_before_a_trial_is_ended_by_abort_too(monkeypatch):
         hub.request_abort("test")
         with pytest.raises(LiveAbort):
             ask("ITN 1: reset the robot, then press Enter ")  # no Enter: Abort ends the wait
+
+
+def test_the_trial_reads_uploading_then_armed_then_playing_each_when_the_device_has_confirmed_it(tmp_path):
+    config = RobotConfig.from_toml(ROBOT)
+    url = sim_url(speed=10)
+    plan = Plan.build(LearnSettings(trajectory="S", trials=2, law="norm-optimal"), config, DEAParams.preset("default"))
+    run = new_run(tmp_path, plan, url)
+    hub = LiveHub(client_queue=100_000)
+    client, _snapshot = hub.subscribe()
+    seen = []  # (message, its phase, the device's state, whether it holds a trial, the trial's status after it)
+    with Link.open(url) as link:
+        device = link.port.sim.device
+        publish = hub.publish
+
+        def watched(kind, data):
+            state, holds = device.state, device.trial is not None  # before the page is told
+            publish(kind, data)
+            if kind in ("trial", "phase"):
+                seen.append((kind, data.get("phase"), state, holds, hub.snapshot()["trial"]["status"]))
+
+        hub.publish = watched
+        learn(link, SimMocapSource(), plan, run, say=lambda _line: None, live=hub)
+    assert [s[4] for s in seen] == ["uploading", "armed", "playing"] * 2
+    for kind, phase, state, holds, _status in seen:
+        if kind == "trial":  # told before the upload: nothing armed on the device yet
+            assert not holds and state in (DeviceState.IDLE, DeviceState.READY)
+        elif phase == "armed":  # ARM acknowledged with the table's length: the device holds the trial
+            assert holds and state in (DeviceState.ARMED, DeviceState.RUNNING)
+        else:  # TRIAL_STARTED came: the device plays (or, on a slow host, has played) it
+            assert state != DeviceState.ARMED
+    kinds = []
+    while not client.queue.empty():
+        m = json.loads(client.queue.get_nowait())
+        if m["kind"] in ("trial", "phase", "trial_end"):
+            kinds.append(m.get("phase", m["kind"]))
+    assert kinds == ["trial", "armed", "playing", "trial_end"] * 2
+    assert hub.snapshot()["trial"]["status"] == "ok"
+    with pytest.raises(ValueError, match="trial phase 'done': one of uploading, armed, playing"):
+        hub.trial_phase("done")

@@ -24,7 +24,7 @@ from host_ilc.cli import main
 from host_ilc.device.link import Link
 from host_ilc.firmware.robotconfig import RobotConfig
 from host_ilc.lab.learn import LearnSettings, Plan, learn, run_meta
-from host_ilc.lab.live import LiveAbort, LiveHub, LiveServer
+from host_ilc.lab.live import IN_PROGRESS, LiveAbort, LiveHub, LiveServer
 from host_ilc.lab.rundir import RunDir
 from host_ilc.measurement.sources import SimMocapSource
 from host_ilc.robot.params import DEAParams
@@ -214,3 +214,34 @@ def test_the_page_says_when_its_address_lacks_the_runs_token(browser):
         )
         assert "refused this page" in text and not browser.find_element("id", "abort").is_enabled()
         assert server.refused.get(403, 0) >= 1
+
+
+def test_the_page_says_uploading_armed_playing_as_the_hub_does_and_aborted_after_abort(browser):
+    """The page's app.js applies the hub's messages as LiveHub._apply does: each state the trial goes through is
+    the one the hub's snapshot holds, in the trial's title and the device row."""
+    hub = LiveHub()
+    trial_state = "document.getElementById('trial-state').textContent"
+    device_row = "Array.from(document.querySelectorAll('#status-table tr')).map(r => r.textContent).join('|')"
+    with LiveServer(hub, "127.0.0.1", 0) as server:
+        hub.run_started({"kind": "learn", "title": "learn S", "t": [0, 1, 2], "y_d": [0, 0.1, 0.2], "rows": []})
+        browser.get(server.url)
+        wait_for(browser, "window.hilcLive && window.hilcLive.connected", "the stream connected")
+        shown = []
+        for step in IN_PROGRESS:  # the hub's list: a state app.js does not know would not show
+            if step == IN_PROGRESS[0]:
+                hub.trial_started(0, 0, [0, 1, 2], [0, 2.5, 3.0], [(0, 5)])
+            else:
+                hub.trial_phase(step)
+            want = hub.snapshot()["trial"]["status"]
+            shown.append((want, wait_for(browser, f"{trial_state} === '{want}' && {trial_state}", f"'{want}'")))
+            row = show(browser, device_row)
+            assert ("uploading the table" in row) == (step == "uploading"), row
+            assert ("armed: the trial starts" in row) == (step == "armed"), row
+        hub.request_abort("the test")
+        hub.stopped("interrupted (Abort on the live view): the device aborts the trial", interrupted=True)
+        aborted = hub.snapshot()["trial"]["status"]
+        shown.append((aborted, wait_for(browser, f"{trial_state} === '{aborted}' && {trial_state}", "'aborted'")))
+        assert "aborted: output 0, feet off" in show(browser, device_row)
+    assert shown == [(s, s) for s in IN_PROGRESS] + [("aborted",) * 2]
+    assert IN_PROGRESS == ("uploading", "armed", "playing")
+    assert browser.execute_script("return window.hilcLive.errors") == []

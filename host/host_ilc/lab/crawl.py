@@ -127,11 +127,14 @@ def feet_events(step: Step, level: Level, gaits: dict[str, Gait]) -> list[tuple[
 
 
 # ------------------------------------------------------------------------------------------------- one cycle
-def play_cycle(link, clock: TrialClock, level_table, codes, events, lead_s: float = LEAD_S, beat=None) -> dict:
+def play_cycle(link, clock: TrialClock, level_table, codes, events, lead_s: float = LEAD_S, beat=None,
+               on_phase=None) -> dict:  # fmt: skip
     """Play one cycle: upload the LUT only if the device does not hold it, upload the feet, arm, wait for the
     end.  Returns the cycle's timing (host s), the device's events and TRIAL_DONE's fields; raises
     :class:`LinkError` (or a subclass) when the device does not complete it.  ``beat()`` is called at least every
-    0.25 s while the cycle plays (the live view's Abort raises from it, as Ctrl-C would)."""
+    0.25 s while the cycle plays (the live view's Abort raises from it, as Ctrl-C would); ``on_phase(name)`` once
+    ARM is acknowledged (``"armed"``) and once TRIAL_STARTED came (``"playing"``), as in
+    :func:`~host_ilc.lab.trial.run_trial`."""
     info = link.info
     t_begin = time.monotonic()
     if link.table != level_table:
@@ -143,7 +146,11 @@ def play_cycle(link, clock: TrialClock, level_table, codes, events, lead_s: floa
     notes: list[str] = []
     start_host, _start_us = arm_ahead(link, fit, lead_s, notes=notes)  # a lost ARM or a stall: armed again
     t_armed = time.monotonic()
+    if on_phase is not None:
+        on_phase("armed")
     started = link.wait_event("TRIAL_STARTED", timeout=lead_s + 2.0, beat=lambda: clock.ping(link))
+    if on_phase is not None:
+        on_phase("playing")
     knot0 = float(fit.device_us_to_host(int(started["start_us"]), near_host_s=start_host))
     end_host = knot0 + (len(codes) - 1) / info.knot_rate_hz / fit.rate
     while True:
@@ -492,7 +499,8 @@ def _cycle(link, clock, source, crawl_dir, run, cycles, phase, path, sigma, pose
         label = f"run {run} cycle {number} ({phase}): {step.a}/{step.b} {step.lam:.2f}, level {step.level}"
         live.trial_started(itn, 0, t_knots, level.codes * link.info.kv_per_code, events, label=label)
         beat = live.check_abort
-    timing = play_cycle(link, clock, tables[step.level], level.codes, events, beat=beat)
+    timing = play_cycle(link, clock, tables[step.level], level.codes, events, beat=beat,
+                        on_phase=None if live is None else live.trial_phase)  # fmt: skip
     after = source.pose(link, after_host=timing["end_host_s"]).finite(
         f"--mocap {getattr(source, 'name', '?')}, after cycle {number}"
     )

@@ -91,7 +91,8 @@ def _play_signals(link, config, signals, source, run: RunDir, say, rest_s, v_max
                             duration_s=duration, eta_s=None)  # fmt: skip
                 live.check_abort()
 
-        res = run_trial(link, number, codes, [], source, clock, on_playing=on_playing, watch=watch)
+        res = run_trial(link, number, codes, [], source, clock, on_playing=on_playing, watch=watch,
+                        on_phase=None if watch is None else watch.phase)  # fmt: skip
         for note in res.notes:
             say(f"trial {number}: {note}")
         if watch is not None:

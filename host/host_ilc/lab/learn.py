@@ -804,6 +804,7 @@ def _trials(link, source, plan: Plan, run: RunDir, prog: Progress, say, status, 
             s.sync_pings,
             on_playing=lambda el, du: show("playing", el, du),
             watch=watch,
+            on_phase=None if watch is None else watch.phase,
         )
         refuse_implausible(res, plan, lut[1])  # nothing is learned from it, and learning stops: fix the source
         refuse_off_rest(res, s)  # nothing is learned from a refused trial; the same input plays again

@@ -30,7 +30,9 @@ s, cm, kV; arrays are anything numpy can read):
   ``floor_maer``, ``target_maer``, ``noise_floor_maer``, ``noise_maer``, ``v_min_kv``, ``v_max_kv``, ``trials``,
   ``law``, ``port``, ``firmware``, ``run_dir``, ``rows`` (trials already played: a resumed run);
 - ``trial_started(itn, attempt, t, volts, feet=(), label=None)``: the trial about to play (its LUT in kV and the
-  foot events ``(knot, mask)``);
+  foot events ``(knot, mask)``), sent before its upload: the trial's state is ``"uploading"``;
+- ``trial_phase(phase)``: the trial's state on the device, confirmed by its reply: ``"armed"`` (ARM acknowledged)
+  and ``"playing"`` (TRIAL_STARTED); then its row's status (``trial_ended``), or ``"aborted"`` / ``"stopped"``;
 - ``frames(t, x)``: frames of the trial playing, on trial time (device s after knot 0), as they arrive;
 - ``status(phase, **fields)``: where the run stands (``phase``: ``"preparing"``, ``"playing"``, ``"resting"``;
   ``itn``, ``last_itn``, ``attempt``, ``elapsed_s``, ``duration_s``, ``eta_s``);
@@ -80,6 +82,8 @@ SOCKET_TIMEOUT_S = 10.0
 KEEPALIVE_S = 15.0
 #: Device events kept in the snapshot.
 MAX_EVENTS = 50
+#: A trial's states before it ends, in order: uploaded (and verified, the clock synced), armed, playing.
+IN_PROGRESS = ("uploading", "armed", "playing")
 #: The page's files, by the path that serves them (nothing else is served).
 PAGE_FILES = {
     "/": ("index.html", "text/html; charset=utf-8"),
@@ -203,7 +207,10 @@ class LiveHub:
             old = s["trial"]
             if old is not None and old.get("y") is not None and old.get("status") == "ok":
                 s["previous"] = {"itn": old["itn"], "y": old["y"]}
-            s["trial"] = {**data, "frames_t": [], "frames_x": [], "y": None, "status": "playing"}
+            s["trial"] = {**data, "frames_t": [], "frames_x": [], "y": None, "status": "uploading"}
+        elif kind == "phase":
+            if s["trial"] is not None and s["trial"].get("status") in IN_PROGRESS:
+                s["trial"]["status"] = data["phase"]
         elif kind == "frames":
             if s["trial"] is not None:
                 s["trial"]["frames_t"].extend(data["t"])
@@ -228,7 +235,7 @@ class LiveHub:
             s["banner"] = data.get("banner")
         elif kind == "stop":
             s["stop"] = data
-            if s["trial"] is not None and s["trial"].get("status") == "playing":
+            if s["trial"] is not None and s["trial"].get("status") in IN_PROGRESS:
                 s["trial"]["status"] = "aborted" if data.get("interrupted") else "stopped"
         elif kind == "abort":
             s["abort"] = data
@@ -243,6 +250,12 @@ class LiveHub:
             {"itn": int(itn), "attempt": int(attempt), "label": label, "t": numbers(t, 5), "volts": numbers(volts, 5),
              "feet": [[int(k), int(m)] for k, m in feet], "duration_s": duration},
         )  # fmt: skip
+
+    def trial_phase(self, phase: str) -> None:
+        """The trial's state on the device (``"armed"``, ``"playing"``), as its reply confirmed it."""
+        if phase not in IN_PROGRESS:
+            raise ValueError(f"trial phase {phase!r}: one of {', '.join(IN_PROGRESS)}")
+        self.publish("phase", {"phase": phase})
 
     def frames(self, t, x) -> None:
         if len(t):
@@ -359,6 +372,7 @@ class TrialWatch:
         self._tau = -math.inf
         self._seen: set = set()
         self._at = -math.inf
+        self.phases: list[str] = []  # the states published (run_trial's on_phase)
         self._fit = None
         self.streamed = 0  # frames published while the trial played
 
@@ -387,6 +401,11 @@ class TrialWatch:
             self.hub.frames(tau[new], x[new])
             self._tau = float(tau[new][-1])
             self.streamed += int(new.sum())
+
+    def phase(self, name: str) -> None:
+        """``on_phase`` for :func:`~host_ilc.lab.trial.run_trial`: the trial armed, then playing."""
+        self.phases.append(name)
+        self.hub.trial_phase(name)
 
     def _events(self, frames) -> None:
         for frame in list(frames):

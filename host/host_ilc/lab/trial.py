@@ -186,6 +186,7 @@ def run_trial(
     on_playing=None,
     watch=None,
     max_lead_s: float = ARM_MAX_LEAD_S,
+    on_phase=None,
 ) -> TrialResult:
     """Play ``codes`` (the LUT, output codes) with the foot sequence ``feet`` and measure the trial.
 
@@ -211,6 +212,13 @@ def run_trial(
         ``watch(timing, fit)`` each beat while the trial plays, with the trial's planned
         :class:`~host_ilc.measurement.base.TrialTiming` and the clock fit it was armed with (a live view reads the
         frames so far: :func:`host_ilc.lab.live.trial_watch`).
+    on_phase : callable, optional
+        ``on_phase(name)`` as the trial's state changes on the device, each confirmed by the device's reply:
+        ``"armed"`` once ARM is acknowledged with the table's knot count (the tables and feet are uploaded and
+        verified by then), ``"playing"`` once TRIAL_STARTED came (a live view's page says so, not before).
+
+    A :class:`KeyboardInterrupt` (Ctrl-C, the live view's Abort) aborts the trial on the device at once (output 0,
+    feet off) before it is raised on: the caller need not close the link for the robot to stop.
     """
     result = TrialResult(trial, "failed")
     info = link.info
@@ -232,6 +240,8 @@ def run_trial(
         lap("sync_s")
         source.before_trial(trial)
         start_host, start_us = arm_ahead(link, fit, lead_s, max_lead_s, result.notes)
+        if on_phase is not None:
+            on_phase("armed")
         per_knot = np.arange(len(codes)) / info.knot_rate_hz  # device s after knot 0
         knot_host = start_host + per_knot / fit.rate
         result.timing = TrialTiming(trial, start_us, info.knot_rate_hz, knot_host, unix_minus_monotonic())
@@ -239,6 +249,8 @@ def run_trial(
         duration_host = float(knot_host[-1] - knot_host[0])
         started = link.wait_event("TRIAL_STARTED", timeout=lead_s + 2.0, beat=lambda: clock.ping(link))
         result.events.append(_event_dict(started))
+        if on_phase is not None:
+            on_phase("playing")
         deadline = knot_host[-1] + 2.0
         while True:
             if on_playing is not None:
@@ -294,6 +306,10 @@ def run_trial(
         lap("measure_s")
         result.status = "ok"
         return result
+    except KeyboardInterrupt:
+        # Ctrl-C or Abort: the robot stops now, not when the caller gets round to closing the link
+        abort_quietly(link)
+        raise
     except (LinkError, MeasurementError, ClockSyncError, OSError) as exc:
         result.reason = str(exc)
         result.fault = type(exc).__name__
@@ -302,11 +318,17 @@ def run_trial(
         result.events += [_event_dict(f) for f in link.events]  # what the device reported before the failure
         link.events.clear()
         if not result.port_lost:
-            try:
-                link.abort()
-            except (DeviceReset, DeviceError, DeviceTimeout, LinkError):
-                pass
+            abort_quietly(link)
         return result
+
+
+def abort_quietly(link) -> None:
+    """Abort whatever the device plays (output 0, feet off), best effort: a device that cannot answer is
+    silent-safe on its own (its host-silence limit and watchdog)."""
+    try:
+        link.abort()
+    except (DeviceReset, DeviceError, DeviceTimeout, LinkError, OSError):
+        pass
 
 
 def _fit_dict(fit) -> dict:

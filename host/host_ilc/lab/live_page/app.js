@@ -15,6 +15,13 @@
     return { header: null, rows: [], trial: null, previous: null, status: null, clock: null, events: [],
              banner: null, stop: null, abort: null };
   }
+  // a trial's states before it ends, in order (live.py's IN_PROGRESS; the browser test checks both agree)
+  var IN_PROGRESS = ["uploading", "armed", "playing"];
+  var TRIAL_STATE = {
+    uploading: "uploading the table and the feet, verifying, syncing the clock",
+    armed: "armed: the trial starts on the device's clock",
+    playing: "playing"
+  };
   function strip(m) { var o = Object.assign({}, m); delete o.kind; delete o.seq; return o; }
   function push(a, b) { for (var i = 0; i < b.length; i++) a.push(b[i]); }
 
@@ -26,8 +33,11 @@
         s.stop = null; s.banner = null; return ["all"];
       case "trial":
         if (s.trial && s.trial.y && s.trial.status === "ok") s.previous = { itn: s.trial.itn, y: s.trial.y };
-        s.trial = Object.assign(strip(m), { frames_t: [], frames_x: [], y: null, status: "playing" });
+        s.trial = Object.assign(strip(m), { frames_t: [], frames_x: [], y: null, status: "uploading" });
         return ["trial", "volt", "feet", "status"];
+      case "phase":
+        if (s.trial && IN_PROGRESS.indexOf(s.trial.status) >= 0) s.trial.status = m.phase;
+        return ["trial", "status", "cursor"];
       case "frames":
         if (s.trial) { push(s.trial.frames_t, m.t); push(s.trial.frames_x, m.x); }
         return ["trial", "status"];
@@ -47,7 +57,7 @@
       case "banner": s.banner = m.banner; return ["banner"];
       case "stop":
         s.stop = strip(m);
-        if (s.trial && s.trial.status === "playing") s.trial.status = m.interrupted ? "aborted" : "stopped";
+        if (s.trial && IN_PROGRESS.indexOf(s.trial.status) >= 0) s.trial.status = m.interrupted ? "aborted" : "stopped";
         return ["banner", "status", "abort", "cursor"];
       case "abort": s.abort = strip(m); return ["banner", "abort"];
     }
@@ -276,6 +286,7 @@
     var st = s.status, state = runState(s);
     if (state === "interrupted") return "aborted: output 0, feet off";
     if (state === "stopped" || state === "report") return "ready: output 0, feet off";
+    if (s.trial && IN_PROGRESS.indexOf(s.trial.status) >= 0) return TRIAL_STATE[s.trial.status];
     if (!st) return "–";
     if (st.phase === "playing") return "playing";
     if (st.phase === "probing") return "playing the probe trial (before ITN 0)";
