@@ -1,12 +1,15 @@
 """Crawling bench: the C path's cross-track error by run, and the time between cycles.
 
-    python bench/crawl.py [--speed 20] [--runs 5] [--hogs 2] [--loaded-cycles 80] [--realtime-cycles 8]
+    python bench/crawl.py [--speed 20] [--runs 5] [--start both] [--size CM] [--hogs 2] [--loaded-cycles 80]
+                          [--realtime-cycles 8]
 
 1. Learns the step (``host-ilc learn`` on the built-in step reference, 4 trials, on ``sim://``).
 2. ``host-ilc crawl --path C --runs R`` on ``sim://`` with the simulated robot's default imperfections (foot 3
    slips 30 %, the others 5 %; a 6° heading bias; 1.5°/cm of yaw; the floor drags 8 % along y) and prints,
    per run, the mean |cross-track error| measured and true (the simulated robot without camera noise), as a
-   fraction of one step, and the ratio run 1 / run R (goal: >= 5, ending below 20 % of a step).
+   fraction of one step, and the ratio run 1 / run R (goal: >= 5, ending below 20 % of a step), and the heading
+   each run began at: with ``--start hand`` (the simulated hand puts the robot back before each run) and with
+   ``--start walk`` (walked back; the yaw carries over), both by default.
 3. The time between cycles: from one cycle's last knot to the next one's knot 0, host seconds (goal: <= 0.1 s
    at the 95th percentile beyond the cycle itself, under load), at the bench's speed, beside ``--hogs`` CPU hogs
    (default 2, a line of ``--loaded-cycles`` cycles), and at speed 1 (real time, a short line), with its parts
@@ -131,25 +134,42 @@ def main() -> None:
     ap.add_argument("--loaded-cycles", type=int, default=150, help="cycles of the loaded gap measurement")
     ap.add_argument("--warm", type=float, default=60.0,
                     help="seconds the hogs run before the loaded measurement, so that the load average shows them")  # fmt: skip
+    ap.add_argument(
+        "--start",
+        choices=("hand", "walk", "both"),
+        default="both",
+        help="how each run starts: crawl's --start, or both in turn (default)",
+    )
+    ap.add_argument("--size", type=float, default=None, help="crawl's --size, cm (default: its default)")
     args = ap.parse_args()
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
         port = f"sim://?config={CONFIG}&speed={args.speed:g}"
         learn_step(port, tmp / "step", host_ilc)
-        out = host_ilc("crawl", "--port", port, "--config", str(CONFIG), "--path", "C", "--from-run",
-                       str(tmp / "step"), "--runs", str(args.runs), "--run-dir", str(tmp / "c"), "--json")  # fmt: skip
-        s = json.loads(out.stdout)
-        step = s["step_cm"]
-        print(f"C path on sim:// (speed {args.speed:g}, default imperfections), one step = {step:.4f} cm")
-        print("| run | cycles | mean cross-track cm (% step) | true cm (% step) | max cm |")
-        print("|---:|---:|---:|---:|---:|")
-        for r in s["runs"]:
-            print(f"| {r['run']} | {r['cycles']} | {r['mean_cross_track_cm']:.5f} ({100 * r['mean_over_step']:.1f} %) | "
-                  f"{r['true_mean_cross_track_cm']:.5f} ({100 * r['true_mean_over_step']:.1f} %) | "
-                  f"{r['max_cross_track_cm']:.5f} |")  # fmt: skip
-        first, last = s["runs"][0], s["runs"][-1]
-        print(f"run 1 / run {last['run']}: {first['mean_cross_track_cm'] / last['mean_cross_track_cm']:.1f}x "
-              f"(goal >= 5); last run {100 * last['true_mean_over_step']:.1f} % of a step true (goal < 20 %)")  # fmt: skip
+        starts = ("hand", "walk") if args.start == "both" else (args.start,)
+        for how in starts:
+            size = ["--size", f"{args.size:g}"] if args.size else []
+            out = host_ilc("crawl", "--port", port, "--config", str(CONFIG), "--path", "C", *size, "--from-run",
+                           str(tmp / "step"), "--runs", str(args.runs), "--start", how, "--run-dir",
+                           str(tmp / ("c" if how == starts[0] else f"c-{how}")), "--json")  # fmt: skip
+            s = json.loads(out.stdout)
+            step = s["step_cm"]
+            print(f"C path on sim:// (speed {args.speed:g}, default imperfections), --start {how}"
+                  f"{f', --size {args.size:g} cm' if args.size else ''}, one step = {step:.4f} cm")  # fmt: skip
+            print("| run | cycles | began at, deg from the start heading | placements | mean cross-track cm (% step) "
+                  "| true cm (% step) | max cm |")  # fmt: skip
+            print("|---:|---:|---:|---:|---:|---:|---:|")
+            for r in s["runs"]:
+                print(f"| {r['run']} | {r['cycles']} | {r['start_heading_offset_deg']:+.2f} | {r['placements']} | "
+                      f"{r['mean_cross_track_cm']:.5f} ({100 * r['mean_over_step']:.1f} %) | "
+                      f"{r['true_mean_cross_track_cm']:.5f} ({100 * r['true_mean_over_step']:.1f} %) | "
+                      f"{r['max_cross_track_cm']:.5f} |")  # fmt: skip
+            first, last = s["runs"][0], s["runs"][-1]
+            print(f"--start {how}: run 1 / run {last['run']}: "
+                  f"{first['mean_cross_track_cm'] / last['mean_cross_track_cm']:.1f}x measured, "
+                  f"{first['true_mean_cross_track_cm'] / last['true_mean_cross_track_cm']:.1f}x true (goal >= 5); "
+                  f"last run {100 * last['true_mean_over_step']:.1f} % of a step true (goal < 20 %); start headings "
+                  f"within {max(abs(r['start_heading_offset_deg']) for r in s['runs']):.2f} deg of the start's")  # fmt: skip
         g = gaps(tmp / "c")
         print(f"time between cycles at speed {args.speed:g} ({g['cycles']} gaps): median {g['gap_median']:.3f} s, "
               f"95th percentile {g['gap_p95']:.3f} s, max {g['gap_max']:.3f} s; of which choosing the step "

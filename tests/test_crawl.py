@@ -206,7 +206,7 @@ def _crawl_args(port, learned_step, run_dir):
 
     return argparse.Namespace(port=port, config=CONFIG, path="line", size=None, from_run=learned_step, runs=1,
                               steps=None, max_length=None, max_points=None, gaits=None, mocap="auto", gain=None,
-                              run_dir=run_dir, report=False)  # fmt: skip
+                              run_dir=run_dir, report=False, start=None)  # fmt: skip
 
 
 def _crawl(args, cwd, **kw):
@@ -516,3 +516,34 @@ def test_the_live_view_shows_each_cycle_and_its_abort_stops_the_crawl_as_ctrl_c(
         states += ["uploading"] if m["kind"] == "trial" else [m["phase"]] if m["kind"] == "phase" else []
     assert states[:6] == ["uploading", "armed", "playing"] * 2
     assert hub.state["trial"]["status"] == "aborted"
+
+
+@pytest.mark.slow
+def test_every_run_starts_at_the_start_heading_when_put_back_by_hand_and_drifts_when_walked_back(tmp_path, learned_step):
+    """Runs 1-5 of a line: with --start hand (the default; sim:// simulates the hand, σ 0.5 mm and 0.7°) each
+    run's path begins within HAND_HEADING_TOL_DEG of the start heading; walked back, the yaw (1.5°/cm, always
+    counter-clockwise) carries over from run to run and the later runs begin outside it."""
+    from host_ilc.lab.crawl_start import HAND_HEADING_TOL_DEG
+
+    port = f"sim://?config={CONFIG}&speed=200"
+    offsets = {}
+    for how in ("hand", "walk"):
+        out = _crawl(["--port", port, "--config", str(CONFIG), "--path", "line", "--from-run", str(learned_step),
+                      "--runs", "5", "--start", how, "--run-dir", str(tmp_path / how), "--json"], tmp_path)  # fmt: skip
+        assert out.returncode == 0, out.stderr
+        runs = json.loads(out.stdout)["runs"]
+        assert len(runs) == 5 and all(r["reached_end"] for r in runs)
+        offsets[how] = [r["start_heading_offset_deg"] for r in runs]
+        starts = [json.loads((tmp_path / how / "runs" / f"{r:02d}" / "start.json").read_text()) for r in range(1, 6)]
+        assert [s["how"] for s in starts] == [how] * 5
+        placed = [s["placements"] for s in starts]
+        if how == "hand":  # the line's end is beyond the hand's 0.3 cm: each run after the first was put back
+            assert placed[0] == 0 and all(p >= 1 for p in placed[1:]), placed
+            assert all(r["return_cycles"] <= 8 for r in runs), [r["return_cycles"] for r in runs]
+        else:
+            assert placed == [0] * 5 and all(r["return_cycles"] > 8 for r in runs[1:])
+        assert f"began {offsets[how][-1]:+.1f} deg from the start heading" not in out.stdout  # JSON mode: stderr
+        assert "from the start heading" in out.stderr
+    assert max(abs(o) for o in offsets["hand"]) <= HAND_HEADING_TOL_DEG, offsets
+    assert abs(offsets["walk"][0]) <= HAND_HEADING_TOL_DEG and abs(offsets["walk"][-1]) > 2 * HAND_HEADING_TOL_DEG
+    assert offsets["walk"][-1] > offsets["walk"][2] > offsets["walk"][1]  # turning on, one way, run after run

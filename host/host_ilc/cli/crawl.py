@@ -10,8 +10,9 @@ from pathlib import Path
 
 from host_ilc.cli.argtypes import output_dir
 from host_ilc.cli.common import positive_float, positive_int, signals_interrupt
-from host_ilc.cli.live import add_live_options, live_view
+from host_ilc.cli.live import add_live_options, hand, live_view
 from host_ilc.errors import HostILCError
+from host_ilc.lab.crawl_start import STARTS
 from host_ilc.outpath import check_output_dir
 
 EPILOG = """\
@@ -21,7 +22,9 @@ how it walks (docs/crawling.md):
   pose source measures the robot, the pursuit picks the step whose predicted landing point lies nearest the
   path one stroke ahead, and the device is re-armed with the new feet (the LUT is re-uploaded only when the
   level changes). After each run the step model and the lateral offsets along the path are learned from the
-  run's measured path (ILC at the step level); the robot walks back to the start between runs.
+  run's measured path (ILC at the step level). Every run starts from the same pose: before each run after the
+  first, a hand puts the robot back at the start (--start hand: on a real robot the terminal asks and waits for
+  Enter; sim:// and emu:// simulate the hand), since the robot cannot turn itself back (docs/crawling.md).
 
 run directory: crawl.json, path.csv, levels/, runs/RR/cycles/CCCC.json (pose before/after, step, feet,
 events, timing), runs/RR/run.json, learning.json, summary.json; with --report, report/crawl.png.
@@ -113,6 +116,11 @@ def register(sub) -> None:
         metavar="DIR",
         help="where the crawl is saved (default: runs/crawl-YYYYmmdd-HHMMSS)",
     )
+    p.add_argument("--start", choices=STARTS, default=None,
+                   help="how each run after the first starts: hand (put back at the start pose by hand, heading "
+                   "within 2 deg: the terminal asks; simulated on sim:// and emu://) or walk (walked back to the "
+                   "start position, heading as the last run left it: unattended) (default hand; with --resume, "
+                   "changes it for the runs to come)")  # fmt: skip
     p.add_argument("--resume", action="store_true", help="continue the crawl in --run-dir after its last saved cycle")
     p.add_argument("--report", action="store_true", help="draw report/crawl.png: the paths, the feet, the error by run")
     p.add_argument("--json", action="store_true", help="print the summary as JSON (progress goes to stderr)")
@@ -139,6 +147,8 @@ def run(args) -> int:
                                    f"(they are in {args.run_dir}/crawl.json)")  # fmt: skip
         cdir = CrawlDir(args.run_dir)
         meta = cdir.open()
+        if args.start is not None and args.start != meta["settings"].get("start", "walk"):
+            cdir.set_start(args.start)
         args.port = args.port or meta["port"]
         config = RobotConfig.from_toml(meta["config"])
     else:
@@ -167,13 +177,18 @@ def run(args) -> int:
         def on_run(r, f):
             true = f" (true {f['true_mean_cross_track_cm']:.4f} cm)" if "true_mean_cross_track_cm" in f else ""
             gap = f", gap between cycles median {f['gap_median_s']:.3f} s" if f.get("gap_median_s") is not None else ""
+            turned = (
+                f", began {f['start_heading_offset_deg']:+.1f} deg from the start heading"
+                if "start_heading_offset_deg" in f
+                else ""
+            )
             say(f"run {r}: {f['cycles']} cycles, mean cross-track {f['mean_cross_track_cm']:.4f} cm = "
-                f"{100 * f['mean_over_step']:.1f} % of a step{true}{gap}"
+                f"{100 * f['mean_over_step']:.1f} % of a step{true}{gap}{turned}"
                 + ("" if f["reached_end"] else "; did NOT reach the path's end"))  # fmt: skip
 
         try:
             with signals_interrupt():
-                summary = crawl(link, source, cdir, walking, on_run=on_run, live=hub)
+                summary = crawl(link, source, cdir, walking, on_run=on_run, live=hub, place=hand(source, link, hub))
         except CrawlInterrupted as exc:
             print(f"interrupted: {exc}; the saved cycles are in {cdir.path}. Continue with: host-ilc crawl --resume "
                   f"--run-dir {cdir.path}", file=sys.stderr, flush=True)  # fmt: skip
@@ -233,7 +248,7 @@ def _create(args, config, walking, say, source):
         "gaits_file": str(Path(args.gaits).resolve()) if args.gaits else str(_library_path()),
         "headings": {n: g.heading_deg for n, g in walking.items()},
         "levels": {"turns": [lv.turn for lv in levels], "strokes": [lv.stroke for lv in levels]},
-        "settings": {"runs": args.runs or 5, "gain": args.gain or 0.5, "max_cycles": 0},
+        "settings": {"runs": args.runs or 5, "gain": args.gain or 0.5, "max_cycles": 0, "start": args.start or "hand"},
     }
     # where the robot stands now is the start of every run
     from host_ilc.device.link import Link

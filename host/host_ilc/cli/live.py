@@ -69,3 +69,14 @@ def abortable_ask(hub, ask=input):
                 return sys.stdin.readline()
 
     return prompt
+
+
+def hand(source, link, hub):
+    """Who puts the robot back before a run (``--start hand``): the simulated hand of a ``sim://`` or ``emu://``
+    pose source, else the person at the robot, asked on the terminal (None without one: the crawl says so)."""
+    if hasattr(source, "place"):
+        return lambda p: source.place(link, p.xy, p.heading)
+    if not sys.stdin.isatty():
+        return None
+    ask = abortable_ask(hub, lambda text: input(text))  # input looked up when asked
+    return lambda p: ask(f"run {p.run}: put the robot back at its start: {p.describe()}. Press Enter when it is there ")

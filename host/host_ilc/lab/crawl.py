@@ -4,8 +4,9 @@ One *cycle* plays one step's LUT (a stroke level, :class:`Level`) with a foot se
 of the library (:mod:`host_ilc.learning.stepping`); the pose source measures the robot between cycles, the
 pursuit chooses the next step, and the device is re-armed at once: the LUT is uploaded only when the level
 changes (the device keeps its verified table; a new foot sequence and ARM naming that table are enough).
-The same path is walked ``runs`` times from the same start (the robot walks back to it between runs), and
-after each run the step model and the lateral offsets are learned from the run's measured path.
+The same path is walked ``runs`` times from the same start pose (put back by hand before each run, heading
+included, :mod:`host_ilc.lab.crawl_start`; or, with ``--start walk``, walked back to its position), and after
+each run the step model and the lateral offsets are learned from the run's measured path.
 
 Run directory (every file written atomically; ``--resume`` continues after the last saved cycle)::
 
@@ -14,6 +15,7 @@ Run directory (every file written atomically; ``--resume`` continues after the l
     levels/level-NN.csv         the step LUTs (knot, code, x_cm: the stroke the level is expected to make)
     runs/RR/cycles/CCCC.json    one cycle: phase (path or return), pose before/after (and true ones), the
                                 step (gaits, blend, level), the foot events, the device's events, timing
+    runs/RR/start.json          how the run started: the pose measured, the placements asked (``--start hand``)
     runs/RR/run.json            the run's result once it is complete (cross-track error, cycles, gaps)
     learning.json               the step model and the offsets learned after the latest complete run
     summary.json                every run's figures
@@ -33,6 +35,7 @@ import numpy as np
 from host_ilc.atomic import write_csv, write_text
 from host_ilc.device.link import DeviceError, DeviceReset, DeviceTimeout, LinkError
 from host_ilc.errors import HostILCError
+from host_ilc.lab.crawl_start import heading_offset_deg, put_back
 from host_ilc.lab.paths import FloorPath
 from host_ilc.lab.rundir import lock_dir, read_csv
 from host_ilc.lab.trial import TrialClock, arm_ahead
@@ -279,6 +282,19 @@ class CrawlDir:
         p = self.path / "runs" / f"{run:02d}" / "run.json"
         return json.loads(p.read_text(encoding="utf-8")) if p.exists() else None
 
+    def run_start(self, run: int) -> dict | None:
+        p = self.path / "runs" / f"{run:02d}" / "start.json"
+        return json.loads(p.read_text(encoding="utf-8")) if p.exists() else None
+
+    def save_run_start(self, run: int, start: dict) -> None:
+        write_text(self.path / "runs" / f"{run:02d}" / "start.json", json.dumps(start, indent=1) + "\n")
+
+    def set_start(self, how: str) -> None:
+        """Change how the next runs start (``--resume --start``): crawl.json's ``settings.start``."""
+        meta = self.open()
+        meta["settings"]["start"] = how
+        write_text(self.path / "crawl.json", json.dumps(meta, indent=2) + "\n")
+
     def save_run(self, run: int, result: dict) -> None:
         write_text(self.path / "runs" / f"{run:02d}" / "run.json", json.dumps(result, indent=1) + "\n")
 
@@ -339,21 +355,24 @@ def crawl(
     on_run=None,
     on_cycle=None,
     live=None,
+    place=None,
 ) -> dict:
     """Walk the crawl's runs (continuing after its last saved cycle); returns the summary.
 
     ``on_run(run, figures)`` after each run, ``on_cycle(run, cycle, record)`` after each cycle (display);
     ``live``, a :class:`~host_ilc.lab.live.LiveHub`, is shown every cycle (its LUT and feet, then its row with
-    the cross-track error) and its Abort stops the crawl as Ctrl-C does.
+    the cross-track error) and its Abort stops the crawl as Ctrl-C does.  ``place(placement)``, where the
+    crawl's ``settings.start`` is ``hand``: puts the robot back at its start before each run after the first
+    (a :class:`~host_ilc.lab.crawl_start.Placement`; :func:`~host_ilc.lab.crawl_start.put_back`).
     Raises :class:`CrawlInterrupted` on Ctrl-C (after the device aborted) and :class:`LinkError` when the
     device cannot go on (the run directory stays resumable).
     """
     with crawl_dir.locked():
         if live is None:
-            return _crawl(link, source, crawl_dir, gaits, on_run, on_cycle, None)
+            return _crawl(link, source, crawl_dir, gaits, on_run, on_cycle, None, place)
         live.run_started(_live_header(crawl_dir, link))
         try:
-            summary = _crawl(link, source, crawl_dir, gaits, on_run, on_cycle, live)
+            summary = _crawl(link, source, crawl_dir, gaits, on_run, on_cycle, live, place)
         except CrawlInterrupted as exc:
             live.stopped(f"interrupted: {exc}; the saved cycles are in {crawl_dir.path}", interrupted=True)
             raise
@@ -383,7 +402,7 @@ def _live_header(crawl_dir: CrawlDir, link) -> dict:
     }
 
 
-def _crawl(link, source, crawl_dir: CrawlDir, gaits, on_run, on_cycle, live) -> dict:
+def _crawl(link, source, crawl_dir: CrawlDir, gaits, on_run, on_cycle, live, place=None) -> dict:
     meta = crawl_dir.open()
     settings = meta["settings"]
     floor_path = crawl_dir.path_points()
@@ -393,6 +412,7 @@ def _crawl(link, source, crawl_dir: CrawlDir, gaits, on_run, on_cycle, live) -> 
     headings = meta["headings"]
     grid = np.arange(0.0, floor_path.length + 1e-9, step_cm / 2)
     start = np.array(meta["start"]["xy_cm"])
+    start_heading = float(meta["start"].get("heading_rad", 0.0))
     clock = TrialClock()
     tables = [(int(lv.codes.size), _crc(lv.codes)) for lv in levels]
     last_end = None
@@ -404,7 +424,15 @@ def _crawl(link, source, crawl_dir: CrawlDir, gaits, on_run, on_cycle, live) -> 
                 continue
             model, offsets = learned_state(meta, crawl_dir, run - 1, grid)
             cycles = crawl_dir.cycles(run)
-            pose = source.pose(link).finite(f"--mocap {getattr(source, 'name', '?')}, before run {run}")
+            where = f"--mocap {getattr(source, 'name', '?')}, before run {run}"
+            pose = source.pose(link).finite(where)
+            if not cycles and crawl_dir.run_start(run) is None:
+                placed = 0
+                if run > 1 and settings.get("start", "walk") == "hand":
+                    pose, placed = put_back(lambda where=where: source.pose(link).finite(where), place, run, start,
+                                            start_heading, pose)  # fmt: skip
+                crawl_dir.save_run_start(run, {"how": settings.get("start", "walk"), "placements": placed,
+                                               "pose": pose.to_dict()})  # fmt: skip
             if not any(c["phase"] == "path" for c in cycles):
                 # back to the start first (not part of the run's figures)
                 back = FloorPath("return", np.array([pose.xy, start])) if run > 1 else None
@@ -437,6 +465,11 @@ def _crawl(link, source, crawl_dir: CrawlDir, gaits, on_run, on_cycle, live) -> 
                     on_cycle(run, len(cycles), rec)
             figures = run_figures(cycles, step_cm)
             figures["run"] = run
+            first = next((c for c in cycles if c["phase"] == "path"), None)
+            if first is not None:  # the heading the run's path began at, and how far from the start's
+                figures["start_heading_deg"] = float(np.degrees(first["heading_before"]))
+                figures["start_heading_offset_deg"] = heading_offset_deg(first["heading_before"], start_heading)
+            figures["placements"] = (crawl_dir.run_start(run) or {}).get("placements", 0)
             figures["model"] = model.to_dict()
             crawl_dir.save_run(run, figures)
             earlier += len(cycles)

@@ -15,7 +15,7 @@ import numpy as np
 
 from host_ilc.measurement.emulated import emulator_record, played_slots
 from host_ilc.measurement.pose import Pose
-from host_ilc.robot.planar import PlanarParams, integrate
+from host_ilc.robot.planar import PlanarParams, by_hand, integrate
 
 
 class EmulatedPoseSource:
@@ -31,6 +31,7 @@ class EmulatedPoseSource:
         self.state = tuple(float(v) for v in start)
         self._feet = None
         self._done_edges = 0
+        self._hand_rng = np.random.default_rng(0x4A4D)
 
     def pose(self, link, after_host: float | None = None) -> Pose:
         from host_ilc.robot.plant import VoltagePlant
@@ -53,6 +54,12 @@ class EmulatedPoseSource:
         t = time.monotonic() if after_host is None else max(after_host, time.monotonic())
         truth = Pose(t, *self.state, self._feet.copy())
         return Pose(t, *self.state, self._feet.copy(), truth)
+
+    def place(self, link, xy, heading: float) -> None:
+        """A hand puts the robot down at ``xy`` (cm), ``heading`` (rad), with a hand's error
+        (:func:`host_ilc.robot.planar.by_hand`): ``crawl --start hand`` between runs."""
+        self.state = by_hand((xy[0], xy[1], heading), self._hand_rng)
+        self._feet = None
 
 
 __all__ = ["EmulatedPoseSource"]

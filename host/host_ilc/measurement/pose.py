@@ -124,5 +124,10 @@ class SimPoseSource:
         true_pose = Pose(t, *truth[:3], truth[3]) if truth is not None else None
         return Pose(t, x, y, th, feet, true_pose)
 
+    def place(self, link, xy, heading: float) -> None:
+        """The simulated lab's hand puts the robot down at ``xy`` (cm), ``heading`` (rad), with a hand's error
+        (``sim://``'s ``hand_cm``, ``hand_deg``): ``crawl --start hand`` between runs."""
+        link.port.sim.place(float(xy[0]), float(xy[1]), float(heading))
+
 
 __all__ = ["POSE_WAIT_S", "Pose", "PoseSource", "SimPoseSource"]

@@ -225,8 +225,27 @@ def masks_at(n: int, events: list[tuple[int, int]], per_knot: float) -> np.ndarr
     return out
 
 
+#: The simulated hand that puts the robot back at its start between crawl runs (``sim://``, ``emu://``): its
+#: error, one standard deviation, in the centre's position (cm, each axis) and the heading (degrees).  A person
+#: setting a 10 cm robot down by eye on marks on the floor, not on a jig.
+HAND_SIGMA_CM = 0.05
+HAND_SIGMA_DEG = 0.7
+
+
+def by_hand(target, rng: np.random.Generator, sigma_cm: float = HAND_SIGMA_CM,
+            sigma_deg: float = HAND_SIGMA_DEG) -> tuple[float, float, float]:  # fmt: skip
+    """Where a hand that aims at ``target`` = ``(x cm, y cm, heading rad)`` sets the robot down: the target with
+    the hand's error (``sigma_cm`` on each axis of the centre, ``sigma_deg`` on the heading), from ``rng``."""
+    x, y, heading = (float(v) for v in target)
+    dx, dy, dth = rng.standard_normal(3)
+    return x + sigma_cm * dx, y + sigma_cm * dy, heading + np.radians(sigma_deg) * dth
+
+
 __all__ = [
     "FOOT_UNIT",
+    "HAND_SIGMA_CM",
+    "HAND_SIGMA_DEG",
+    "by_hand",
     "HEADINGS_DEG",
     "PlanarParams",
     "PlanarTrack",

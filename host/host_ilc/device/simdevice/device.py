@@ -48,7 +48,7 @@ from host_ilc.protocol.spec import (
     ProtocolError,
 )
 from host_ilc.robot.dynamics import DynamicsError, WithAmplifier, simulated_robot
-from host_ilc.robot.planar import PlanarParams, integrate, masks_at
+from host_ilc.robot.planar import HAND_SIGMA_CM, HAND_SIGMA_DEG, PlanarParams, by_hand, integrate, masks_at
 from host_ilc.robot.playback import Amplifier, slot_codes  # slot_codes: re-exported for the device's tests
 
 US = 1_000_000
@@ -96,6 +96,8 @@ class SimConfig:
     #: The planar robot (host_ilc.robot.planar): its geometry and imperfections, and where it starts.
     planar: PlanarParams = field(default_factory=PlanarParams)
     start_pose: tuple[float, float, float] = (0.0, 0.0, 0.0)  # x cm, y cm, heading rad
+    #: The simulated hand that puts the robot back (:meth:`SimDevice.place`): its error, σ (cm, degrees).
+    hand_sigma: tuple[float, float] = (HAND_SIGMA_CM, HAND_SIGMA_DEG)
 
     @property
     def kv_per_code(self) -> float:
@@ -313,6 +315,7 @@ class SimDevice:
         c = self.config
         self.rng = np.random.default_rng(c.seed)
         self._rest_rng = np.random.default_rng([c.seed, 0x9E5])  # the camera's noise on the robot at rest
+        self._hand_rng = np.random.default_rng([c.seed, 0x4A4D])  # the hand's error (place)
         self.mocap = MocapStream()
         #: The plant parameters, and the robot's dynamics (host_ilc.robot.dynamics): what plays every trial.
         self.params, self.dynamics = simulated_robot(c.plant, c.robot, c.seed)
@@ -855,6 +858,19 @@ class SimDevice:
         self.mocap.publish(
             now + t_frames, np.full(t_frames.size, x), None, c.mocap_offset_s, pose=pose, period_s=1.0 / c.mocap_rate_hz
         )
+
+    def place(self, now: float, x: float, y: float, heading: float) -> tuple[float, float, float]:
+        """A hand puts the planar robot down at centre ``(x, y)`` cm, heading ``heading`` rad, with the hand's
+        error (:attr:`SimConfig.hand_sigma`); the camera films it there from host time ``now``.  Returns the true
+        pose.  Only between trials: a trial armed or playing raises :class:`RuntimeError` (hands off a robot at
+        high voltage; abort it first)."""
+        if self.trial is not None:
+            raise RuntimeError(
+                "the simulated robot has a trial armed or playing: a hand must not touch it; abort it first"
+            )
+        self.pose = by_hand((x, y, heading), self._hand_rng, *self.config.hand_sigma)
+        self._publish_rest(now)
+        return self.pose
 
     def _stop_robot(self, when: float, trial: Trial) -> None:
         """The trial ended at host time ``when``: the robot's pose from then on (feet off: it stays there)."""

@@ -40,6 +40,9 @@ other end is a :class:`~host_ilc.device.simdevice.device.SimDevice`.  Options:
 ``radius_cm``      body centre to each foot at rest, cm (default 5)
 ``ideal``          1: every planar imperfection off (slip, bias, yaw, drag), before the options above
 ``start_x_cm``, ``start_y_cm``, ``start_heading_deg``: where the robot stands at power-on (default 0)
+``hand_cm``, ``hand_deg``: the error of the simulated hand that puts the robot back at its start between
+                   crawl runs (``crawl --start hand``), one σ: cm on each axis, degrees of heading
+                   (default 0.05, 0.7: host_ilc.robot.planar.HAND_SIGMA_CM, HAND_SIGMA_DEG)
 ``lut_capacity``, ``knot_rate_hz``, ``output_rate_hz``, ``vmax_kv``, ``kv_full_scale``,
 ``resolution_bits``, ``feet_capacity``: device capabilities
 =================  =======================================================
@@ -171,7 +174,7 @@ def _check_robot(url: str, config: SimConfig) -> None:
 #: The planar robot's options (host_ilc.robot.planar.PlanarParams and the start pose).
 PLANAR_OPTIONS = (
     "slip", "heading_bias_deg", "yaw_deg_per_cm", "floor_drag", "radius_cm", "ideal",
-    "start_x_cm", "start_y_cm", "start_heading_deg",
+    "start_x_cm", "start_y_cm", "start_heading_deg", "hand_cm", "hand_deg",
 )  # fmt: skip
 
 
@@ -205,6 +208,13 @@ def _apply_planar(config: SimConfig, options: dict, url: str) -> None:
         raise SimURLError(f"{url}: {exc}") from None
     start = [numbers(k, 1)[0] if k in options else 0.0 for k in ("start_x_cm", "start_y_cm", "start_heading_deg")]
     config.start_pose = (start[0], start[1], math.radians(start[2]))
+    hand = list(config.hand_sigma)
+    for i, key in enumerate(("hand_cm", "hand_deg")):
+        if key in options:
+            hand[i] = numbers(key, 1)[0]
+            if hand[i] < 0:
+                raise SimURLError(f"{url}: option {key}={options[key]!r} is a standard deviation: give 0 or more")
+    config.hand_sigma = (hand[0], hand[1])
 
 
 #: option -> (lowest, highest) it may take, both included; every value must also be finite (speed and

@@ -171,6 +171,12 @@ class SimTransport:
         with self._cond:
             self.to_host.take(self.clock())
 
+    # ---------------------------------------------------------------- the lab's hand
+    def place(self, x: float, y: float, heading: float) -> tuple[float, float, float]:
+        """Put the planar robot down by hand at ``(x, y)`` cm, heading rad (:meth:`SimDevice.place`)."""
+        with self._cond:
+            return self.device.place(self.clock(), x, y, heading)
+
     # ---------------------------------------------------------------- faults
     def reset(self, reason: BootReason = BootReason.EXTERNAL) -> None:
         """Reset the device now (outputs go safe, HELLO follows)."""
