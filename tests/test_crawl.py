@@ -519,7 +519,9 @@ def test_the_live_view_shows_each_cycle_and_its_abort_stops_the_crawl_as_ctrl_c(
 
 
 @pytest.mark.slow
-def test_every_run_starts_at_the_start_heading_when_put_back_by_hand_and_drifts_when_walked_back(tmp_path, learned_step):
+def test_every_run_starts_at_the_start_heading_when_put_back_by_hand_and_drifts_when_walked_back(
+    tmp_path, learned_step
+):
     """Runs 1-5 of a line: with --start hand (the default; sim:// simulates the hand, σ 0.5 mm and 0.7°) each
     run's path begins within HAND_HEADING_TOL_DEG of the start heading; walked back, the yaw (1.5°/cm, always
     counter-clockwise) carries over from run to run and the later runs begin outside it."""

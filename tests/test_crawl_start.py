@@ -10,6 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from host_ilc.errors import HostILCError
 from host_ilc.lab.crawl_start import (
     HAND_HEADING_TOL_DEG,
     HAND_TRIES,
@@ -119,6 +120,10 @@ def test_a_real_pose_source_without_a_terminal_has_no_hand(monkeypatch):
 
     monkeypatch.setattr(sys.stdin, "isatty", lambda: False)
     assert hand(Camera(), None, None) is None
+    assert hand(Camera(), None, None, {"start": "walk", "runs": 5}) is None
+    assert hand(Camera(), None, None, {"start": "hand", "runs": 1}) is None  # one run: nothing to put back
+    with pytest.raises(HostILCError, match="stdin is not a terminal: run crawl in a terminal, or give --start walk"):
+        hand(Camera(), None, None, {"start": "hand", "runs": 5})
     monkeypatch.setattr(sys.stdin, "isatty", lambda: True)
     told = []
     monkeypatch.setattr("builtins.input", lambda text: told.append(text) or "")

@@ -165,11 +165,13 @@ def run(args) -> int:
                            "at least 3 around the circle (the shipped library has 8)")  # fmt: skip
     check_port(args.port)
     source = open_pose_source(args.mocap, args.port)
-    if cdir is None:
+    if cdir is None:  # nobody to put the robot back is refused before anything is learned
+        hand(source, None, None, {"start": args.start or "hand", "runs": args.runs or 5})
         cdir = _create(args, config, walking, say, source)
     with live_view(args, say) as hub, Link.open(args.port, baud=config.baud) as link:
         link.check_config(config)
         meta = cdir.meta
+        place = hand(source, link, hub, meta["settings"])  # who puts the robot back (refused here if nobody can)
         say(f"crawl {cdir.path}: path {meta['path']['name']} ({meta['path']['length_cm']:.2f} cm), "
             f"{meta['settings']['runs']} runs, step {max(meta['levels']['strokes']):.4f} cm, "
             f"{len(meta['headings'])} gaits, {len(meta['levels']['strokes'])} levels")  # fmt: skip
@@ -188,7 +190,7 @@ def run(args) -> int:
 
         try:
             with signals_interrupt():
-                summary = crawl(link, source, cdir, walking, on_run=on_run, live=hub, place=hand(source, link, hub))
+                summary = crawl(link, source, cdir, walking, on_run=on_run, live=hub, place=place)
         except CrawlInterrupted as exc:
             print(f"interrupted: {exc}; the saved cycles are in {cdir.path}. Continue with: host-ilc crawl --resume "
                   f"--run-dir {cdir.path}", file=sys.stderr, flush=True)  # fmt: skip

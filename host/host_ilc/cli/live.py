@@ -71,12 +71,21 @@ def abortable_ask(hub, ask=input):
     return prompt
 
 
-def hand(source, link, hub):
+def hand(source, link, hub, settings: dict | None = None):
     """Who puts the robot back before a run (``--start hand``): the simulated hand of a ``sim://`` or ``emu://``
-    pose source, else the person at the robot, asked on the terminal (None without one: the crawl says so)."""
+    pose source, else the person at the robot, asked on the terminal; None without one, which a crawl whose
+    ``settings`` need it (``start`` hand, more than one run) refuses before it plays anything."""
     if hasattr(source, "place"):
         return lambda p: source.place(link, p.xy, p.heading)
     if not sys.stdin.isatty():
+        if settings and settings.get("start") == "hand" and settings.get("runs", 1) > 1:
+            from host_ilc.errors import HostILCError
+
+            raise HostILCError(
+                "--start hand (the default) has someone put the robot back at its start before each run, asked on "
+                "the terminal, and stdin is not a terminal: run crawl in a terminal, or give --start walk "
+                "(walked back, the heading as the last run left it)"
+            )
         return None
     ask = abortable_ask(hub, lambda text: input(text))  # input looked up when asked
     return lambda p: ask(f"run {p.run}: put the robot back at its start: {p.describe()}. Press Enter when it is there ")
