@@ -12,7 +12,8 @@
   recording (the fit is :mod:`host_ilc.learning.identify`);
 - :mod:`~host_ilc.lab.crawl`: ``crawl``, walking a path cycle by cycle and learning it from run to run;
   :mod:`~host_ilc.lab.paths`: the floor paths; :mod:`~host_ilc.lab.crawl_step`: the built-in
-  step reference; :mod:`~host_ilc.lab.crawl_report`: its figure;
+  step reference; :mod:`~host_ilc.lab.crawl_report`: its figure; :mod:`~host_ilc.lab.crawl_start`: the same
+  start pose every run (put back by hand);
 - :mod:`~host_ilc.lab.rundir`: run directories, written atomically and resumable;
 - :mod:`~host_ilc.lab.report`, :mod:`~host_ilc.lab.plotting`: tables and figures;
   :mod:`~host_ilc.lab.report_html`: a finished run as one self-contained HTML page (``report --html``);

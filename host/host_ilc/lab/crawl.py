@@ -424,6 +424,7 @@ def _crawl(link, source, crawl_dir: CrawlDir, gaits, on_run, on_cycle, live, pla
                 continue
             model, offsets = learned_state(meta, crawl_dir, run - 1, grid)
             cycles = crawl_dir.cycles(run)
+            last_end = None  # the time between runs (the learning, the hand) is not a gap between cycles
             where = f"--mocap {getattr(source, 'name', '?')}, before run {run}"
             pose = source.pose(link).finite(where)
             if not cycles and crawl_dir.run_start(run) is None:
