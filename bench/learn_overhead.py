@@ -18,7 +18,9 @@ and with headless Chromium showing the page (Debian's ``chromium`` and
 browser's rendering shares the host's CPUs).  Goal: the live view adds at most
 0.05 s per trial.
 
-Run:  python bench/learn_overhead.py [--trials 5] [--no-emulator] [--live]
+With ``--hogs N``, N processes spin a CPU each beside the whole bench (the loaded machine of the goal).
+
+Run:  python bench/learn_overhead.py [--trials 5] [--no-emulator] [--live] [--hogs 2]
 """
 
 from __future__ import annotations
@@ -32,6 +34,7 @@ import tempfile
 import time
 from pathlib import Path
 
+from crawl import hogs  # bench/crawl.py, beside this script
 from host_ilc.device.emulator import missing_tools
 from host_ilc.device.link import Link
 from host_ilc.firmware.robotconfig import RobotConfig
@@ -125,7 +128,16 @@ def main() -> None:
     parser.add_argument("--trials", type=int, default=5)
     parser.add_argument("--no-emulator", action="store_true")
     parser.add_argument("--live", action="store_true", help="also with the live view served, and a browser on it")
+    parser.add_argument("--hogs", type=int, default=0, help="CPU hogs running beside it all (a loaded machine)")
     args = parser.parse_args()
+    with hogs(args.hogs):
+        if args.hogs:
+            time.sleep(20)  # so that the load shows them
+            print(f"beside {args.hogs} CPU hogs: 1-min load {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores")
+        run(args)
+
+
+def run(args) -> None:
     targets = [(f"sim://?config={ROBOT}&speed=20&latency_ms=4&jitter_ms=1", 20.0, "simulated device, USB-like link")]
     if not args.no_emulator and not missing_tools():
         targets.append((f"emu://?config={ROBOT}&speed=2", 2.0, "emulated firmware (simavr, speed 2)"))
