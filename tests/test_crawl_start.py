@@ -131,3 +131,13 @@ def test_a_real_pose_source_without_a_terminal_has_no_hand(monkeypatch):
     place(Placement(2, np.array([0.0, 0.0]), 0.0, pose(0.4, 0.0, 12.0), 1))
     assert told and told[0].startswith("run 2: put the robot back at its start: centre at (0.00, 0.00) cm")
     assert "Press Enter" in told[0]
+    # with the live view: its banner says what the terminal waits for while it waits, and Abort ends the wait
+    from host_ilc.lab.live import LiveAbort, LiveHub
+
+    hub = LiveHub()
+    hub.request_abort("the test")  # pressed while the terminal waits
+    with pytest.raises(LiveAbort):
+        hand(Camera(), None, hub)(Placement(3, np.array([0.0, 0.0]), 0.0, pose(0.4, 0.0, 12.0), 1))
+    assert (
+        "run 3: put the robot back" in hub.state["banner"]["text"] and "waits for Enter" in hub.state["banner"]["text"]
+    )

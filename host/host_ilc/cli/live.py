@@ -88,4 +88,13 @@ def hand(source, link, hub, settings: dict | None = None):
             )
         return None
     ask = abortable_ask(hub, lambda text: input(text))  # input looked up when asked
-    return lambda p: ask(f"run {p.run}: put the robot back at its start: {p.describe()}. Press Enter when it is there ")
+
+    def person(p) -> None:
+        text = f"run {p.run}: put the robot back at its start: {p.describe()}"
+        if hub is not None:  # the page says what the terminal waits for
+            hub.banner("info", f"{text}; the terminal waits for Enter")
+        ask(f"{text}. Press Enter when it is there ")
+        if hub is not None:
+            hub.banner(None)
+
+    return person
