@@ -549,3 +549,59 @@ def test_every_run_starts_at_the_start_heading_when_put_back_by_hand_and_drifts_
     assert max(abs(o) for o in offsets["hand"]) <= HAND_HEADING_TOL_DEG, offsets
     assert abs(offsets["walk"][0]) <= HAND_HEADING_TOL_DEG and abs(offsets["walk"][-1]) > 2 * HAND_HEADING_TOL_DEG
     assert offsets["walk"][-1] > offsets["walk"][2] > offsets["walk"][1]  # turning on, one way, run after run
+
+
+@pytest.mark.slow
+def test_resume_keeps_the_start_pose_old_crawls_walk_and_resume_start_changes_the_runs_to_come(tmp_path, learned_step):
+    from host_ilc.cli.crawl import _create
+    from host_ilc.device.link import Link
+    from host_ilc.firmware.robotconfig import RobotConfig
+    from host_ilc.lab.crawl import CrawlDir, CrawlInterrupted, crawl
+    from host_ilc.lab.crawl_start import HAND_HEADING_TOL_DEG
+    from host_ilc.measurement.pose import SimPoseSource
+
+    port = f"sim://?config={CONFIG}&speed=200"
+    a = _crawl_args(port, learned_step, tmp_path / "c")
+    a.runs, a.size = 4, 0.2  # a line of 0.6 cm: its end is beyond the hand's 0.3 cm
+    walking = {n: g for n, g in gaits.library().items() if n.startswith("heading-")}
+    cdir = CrawlDir(_create(a, RobotConfig.from_toml(CONFIG), walking, lambda line: None, SimPoseSource()).path)
+    meta = json.loads((cdir.path / "crawl.json").read_text())
+    assert meta["settings"]["start"] == "hand"
+    del meta["settings"]["start"]  # a crawl saved before --start: it walks back
+    (cdir.path / "crawl.json").write_text(json.dumps(meta))
+
+    def stop_after(n):
+        def on_run(run, _figures):
+            if run == n:
+                raise KeyboardInterrupt
+
+        return on_run
+
+    with Link.open(port) as link:
+        with pytest.raises(CrawlInterrupted):
+            crawl(link, SimPoseSource(), cdir, walking, on_run=stop_after(2))
+    start2 = cdir.run_start(2)
+    assert start2["how"] == "walk" and start2["placements"] == 0 and cdir.run_result(2)["return_cycles"] > 0
+
+    class StopsInTheFirstCycle(SimPoseSource):
+        """Ctrl-C while run 3's first cycle plays: its start is saved, no cycle is."""
+
+        def pose(self, link, after_host=None):
+            if after_host is not None and not cdir.cycles(3):
+                raise KeyboardInterrupt
+            return super().pose(link, after_host)
+
+    with Link.open(port) as link:  # a new sim:// device: the robot stands at the start again
+        link.port.sim.place(0.5, 0.2, math.radians(25.0))  # where run 2 might have left it
+        with pytest.raises(CrawlInterrupted):
+            crawl(link, StopsInTheFirstCycle(), cdir, walking, start="hand")
+    assert json.loads((cdir.path / "crawl.json").read_text())["settings"]["start"] == "hand"
+    assert cdir.run_start(3)["how"] == "hand" and cdir.run_start(3)["placements"] >= 1 and not cdir.cycles(3)
+    placed = cdir.run_start(3)["placements"]
+    with Link.open(port) as link:
+        link.port.sim.place(0.4, -0.1, math.radians(-30.0))  # moved while the crawl was stopped
+        crawl(link, SimPoseSource(), cdir, walking)
+    assert cdir.run_start(3)["placements"] > placed  # seen and put back again on resume
+    for run in (3, 4):
+        assert abs(cdir.run_result(run)["start_heading_offset_deg"]) <= HAND_HEADING_TOL_DEG
+        assert cdir.run_start(run)["how"] == "hand"

@@ -3,6 +3,7 @@ tolerances of the start pose, heading included; what a person at the robot is to
 
 from __future__ import annotations
 
+import json
 import math
 import sys
 from pathlib import Path
@@ -112,11 +113,33 @@ def test_the_hand_option_is_checked():
         parse_url("sim://?hand_deg=-1")
 
 
+class Terminal:
+    """stdin as a terminal, fed through a pipe (``select`` needs a file descriptor)."""
+
+    def __init__(self, text: str):
+        import os
+
+        r, w = os.pipe()
+        os.write(w, text.encode())
+        os.close(w)
+        self._f = os.fdopen(r)
+
+    def isatty(self):
+        return True
+
+    def fileno(self):
+        return self._f.fileno()
+
+    def readline(self):
+        return self._f.readline()
+
+
+class Camera:  # a pose source that cannot move the robot (natnet, udp)
+    name = "natnet"
+
+
 def test_a_real_pose_source_without_a_terminal_has_no_hand(monkeypatch):
     from host_ilc.cli.live import hand
-
-    class Camera:  # a pose source that cannot move the robot (natnet, udp)
-        name = "natnet"
 
     monkeypatch.setattr(sys.stdin, "isatty", lambda: False)
     assert hand(Camera(), None, None) is None
@@ -124,20 +147,42 @@ def test_a_real_pose_source_without_a_terminal_has_no_hand(monkeypatch):
     assert hand(Camera(), None, None, {"start": "hand", "runs": 1}) is None  # one run: nothing to put back
     with pytest.raises(HostILCError, match="stdin is not a terminal: run crawl in a terminal, or give --start walk"):
         hand(Camera(), None, None, {"start": "hand", "runs": 5})
-    monkeypatch.setattr(sys.stdin, "isatty", lambda: True)
-    told = []
-    monkeypatch.setattr("builtins.input", lambda text: told.append(text) or "")
-    place = hand(Camera(), None, None)
-    place(Placement(2, np.array([0.0, 0.0]), 0.0, pose(0.4, 0.0, 12.0), 1))
-    assert told and told[0].startswith("run 2: put the robot back at its start: centre at (0.00, 0.00) cm")
-    assert "Press Enter" in told[0]
-    # with the live view: its banner says what the terminal waits for while it waits, and Abort ends the wait
+
+
+def test_the_person_at_the_robot_is_asked_on_stderr_and_abort_or_a_closed_stdin_ends_the_wait(capsys):
+    from host_ilc.cli.live import hand
     from host_ilc.lab.live import LiveAbort, LiveHub
 
-    hub = LiveHub()
+    asked = Placement(2, np.array([0.0, 0.0]), 0.0, pose(0.4, 0.0, 12.0), 1)
+    hand(Camera(), None, None, stdin=Terminal("\n"))(asked)  # Enter: back to the crawl
+    out = capsys.readouterr()
+    assert out.out == ""  # stdout is --json's
+    assert out.err.startswith("run 2: put the robot back at its start: centre at (0.00, 0.00) cm")
+    assert "Press Enter" in out.err
+    with pytest.raises(StartError, match="run 2: stdin closed while waiting.*--resume --start walk"):
+        hand(Camera(), None, None, stdin=Terminal(""))(asked)
+    # with the live view: a banner says what the terminal waits for, Abort ends the wait, the banner goes
+    hub = LiveHub(client_queue=1000)
+    client, _snapshot = hub.subscribe()
     hub.request_abort("the test")  # pressed while the terminal waits
     with pytest.raises(LiveAbort):
-        hand(Camera(), None, hub)(Placement(3, np.array([0.0, 0.0]), 0.0, pose(0.4, 0.0, 12.0), 1))
-    assert (
-        "run 3: put the robot back" in hub.state["banner"]["text"] and "waits for Enter" in hub.state["banner"]["text"]
-    )
+        hand(Camera(), None, hub, stdin=Terminal(""))(asked)
+    banners = []
+    while not client.queue.empty():
+        m = json.loads(client.queue.get_nowait())
+        if m["kind"] == "banner":
+            banners.append(m["banner"])
+    assert len(banners) == 2 and "run 2: put the robot back" in banners[0]["text"] and banners[1] is None
+    assert "waits for Enter" in banners[0]["text"] and hub.state["banner"] is None
+
+
+def test_the_commands_choices_are_the_starts():
+    import argparse
+
+    from host_ilc.cli import crawl as cli_crawl
+    from host_ilc.lab.crawl_start import STARTS
+
+    sub = argparse.ArgumentParser().add_subparsers()
+    cli_crawl.register(sub)
+    (action,) = [a for a in sub.choices["crawl"]._actions if "--start" in a.option_strings]
+    assert tuple(action.choices) == STARTS

@@ -12,7 +12,6 @@ from host_ilc.cli.argtypes import output_dir
 from host_ilc.cli.common import positive_float, positive_int, signals_interrupt
 from host_ilc.cli.live import add_live_options, hand, live_view
 from host_ilc.errors import HostILCError
-from host_ilc.lab.crawl_start import STARTS
 from host_ilc.outpath import check_output_dir
 
 EPILOG = """\
@@ -116,11 +115,11 @@ def register(sub) -> None:
         metavar="DIR",
         help="where the crawl is saved (default: runs/crawl-YYYYmmdd-HHMMSS)",
     )
-    p.add_argument("--start", choices=STARTS, default=None,
+    p.add_argument("--start", choices=("hand", "walk"), default=None,  # lab.crawl_start.STARTS (numpy: not here)
                    help="how each run after the first starts: hand (put back at the start pose by hand, heading "
                    "within 2 deg: the terminal asks; simulated on sim:// and emu://) or walk (walked back to the "
-                   "start position, heading as the last run left it: unattended) (default hand; with --resume, "
-                   "changes it for the runs to come)")  # fmt: skip
+                   "start position, heading as the last run left it: unattended) (default hand; a crawl saved without "
+                   "it resumes as walk; with --resume, changes it for the runs to come)")  # fmt: skip
     p.add_argument("--resume", action="store_true", help="continue the crawl in --run-dir after its last saved cycle")
     p.add_argument("--report", action="store_true", help="draw report/crawl.png: the paths, the feet, the error by run")
     p.add_argument("--json", action="store_true", help="print the summary as JSON (progress goes to stderr)")
@@ -147,8 +146,6 @@ def run(args) -> int:
                                    f"(they are in {args.run_dir}/crawl.json)")  # fmt: skip
         cdir = CrawlDir(args.run_dir)
         meta = cdir.open()
-        if args.start is not None and args.start != meta["settings"].get("start", "walk"):
-            cdir.set_start(args.start)
         args.port = args.port or meta["port"]
         config = RobotConfig.from_toml(meta["config"])
     else:
@@ -171,7 +168,8 @@ def run(args) -> int:
     with live_view(args, say) as hub, Link.open(args.port, baud=config.baud) as link:
         link.check_config(config)
         meta = cdir.meta
-        place = hand(source, link, hub, meta["settings"])  # who puts the robot back (refused here if nobody can)
+        settings = {**meta["settings"], **({"start": args.start} if args.start else {})}
+        place = hand(source, link, hub, settings)  # who puts the robot back (refused here if nobody can)
         say(f"crawl {cdir.path}: path {meta['path']['name']} ({meta['path']['length_cm']:.2f} cm), "
             f"{meta['settings']['runs']} runs, step {max(meta['levels']['strokes']):.4f} cm, "
             f"{len(meta['headings'])} gaits, {len(meta['levels']['strokes'])} levels")  # fmt: skip
@@ -190,7 +188,7 @@ def run(args) -> int:
 
         try:
             with signals_interrupt():
-                summary = crawl(link, source, cdir, walking, on_run=on_run, live=hub, place=place)
+                summary = crawl(link, source, cdir, walking, on_run=on_run, live=hub, place=place, start=args.start)
         except CrawlInterrupted as exc:
             print(f"interrupted: {exc}; the saved cycles are in {cdir.path}. Continue with: host-ilc crawl --resume "
                   f"--run-dir {cdir.path}", file=sys.stderr, flush=True)  # fmt: skip

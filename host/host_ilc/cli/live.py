@@ -71,30 +71,47 @@ def abortable_ask(hub, ask=input):
     return prompt
 
 
-def hand(source, link, hub, settings: dict | None = None):
+def hand(source, link, hub, settings: dict | None = None, stdin=None):
     """Who puts the robot back before a run (``--start hand``): the simulated hand of a ``sim://`` or ``emu://``
-    pose source, else the person at the robot, asked on the terminal; None without one, which a crawl whose
-    ``settings`` need it (``start`` hand, more than one run) refuses before it plays anything."""
+    pose source, else the person at the robot, asked on the terminal (on stderr: stdout may be ``--json``'s);
+    None without one, which a crawl whose ``settings`` need it (``start`` hand, more than one run) refuses
+    before it plays anything."""
+    from host_ilc.errors import HostILCError
+
+    stdin = stdin or sys.stdin
     if hasattr(source, "place"):
         return lambda p: source.place(link, p.xy, p.heading)
-    if not sys.stdin.isatty():
+    if not stdin.isatty():
         if settings and settings.get("start") == "hand" and settings.get("runs", 1) > 1:
-            from host_ilc.errors import HostILCError
-
             raise HostILCError(
                 "--start hand (the default) has someone put the robot back at its start before each run, asked on "
                 "the terminal, and stdin is not a terminal: run crawl in a terminal, or give --start walk "
                 "(walked back, the heading as the last run left it)"
             )
         return None
-    ask = abortable_ask(hub, lambda text: input(text))  # input looked up when asked
 
     def person(p) -> None:
+        import select
+
         text = f"run {p.run}: put the robot back at its start: {p.describe()}"
         if hub is not None:  # the page says what the terminal waits for
             hub.banner("info", f"{text}; the terminal waits for Enter")
-        ask(f"{text}. Press Enter when it is there ")
-        if hub is not None:
-            hub.banner(None)
+        print(f"{text}. Press Enter when it is there ", end="", file=sys.stderr, flush=True)
+        try:
+            while True:
+                if hub is not None:
+                    hub.check_abort()  # Abort on the page ends the wait, as Ctrl-C does
+                if select.select([stdin], [], [], 0.2)[0]:
+                    if stdin.readline() == "":
+                        from host_ilc.lab.crawl_start import StartError
+
+                        raise StartError(
+                            f"run {p.run}: stdin closed while waiting for the robot to be put back at its start; "
+                            "continue with --resume (in a terminal), or with --resume --start walk"
+                        )
+                    return
+        finally:
+            if hub is not None:
+                hub.banner(None)
 
     return person

@@ -35,7 +35,7 @@ import numpy as np
 from host_ilc.atomic import write_csv, write_text
 from host_ilc.device.link import DeviceError, DeviceReset, DeviceTimeout, LinkError
 from host_ilc.errors import HostILCError
-from host_ilc.lab.crawl_start import heading_offset_deg, put_back
+from host_ilc.lab.crawl_start import StartError, heading_offset_deg, put_back
 from host_ilc.lab.paths import FloorPath
 from host_ilc.lab.rundir import lock_dir, read_csv
 from host_ilc.lab.trial import TrialClock, arm_ahead
@@ -356,6 +356,7 @@ def crawl(
     on_cycle=None,
     live=None,
     place=None,
+    start: str | None = None,
 ) -> dict:
     """Walk the crawl's runs (continuing after its last saved cycle); returns the summary.
 
@@ -363,11 +364,18 @@ def crawl(
     ``live``, a :class:`~host_ilc.lab.live.LiveHub`, is shown every cycle (its LUT and feet, then its row with
     the cross-track error) and its Abort stops the crawl as Ctrl-C does.  ``place(placement)``, where the
     crawl's ``settings.start`` is ``hand``: puts the robot back at its start before each run after the first
-    (a :class:`~host_ilc.lab.crawl_start.Placement`; :func:`~host_ilc.lab.crawl_start.put_back`).
+    (a :class:`~host_ilc.lab.crawl_start.Placement`; :func:`~host_ilc.lab.crawl_start.put_back`); without
+    one, a pose source that can place the robot (``sim``, ``emu``: ``source.place``) does.  ``start``
+    (``hand``, ``walk``): how the runs to come start from now on, saved in crawl.json under the crawl's lock
+    (``--resume --start``; None: as the crawl says, ``walk`` for a crawl.json without it).
     Raises :class:`CrawlInterrupted` on Ctrl-C (after the device aborted) and :class:`LinkError` when the
     device cannot go on (the run directory stays resumable).
     """
+    if place is None and hasattr(source, "place"):
+        place = lambda p: source.place(link, p.xy, p.heading)  # noqa: E731 (the simulated hand)
     with crawl_dir.locked():
+        if start is not None and start != crawl_dir.open()["settings"].get("start", "walk"):
+            crawl_dir.set_start(start)
         if live is None:
             return _crawl(link, source, crawl_dir, gaits, on_run, on_cycle, None, place)
         live.run_started(_live_header(crawl_dir, link))
@@ -376,7 +384,7 @@ def crawl(
         except CrawlInterrupted as exc:
             live.stopped(f"interrupted: {exc}; the saved cycles are in {crawl_dir.path}", interrupted=True)
             raise
-        except (CrawlError, LinkError) as exc:
+        except (CrawlError, StartError, LinkError) as exc:
             live.stopped(f"stopped: {exc}")
             raise
         live.stopped(f"done: {len(summary['runs'])} runs in {crawl_dir.path}", summary=None)
@@ -427,13 +435,17 @@ def _crawl(link, source, crawl_dir: CrawlDir, gaits, on_run, on_cycle, live, pla
             last_end = None  # the time between runs (the learning, the hand) is not a gap between cycles
             where = f"--mocap {getattr(source, 'name', '?')}, before run {run}"
             pose = source.pose(link).finite(where)
-            if not cycles and crawl_dir.run_start(run) is None:
+            if not any(c["phase"] == "path" for c in cycles):
+                # the run has not begun its path: the start pose first (again after a resume: it asks nothing
+                # of a robot already there, and sees one that was moved meanwhile)
+                how, saved = settings.get("start", "walk"), crawl_dir.run_start(run)
                 placed = 0
-                if run > 1 and settings.get("start", "walk") == "hand":
+                if run > 1 and how == "hand":
                     pose, placed = put_back(lambda where=where: source.pose(link).finite(where), place, run, start,
                                             start_heading, pose)  # fmt: skip
-                crawl_dir.save_run_start(run, {"how": settings.get("start", "walk"), "placements": placed,
-                                               "pose": pose.to_dict()})  # fmt: skip
+                if saved is None or placed or saved.get("how") != how:
+                    crawl_dir.save_run_start(run, {"how": how, "placements": placed + (saved or {}).get("placements", 0),
+                                                   "pose": pose.to_dict()})  # fmt: skip
             if not any(c["phase"] == "path" for c in cycles):
                 # back to the start first (not part of the run's figures)
                 back = FloorPath("return", np.array([pose.xy, start])) if run > 1 else None
