@@ -389,12 +389,15 @@
   }
 
   // ---------------------------------------------------------------- rendering, at most 5 times a second
-  var dirty = {}, pending = false, lastDraw = 0;
+  // (twice a second when a beat only moves the elapsed-time line and the status: the page's drawing shares the
+  // lab PC's CPUs with the run, and on emu:// with the emulated firmware)
+  var dirty = {}, pending = false, lastDraw = 0, BUSY_MS = 200, QUIET_MS = 500;
   function mark(keys) {
     keys.forEach(function (k) { dirty[k] = true; });
     if (pending) return;
     pending = true;
-    setTimeout(render, Math.max(0, 200 - (Date.now() - lastDraw)));
+    var quiet = Object.keys(dirty).every(function (k) { return k === "status" || k === "cursor"; });
+    setTimeout(render, Math.max(0, (quiet ? QUIET_MS : BUSY_MS) - (Date.now() - lastDraw)));
   }
   function render() {
     pending = false;
