@@ -20,7 +20,11 @@ browser's rendering shares the host's CPUs).  Goal: the live view adds at most
 
 With ``--hogs N``, N processes spin a CPU each beside the whole bench (the loaded machine of the goal).
 
-Run:  python bench/learn_overhead.py [--trials 5] [--no-emulator] [--live] [--hogs 2]
+With ``--rounds R`` the modes are played in turn R times (off, served, browser, off, …), each row's median
+pools all its trials, and each round's difference is printed too: beside CPU hogs one round of 5 trials
+varied by ±0.05 s from run to run, the size of the goal.
+
+Run:  python bench/learn_overhead.py [--trials 5] [--no-emulator] [--live] [--hogs 2] [--rounds 3]
 """
 
 from __future__ import annotations
@@ -129,6 +133,12 @@ def main() -> None:
     parser.add_argument("--no-emulator", action="store_true")
     parser.add_argument("--live", action="store_true", help="also with the live view served, and a browser on it")
     parser.add_argument("--hogs", type=int, default=0, help="CPU hogs running beside it all (a loaded machine)")
+    parser.add_argument(
+        "--rounds",
+        type=int,
+        default=1,
+        help="play the modes in turn this many times; the medians pool every round's trials",
+    )
     args = parser.parse_args()
     with hogs(args.hogs):
         if args.hogs:
@@ -150,14 +160,29 @@ def run(args) -> None:
             modes = modes[:2]
     print(f"{'target':<52} {'knots':>6} {'median s':>9} {'max s':>7}  (goal ≤ 0.5 s; --live: ≤ +0.05 s)")
     for url, speed, label in targets:
-        base = None
+        pooled: dict[str, list[float]] = {mode: [] for mode, _ in modes}
+        diffs: dict[str, list[float]] = {mode: [] for mode, _ in modes}
+        for r in range(args.rounds):  # the modes in turn, round after round: a load that drifts hits them alike
+            medians = {}
+            for mode, _tag in modes:
+                over, knots = measure(url, speed, args.trials, mode)
+                pooled[mode] += over
+                medians[mode] = statistics.median(over)
+            for mode, _tag in modes:
+                diffs[mode].append(medians[mode] - medians["off"])
+            if args.rounds > 1:
+                print(f"  round {r + 1}: " + ", ".join(f"{m} {v:.3f} s" for m, v in medians.items()), flush=True)
+        base = statistics.median(pooled["off"])
         for mode, tag in modes:
-            over, knots = measure(url, speed, args.trials, mode)
-            median = statistics.median(over)
-            base = median if base is None else base
-            more = "" if mode == "off" else f"  ({median - base:+.3f} s)"
-            print(f"{(label + tag) if mode == 'off' else tag:<52} {knots:>6} {median:>9.3f} {max(over):>7.3f}{more}",
-                  flush=True)  # fmt: skip
+            median = statistics.median(pooled[mode])
+            more = ""
+            if mode != "off":
+                more = f"  ({median - base:+.3f} s"
+                if args.rounds > 1:
+                    more += f"; by round {', '.join(f'{d:+.3f}' for d in diffs[mode])}"
+                more += ")"
+            print(f"{(label + tag) if mode == 'off' else tag:<52} {knots:>6} {median:>9.3f} "
+                  f"{max(pooled[mode]):>7.3f}{more}", flush=True)  # fmt: skip
 
 
 if __name__ == "__main__":
