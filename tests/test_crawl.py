@@ -509,13 +509,17 @@ def test_the_live_view_shows_each_cycle_and_its_abort_stops_the_crawl_as_ctrl_c(
     assert hub.state["header"]["kind"] == "crawl" and hub.state["stop"]["interrupted"]
     saved = sorted(p.name for p in (cdir.path / "runs" / "01" / "cycles").glob("*.json"))
     assert saved[:2] == ["0001.json", "0002.json"]
-    # each cycle reads uploading, armed, playing on the page, each after the device's reply; the last, aborted
-    states = []
+    # each cycle reads uploading, armed, playing on the page, each after the device's reply; the cycle Abort
+    # came in (if it came while one was under way, not between two) reads aborted
+    states, started, ended = [], 0, 0
     while not client.queue.empty():
         m = json.loads(client.queue.get_nowait())
         states += ["uploading"] if m["kind"] == "trial" else [m["phase"]] if m["kind"] == "phase" else []
-    assert states[:6] == ["uploading", "armed", "playing"] * 2
-    assert hub.state["trial"]["status"] == "aborted"
+        started += m["kind"] == "trial"
+        ended += m["kind"] == "trial_end"
+    assert states[: 3 * ended] == ["uploading", "armed", "playing"] * ended and ended >= 2
+    last = hub.state["trial"]["status"]
+    assert last == ("aborted" if started > ended else rows[-1]["status"]), (started, ended, last)
 
 
 @pytest.mark.slow
