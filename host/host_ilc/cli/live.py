@@ -59,28 +59,34 @@ def abortable_ask(hub, ask=input):
         return ask
 
     def prompt(text: str) -> str:
-        import select
-
         print(text, end="", flush=True)
-        while True:
-            hub.check_abort()
-            ready, _w, _x = select.select([sys.stdin], [], [], 0.2)
-            if ready:
-                return sys.stdin.readline()
+        return _read_line(sys.stdin, hub)
 
     return prompt
 
 
+def _read_line(stdin, hub) -> str:
+    """The next line on ``stdin`` ("" at its end), polled so that the live view's Abort (``hub``, may be None)
+    ends the wait as Ctrl-C does."""
+    import select
+
+    while True:
+        if hub is not None:
+            hub.check_abort()
+        if select.select([stdin], [], [], 0.2)[0]:
+            return stdin.readline()
+
+
 def hand(source, link, hub, settings: dict | None = None, stdin=None):
-    """Who puts the robot back before a run (``--start hand``): the simulated hand of a ``sim://`` or ``emu://``
-    pose source, else the person at the robot, asked on the terminal (on stderr: stdout may be ``--json``'s);
-    None without one, which a crawl whose ``settings`` need it (``start`` hand, more than one run) refuses
-    before it plays anything."""
+    """Who puts the robot back before a run (``--start hand``): the person at the robot, asked on the terminal
+    (on stderr: stdout may be ``--json``'s); None for a pose source with a simulated hand of its own
+    (``sim://``, ``emu://``: ``crawl`` uses its ``place``) or without a terminal, which a crawl whose
+    ``settings`` need it (``start`` hand, more than one run) refuses before it plays anything."""
     from host_ilc.errors import HostILCError
 
     stdin = stdin or sys.stdin
     if hasattr(source, "place"):
-        return lambda p: source.place(link, p.xy, p.heading)
+        return None  # crawl() puts it back with source.place
     if not stdin.isatty():
         if settings and settings.get("start") == "hand" and settings.get("runs", 1) > 1:
             raise HostILCError(
@@ -91,25 +97,18 @@ def hand(source, link, hub, settings: dict | None = None, stdin=None):
         return None
 
     def person(p) -> None:
-        import select
-
         text = f"run {p.run}: put the robot back at its start: {p.describe()}"
         if hub is not None:  # the page says what the terminal waits for
             hub.banner("info", f"{text}; the terminal waits for Enter")
         print(f"{text}. Press Enter when it is there ", end="", file=sys.stderr, flush=True)
         try:
-            while True:
-                if hub is not None:
-                    hub.check_abort()  # Abort on the page ends the wait, as Ctrl-C does
-                if select.select([stdin], [], [], 0.2)[0]:
-                    if stdin.readline() == "":
-                        from host_ilc.lab.crawl_start import StartError
+            if _read_line(stdin, hub) == "":
+                from host_ilc.lab.crawl_start import StartError
 
-                        raise StartError(
-                            f"run {p.run}: stdin closed while waiting for the robot to be put back at its start; "
-                            "continue with --resume (in a terminal), or with --resume --start walk"
-                        )
-                    return
+                raise StartError(
+                    f"run {p.run}: stdin closed while waiting for the robot to be put back at its start; "
+                    "continue with --resume (in a terminal), or with --resume --start walk"
+                )
         finally:
             if hub is not None:
                 hub.banner(None)

@@ -33,12 +33,12 @@ from pathlib import Path
 import numpy as np
 
 from host_ilc.atomic import write_csv, write_text
-from host_ilc.device.link import DeviceError, DeviceReset, DeviceTimeout, LinkError
+from host_ilc.device.link import DeviceTimeout, LinkError
 from host_ilc.errors import HostILCError
 from host_ilc.lab.crawl_start import StartError, heading_offset_deg, put_back
 from host_ilc.lab.paths import FloorPath
 from host_ilc.lab.rundir import lock_dir, read_csv
-from host_ilc.lab.trial import TrialClock, arm_ahead
+from host_ilc.lab.trial import TrialClock, abort_quietly, arm_ahead
 from host_ilc.learning.stepping import FOLLOW_SLACK, FOLLOW_TIE, Step, StepModel, choose, update_offsets
 from host_ilc.measurement.pose import Pose
 from host_ilc.protocol.spec import DoneReason
@@ -495,10 +495,7 @@ def _crawl(link, source, crawl_dir: CrawlDir, gaits, on_run, on_cycle, live, pla
             if on_run:
                 on_run(run, figures)
     except KeyboardInterrupt:
-        try:
-            link.abort()
-        except (DeviceReset, DeviceError, DeviceTimeout, LinkError, OSError):
-            pass
+        abort_quietly(link)
         raise CrawlInterrupted("stopped by Ctrl-C: the device aborted (output zero, feet off)") from None
     return write_summary(crawl_dir)
 

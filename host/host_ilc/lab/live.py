@@ -372,7 +372,6 @@ class TrialWatch:
         self._tau = -math.inf
         self._seen: set = set()
         self._at = -math.inf
-        self.phases: list[str] = []  # the states published (run_trial's on_phase)
         self._fit = None
         self.streamed = 0  # frames published while the trial played
 
@@ -404,7 +403,6 @@ class TrialWatch:
 
     def phase(self, name: str) -> None:
         """``on_phase`` for :func:`~host_ilc.lab.trial.run_trial`: the trial armed, then playing."""
-        self.phases.append(name)
         self.hub.trial_phase(name)
 
     def _events(self, frames) -> None:
