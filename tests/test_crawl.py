@@ -194,9 +194,12 @@ def test_the_simulated_device_walks_as_the_model_says_it_should():
     masks = masks_at(run.x.size, events, pb.steps)
     masks[slots.size :] = 0
     model = integrate(run.x, masks, params, (before.x, before.y, before.heading))
+    # the pose after a cycle is the camera's first frame at or after its last knot (the same frame however late
+    # the host asks): here the last knot's own (3 s, a frame of the 120 Hz grid)
+    last_knot = slots.size - 1
     assert after.truth is not None
-    assert after.truth.x == pytest.approx(model.final[0], abs=1e-12)
-    assert after.truth.y == pytest.approx(model.final[1], abs=1e-12)
+    assert after.truth.x == pytest.approx(model.x[last_knot], abs=1e-12)
+    assert after.truth.y == pytest.approx(model.y[last_knot], abs=1e-12)
     assert np.hypot(after.x - before.x, after.y - before.y) > 0.01  # it did walk
 
 

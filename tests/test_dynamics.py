@@ -13,7 +13,7 @@ import pytest
 
 from conftest import sim_device_pty
 from host_ilc.device.link import Link
-from host_ilc.device.simdevice.device import MOCAP_POST_ROLL_S, SimConfig, SimDevice
+from host_ilc.device.simdevice.device import MOCAP_POST_ROLL_S, MOCAP_PRE_ROLL_S, SimConfig, SimDevice
 from host_ilc.device.simdevice.protocol_sim import SimURLError, parse_url
 from host_ilc.errors import HostILCError, ParameterError
 from host_ilc.robot.dynamics import (
@@ -454,21 +454,25 @@ def arm(dev: SimDevice, codes: np.ndarray, start: float, armed: float):
 
 def test_sim_url_robot_plays_the_dynamics_and_keeps_its_state():
     spec = str(ROBOTS / "carried-creep.toml")
-    dev = device_with(spec)
     codes = np.round(600 * np.sin(np.linspace(0, np.pi, 51)) ** 2).astype(int)
     own = load_dynamics(spec, P)
-    steps = dev.config.output_rate_hz // dev.config.knot_rate_hz
-    first = arm(dev, codes, 10.0, 10.0)
-    x1, s1 = own.trial(slot_volts(dev, codes), 1e-3, math.inf, own.initial_state())
-    assert np.array_equal(dev.mocap.truth_at_knots, x1[::steps][: codes.size])
-    first.started_sent = True
-    dev._finish(first.end_host, 0)  # played to its end
-    end = 10.0 + (x1.size) * 1e-3  # the previous run's end, its post-roll included
-    dev.boot(12.0, 1)  # a reset of the UNO does not reset the robot
-    arm(dev, codes, 15.0, 14.5)
-    x2, _ = own.trial(slot_volts(dev, codes), 1e-3, 15.0 - end, s1)
-    assert np.allclose(dev.mocap.truth_at_knots, x2[::steps][: codes.size], atol=1e-12, rtol=0)
-    assert x2[0] > 0.005  # the second trial starts where the creep left it, not at rest
+    truths = []
+    for late in (0.0, 30.0):  # the host arms the second trial when it is ready: its load must not matter
+        dev = device_with(spec)
+        steps = dev.config.output_rate_hz // dev.config.knot_rate_hz
+        first = arm(dev, codes, 10.0, 10.0)
+        x1, s1 = own.trial(slot_volts(dev, codes), 1e-3, math.inf, own.initial_state())
+        assert np.array_equal(dev.mocap.truth_at_knots, x1[::steps][: codes.size])
+        first.started_sent = True
+        dev._finish(first.end_host, 0)  # played to its end
+        dev.boot(12.0 + late, 1)  # a reset of the UNO does not reset the robot
+        dev.lab_rest(2.5)  # the host rests 2.5 s on purpose (--rest): the robot rests the gap and that, in lab time
+        arm(dev, codes, 15.0 + late, 14.5 + late)
+        x2, _ = own.trial(slot_volts(dev, codes), 1e-3, dev.config.gap_s + 2.5, s1)
+        assert np.allclose(dev.mocap.truth_at_knots, x2[::steps][: codes.size], atol=1e-12, rtol=0)
+        assert x2[0] > 0.005  # the second trial starts where the creep left it, not at rest
+        truths.append(dev.mocap.truth_at_knots)
+    assert np.array_equal(*truths)
 
 
 def test_the_camera_films_a_pre_roll_from_arm_and_the_robot_at_rest_between_trials():
@@ -476,16 +480,22 @@ def test_the_camera_films_a_pre_roll_from_arm_and_the_robot_at_rest_between_tria
     dev = device_with(spec, mocap_noise_cm="0.001", seed="5")
     codes = np.full(126, 650)  # 5 s at 3.2 kV; the post-roll drops to 0 V, and the robot slides back resting
     arm(dev, codes, 10.0, 10.0)
+    dev.trial = None  # played (what _finish leaves)
     end_run = dev._robot.free_host
-    # between trials: the camera goes on filming on its grid; the robot rests, relaxing
-    now = end_run + 0.5
+    gap = dev.config.gap_s
+    # between trials: the camera films on its grid in lab time, the trial's end plus the gap and the waits
+    assert dev.lab_time(end_run + 99.0) == pytest.approx(end_run + gap)  # the host's clock does not matter
+    dev.lab_rest(0.5)  # a settle poll, or --rest
+    now = dev.lab_time(end_run + 99.0)
+    assert now == pytest.approx(end_run + gap + 0.5)
     t_frame, measured, true = dev.mocap.latest_x(now)
     assert now - 1 / 120 < t_frame <= now and true == dev.rest_displacement(t_frame)
     assert measured != true and abs(measured - true) < 0.01  # the camera's noise
     assert dev.mocap.latest_x(now) == (t_frame, measured, true)  # the same frame: the same noise
     assert dev.rest_displacement(end_run) > dev.rest_displacement(end_run + 1.0) + 0.005  # it settles
     assert dev.rest_displacement(end_run - 1.0) == pytest.approx(dev._robot.x[-1000 - 1], abs=1e-4)  # in the run
-    # the next trial is armed 0.4 s ahead: frames from ARM on, before the sync, show the robot resting
+    # the next trial is armed 0.4 s ahead: the stream's frames from ARM on, before the sync, show the robot resting
+    rest_s = gap + 0.5
     arm(dev, codes, 14.0, 13.6)
     _n, t, x = dev.mocap.frames(20.0)
     sync = dev.mocap.sync_times[-1]
@@ -494,16 +504,42 @@ def test_the_camera_films_a_pre_roll_from_arm_and_the_robot_at_rest_between_tria
     assert t[0] >= 13.6 and np.allclose(np.diff(t[: pre.sum() + 1]), 1 / 120)
     true_pre = dev.mocap._true[pre]
     own = load_dynamics(spec, P)
-    expect = [own.rest_displacement(dev._robot.before.state, r) for r in (t[pre] - end_run)]
+    expect = [own.rest_displacement(dev._robot.before.state, rest_s + r) for r in (t[pre] - sync)]
     assert true_pre == pytest.approx(expect, abs=1e-9)
     assert np.abs(x[pre] - true_pre).max() < 0.005 and np.any(x[pre] != true_pre)  # with the camera's noise
     assert true_pre[-1] > 0.005  # not at 0: where the creep left it
     assert dev.mocap.truth_at_knots[0] == pytest.approx(true_pre[-1], abs=1e-3)  # knot 0 goes on from there
+    # the record the in-process source reads: MOCAP_PRE_ROLL_S before knot 0 on the device's timebase, the same
+    # frames as the stream's where both have them
+    rec = dev.mocap.record
+    rec_pre = rec["t"] < 0
+    assert rec_pre.sum() == round(MOCAP_PRE_ROLL_S * 120) and rec["t"][0] == pytest.approx(-MOCAP_PRE_ROLL_S)
+    assert np.array_equal(rec["x"][rec_pre][-48:], x[pre]) and np.array_equal(rec["x"][rec_pre.sum() :], x[~pre])
     # a robot at rest from the start: the pre-roll shows 0, and the sync is where the trial's frames begin
     dev0 = device_with(None)
     arm(dev0, codes, 5.0, 4.75)
     _n, t0, x0 = dev0.mocap.frames(10.0)
     assert (t0 < dev0.mocap.sync_times[-1] - 1e-9).sum() == 30 and np.all(x0[:30] == 0.0)
+
+
+def test_the_camera_noise_and_the_rest_do_not_depend_on_when_the_host_arms():
+    """A seeded device films the same frames whatever the host's timing: the noise is drawn from (seed, trial,
+    frame), the rest is lab time."""
+    spec = str(ROBOTS / "carried-creep.toml")
+    codes = np.full(76, 640)
+    records = []
+    for armed_ahead, late in ((0.05, 0.0), (0.6, 7.3)):
+        dev = device_with(spec, mocap_noise_cm="0.002", seed="3")
+        for n in range(2):
+            start = 10.0 + 20.0 * n + late * n
+            trial = arm(dev, codes, start, start - armed_ahead)
+            trial.started_sent = True
+            dev._finish(trial.end_host, 0)
+        records.append(dev.mocap.record)
+    assert all(np.array_equal(records[0][k], records[1][k]) for k in ("t", "x", "true"))
+    other = device_with(spec, mocap_noise_cm="0.002", seed="4")
+    arm(other, codes, 10.0, 9.9)
+    assert not np.array_equal(other.mocap.record["x"], records[0]["x"])  # another seed, other noise
 
 
 def test_a_trial_cut_short_leaves_the_robot_where_the_voltage_dropped():

@@ -70,7 +70,7 @@ def test_learn_in_a_terminal_shows_where_the_run_is(tmp_path):
     rests = [int(m.group(1)) for s in states if (m := re.search(r"resting, (\d+) s to go", s))]
     assert rests and rests[0] >= rests[-1]
     # one line per trial, then what the numbers mean
-    lines = [s for s in states if re.match(r"ITN [01]/1  MAER +\d+\.\d{3} % \(true +\d+\.\d\d %\)  Vmax +\d+  "
+    lines = [s for s in states if re.match(r"ITN [01]/1  MAER +\d+\.\d{3} % \(true +\d+\.\d{3} %\)  Vmax +\d+  "
                                           r"0 V +\d+  <Vmin +\d+/201$", s)]  # fmt: skip
     assert len(lines) == 2, states
     assert any(s.startswith("true MAER (without the camera's noise): final") for s in states)

@@ -83,19 +83,69 @@ def test_model_update_reaches_the_true_robots_floor_in_simulation(seed):
     assert all(np.all(it.volts <= PB.v_top + 1e-12) for it in res.iterations)
 
 
-def test_a_trial_worse_than_the_best_by_more_than_the_noise_halves_the_step():
+def test_the_learning_gain_takes_its_share_of_the_change_to_the_plan():
+    """``--gain``: the next table is the table just played moved by the gain's share towards the plan."""
     t, y_d = grid()
-    law = ModelUpdateLaw(P, DT, PB)
-    u0 = law.initial_input(y_d)
-    x0 = PB.at_knots(PB.play(PB.plant(P), PB.codes_of(np.sqrt(u0))).x)
-    u1 = law.update(u0, y_d - x0)
-    assert law.state.step == 1.0
-    bad = y_d - (x0 + 0.1 * np.sin(np.pi * t / 16.0))  # a much worse trial (well beyond its noise)
-    u2 = law.update(u1, bad)
-    assert maer(y_d, y_d - bad) > law.state.best_maer + 10
-    assert law.state.step == 0.5
-    assert np.array_equal(law.state.best_u, u0)  # the next input lies halfway from the best towards the new plan
-    assert np.all(np.minimum(u0, u2) >= 0) and np.max(u2) <= PB.v_top**2 + 1e-12
+    truth = P.replace(alpha=P.alpha * 1.1, beta=P.beta * 1.1)  # a stronger robot: the plan moves
+    tables = []
+    for gain in (1.0, 0.5):
+        law = ModelUpdateLaw(P, DT, PB, gain=gain)
+        u0 = law.initial_input(y_d)
+        x0 = PB.at_knots(PB.play(PB.plant(truth), PB.codes_of(np.sqrt(u0))).x)
+        tables.append((u0, law.update(u0, y_d - x0)))
+    (u0, full), (_, half) = tables
+    assert np.max(np.abs(full - u0)) > 0.1  # the plan moved
+    assert half == pytest.approx(u0 + 0.5 * (full - u0), abs=1e-9)
+    with pytest.raises(Exception, match="learning gain"):
+        ModelUpdateLaw(P, DT, PB, gain=1.5)
+
+
+def test_the_correction_is_left_out_for_noise_and_taken_whole_for_a_model_error():
+    """correction_share: noise alone (its squared size about its degrees of freedom) leaves no correction, not
+    even a share; an error that stands out of the noise is taken whole; the probability says which."""
+    from host_ilc.learning.laws.model_update import correction_share
+
+    rng = np.random.default_rng(7)
+    spread, dof = np.full(400, 1e-3), 32.0
+    shares = [correction_share(1e-3 * rng.standard_normal(400), spread, dof) for _ in range(50)]
+    assert all(share == 0.0 for share, _p in shares) and max(p for _s, p in shares) < 0.5
+    error = 3e-3 * np.sin(np.linspace(0, np.pi, 400))  # three times the noise's deviation
+    share, p = correction_share(error + 1e-3 * rng.standard_normal(400), spread, dof)
+    assert share == 1.0 and p > 0.99
+    assert correction_share(np.zeros(400), np.zeros(400), dof) == (0.0, 0.0)  # noise-free and nothing to correct
+    assert correction_share(error, np.zeros(400), dof) == (1.0, 1.0)  # noise-free: the correction is exact
+
+
+def test_the_plant_file_is_kept_while_the_data_cannot_tell_it_from_the_fit():
+    """plant_file_odds: the Bayes factor of the fit against the plant file, with the prior's Occam factor: a fit
+    that gains only the χ² noise gives it (about p/2 for p parameters) keeps the plant file; one that explains
+    the data far better does not."""
+    from host_ilc.learning.laws.model_update import plant_file_odds
+
+    info = np.eye(8) * (0.05**2) * 500  # each log-parameter seen by 500 samples of 0.05 cm sensitivity
+    sigma = 0.002
+    assert plant_file_odds(108.0, 100.0, 0.5, info, sigma, 0.2) < 0.01  # χ² gain 8: noise's
+    assert plant_file_odds(800.0, 100.0, 2.0, info, sigma, 0.2) > 0.99  # a gain no noise gives
+    assert plant_file_odds(1.0, 0.0, 0.0, info, 0.0, 0.2) == 1.0  # noise-free: any difference decides
+
+
+def test_the_drift_and_the_trials_weights_follow_from_the_residuals():
+    """random_walk: zero for noise alone, the step variance for a random walk; kalman_gain and trial_weights:
+    a fixed robot's trials weigh alike (its gain 1/n), a drifting one's newest weighs most."""
+    from host_ilc.learning.laws.model_update import kalman_gain, random_walk, trial_weights
+
+    rng = np.random.default_rng(3)
+    unit, n = 1e-3, 2000
+    noise = unit * rng.standard_normal((6, n))
+    assert random_walk(noise, unit) < 0.2
+    walk = np.cumsum(2.0 * unit * rng.standard_normal((6, n)), axis=0)  # a random walk of variance 4 a trial
+    assert random_walk(walk + noise, unit) == pytest.approx(4.0, rel=0.25)
+    assert random_walk(np.zeros((3, n)), 0.0) == 0.0 and random_walk(walk, 0.0) == float("inf")
+    assert kalman_gain(0.0, 5) == pytest.approx(0.2) and kalman_gain(float("inf"), 5) == 1.0
+    assert kalman_gain(4.0, 8) == pytest.approx((np.sqrt(32.0) - 4.0) / 2.0)
+    assert np.array_equal(trial_weights(5, 0.2), np.ones(5))
+    w = trial_weights(4, 0.75)
+    assert w[-1] == 1.0 and w == pytest.approx([0.25**3, 0.25**2, 0.25, 1.0])
 
 
 def test_model_update_has_no_lifted_form_and_says_so():
@@ -130,26 +180,6 @@ def test_learn_with_model_update_prints_the_floor_and_resumes(tmp_path, capsys):
     assert summary["trials_played"] == 3 + summary["trials_failed"]
 
 
-def test_evidence_is_one_for_noise_and_grows_with_a_repeating_model_error():
-    from host_ilc.learning.filters import qfilter
-    from host_ilc.learning.laws.model_update import evidence
-
-    rng = np.random.default_rng(5)
-    law = ModelUpdateLaw(P, DT, PB)
-    gain = law.noise_gain
-
-    def smooth(x):
-        return qfilter(x, 1.0, DT)
-
-    t, _ = grid(20.0)
-    noise_only = [0.002 * rng.standard_normal(t.size) for _ in range(3)]
-    assert 0.5 < evidence(noise_only, 0.002, smooth, gain) < 1.6
-    error = 0.002 * np.sin(np.pi * t / 20.0)  # a model error as large as the noise, the same in every trial
-    biased = [error + 0.002 * rng.standard_normal(t.size) for _ in range(3)]
-    assert evidence(biased, 0.002, smooth, gain) > 5
-    assert evidence([np.zeros(t.size)], 0.0, smooth, gain) == 0.0
-
-
 def test_a_right_model_is_not_pulled_around_by_noise():
     """The nominal robot, noisy trials: the law keeps playing at the floor (the refits barely move the model)."""
     t, y_d = grid()
@@ -157,7 +187,7 @@ def test_a_right_model_is_not_pulled_around_by_noise():
     res = simulate(P, law, t, y_d, 3, model="voltage", noise_cm=0.005)
     floor = bi.best_input(P, y_d, PB).maer
     assert max(res.maer) <= 1.05 * floor
-    assert max(h["refit_weight"] for h in law.state.history) < 0.6  # noise alone moves the model little, if at all
+    assert max(h["p_changed"] for h in law.state.history) < 0.5  # noise alone does not move it off the plant file
 
 
 def test_identify_estimates_zeta_from_the_return_phases_of_a_learn_run(tmp_path, capsys):

@@ -37,11 +37,19 @@ def test_compiled_and_python_loops_agree_bit_for_bit(seed, dt):
         plant = VoltagePlant(params, dt, require_drivable=False)
         for volts in volts_sequences(rng, 4000 if dt < 1e-2 else 300):
             v = np.clip(np.nan_to_num(volts, nan=0.0), 0.0, params.v_max)
-            fast, slow = plant.run(volts), plant._run_python(v)
+            fast, (slow, end) = plant.run(volts), plant._run_python(v, plant.rest())
             for name in ("x", "xdot", "volts", "force", "stuck"):
                 a, b = getattr(fast, name), getattr(slow, name)
                 assert a.dtype == b.dtype and np.array_equal(a, b), (params.label, name)
             exercised.append(bool(np.any(slow.stuck) and np.any(~slow.stuck)))
+            # a run split in two, the second from the first's end state, is the same run, in both loops
+            cut = v.size // 3
+            for loop in (plant.run_from, plant._run_python):
+                head, mid = loop(v[:cut], plant.rest())
+                tail, end_split = loop(v[cut:], mid)
+                assert np.array_equal(np.concatenate([head.x, tail.x]), fast.x), params.label
+                assert np.array_equal(np.concatenate([head.stuck, tail.stuck]), fast.stuck)
+                assert end_split == end
     assert any(exercised)  # the cases reach both sticking and sliding
 
 

@@ -218,7 +218,7 @@ def test_the_probe_trial_identifies_an_unseen_robot_before_itn_0_and_resumes(tmp
         assert (run_dir / "probe").is_dir() == (choice == "probe")
     text = capsys.readouterr().out
     assert "probe trial recorded (20 s: sweep, 6 s at 0 V, feet off; in the run's probe/)" in text
-    assert "ITN 0 plays its best table" in text
+    assert "ITN 0 plays the best table on the estimate" in text and "the robot is not the plant file" in text
     # on S the floor is a code step (0.04 %); the plant file's table misses this robot by tens of percent
     floor = bi.best_input(DEAParams.from_toml(truth), y_d, PB).maer
     assert true0["optimum"] > 10 and true0["probe"] < 0.1 * true0["optimum"], (true0, floor)

@@ -4,7 +4,8 @@ The README's first command (``learn`` on the simulated robot) is run as written,
 added (as the README says). Its standard output replaces the block under "What the main command shows", and
 the time ``learn`` took replaces the text between the ``<!-- readme-duration -->`` markers of the first
 paragraph, with this machine's core count and load, so that neither is ever typed by hand.
-``tests/test_readme_transcript.py`` checks that the block has the shape of what ``learn`` prints today.
+``tests/test_readme_transcript.py`` checks that the block is what ``learn`` prints today, to the digit (a seeded
+simulation is the same run every time).
 
 Run from the checkout, with the package installed:  python tools/readme_transcript.py [--check]
 (``--check``: run and compare, write nothing.)

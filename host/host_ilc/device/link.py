@@ -25,6 +25,7 @@ import stat
 import time
 import urllib.parse
 import zlib
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -605,6 +606,16 @@ class Link:
                         out_s = back_s = 0.0
                     return PingSample(t_send + out_s, reply.device_time_us, t_recv - back_s)
         raise DeviceTimeout("no reply to PING; check the USB cable and the firmware")
+
+    def lab_clock(self) -> tuple[Callable[[], float], Callable[[float], None]]:
+        """``(clock, sleep)`` for the host's deliberate waits between trials (``--rest``, the settle wait): the
+        host's own (:attr:`clock`, :func:`time.sleep`) on a real port; on a simulated device (``sim://``), its
+        lab time, in which only these waits rest the robot between trials, so that the host's own work and its
+        machine's load do not reach the simulation (:mod:`host_ilc.device.simdevice.device`)."""
+        sim = getattr(self.port, "sim", None)
+        if sim is not None and hasattr(sim, "lab_sleep"):
+            return sim.lab_time, sim.lab_sleep
+        return self.clock, time.sleep
 
     def sync(self, seconds: float = 1.0, rate_hz: float = 50.0, clock_sync=None):
         """Ping for ``seconds`` at ``rate_hz`` and fit offset and drift (see :mod:`host_ilc.device.clocksync`)."""

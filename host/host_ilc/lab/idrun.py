@@ -20,6 +20,7 @@ from host_ilc._version import __version__
 from host_ilc.lab.excitation import Excitation
 from host_ilc.lab.quantise import quantise
 from host_ilc.lab.rundir import RunDir
+from host_ilc.lab.settle import rest
 from host_ilc.lab.trial import TrialClock, run_trial
 from host_ilc.learning.identify import IdentificationError, Record
 
@@ -65,13 +66,14 @@ def _play_signals(link, config, signals, source, run: RunDir, say, rest_s, v_max
     done = []
     for number, (role, exc) in enumerate(signals):
         if number and rest_s > 0:
-            end = time.monotonic() + rest_s
-            while (left := end - time.monotonic()) > 0:
+
+            def show(done, number=number):
                 if live is not None:
-                    live.status("resting", itn=number, last_itn=len(signals) - 1, attempt=0, elapsed_s=rest_s - left,
+                    live.status("resting", itn=number, last_itn=len(signals) - 1, attempt=0, elapsed_s=done,
                                 duration_s=rest_s, eta_s=None)  # fmt: skip
                     live.check_abort()
-                time.sleep(min(0.2, left))
+
+            rest(link, rest_s, 0.2, show)
         if exc.t.size > config.lut_capacity:
             raise IdentificationError(
                 f"excitation {exc.name} needs {exc.t.size} knots; the device holds {config.lut_capacity}: shorten it "

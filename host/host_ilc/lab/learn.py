@@ -32,7 +32,7 @@ from host_ilc.lab.plausible import implausible
 from host_ilc.lab.quantise import quantise
 from host_ilc.lab.reach import predict_floor
 from host_ilc.lab.rundir import RunDir, RunDirError, trial_dir_name
-from host_ilc.lab.settle import DEFAULT_TIMEOUT_S, DEFAULT_TOL_CM, not_at_rest, preroll_offset, wait_for_rest
+from host_ilc.lab.settle import DEFAULT_TIMEOUT_S, DEFAULT_TOL_CM, not_at_rest, preroll_offset, rest, wait_for_rest
 from host_ilc.lab.trial import TrialClock, TrialResult, run_trial
 from host_ilc.learning.best_input import BestInput
 from host_ilc.learning.laws import make_law
@@ -336,6 +336,7 @@ def replay(plan: Plan, run: RunDir) -> Progress:
                 )
             prog.u, prog.state = _advance(plan, prog.u, saved.e, saved.y)
             _check_target(plan, prog, saved.maer, saved.iteration)
+        _note_best(plan, prog)
     prog.failures_in_row = 0  # a resumed run gets its full allowance of failures again
     return prog
 
@@ -549,7 +550,7 @@ def summary(plan: Plan, prog: Progress, stop: str, identified: BestInput | None 
     (its update's shorter solve, while the run goes on); else the nominal plant's.  The nominal floor is kept
     beside it (``floor_nominal_maer``)."""
     ok = [r for r in prog.rows if r["status"] == "ok"]
-    best = min(ok, key=lambda r: r["maer"], default=None)
+    best, basis = best_row(plan, ok)
     floor = _floor(plan, ok, identified)
     return {
         "trajectory": plan.settings.trajectory,
@@ -565,6 +566,7 @@ def summary(plan: Plan, prog: Progress, stop: str, identified: BestInput | None 
         "final_maer": ok[-1]["maer"] if ok else None,
         "final_true_maer": ok[-1].get("true_maer") if ok else None,
         "best_itn": best["itn"] if best else None,
+        "best_basis": basis,
         "best_maer": best["maer"] if best else None,
         "best_true_maer": best.get("true_maer") if best else None,
         "final_clamp": ok[-1]["clamp"] if ok else None,
@@ -581,6 +583,36 @@ def summary(plan: Plan, prog: Progress, stop: str, identified: BestInput | None 
         "first_trial": plan.settings.first_trial,
         "stop": stop,
     }
+
+
+#: How a run's best ITN is chosen (the summary's ``best_basis``): never by one trial's measured MAER, which on a
+#: robot whose error is below the camera's noise is the noise's choice.
+BEST_BASES = {
+    "estimate": "the lowest MAER on the law's estimate of the robot (every trial's evidence, the noise averaged out)",
+    "denoised": "the lowest denoised MAER (each trial's error below 1 Hz: its camera noise filtered out)",
+    "measured": "the lowest measured MAER (the trials carry no noise estimate)",
+}
+
+
+def best_row(plan: Plan, ok: list[dict]) -> tuple[dict | None, str | None]:
+    """The best of the ok rows and how it was chosen (:data:`BEST_BASES`): the table a law that estimates the
+    robot (model-update) rates best on its estimate, else the lowest denoised MAER, else the lowest measured."""
+    if not ok:
+        return None, None
+    itn = getattr(getattr(plan.law, "state", None), "best_itn", None)
+    by_itn = {r["itn"]: r for r in ok}
+    if itn in by_itn:
+        return by_itn[itn], "estimate"
+    if all(r.get("denoised_maer") is not None for r in ok):
+        return min(ok, key=lambda r: r["denoised_maer"]), "denoised"
+    return min(ok, key=lambda r: r["maer"]), "measured"
+
+
+def _note_best(plan: Plan, prog: Progress) -> None:
+    """The run's best ITN so far (:func:`best_row`) on the latest row, for the live view."""
+    best, basis = best_row(plan, [r for r in prog.rows if r["status"] == "ok"])
+    prog.rows[-1]["best_itn"] = None if best is None else best["itn"]
+    prog.rows[-1]["best_basis"] = basis
 
 
 def _floor(plan: Plan, ok: list[dict], identified: BestInput | None) -> dict:
@@ -704,7 +736,9 @@ def _probe_first(link, source, plan: Plan, run: RunDir, say, status, live) -> di
             run.write_summary(out)
             return out
     fitted = apply_probe(plan, probe)
-    say(f"probe fitted (the plant moved {fitted['weight']:.2f} of the way): ITN 0 plays its best table")
+    verdict = "not the plant file" if fitted["p_changed"] >= 0.5 else "the plant file"
+    say(f"probe fitted: the robot is {verdict} (P = {max(fitted['p_changed'], 1 - fitted['p_changed']):.2f});")
+    say("  ITN 0 plays the best table on the estimate:")
     say("  " + " ".join(f"{k} {v:.3g}" for k, v in fitted["params"].items()))
     return None
 
@@ -775,10 +809,7 @@ def _trials(link, source, plan: Plan, run: RunDir, prog: Progress, say, status, 
         t0 = cycle_start[0] = time.monotonic()
         if not first and s.rest_s > 0:
             say(f"resting {s.rest_s:g} s (creep recovery)")
-            end = t0 + s.rest_s
-            while (left := end - time.monotonic()) > 0:
-                show("resting", s.rest_s - left, s.rest_s)
-                time.sleep(min(1.0 if live is None else 0.2, left))
+            rest(link, s.rest_s, 1.0 if live is None else 0.2, lambda done: show("resting", done, s.rest_s))
         first = False
         if s.prompt:
             ask(f"ITN {prog.iteration}: reset the robot to its start, then press Enter ")
@@ -826,6 +857,7 @@ def _trials(link, source, plan: Plan, run: RunDir, prog: Progress, say, status, 
         name = save(run, plan, res, prog, prog.u, lut, score, clamp, true_score, extra)
         itn = prog.iteration
         row = _account(prog, res.status, score, res.reason, clamp, true_score, extra)
+        _note_best(plan, prog)
         if res.status == "ok":
             prog.u, prog.state = u_next, state_next
             _check_target(plan, prog, score, itn)
@@ -837,16 +869,14 @@ def _trials(link, source, plan: Plan, run: RunDir, prog: Progress, say, status, 
             res.durations["overhead_s"] = time.monotonic() - t_play - res.durations.get("play_s", 0.0)
             # beside the measured MAER: the true one where the source knows it (a simulation), else the denoised
             beside = (
-                f"(true {true_score:6.2f} %)"
+                f"(true {true_score:6.3f} %)"
                 if true_score is not None
                 else f"(denoised {extra['denoised_maer']:6.2f} %)"
             )
             say(f"{itn_label(itn, last)}  MAER {score:7.3f} % {beside}  {clamp_text(clamp)}")
-            if (check := prediction_text(plan.law)) is not None:  # what comes next on a line of its own (80 columns)
-                head, *nexts = check.split("; next: ")
-                say(" " * (len(str(last)) * 2 + 6) + head)
-                for part in nexts:
-                    say(" " * (len(str(last)) * 2 + 6) + "next: " + part)
+            if (check := prediction_text(plan.law)) is not None:  # under the ITN line, 80 columns
+                for line in check.splitlines():
+                    say(" " * (len(str(last)) * 2 + 6) + line)
             if extra.get("floor_maer") is not None:
                 say(" " * (len(str(last)) * 2 + 6) + floor_text(plan, extra["floor_maer"]))
         elif res.implausible:
@@ -903,8 +933,9 @@ def settle_first(link, source, s: LearnSettings, say, show=None) -> None:
     latest = getattr(source, "latest", None)
     if latest is None or s.settle_tol_cm <= 0:
         return
+    clock, sleep = link.lab_clock()  # a simulated device rests its robot only while the host waits on purpose
     settle = wait_for_rest(
-        lambda read=latest: read(link), time.monotonic, time.sleep, s.settle_tol_cm, s.settle_timeout_s,
+        lambda read=latest: read(link), clock, sleep, s.settle_tol_cm, s.settle_timeout_s,
         show=None if show is None else (lambda waited, _x: show(waited)),
     )  # fmt: skip
     where = "?" if settle["x_cm"] is None else f"{settle['x_cm']:+.4f}"
@@ -945,46 +976,41 @@ def refuse_off_rest(res: TrialResult, s: LearnSettings) -> None:
 
 
 def prediction_check(law) -> dict | None:
-    """How well a law that checks its model (model-update) predicted the trial it just learned from: the MAER
-    its model predicted for the table, the prediction ratio (the low-passed difference over the noise's: about
-    1 when the model explains the trial), and whether it found the robot changed; None for other laws."""
+    """What a law that estimates the robot (model-update) made of the trial it just learned from: the MAER its
+    estimate predicted for the table and how far off the trial was (the prediction ratio: the low-passed
+    difference over the noise's, about 1 when the estimate predicted the trial), the table's MAER on the estimate
+    now (``estimated_maer``: every trial's evidence, not this one's noise), the best table so far by that, the
+    drift the trials show and the newest trial's weight, the trials averaged, and the probabilities that the
+    robot is not the plant file and that the model misses something; None for other laws."""
     history = getattr(getattr(law, "state", None), "history", None)
     if not history or "prediction_ratio" not in history[-1]:
         return None
     h = history[-1]
-    return {
-        "predicted_maer": h["predicted_maer"],
-        "prediction_ratio": h["prediction_ratio"],
-        "explained": h["explained"],
-        "robot_changed": h["robot_changed"],
-        "trials_averaged": h["trials_averaged"],
-        "played_step": h["played_step"],
-        "model_free": bool(h.get("model_free", False)),
-    }
+    keys = ("predicted_maer", "prediction_ratio", "estimated_maer", "best_itn", "best_estimated_maer", "drift",
+            "gain", "trials_averaged", "p_changed", "p_correction")  # fmt: skip
+    return {k: h[k] for k in keys}
 
 
 def prediction_text(law) -> str | None:
-    """``model predicted 0.043 %; the trial is off by 1.1× the noise (explained)``, or None (see
-    :func:`prediction_check`)."""
+    """Two lines, ``model predicted 0.034 %; the trial is off by 1.0× the noise`` and ``estimate 0.034 % (plant
+    file; 8.0 trials averaged)``: the table's MAER on the estimate now, and what the estimate is (the plant file
+    or the fit, with a correction or not; trials averaged, or the newest's weight on a drifting robot), or None
+    (see :func:`prediction_check`)."""
     check = prediction_check(law)
     if check is None:
         return None
     ratio = check["prediction_ratio"]
     off = "∞" if math.isinf(ratio) else f"{ratio:.1f}"
-    if check["explained"]:
-        verdict = "explained"
-    elif check["robot_changed"]:
-        verdict = "not explained: the robot changed, the model learns from this trial on"
-    else:
-        verdict = "not explained: the model is refitted"
-    line = f"model predicted {check['predicted_maer']:.3f} %; the trial is off by {off}× the noise ({verdict})"
-    if check["model_free"]:
-        line += "; next: a model-free step (the model has not predicted the last trials)"
-    if check["played_step"] < 1.0:
-        line += "; next: " + (
-            "the best table again" if check["played_step"] == 0 else f"{check['played_step']:g} of the step"
-        )
-    return line
+    model = "fit" if check["p_changed"] >= 0.5 else "plant file"
+    if check["p_correction"] > 0.5:
+        model += " + correction"
+    how = f"{check['trials_averaged']:.1f} trials averaged"
+    if check["drift"] > 0 and check["gain"] > 1.0 / max(check["trials_averaged"], 1.0) + 1e-9:
+        how = f"drifting: newest weighs {check['gain']:.2f}"
+    return (
+        f"model predicted {check['predicted_maer']:.3f} %; the trial is off by {off}× the noise\n"
+        f"estimate {check['estimated_maer']:.3f} % ({model}; {how})"
+    )
 
 
 def clamp_text(clamp: dict | None) -> str:

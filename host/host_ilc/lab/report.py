@@ -101,7 +101,13 @@ class RunReport:
         return {"nominal": nominal, "identified": identified}
 
     def best_itn(self) -> int | None:
+        """The run's best ITN as its summary chose it (``best_basis``: the law's estimate, else the denoised
+        MAER), else, for a run made before the summary said, the lowest measured MAER."""
         by = self.maer_by_itn()
+        summary = self.summary()
+        itn = summary.get("best_itn")
+        if itn in by and summary.get("best_basis"):
+            return itn
         return min(by, key=by.get) if by else None
 
     def noise(self) -> dict:
@@ -185,7 +191,10 @@ class RunReport:
             if true:
                 lines.append("true %  " + "".join(f"{true[k]:>9.2f}" if k in true else " " * 9 for k in by))
             best = d["best_itn"]
-            lines.append(f"final ITN {max(by)}: {by[max(by)]:.3f} %, best ITN {best}: {by[best]:.3f} %")
+            basis = {"estimate": " (on the estimate)", "denoised": " (denoised)"}.get(
+                self.summary().get("best_basis"), ""
+            )
+            lines.append(f"final ITN {max(by)}: {by[max(by)]:.3f} %, best ITN{basis} {best}: {by[best]:.3f} %")
             if d["floor_identified"]:
                 lines.append(f"floor on the plant {d['floor_identified'][1]}: {d['floor_identified'][0]:.3f} %")
             if d["floor_nominal"]:
@@ -249,7 +258,10 @@ class RunReport:
         if itns:
             ax.semilogy(itns, values, "o-", ms=3, label="MAER (measured)")
             best = self.best_itn()
-            ax.semilogy([best], [by[best]], "*", ms=10, color="C3", label=f"best: ITN {best}, {by[best]:.2f} %")
+            basis = {"estimate": " (on the estimate)", "denoised": " (denoised)"}.get(
+                self.summary().get("best_basis"), ""
+            )
+            ax.semilogy([best], [by[best]], "*", ms=10, color="C3", label=f"best{basis}: ITN {best}, {by[best]:.2f} %")
             true = self.true_maer_by_itn()
             if true:
                 ks = sorted(true)

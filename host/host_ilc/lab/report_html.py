@@ -61,7 +61,10 @@ def run_data(path) -> dict:
     }
     rows, shown = [], []
     ok = [tr for tr in trials if tr.ok and tr.maer is not None]
-    best = min(ok, key=lambda tr: tr.maer) if ok else None
+    # the run's best as learn chose it (its summary's best_itn: the law's estimate, else the denoised MAER), else,
+    # for a run made before the summary said, the lowest measured MAER
+    named = [tr for tr in ok if summary.get("best_basis") and tr.iteration == summary.get("best_itn")]
+    best = named[0] if named else min(ok, key=lambda tr: tr.maer) if ok else None
     last_ok = ok[-1] if ok else None
     feet = [[int(k), int(m)] for k, m in gait.get("events", [])]
     for tr in trials:
@@ -73,6 +76,8 @@ def run_data(path) -> dict:
             "maer": tr.maer,
             "true_maer": tr.meta.get("true_maer"),
             "reason": tr.meta.get("reason"),
+            "best_itn": None if best is None else best.iteration,
+            "best_basis": summary.get("best_basis") if named else None,
         }
         if kind == "identify":
             row.update(role=tr.meta.get("role"), signal=tr.meta.get("signal"))

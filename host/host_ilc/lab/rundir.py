@@ -48,6 +48,22 @@ FORMAT = "host-ilc-run/2"
 #: Formats :meth:`RunDir.open` reads (a host-ilc 0.2 run, ``/1``, numbers its trials by playback: report reads it).
 READABLE = ("host-ilc-run/1", FORMAT)
 LOSSLESS = "%.17g"
+#: The fields of a run's JSON files (``learn`` and ``crawl``) that carry the host's clock: times and durations on
+#: it, the device's clock readings, the clock sync's fit, the command line.  A seeded simulation (``sim://``,
+#: ``emu://``) repeats every other field and every CSV to the last digit, whatever the machine's load
+#: (:func:`clock_free`; ``tests/test_reproducible.py``).
+CLOCK_FIELDS = frozenset({"clock", "durations", "created_unix", "command", "device_us", "start_us", "choose_s",
+                          "prepare_s", "gap_s", "gap_max_s", "gap_median_s", "waited_s"})  # fmt: skip
+
+
+def clock_free(value):
+    """``value`` (a run's parsed JSON) without its :data:`CLOCK_FIELDS` and the keys ending ``_host_s`` (host
+    clock times): what a seeded simulation repeats exactly."""
+    if isinstance(value, dict):
+        return {k: clock_free(v) for k, v in value.items() if k not in CLOCK_FIELDS and not k.endswith("_host_s")}
+    if isinstance(value, list):
+        return [clock_free(v) for v in value]
+    return value
 
 
 def lock_dir(path: Path, command: str, error: type[Exception]) -> int:

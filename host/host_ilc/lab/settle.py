@@ -13,7 +13,8 @@ checks, both against a tolerance on the displacement (cm, :data:`DEFAULT_TOL_CM`
   tolerance into a reason, and ``learn`` refuses that trial (nothing is learned from it; the same input
   plays again, and ``--resume`` continues).
 
-Pure functions but :func:`wait_for_rest`, whose clock, sleep and reading are given to it.
+Pure functions but :func:`wait_for_rest`, whose clock, sleep and reading are given to it, and :func:`rest`
+(``--rest``), which sleeps on a link's :meth:`~host_ilc.device.link.Link.lab_clock`.
 """
 
 from __future__ import annotations
@@ -101,3 +102,14 @@ def wait_for_rest(
         if show is not None:
             show(now - start, mean)
         sleep(poll_s)
+
+
+def rest(link, seconds: float, tick: float, show) -> None:
+    """Rest ``seconds`` before a trial (``--rest``), calling ``show(seconds done)`` at least every ``tick`` s: on
+    the link's :meth:`~host_ilc.device.link.Link.lab_clock`, so that a simulated robot rests exactly that long."""
+    _clock, sleep = link.lab_clock()
+    done = 0.0
+    while (left := seconds - done) > 0:
+        show(done)
+        sleep(min(tick, left))
+        done += min(tick, left)

@@ -548,7 +548,43 @@ def integer_descent(plant, pb: Playback, y_d, codes, evaluations, exponents=DESC
 def beam_round(plant, pb: Playback, y_d, codes, width=BEAM_WIDTH) -> np.ndarray:
     """Real-valued knot codes rounded in time order, each down or up, keeping the ``width`` partial tables whose
     largest error so far is smallest, each scored exactly (the table up to the knot, played: the displacement at
-    a knot does not depend on later codes)."""
+    a knot does not depend on later codes).  Each partial table's plant state is carried from knot to knot, so a
+    knot costs one knot's slots per candidate, not the table's (without an analogue chain, whose filter state the
+    device's pipeline does not carry: then each partial table is played whole)."""
+    if pb.amplifier is not None:
+        return _beam_round_whole(plant, pb, y_d, codes, width)
+    top = pb.top_code
+    steps = pb.steps
+    ramp = np.arange(steps)  # slot_codes' interpolation within one knot, exact integers
+    v_cap = plant.params.v_max  # what the plant's run clips its input to
+    # a beam: (largest error so far, codes, plant state at its last knot)
+    beams = [(0.0, np.zeros(0, dtype=np.int64), plant.rest())]
+    for i in range(codes.size):
+        scored, seen = [], set()
+        for worst, c, state in beams:
+            for v in sorted({math.floor(codes[i]), math.ceil(codes[i])}):
+                if not 0 <= v <= top:
+                    continue
+                cand = np.append(c, np.int64(v))
+                key = cand.tobytes()
+                if key in seen:
+                    continue
+                seen.add(key)
+                if i == 0:
+                    x, after = 0.0, state  # knot 0: the robot at rest
+                else:  # the slots from knot i-1 to knot i: the firmware's interpolation of the two codes
+                    a, d = int(cand[-2]), int(v) - int(cand[-2])
+                    slots = a + np.sign(d) * ((abs(d) * ramp + steps // 2) // steps)
+                    after = plant.advance(np.minimum(slots * pb.kv_per_code, v_cap), state)
+                    x = float(after[0][3])
+                scored.append((max(worst, abs(float(y_d[i]) - x)), cand, after))
+        scored.sort(key=lambda z: z[0])
+        beams = scored[:width]
+    return beams[0][1]
+
+
+def _beam_round_whole(plant, pb: Playback, y_d, codes, width=BEAM_WIDTH) -> np.ndarray:
+    """:func:`beam_round` playing each partial table whole (a pipeline with an analogue chain)."""
     top = pb.top_code
     beams = [np.zeros(0, dtype=np.int64)]
     for i in range(codes.size):

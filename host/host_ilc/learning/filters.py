@@ -83,6 +83,25 @@ def qfilter(x: np.ndarray, cutoff_hz: float, dt: float, order: int = 2) -> np.nd
     return scipy.signal.filtfilt(b, a, ext, padlen=0)[pad : pad + n]
 
 
+def qfilter_rows(x: np.ndarray, cutoff_hz: float, dt: float, order: int = 2) -> np.ndarray:
+    """:func:`qfilter` of every row of ``x`` (shape (m, N+1)), in one pass: the same filter, edges and all (to
+    rounding: a linear map's matrix, ``qfilter_rows(np.eye(n))``, is what it is for)."""
+    check_cutoff(cutoff_hz, dt, order)
+    x = np.atleast_2d(np.asarray(x, dtype=float))
+    n = x.shape[1]
+    if n < 3:
+        return x.copy()
+    b, a = scipy.signal.butter(order, cutoff_hz * 2 * dt)
+    pad = min(n - 1, max(3 * order, int(math.ceil(10.0 / (2 * math.pi * cutoff_hz * dt)))))
+    head = -x[:, 1 : pad + 1][:, ::-1]
+    fit = min(n - 1, max(2, int(math.ceil(1.0 / (cutoff_hz * dt)))))
+    slope, intercept = np.polyfit(np.arange(fit), x[:, -fit:].T, 1)
+    anchor = (intercept + slope * (fit - 1))[:, None]
+    tail = 2 * anchor - x[:, -pad - 1 : -1][:, ::-1]
+    ext = np.concatenate((head, x[:, :-1], anchor, tail), axis=1)
+    return scipy.signal.filtfilt(b, a, ext, axis=1, padlen=0)[:, pad : pad + n]
+
+
 def qfilter_gain(cutoff_hz: float, dt: float, freqs_hz: np.ndarray, order: int = 2) -> np.ndarray:
     """Magnitude ``|H(f)|²`` of :func:`qfilter` away from the edges."""
     check_cutoff(cutoff_hz, dt, order)

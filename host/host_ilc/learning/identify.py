@@ -146,6 +146,10 @@ class FitResult:
     nfev: int = 0
     cost: float = 0.0
     converged: bool = True
+    #: The data's information about the free log-parameters at the optimum, per unit noise variance: ``JᵀJ``
+    #: (cm², ``J`` the records' displacement per unit change of each free parameter's logarithm); ``information
+    #: / σ²`` is the Gauss-Newton Hessian of the records' χ² (a learning law's Bayes factor needs it)
+    information: np.ndarray | None = None
 
     def to_dict(self) -> dict:
         return {
@@ -323,7 +327,9 @@ def fit(
     fits = [fit_percent(r.y, model_output(p, r, sim_dt)) for r in [*records, *(validation or [])]]
     est = dict(zip(names[: len(records)], fits[: len(records)], strict=True))
     val = dict(zip(names[len(records) :], fits[len(records) :], strict=True))
-    return FitResult(p, free, rel_std, est, val, starts, nfev, float(best.cost), converged=bool(best.status > 0))
+    info = (best.jac[:n_data] * scale).T @ (best.jac[:n_data] * scale)
+    return FitResult(p, free, rel_std, est, val, starts, nfev, float(best.cost), converged=bool(best.status > 0),
+                     information=info)  # fmt: skip
 
 
 def _unique(names: list[str]) -> list[str]:

@@ -68,15 +68,21 @@ def noise_sigma(y: np.ndarray) -> float:
     """The measurement noise's standard deviation (cm) estimated from one trial's samples ``y`` (cm).
 
     Estimator: the second differences ``Δ²y_k = y_{k+1} − 2y_k + y_{k−1}`` of white noise of deviation σ have
-    deviation ``√6·σ``, while those of a smooth motion sampled at 25 Hz or faster are far smaller; the median
-    absolute deviation makes the few kinks of a stick–slip motion (and lost-marker spikes) harmless:
-    ``σ̂ = 1.4826 · median |Δ²y − median Δ²y| / √6``.  Zero for fewer than five samples.
+    deviation ``√6·σ``, while those of a smooth motion sampled at 25 Hz or faster are far smaller.  Their root
+    mean square about the median, over those within five robust deviations of it (1.4826 times the median
+    absolute deviation), is ``√6·σ``: the few kinks of a stick–slip motion and lost-marker spikes fall outside
+    and do not count, and noise whose variance varies from sample to sample (a camera faster than the knots,
+    interpolated to them: each knot a mix of two frames) is measured by its mean variance, which the median
+    absolute deviation alone underestimates by about 5 %.  Zero for fewer than five samples.
     """
     y = np.asarray(y, dtype=float)
     if y.size < 5:
         return 0.0
     d2 = np.diff(y, 2)
-    return float(1.4826 * np.median(np.abs(d2 - np.median(d2))) / np.sqrt(6.0))
+    dev = np.abs(d2 - np.median(d2))
+    scale = 1.4826 * float(np.median(dev))
+    kept = dev[dev <= 5.0 * scale] if scale > 0 else dev[dev <= 0.0]
+    return float(np.sqrt(np.mean(kept**2) / 6.0)) if kept.size else 0.0
 
 
 #: The error's band kept by :func:`denoised_maer`, Hz.

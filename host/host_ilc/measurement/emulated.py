@@ -29,7 +29,8 @@ class EmulatedRobotSource:
         self.params = DEAParams.load(plant)
         self.rate_hz = rate_hz
         self.noise_cm = noise_cm
-        self.rng = np.random.default_rng(seed)
+        self.seed = int(seed)
+        self.trials = 0  # trials filmed: trial n's noise is drawn from (seed, n), not from a generator's running state
 
     def before_trial(self, trial: int) -> None:
         pass
@@ -41,7 +42,6 @@ class EmulatedRobotSource:
             emu.timeline()
 
     def collect(self, timing: TrialTiming, link) -> Measurement:
-        from host_ilc.device.emulator import F_CPU
         from host_ilc.robot.plant import VoltagePlant
 
         emu, timeline, rising = emulator_record(link)
@@ -58,8 +58,12 @@ class EmulatedRobotSource:
         t_frames = np.arange(0.0, t_out[-1] + 1e-12, 1.0 / self.rate_hz)
         x = np.interp(t_frames, t_out, run.x)
         if self.noise_cm > 0:
-            x = x + self.noise_cm * self.rng.standard_normal(x.size)
-        return Measurement(c0 / F_CPU + t_frames, x, c0 / F_CPU, "device", origin="emulated robot")
+            rng = np.random.default_rng([self.seed & 0xFFFFFFFF, self.trials, 0xE3])
+            x = x + self.noise_cm * rng.standard_normal(x.size)
+        self.trials += 1
+        # frame times from the sync edge (knot 0 at 0 s): the same samples and alignment wherever in the emulator's
+        # run the host armed the trial (AVR seconds since boot would round differently)
+        return Measurement(t_frames, x, 0.0, "device", origin="emulated robot")
 
 
 def played_slots(config, timeline, c0: int, n_knots: int, extra: int = 0) -> tuple[np.ndarray, np.ndarray]:

@@ -109,10 +109,14 @@ class SimPoseSource:
         deadline = time.monotonic() + POSE_WAIT_S
         while True:
             now = link.clock()
-            latest = mocap.latest_pose(now)
-            # a frame at or after the time asked for; or the last of the trial's, once the camera has stopped
-            # filming (it films the trial and a short post-roll, during which the robot, its feet off, stays put)
-            if latest is not None and (after_host is None or latest[0] >= after_host or now >= mocap.end_host):
+            # after a trial, the first frame at or after its last knot (the robot, its feet off, stays put there
+            # through the post-roll): the same frame however late the host asks, so that its noise is too; else the
+            # last frame, once the camera has stopped filming the trial
+            if after_host is not None:
+                latest = mocap.latest_pose(now, at_or_after=mocap.last_knot_host)
+            else:
+                latest = mocap.latest_pose(now) if now >= mocap.end_host else None
+            if latest is not None:
                 break
             if time.monotonic() > deadline:
                 raise MeasurementError(

@@ -59,9 +59,10 @@ class SimMocapSource:
         return Measurement(t, x, sync, "host", origin="sim mocap")
 
     def latest(self, link) -> tuple[float, float] | None:
-        """``(host time s, x cm)`` of the camera's newest frame, between trials too (for the settle check)."""
+        """``(host time s, x cm)`` of the camera's newest frame, between trials too (for the settle check), in the
+        simulated lab's time (:meth:`~host_ilc.device.link.Link.lab_clock`: the clock the settle wait is given)."""
         sim = getattr(link.port, "sim", None)
-        got = None if sim is None else sim.device.mocap.latest_x(link.clock())
+        got = None if sim is None else sim.device.mocap.latest_x(sim.lab_time())
         return None if got is None else (got[0], got[1])
 
     def collect(self, timing: TrialTiming, link) -> Measurement:
@@ -77,10 +78,12 @@ class SimMocapSource:
         until = min(mocap.end_host, link.clock() + 1.0)  # the post-roll after the last knot, as a camera keeps filming
         while link.clock() < until:
             time.sleep(0.002)
-        _frames, t, x = mocap.frames(link.clock())
+        # the trial's frames on the device's timebase from its sync (knot 0 at 0 s): the same samples and the same
+        # alignment whatever the host's clock sync made of the trial's timing (a seeded run is the same run)
+        rec = mocap.record
         truth = mocap.truth_at_knots
         truth = None if truth is None or truth.size != timing.n_knots else truth.copy()
-        return Measurement(t, x, mocap.sync_times[-1], "host", origin="sim mocap", truth_at_knots=truth)
+        return Measurement(rec["t"].copy(), rec["x"].copy(), 0.0, "device", origin="sim mocap", truth_at_knots=truth)
 
 
 # ---------------------------------------------------------------- CSV exports

@@ -664,7 +664,8 @@ class Drift:
 
     - Mullins-like softening, saturating: ``k ← k·(1 − a_k·(1 − e^(−n/n0)))``,
       ``α, β ← ·(1 + a_a·(1 − e^(−n/n0)))``;
-    - slow linear drift of any parameter: ``p ← p·(1 + rate_p·min(n, until))``, never below 1 % of ``p``.
+    - slow linear drift of any parameter: ``p ← p·(1 + rate_p·min(n, until))``, never below 1 % of ``p``;
+    - a smooth cycle (a lab that warms and cools): ``p ← p·(1 + cycle_p·sin(2π·n / cycle_trials))``.
     """
 
     mullins_k: float = 0.0
@@ -672,8 +673,10 @@ class Drift:
     mullins_trials: float = 5.0
     rate: Mapping[str, float] = field(default_factory=dict)
     until: int | None = None
+    cycle: Mapping[str, float] = field(default_factory=dict)
+    cycle_trials: float = 7.0
 
-    KEYS = ("mullins_k", "mullins_actuation", "mullins_trials", "rate", "until")
+    KEYS = ("mullins_k", "mullins_actuation", "mullins_trials", "rate", "until", "cycle", "cycle_trials")
 
     @classmethod
     def from_table(cls, data: Any, source: str, names: Sequence[str]) -> Drift:
@@ -684,6 +687,8 @@ class Drift:
             t.number("mullins_trials", 5.0, 0.0, 1e6, "trials", low_open=True),
             t.per_parameter("rate", names),
             t.integer("until", None, lo=0),
+            t.per_parameter("cycle", names),
+            t.number("cycle_trials", 7.0, 0.0, 1e6, "trials", low_open=True),
         )
 
     def factors(self, n: int) -> dict[str, float]:
@@ -697,6 +702,10 @@ class Drift:
         steps = n if self.until is None else min(n, self.until)
         for name, rate in self.rate.items():
             out[name] = out.get(name, 1.0) * max(1.0 + rate * steps, 0.01)
+        for name, amplitude in self.cycle.items():
+            out[name] = out.get(name, 1.0) * max(
+                1.0 + amplitude * math.sin(2.0 * math.pi * n / self.cycle_trials), 0.01
+            )
         return out
 
 

@@ -109,34 +109,77 @@ class VoltagePlant:
 
         Runs the compiled loop (:mod:`host_ilc.robot.plant_kernel`) where the host has a C compiler, else
         the Python loop below; both give the same doubles."""
+        return self.run_from(volts, self.rest())[0]
+
+    def rest(self) -> tuple[tuple[float, ...], bool]:
+        """The state at rest: ``(x1, x2, x3, x, ẋ)`` all 0, held by friction where there is any."""
+        return (0.0, 0.0, 0.0, 0.0, 0.0), self.params.zeta > 0
+
+    def run_from(self, volts: np.ndarray, start) -> tuple[PlantRun, tuple[tuple[float, ...], bool]]:
+        """Play a voltage sequence (kV, one value per sample) from the state ``start`` (:meth:`rest`, or the end
+        state of an earlier run); the run and the state after its last sample.  Runs split anywhere give the
+        same doubles as one run."""
         p = self.params
         v_cmd = np.ascontiguousarray(np.clip(np.nan_to_num(np.asarray(volts, dtype=float), nan=0.0), 0.0, p.v_max))
         lib = plant_kernel.load()
         if lib is not None:
-            return self._run_compiled(lib, v_cmd)
-        return self._run_python(v_cmd)
+            return self._run_compiled(lib, v_cmd, start)
+        return self._run_python(v_cmd, start)
 
-    def _run_compiled(self, lib, v_cmd: np.ndarray) -> PlantRun:
-        p = self.params
-        n = v_cmd.shape[0]
-        out_x, out_v, out_f = np.empty(n), np.empty(n), np.empty(n)
-        out_s = np.empty(n, dtype=np.uint8)
+    def advance(self, volts: np.ndarray, start) -> tuple[np.ndarray, bool]:
+        """The state after playing ``volts`` (kV per sample, already within ``[0, v_max]``) from ``start`` (as
+        :meth:`run_from` gives it, or its own answer): :meth:`run_from`'s end state, without the run, for a solver
+        that scores many short continuations (``state[3]`` is the displacement, cm)."""
+        lib = plant_kernel.load()
+        if lib is None:
+            _run, (state, stuck) = self._run_python(np.asarray(volts, dtype=float), start)
+            return np.array(state), stuck
+        self._constants_of()
+        n = volts.shape[0]
+        buf = getattr(self, "_buf", None)
+        if buf is None or buf[0].shape[0] < n:
+            buf = self._buf = (np.empty(n), np.empty(n), np.empty(n), np.empty(n, dtype=np.uint8))
+        state = np.array(start[0], dtype=float)
+        stuck = ctypes.c_int(1 if start[1] else 0)
+        self._call(lib, np.ascontiguousarray(volts, dtype=float), n, state, stuck, buf)
+        return state, bool(stuck.value)
+
+    def _constants_of(self) -> tuple[np.ndarray, ...]:
+        """The compiled loop's constants, once per plant (a solver runs many)."""
+        if getattr(self, "_constants", None) is None:
+            p = self.params
+            self._constants = tuple(
+                np.ascontiguousarray(a, dtype=float)
+                for a in (
+                    self._ad,
+                    self._bd,
+                    self._relax,
+                    [p.k, p.k1, p.k2, p.k3, p.alpha, p.beta, p.zeta, p.mass_model],
+                )
+            )
+        return self._constants
+
+    def _call(self, lib, v_cmd, n, state, stuck, out) -> None:
         dp = ctypes.POINTER(ctypes.c_double)
-        ad = np.ascontiguousarray(self._ad, dtype=float)
-        bd = np.ascontiguousarray(self._bd, dtype=float)
-        relax = np.ascontiguousarray(self._relax, dtype=float)
-        par = np.array([p.k, p.k1, p.k2, p.k3, p.alpha, p.beta, p.zeta, p.mass_model], dtype=float)
-        state = np.zeros(5)
-        stuck = ctypes.c_int(1 if p.zeta > 0 else 0)
+        ad, bd, relax, par = self._constants_of()
+        out_x, out_v, out_f, out_s = out
         lib.hilc_plant_run(
             v_cmd.ctypes.data_as(dp), n, self.substeps, ad.ctypes.data_as(dp), bd.ctypes.data_as(dp),
             relax.ctypes.data_as(dp), par.ctypes.data_as(dp), state.ctypes.data_as(dp), ctypes.byref(stuck),
             out_x.ctypes.data_as(dp), out_v.ctypes.data_as(dp), out_f.ctypes.data_as(dp),
             out_s.ctypes.data_as(ctypes.POINTER(ctypes.c_ubyte)),
         )  # fmt: skip
-        return PlantRun(out_x, out_v, v_cmd, out_f, out_s.astype(bool))
 
-    def _run_python(self, v_cmd: np.ndarray) -> PlantRun:
+    def _run_compiled(self, lib, v_cmd: np.ndarray, start) -> tuple[PlantRun, tuple[tuple[float, ...], bool]]:
+        n = v_cmd.shape[0]
+        out = (np.empty(n), np.empty(n), np.empty(n), np.empty(n, dtype=np.uint8))
+        state = np.array(start[0], dtype=float)
+        stuck = ctypes.c_int(1 if start[1] else 0)
+        self._call(lib, v_cmd, n, state, stuck, out)
+        out_x, out_v, out_f, out_s = out
+        return PlantRun(out_x, out_v, v_cmd, out_f, out_s.astype(bool)), (tuple(state.tolist()), bool(stuck.value))
+
+    def _run_python(self, v_cmd: np.ndarray, start) -> tuple[PlantRun, tuple[tuple[float, ...], bool]]:
         p = self.params
         n = v_cmd.shape[0]
         out_x = np.empty(n)
@@ -162,8 +205,8 @@ class VoltagePlant:
         alpha, beta, zeta, mass = p.alpha, p.beta, p.zeta, p.mass_model
         friction = zeta > 0
         sub = self.substeps
-        x1 = x2 = x3 = x = v = 0.0
-        stuck = friction
+        (x1, x2, x3, x, v), stuck = start
+        stuck = bool(stuck)
         for j in range(n):
             vv = float(v_cmd[j])
             v2 = vv * vv
@@ -199,7 +242,7 @@ class VoltagePlant:
                 if friction and v * s < 0.0:
                     v = 0.0
                     stuck = True
-        return PlantRun(out_x, out_v, v_cmd, out_f, out_s)
+        return PlantRun(out_x, out_v, v_cmd, out_f, out_s), ((x1, x2, x3, x, v), stuck)
 
 
 def measured_velocity(x: np.ndarray, dt: float) -> np.ndarray:

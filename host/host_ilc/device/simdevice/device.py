@@ -20,8 +20,22 @@ moment ARM is accepted (the robot resting before knot 0: the pre-roll) until
 trials :meth:`MocapStream.latest_x` gives the robot resting, live.
 
 The robot is physical: its dynamics' state (creep, hysteresis, drift) goes on
-from trial to trial and through resets of the device; a trial starts after
-the rest since the previous one's end (its post-roll included), in device s.
+from trial to trial and through resets of the device.
+
+**Lab time: a seeded simulation is the same run whatever the host's load.**
+The host's own work between two trials (the law's update, saving, the upload)
+takes as long as the machine makes it, so the robot's rest is not measured on
+the host's clock.  A trial starts after the rest of *lab time* since the
+previous one's end: :attr:`SimConfig.gap_s` (device s, the host's work between
+two trials in the simulated lab) plus the host's deliberate waits (``--rest``,
+the settle wait), which it passes through :meth:`SimDevice.lab_rest` (the
+link's :meth:`~host_ilc.device.link.Link.lab_clock`); between trials the camera
+films the robot at lab time (:meth:`SimDevice.lab_time`).  The camera's noise
+is drawn from the seed, the trial's number and the frame's number relative to
+knot 0 (:func:`noise`), so no host timing reaches a sample; the in-process
+source reads each trial's frames on the device's timebase from its sync
+(:attr:`MocapStream.record`: :data:`MOCAP_PRE_ROLL_S` before knot 0, the trial,
+the post-roll), so none reaches the alignment either.
 """
 
 from __future__ import annotations
@@ -56,6 +70,25 @@ WRAP = 1 << 32
 FEET_MASK = 0x0F
 #: The motion capture keeps filming this long (device s) after a trial's last knot, the robot at 0 V.
 MOCAP_POST_ROLL_S = 0.1
+#: A trial's record (:attr:`MocapStream.record`) starts this long (device s) before knot 0: the settle check's
+#: window (:data:`host_ilc.lab.settle.WINDOW_S`) of the robot resting, whenever the host armed.
+MOCAP_PRE_ROLL_S = 0.5
+#: The streams of random numbers (:func:`noise`): each draws from the seed, the trial's number and one of these.
+NOISE_X, NOISE_X_PRE, NOISE_POSE, NOISE_POSE_PRE, NOISE_REST, NOISE_REST_POSE = range(0x51, 0x57)
+
+
+def draws(seed: int, trial: int, stream: int, index: int | None = None) -> np.random.Generator:
+    """The random numbers of trial ``trial``'s ``stream`` (and ``index`` within it): the same for the same
+    arguments, whatever the host did or when (a counter-based draw, not a generator's running state)."""
+    return np.random.default_rng([int(seed) & 0xFFFFFFFF, int(trial), int(stream), *([] if index is None else [index])])
+
+
+def noise(seed: int, trial: int, stream: int, sigma: float, shape, index: int | None = None) -> np.ndarray:
+    """The camera's noise (cm, deviation ``sigma``) for trial ``trial``'s frames of one ``stream`` (see
+    :func:`draws`)."""
+    if not sigma > 0:
+        return np.zeros(shape)
+    return sigma * draws(seed, trial, stream, index).standard_normal(shape)
 
 
 @dataclass
@@ -93,6 +126,10 @@ class SimConfig:
     #: None: the plant file's [dynamics] table if it has one, else host-ilc's model
     robot: str | None = None
     seed: int = 0
+    #: Lab time (device s) the host's own work between two trials takes (the law's update, saving, the upload, the
+    #: clock sync): the robot rests this long before a trial, plus the host's deliberate waits (``--rest``, the
+    #: settle wait), whatever the machine's load (see the module's docstring)
+    gap_s: float = 1.0
     #: The planar robot (host_ilc.robot.planar): its geometry and imperfections, and where it starts.
     planar: PlanarParams = field(default_factory=PlanarParams)
     start_pose: tuple[float, float, float] = (0.0, 0.0, 0.0)  # x cm, y cm, heading rad
@@ -139,6 +176,14 @@ class MocapStream:
         self.truth_at_knots: np.ndarray | None = None
         #: The planar pose at every frame of the latest trial (see :meth:`pose_frames`), or None for a 1D robot.
         self._pose: dict[str, np.ndarray] | None = None
+        #: The latest trial's frames on the device's timebase, as the in-process source reads them: ``t`` (device s
+        #: after knot 0, from -:data:`MOCAP_PRE_ROLL_S`), ``x`` (cm, as filmed), ``true`` (cm, without the noise);
+        #: None before any trial.  The same frames as the stream's, whenever the host armed.
+        self.record: dict[str, np.ndarray] | None = None
+        self._record_clock = (0.0, 1.0)  # (host time of knot 0, host s per device s): the record's frames in host time
+        self._key = 0  # the latest trial's number: the rest frames' noise after it is drawn from it
+        #: Host time of the latest trial's last knot (its pose after the trial: :meth:`latest_pose`).
+        self.last_knot_host = -math.inf
 
     def publish(
         self,
@@ -149,12 +194,23 @@ class MocapStream:
         pose: dict | None = None,
         true_x: np.ndarray | None = None,
         period_s: float | None = None,
+        key: int = 0,
+        record: dict[str, np.ndarray] | None = None,
+        record_clock: tuple[float, float] | None = None,
+        last_knot_host: float = -math.inf,
     ) -> None:
         """A trial's frames (host times, displacement cm as filmed; ``true_x`` without the camera's noise, ``x``
         by default; ``period_s`` host s between frames); ``pose``, for a planar robot: arrays ``x``, ``y``
         (body centre, cm), ``heading`` (rad), ``feet`` (n, 4, 2) cm, as the camera sees them, and the same keys
-        prefixed ``true_`` without its noise."""
+        prefixed ``true_`` without its noise.  ``key``: the trial's number (the rest frames after it draw their
+        noise from it); ``record``: its frames on the device's timebase (:attr:`record`), ``record_clock`` the
+        host time of its knot 0 and host s per device s; ``last_knot_host``: the host time of its last knot."""
         with self._lock:
+            self._key = int(key)
+            self.last_knot_host = float(last_knot_host)
+            if record is not None:
+                self.record = {k: np.asarray(v, dtype=float) for k, v in record.items()}
+                self._record_clock = record_clock or (0.0, 1.0)
             self.offset_s = offset_s
             self._frame0 += self._t.size
             self._t = np.asarray(t_host) + offset_s
@@ -203,27 +259,35 @@ class MocapStream:
             if k <= 0:
                 return float(t[-1] - off), float(self._x[-1]), float(self._true[-1])
             t_host = float(t[-1] - off + k * period)
-            frame = self._frame0 + t.size - 1 + k
-            noise, seed = self.rest_noise_cm, self.rest_seed
+            sigma, seed, key = self.rest_noise_cm, self.rest_seed, self._key
         true = float(source(t_host))  # outside the lock: it asks the device
-        measured = true
-        if noise > 0:
-            measured += noise * float(np.random.default_rng([seed, frame, 0x11E]).standard_normal())
-        return t_host, measured, true
+        # the k-th frame after the latest trial's: its noise from the seed, that trial and k (not from a count of the
+        # frames published, which depends on when the host armed)
+        return t_host, true + float(noise(seed, key, NOISE_REST, sigma, 1, index=k)[0]), true
 
     def revise(self, after_host: float, true_at: Callable[[np.ndarray], np.ndarray]) -> None:
         """The robot's true displacement changed after host time ``after_host`` (a trial ended early): the
         latest frames after it show ``true_at(host times)`` (cm), with the noise they had."""
         with self._lock:
             later = self._t - self.offset_s > after_host
-            if not later.any():
-                return
-            new = np.asarray(true_at(self._t[later] - self.offset_s), dtype=float)
-            x = self._x.copy()
-            x[later] += new - self._true[later]
-            true = self._true.copy()
-            true[later] = new
-            self._x, self._true = x, true
+            if later.any():
+                new = np.asarray(true_at(self._t[later] - self.offset_s), dtype=float)
+                x = self._x.copy()
+                x[later] += new - self._true[later]
+                true = self._true.copy()
+                true[later] = new
+                self._x, self._true = x, true
+            if self.record is not None:
+                knot0, per_host = self._record_clock
+                rec = self.record
+                t_host = knot0 + rec["t"] * per_host
+                later = t_host > after_host
+                if later.any():
+                    new = np.asarray(true_at(t_host[later]), dtype=float)
+                    x, true = rec["x"].copy(), rec["true"].copy()
+                    x[later] += new - true[later]
+                    true[later] = new
+                    self.record = {"t": rec["t"], "x": x, "true": true}
 
     def pose_frames(self, now_host: float) -> tuple[np.ndarray, np.ndarray, dict[str, np.ndarray]] | None:
         """(frame numbers, mocap times s, pose arrays as given to :meth:`publish`) of the latest trial's frames
@@ -247,13 +311,20 @@ class MocapStream:
             for v in self._pose.values():
                 v[i + 1 :] = v[i]
 
-    def latest_pose(self, now_host: float):
+    def latest_pose(self, now_host: float, at_or_after: float | None = None):
         """``(host time s, x cm, y cm, heading rad, feet (4, 2) cm, truth)`` of the latest frame taken by
-        ``now_host`` (``truth``: ``(x, y, heading, feet)`` without the camera's noise); None before any."""
+        ``now_host`` (``truth``: ``(x, y, heading, feet)`` without the camera's noise); None before any.  With
+        ``at_or_after`` (host s), the first frame taken at or after it instead (None until it is taken): the same
+        frame however late the host asks."""
         with self._lock:
             if self._pose is None or not self._t.size:
                 return None
             n = int(np.count_nonzero(self._t <= now_host + self.offset_s))
+            if at_or_after is not None:
+                i = int(np.searchsorted(self._t, at_or_after + self.offset_s - 1e-9))
+                if i >= n:
+                    return None
+                n = i + 1
             if n == 0:
                 return None
             i = n - 1
@@ -313,9 +384,12 @@ class SimDevice:
 
     def __post_init__(self) -> None:
         c = self.config
-        self.rng = np.random.default_rng(c.seed)
-        self._rest_rng = np.random.default_rng([c.seed, 0x9E5])  # the camera's noise on the robot at rest
         self._hand_rng = np.random.default_rng([c.seed, 0x4A4D])  # the hand's error (place)
+        #: Trials prepared (ARM accepted) so far: trial n's camera noise is drawn from (seed, n) (:func:`noise`).
+        self.trials_prepared = 0
+        self._placements = 0  # the robot put down by hand, or filmed at rest before any trial (its frame's noise)
+        #: Lab time the host has waited on purpose since the robot's latest trial ended, device s (:meth:`lab_rest`).
+        self.lab_rest_s = 0.0
         self.mocap = MocapStream()
         #: The plant parameters, and the robot's dynamics (host_ilc.robot.dynamics): what plays every trial.
         self.params, self.dynamics = simulated_robot(c.plant, c.robot, c.seed)
@@ -346,6 +420,30 @@ class SimDevice:
         if delta >= WRAP // 2:
             delta -= WRAP
         return now + delta / (self.config.rate * US)
+
+    # ------------------------------------------------------------ lab time
+    def lab_rest(self, host_s: float) -> None:
+        """The host waits ``host_s`` host seconds on purpose (``--rest``, a settle poll): between trials the robot
+        rests that long more in lab time (speed × as many device s).  During a trial it changes nothing."""
+        if self.trial is None and self._robot.free_host > -math.inf and host_s > 0:
+            self.lab_rest_s += float(host_s) * self.config.rate
+
+    def lab_time(self, now: float) -> float:
+        """The host time at which the camera films the robot now in lab time (see the module's docstring): between
+        trials, the latest trial's end plus :attr:`SimConfig.gap_s` and the host's deliberate waits since (in host
+        s); the host's clock ``now`` while a trial is armed or playing, or before the robot's first trial (it has
+        rested for ever then)."""
+        rec = self._robot
+        if self.trial is not None or rec.free_host == -math.inf:
+            return now
+        return rec.free_host + (self.config.gap_s + self.lab_rest_s) / self.config.rate
+
+    def _lab_rest_s(self, record: RobotRecord) -> float:
+        """Device seconds the robot of ``record`` rests before a trial armed now, in lab time (inf: it never
+        played)."""
+        if record.free_host == -math.inf:
+            return math.inf
+        return self.config.gap_s + self.lab_rest_s
 
     # ------------------------------------------------------------ life cycle
     def boot(self, now: float, reason: BootReason) -> None:
@@ -711,7 +809,10 @@ class SimDevice:
         volts = np.concatenate([codes, np.zeros(post.size, dtype=int)]) * c.kv_per_code
         before = self._robot
         before = RobotRecord(before.state, before.free_host)
-        rest_s = self._rest_s(before, start)
+        rest_s = self._lab_rest_s(before)  # lab time: not the host's clock (see the module's docstring)
+        self.lab_rest_s = 0.0
+        n = self.trials_prepared
+        self.trials_prepared += 1
         x, state = self._play(volts, dt, rest_s, before.state)
         self._robot = RobotRecord(
             state,
@@ -725,33 +826,59 @@ class SimDevice:
             dt,
         )
         frame_dt = 1.0 / c.mocap_rate_hz
+        sigma = c.mocap_noise_cm
         t_mocap = np.arange(0.0, t_robot[-1] + 1e-12, frame_dt)
         true_x = np.interp(t_mocap, t_robot, x)
         self.mocap.truth_at_knots = np.interp(t_knot, t_robot, x)
-        x_frames = true_x + c.mocap_noise_cm * self.rng.standard_normal(true_x.size) if c.mocap_noise_cm > 0 else true_x
+        x_frames = true_x + noise(c.seed, n, NOISE_X, sigma, true_x.size)
         # the planar robot: the feet the firmware switches at their knots, off after the last knot
         masks = masks_at(t_robot.size, self.feet_events, c.output_rate_hz / c.knot_rate_hz)
         masks[t_out.size :] = 0
         track = integrate(x, masks, c.planar, self.pose)
-        pose = self._frames_of(track, t_robot, t_mocap)
+        pose = self._frames_of(track, t_robot, t_mocap, draws(c.seed, n, NOISE_POSE))
         self._track = {"t_host": start + t_mocap * per_host, **{k[5:]: v for k, v in pose.items() if k[:5] == "true_"}}
-        # the pre-roll: the camera films the robot resting from the moment the trial is armed (on its frame grid)
-        n_pre = int(np.floor((start - (start if armed is None else armed)) * c.rate / frame_dt + 1e-9))
+        # the pre-roll, the robot resting on the camera's frame grid before knot 0: the stream's from the moment the
+        # trial was armed; the record's MOCAP_PRE_ROLL_S of it, whenever that was.  Frame -j's noise is the j-th
+        # draw, so that a longer pre-roll only adds earlier frames.
+        n_rec = int(np.floor(min(MOCAP_PRE_ROLL_S, rest_s) / frame_dt + 1e-9))
+        n_host = int(np.floor((start - (start if armed is None else armed)) * c.rate / frame_dt + 1e-9))
+        n_pre = max(n_rec, n_host)
         t_pre = -frame_dt * np.arange(n_pre, 0, -1)
-        if n_pre:
-            pre_true = self._rest_path(before, rest_s + t_pre)
-            pre_x = pre_true + (c.mocap_noise_cm * self._rest_rng.standard_normal(n_pre) if c.mocap_noise_cm > 0 else 0)
+        # (the record's frames on their own: a rest path may be integrated in one pass from its first time)
+        pre_true = np.concatenate(
+            [self._rest_path(before, rest_s + t) if t.size else np.zeros(0) for t in np.split(t_pre, [n_pre - n_rec])]
+        )
+        pre_x = pre_true + noise(c.seed, n, NOISE_X_PRE, sigma, n_pre)[::-1]
+        pre = slice(n_pre - n_rec, None)
+        record = {
+            "t": np.concatenate([t_pre[pre], t_mocap]),
+            "x": np.concatenate([pre_x[pre], x_frames]),
+            "true": np.concatenate([pre_true[pre], true_x]),
+        }
+        host = slice(n_pre - n_host, None)
+        t_pre, pre_true, pre_x = t_pre[host], pre_true[host], pre_x[host]
+        if n_host:
             track_pre = integrate(
-                np.append(pre_true, pre_true[-1]), np.zeros(n_pre + 1, dtype=int), c.planar, self.pose
+                np.append(pre_true, pre_true[-1]), np.zeros(n_host + 1, dtype=int), c.planar, self.pose
             )
             t_track = np.append(t_pre, 0.0)
-            pose_pre = self._frames_of(track_pre, t_track, t_pre, rng=self._rest_rng)
+            pose_pre = self._frames_of(track_pre, t_track, t_pre, draws(c.seed, n, NOISE_POSE_PRE))
             pose = {k: np.concatenate([pose_pre[k], v]) for k, v in pose.items()}
             true_x = np.concatenate([pre_true, true_x])
             x_frames = np.concatenate([pre_x, x_frames])
         t_frames = start + np.concatenate([t_pre, t_mocap]) * per_host
         self.mocap.publish(
-            t_frames, x_frames, start, c.mocap_offset_s, pose=pose, true_x=true_x, period_s=frame_dt * per_host
+            t_frames,
+            x_frames,
+            start,
+            c.mocap_offset_s,
+            pose=pose,
+            true_x=true_x,
+            period_s=frame_dt * per_host,
+            key=n,
+            record=record,
+            record_clock=(start, per_host),
+            last_knot_host=start + t_knot[-1] * per_host,
         )
         return Trial(
             start_host=start,
@@ -823,9 +950,9 @@ class SimDevice:
         self.mocap.revise(when, lambda t_host: np.interp((t_host - rec.start_host) * rate, rel, x))
 
     # ------------------------------------------------------------ the planar robot
-    def _frames_of(self, track, t_robot: np.ndarray, t_frames: np.ndarray, rng=None) -> dict[str, np.ndarray]:
+    def _frames_of(self, track, t_robot: np.ndarray, t_frames: np.ndarray, rng: np.random.Generator) -> dict:
         """The planar motion at the camera's frames: true and as filmed (the camera's noise on every marker,
-        drawn from ``rng``, the device's by default)."""
+        drawn from ``rng``: :func:`draws` of the trial)."""
         true = {
             "x": np.interp(t_frames, t_robot, track.x),
             "y": np.interp(t_frames, t_robot, track.y),
@@ -837,7 +964,6 @@ class SimDevice:
         }
         out = {"true_" + k: v for k, v in true.items()}
         sigma = self.config.mocap_noise_cm
-        rng = self.rng if rng is None else rng
         noise = (lambda shape: sigma * rng.standard_normal(shape)) if sigma > 0 else (lambda shape: 0.0)
         out["x"] = true["x"] + noise(t_frames.shape)
         out["y"] = true["y"] + noise(t_frames.shape)
@@ -847,16 +973,24 @@ class SimDevice:
         return out
 
     def _publish_rest(self, now: float) -> None:
-        """The camera sees the robot at rest (before any trial; after a reset it keeps its last frames)."""
+        """The camera sees the robot at rest (before any trial; after a reset it keeps its last frames): one frame
+        at host time ``now``, its noise drawn from the seed and the count of such frames, then the rest frames."""
         c = self.config
-        t_frames = np.arange(0.0, 0.05 + 1e-12, 1.0 / c.mocap_rate_hz)
+        t_frames = np.zeros(1)
         t_robot = np.array([0.0, 1.0])
         x = float(self.dynamics.rest_displacement(self._robot.state, math.inf))
         track = integrate(np.full(2, x), np.zeros(2, dtype=int), c.planar, self.pose)
-        pose = self._frames_of(track, t_robot, t_frames)
+        pose = self._frames_of(track, t_robot, t_frames, draws(c.seed, self._placements, NOISE_REST_POSE))
+        self._placements += 1
         self._track = None
         self.mocap.publish(
-            now + t_frames, np.full(t_frames.size, x), None, c.mocap_offset_s, pose=pose, period_s=1.0 / c.mocap_rate_hz
+            now + t_frames,
+            np.full(t_frames.size, x),
+            None,
+            c.mocap_offset_s,
+            pose=pose,
+            period_s=1.0 / c.mocap_rate_hz,
+            key=self.trials_prepared,
         )
 
     def place(self, now: float, x: float, y: float, heading: float) -> tuple[float, float, float]:

@@ -18,7 +18,11 @@ other end is a :class:`~host_ilc.device.simdevice.device.SimDevice`.  Options:
 ``mocap_noise_cm`` motion-capture noise, standard deviation (default 0)
 ``mocap_rate_hz``  motion-capture frame rate (default 120)
 ``mocap_offset_s`` motion-capture clock minus host clock (default 0)
-``seed``           random seed (default 0)
+``seed``           random seed (default 0): the camera's noise of trial n is drawn from (seed, n), so a
+                   seeded run is the same run whatever the host's load
+``gap_s``          lab time (device s) the host's own work between two trials takes: the robot rests
+                   this long before each trial, plus the host's deliberate waits (``--rest``, the
+                   settle wait), never the host's clock (default 1)
 ``natnet``         ``HOST:PORT``: stream the motion capture as NatNet frames, as Motive does
                    (:mod:`.natnet_tx`; default: none)
 ``amp_rc_hz``      the analogue chain after the output, outside host-ilc's model: the PWM's RC
@@ -74,6 +78,7 @@ FLOAT_OPTIONS = {
     "mocap_rate_hz": "mocap_rate_hz",
     "amp_rc_hz": "amp_rc_hz",
     "amp_lag_ms": "amp_lag_ms",
+    "gap_s": "gap_s",
 }
 INT_OPTIONS = {
     "clock_offset_us": "clock_offset_us",
@@ -222,6 +227,7 @@ def _apply_planar(config: SimConfig, options: dict, url: str) -> None:
 BOUNDS = {
     "host_silence_s": (0.05, 3600.0),
     "mocap_noise_cm": (0.0, 10.0),
+    "gap_s": (0.0, 86_400.0),
     "vmax_kv": (1e-6, 100.0),
     "kv_full_scale": (0.001, 100.0),
     "mocap_offset_s": (-86_400.0, 86_400.0),

@@ -171,6 +171,19 @@ class SimTransport:
         with self._cond:
             self.to_host.take(self.clock())
 
+    # ---------------------------------------------------------------- the lab's time
+    def lab_time(self) -> float:
+        """The host time at which the camera films the robot now, in lab time (:meth:`SimDevice.lab_time`)."""
+        with self._cond:
+            return self.device.lab_time(self.clock())
+
+    def lab_sleep(self, seconds: float) -> None:
+        """The host waits ``seconds`` on purpose: it sleeps them, and the robot rests them in lab time
+        (:meth:`SimDevice.lab_rest`), however long the sleep really took."""
+        time.sleep(max(float(seconds), 0.0))
+        with self._cond:
+            self.device.lab_rest(seconds)
+
     # ---------------------------------------------------------------- the lab's hand
     def place(self, x: float, y: float, heading: float) -> tuple[float, float, float]:
         """Put the planar robot down by hand at ``(x, y)`` cm, heading rad (:meth:`SimDevice.place`)."""

@@ -79,9 +79,18 @@
   }
   function okRows(s) { return s.rows.filter(function (r) { return r.status === "ok" && r.maer !== null; }); }
   function best(s) {
-    var b = null;
-    okRows(s).forEach(function (r) { if (b === null || r.maer < b.maer) b = r; });
+    // the run's best as learn chose it (the latest row's best_itn: the law's estimate, else the denoised MAER),
+    // else, for rows that do not say, the lowest measured MAER
+    var ok = okRows(s), b = null, said = null;
+    s.rows.forEach(function (r) { if (r.best_itn !== undefined && r.best_itn !== null) said = r.best_itn; });
+    if (said !== null) ok.forEach(function (r) { if (r.itn === said) b = r; });
+    if (b === null) ok.forEach(function (r) { if (b === null || r.maer < b.maer) b = r; });
     return b;
+  }
+  function bestBasis(s) {
+    var basis = null;
+    s.rows.forEach(function (r) { if (r.best_basis) basis = r.best_basis; });
+    return basis === "estimate" ? " (on the estimate)" : basis === "denoised" ? " (denoised)" : "";
   }
   function runState(s) {
     if (s.stop) return s.stop.interrupted ? "interrupted" : "stopped";
@@ -242,7 +251,7 @@
     s.rows.forEach(function (r) {
       var tr = el("tr", null, r.status === "ok" ? (b && r === b ? "best" : "") : "failed");
       tr.dataset.itn = r.itn;
-      var note = r.status === "ok" ? (b && r === b ? "★ best" : "") : (r.reason || "failed");
+      var note = r.status === "ok" ? (b && r === b ? "★ best" + bestBasis(s) : "") : (r.reason || "failed");
       if (r.note) note = (note ? note + "; " : "") + r.note;
       if (r.status === "ok" && h.target_maer && r.maer < h.target_maer) note = (note ? note + "; " : "") + "below target";
       [r.itn, r.attempt || 0, r.status, fmt(r.maer, 3), fmt(r.true_maer, 3), note].forEach(function (v) {

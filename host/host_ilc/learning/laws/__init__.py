@@ -40,7 +40,7 @@ DEFAULT_GAINS = {
     "gradient": 1.0,
     "norm-optimal": 1.0,
     "adaptive": 0.5,
-    "model-update": 0.5,
+    "model-update": 0.7,
 }
 LAWS = dict.fromkeys(LAW_NAMES)  # kept for the CLI's choices
 
