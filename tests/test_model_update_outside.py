@@ -175,8 +175,8 @@ def test_learn_says_what_the_estimate_is():
             ]  # fmt: skip
 
     text = prediction_text(Law)
-    assert "off by 1.2× the noise" in text and "estimate 0.034 %" in text and "plant file; 5.0 trials averaged" in text
+    assert "off by 1.2× the noise" in text and "estimate 0.034 %" in text and "plant file; 5 trials averaged" in text
     Law.state.history[-1].update(drift=40.0, gain=0.93, trials_averaged=1.1, p_changed=1.0, p_correction=1.0)
     text = prediction_text(Law)
-    assert "fit + correction" in text and "drifting: newest weighs 0.93" in text
+    assert "fit + correction" in text and "drift seen: newest weighs 0.93" in text
     assert all(len(line) < 70 for line in text.splitlines())

@@ -106,17 +106,17 @@ def closing_lines(out: dict) -> list[str]:
     """What the final numbers mean: the final and the best ITN, the noise floor, and what clamping says."""
     if out["final_maer"] is None:
         return ["no trial succeeded"]
-    basis = {"estimate": "the best on the estimate", "denoised": "the best denoised"}.get(
-        out.get("best_basis"), "the best measured"
+    basis = {"estimate": "on the estimate", "denoised": "by the denoised MAER"}.get(
+        out.get("best_basis"), "by the measured MAER"
     )
     lines = [
-        f"final MAER {out['final_maer']:.3f} % (ITN {out['final_itn']}); best ITN {out['best_itn']} "
-        f"({basis[4:]}), measured {out['best_maer']:.3f} %"
+        f"final MAER {out['final_maer']:.3f} % (ITN {out['final_itn']}); best ITN {out['best_itn']} {basis} "
+        f"(measured {out['best_maer']:.3f} %)"
     ]
     if out.get("final_true_maer") is not None:
         lines.append(
             f"true MAER (without the camera's noise): final {out['final_true_maer']:.3f} %, at ITN "
-            f"{out['best_itn']} ({basis}) {out['best_true_maer']:.3f} %"
+            f"{out['best_itn']} (the best {basis}) {out['best_true_maer']:.3f} %"
         )
     if out.get("final_denoised_maer") is not None:
         sigma = out.get("noise_sigma_estimated_cm")

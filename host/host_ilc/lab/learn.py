@@ -993,8 +993,8 @@ def prediction_check(law) -> dict | None:
 
 def prediction_text(law) -> str | None:
     """Two lines, ``model predicted 0.034 %; the trial is off by 1.0× the noise`` and ``estimate 0.034 % (plant
-    file; 8.0 trials averaged)``: the table's MAER on the estimate now, and what the estimate is (the plant file
-    or the fit, with a correction or not; trials averaged, or the newest's weight on a drifting robot), or None
+    file; 8 trials averaged)``: the table's MAER on the estimate now, and what the estimate is (the plant file
+    or the fit, with a correction or not; trials averaged, or, where the trials show a drift, the newest's weight), or None
     (see :func:`prediction_check`)."""
     check = prediction_check(law)
     if check is None:
@@ -1004,9 +1004,14 @@ def prediction_text(law) -> str | None:
     model = "fit" if check["p_changed"] >= 0.5 else "plant file"
     if check["p_correction"] > 0.5:
         model += " + correction"
-    how = f"{check['trials_averaged']:.1f} trials averaged"
-    if check["drift"] > 0 and check["gain"] > 1.0 / max(check["trials_averaged"], 1.0) + 1e-9:
-        how = f"drifting: newest weighs {check['gain']:.2f}"
+    n = check["trials_averaged"]
+    how = (
+        f"{n:.0f} trial{'' if round(n) == 1 else 's'} averaged"
+        if abs(n - round(n)) < 0.05
+        else f"{n:.1f} trials averaged"
+    )
+    if check["drift"] > 0 and check["gain"] > 1.0 / max(n, 1.0) + 1e-9:
+        how = f"drift seen: newest weighs {check['gain']:.2f}"
     return (
         f"model predicted {check['predicted_maer']:.3f} %; the trial is off by {off}× the noise\n"
         f"estimate {check['estimated_maer']:.3f} % ({model}; {how})"
