@@ -81,8 +81,10 @@ FIT_DT = 0.001
 #: and an update stays within its time.
 WARM_ITERATIONS = 2
 WARM_POLISH_STEPS = 0
-#: The p-norm refinement (a few seconds on M) is not run by an update.
-REFINE_EVALUATIONS = 0
+#: Plant runs of best_input's p-norm refinement per update (its full solve uses 120, a few seconds on M): the
+#: linearised minimax steps alone stop above the floor where many knots are held at Vmax (a fourth creep element
+#: on M: 26.7 % against 25.7 %); a few runs each update, going on from the last table, bring the plan down to it.
+REFINE_EVALUATIONS = 12
 #: Exact plays of best_input's integer descent per update where the code step limits the floor (S): the
 #: descent goes on from the last table at the next update.
 INTEGER_EVALUATIONS = 100
