@@ -213,6 +213,18 @@ def test_drift_schedule():
     assert lin.factors(4) == pytest.approx({"k": 1 - 0.06, "alpha": 1.08})
     assert lin.factors(30) == lin.factors(10)  # stops after `until`
     assert Drift(rate={"k": -0.5}).factors(10)["k"] == 0.01  # never below 1 %
+    cyc = Drift(cycle={"k": 0.04}, cycle_trials=7)
+    ks = [cyc.factors(n)["k"] for n in range(15)]
+    assert ks[0] == 1.0 and ks[7] == pytest.approx(1.0) and ks[14] == pytest.approx(1.0)  # a period of 7 trials
+    assert max(ks) == pytest.approx(1.0 + 0.04 * math.sin(2 * math.pi * 2 / 7)) and min(ks) < 0.962  # ±4 %
+    assert all(abs(b - a) < 0.04 for a, b in zip(ks, ks[1:], strict=False))  # smooth: under 4 % a trial
+
+
+def test_the_cycling_robot_warms_and_cools_trial_by_trial():
+    robot = load_dynamics(ROBOTS / "cycling.toml", P)
+    assert [robot.mechanics(n).k / P.k for n in (0, 7)] == pytest.approx([1.0, 1.0])
+    assert robot.mechanics(2).k == pytest.approx(P.k * (1 + 0.04 * math.sin(2 * math.pi * 2 / 7)))
+    assert robot.mechanics(5).k < P.k and robot.mechanics(5).alpha == P.alpha  # only the stiffness moves
 
 
 def test_drift_robot_plays_each_trial_with_its_parameters():
@@ -306,7 +318,16 @@ def one_line(exc) -> str:
 
 def test_every_example_robot_loads_and_plays():
     names = {p.stem for p in ROBOTS.glob("*.toml")}
-    assert names == {"hysteresis", "softening", "drift", "variation", "carried-creep", "fourth-creep", "amplifier"}
+    assert names == {
+        "hysteresis",
+        "softening",
+        "drift",
+        "variation",
+        "carried-creep",
+        "fourth-creep",
+        "amplifier",
+        "cycling",
+    }
     for path in sorted(ROBOTS.glob("*.toml")):
         robot = load_dynamics(path, P.replace(k=1.0), seed=2)
         assert isinstance(robot, SimRobot) and robot.params.k == P.k  # its own plant ("default"), not the given
