@@ -101,3 +101,21 @@ def test_a_seeded_crawl_is_the_same_walk_beside_two_cpu_hogs(tmp_path):
     a, b, _outs = run_twice(tmp_path, "crawl", "--port", port, "--path", "hairpin.csv", "--runs", "2")
     assert assert_same_files(a, b) >= 30  # the step's learn run, every cycle's record, the runs' summaries
     assert len(sorted((a / "runs" / "02" / "cycles").glob("*.json"))) > 5
+
+
+def test_the_runs_best_trial_is_the_one_its_summary_names(tmp_path):
+    """``crawl --from-run`` takes the learn run's best trial as its summary chose it (on the estimate), not the
+    lowest measured MAER, which on a robot below the camera's noise is the noise's choice; a run whose summary
+    does not say how it chose falls back to the lowest measured."""
+    from types import SimpleNamespace
+
+    from host_ilc.lab.rundir import RunDir
+
+    ok = [SimpleNamespace(number=n, maer=m) for n, m in enumerate([5.2, 3.8, 6.1, 4.4])]
+    run = RunDir(tmp_path)
+    (tmp_path / "summary.json").write_text(json.dumps({"best_itn": 2, "best_basis": "estimate"}))
+    assert run.best_trial(ok).number == 2
+    (tmp_path / "summary.json").write_text(json.dumps({"best_itn": 2}))  # an older run's summary
+    assert run.best_trial(ok).number == 1
+    (tmp_path / "summary.json").write_text("{not json")
+    assert run.best_trial(ok).number == 1

@@ -228,7 +228,7 @@ def _create(args, config, walking, say, source):
     ok = [t for t in learned.trials() if t.ok and t.y is not None]
     if not ok:
         raise HostILCError(f"{learn_dir}: no successful trial to take the step from; run learn until one succeeds")
-    best = step_trial(learned, ok)
+    best = learned.best_trial(ok)
     _t, y_d = learned.trajectory()
     params = DEAParams.load(learned.path / "plant.toml")
     playback = Playback.of(config, min(params.v_max, config.v_max))
@@ -271,23 +271,6 @@ def _library_path():
     from host_ilc.robot.gait import LIBRARY_PATH
 
     return LIBRARY_PATH
-
-
-def step_trial(learned, ok):
-    """The learn run's best trial: the one its summary names (``best_itn``, chosen on the law's estimate or the
-    denoised MAER, never one trial's noisy measured MAER), else (a run made before the summary said) the lowest
-    measured MAER."""
-    import json
-    import math
-
-    try:
-        summary = json.loads((learned.path / "summary.json").read_text())
-    except (OSError, ValueError):
-        summary = {}
-    named = [t for t in ok if summary.get("best_basis") and t.number == summary.get("best_itn")]
-    if named:
-        return named[0]
-    return min(ok, key=lambda t: t.maer if t.maer is not None else math.inf)
 
 
 def _learn_step(args, learn_dir: Path, say) -> None:

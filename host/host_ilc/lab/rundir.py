@@ -34,6 +34,7 @@ from __future__ import annotations
 import csv
 import fcntl
 import json
+import math
 import os
 import shutil
 from dataclasses import dataclass
@@ -308,6 +309,20 @@ class RunDir:
                 gap = sorted(set(range(1, max(attempts) + 1)) - set(attempts))[0]
                 raise RunDirError(f"{self.trials_dir}: {trial_dir_name(n, gap)} is missing; the run cannot be resumed")
         return [self.load_trial(n, a) for n, a in names]
+
+    def best_trial(self, ok: list[SavedTrial]) -> SavedTrial:
+        """The run's best of its successful trials ``ok``: the one its summary names (``best_itn`` with its
+        ``best_basis``: chosen on the law's estimate or the denoised MAER, never one trial's noisy measured MAER),
+        else (a run made before the summary said how) the lowest measured MAER."""
+        try:
+            summary = json.loads((self.path / "summary.json").read_text(encoding="utf-8"))
+        except (OSError, ValueError):
+            summary = {}
+        if isinstance(summary, dict) and summary.get("best_basis"):
+            named = [t for t in ok if t.number == summary.get("best_itn")]
+            if named:
+                return named[0]
+        return min(ok, key=lambda t: t.maer if t.maer is not None else math.inf)
 
     def save_trial(self, number: int, meta: dict, csvs: dict[str, dict[str, np.ndarray]], attempt: int = 0) -> Path:
         """Write a trial's files into a temporary directory, then rename it into place (all or nothing)."""
