@@ -43,7 +43,7 @@ import subprocess
 import sys
 import tempfile
 import time
-from concurrent.futures import ThreadPoolExecutor
+from concurrent.futures import ProcessPoolExecutor, ThreadPoolExecutor
 from pathlib import Path
 
 import numpy as np
@@ -127,6 +127,14 @@ def floor_of(plant: str, trajectory: str) -> float:
     params = DEAParams.load(plant)
     _t, y_d = load(trajectory).sample(1.0 / cfg.knot_rate_hz)
     return predict_floor(params, y_d, Playback.of(cfg, params.v_max)).maer
+
+
+def seeded(robot_file: str) -> bool:
+    """Whether the robot of ``robot_file`` draws from its seed (a random variation between trials)."""
+    from host_ilc.robot.dynamics import load_dynamics
+    from host_ilc.robot.params import DEAParams
+
+    return load_dynamics(robot_file, DEAParams.load("default"), 0).variation is not None
 
 
 def lag_bounds(robot_file: str, trajectory: str, seed: int, itns: int) -> list[float | None]:
@@ -341,13 +349,24 @@ def main() -> None:
         extra: dict = {"lags": {}, "floors": {}}
         if "readme" in args.only:
             extra["floor_default_S"] = floor_of("default", "S")
+        # the limits, solved in parallel: a drawn plant's floor, and a changing robot's lag bounds (the same for
+        # every seed unless the robot varies at random: its only use of the seed)
+        floors, lags = {}, {}
         for case, _res in results:
-            if case.plant_file and case.plant_file not in extra["floors"]:
-                extra["floors"][case.plant_file] = floor_of(case.plant_file, case.trajectory)
-            if case.changing and (case.name, case.trajectory, case.seed) not in extra["lags"]:
-                extra["lags"][(case.name, case.trajectory, case.seed)] = lag_bounds(
-                    case.robot_file, case.trajectory, case.seed, case.trials - 1
+            if case.plant_file:
+                floors.setdefault(case.plant_file, (case.plant_file, case.trajectory))
+            if case.changing:
+                lags[(case.name, case.trajectory, case.seed)] = (
+                    case.robot_file,
+                    case.trajectory,
+                    case.seed if seeded(case.robot_file) else 0,
+                    case.trials - 1,
                 )
+        with ProcessPoolExecutor(max_workers=args.jobs) as pool:
+            f_jobs = {k: pool.submit(floor_of, *v) for k, v in floors.items()}
+            l_jobs = {v: pool.submit(lag_bounds, *v) for v in set(lags.values())}
+            extra["floors"] = {k: f.result() for k, f in f_jobs.items()}
+            extra["lags"] = {k: l_jobs[v].result() for k, v in lags.items()}
         lines = report(results, extra)
         print("\n".join(lines))
         print(f"\n{len(todo)} runs in {time.perf_counter() - t0:.0f} s")

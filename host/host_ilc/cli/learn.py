@@ -60,9 +60,9 @@ def register(sub) -> None:
         "--law",
         default=None,
         choices=LAW_NAMES,
-        help="learning law (default model-update: re-identify the plant after every trial and play the best LUT on "
-        "it, within 1.2x of the robot's floor from the second trial on M-like trajectories in "
-        "bench/learn_model_update.py; norm-optimal, the previous default, gets gain 0.7 and a 1 Hz Q-filter); "
+        help="learning law (default model-update: estimate the robot and the camera from every trial and play the best "
+        "LUT on that estimate, bench/learn_trust.py; norm-optimal, the previous default, gets "
+        "gain 0.7 and a 1 Hz Q-filter); "
         "simulate defaults to adaptive in u, as its default linear model is driven by the virtual acceleration u",
     )
     lrn.add_argument(
@@ -70,7 +70,7 @@ def register(sub) -> None:
         type=common.positive_float,
         default=None,
         metavar="G",
-        help="learning gain (default 0.7 for the default law)",
+        help="learning gain (default 0.85 for the default law, the share of the way to its plan each trial moves)",
     )
     lrn.add_argument(
         "--q-cutoff", type=common.positive_float, default=None, metavar="HZ", help="Q-filter cutoff, Hz (default 1)"

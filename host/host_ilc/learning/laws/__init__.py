@@ -24,6 +24,7 @@ from host_ilc.learning.laws.adaptive import AdaptiveNormOptimalLaw
 from host_ilc.learning.laws.base import LearningLaw
 from host_ilc.learning.laws.d2 import D2Law, second_difference
 from host_ilc.learning.laws.model_based import GradientLaw, InverseLaw, NormOptimalLaw, PDLaw, PLaw
+from host_ilc.learning.laws.model_update import GAIN as MODEL_UPDATE_GAIN
 from host_ilc.learning.laws.model_update import ModelUpdateLaw
 from host_ilc.learning.names import DOMAINS, LAW_NAMES  # re-exported
 from host_ilc.robot.model import DiscreteModel, StateSpace
@@ -40,7 +41,7 @@ DEFAULT_GAINS = {
     "gradient": 1.0,
     "norm-optimal": 1.0,
     "adaptive": 0.5,
-    "model-update": 0.7,
+    "model-update": MODEL_UPDATE_GAIN,
 }
 LAWS = dict.fromkeys(LAW_NAMES)  # kept for the CLI's choices
 

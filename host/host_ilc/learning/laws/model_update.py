@@ -81,6 +81,12 @@ FIT_DT = 0.001
 #: and an update stays within its time.
 WARM_ITERATIONS = 2
 WARM_POLISH_STEPS = 0
+#: The learning gain: each trial's table moves this share of the way to the plan (step 6).  Below 1 because the
+#: model's response to a change is off where the robot is not the model (a hysteretic robot's plans promise 17.2 %
+#: on M and play 18-19 % with 1); not far below it because a robot that changes is followed with a lag of about
+#: 1/γ trials (bench/learn_trust.py: the cycling robot's summed error over its lag bound, 1.26× with 0.7, 1.16×
+#: with 0.85).
+GAIN = 0.85
 #: Plant runs of best_input's p-norm refinement per update (its full solve uses 120, a few seconds on M): the
 #: linearised minimax steps alone stop above the floor where many knots are held at Vmax (a fourth creep element
 #: on M: 26.7 % against 25.7 %); a few runs each update, going on from the last table, bring the plan down to it.
@@ -253,14 +259,14 @@ class ModelUpdateLaw:
         params: DEAParams,
         dt: float,
         playback: Playback,
-        gain: float = 0.7,
+        gain: float = GAIN,
         q_cutoff_hz: float = 1.0,
         free: tuple[str, ...] = FREE,
     ):
         if not (0 < gain <= 1):
             raise HostILCError(
                 f"the model-update law's learning gain {gain!r}: give 0 < gain ≤ 1 (the share of the "
-                "change to the plan each trial takes; default 0.7)"
+                f"change to the plan each trial takes; default {GAIN})"
             )
         self.nominal = params  # the plant file
         self.dt = float(dt)
