@@ -30,7 +30,7 @@ The simulated device runs at ``speed=50`` (the README's command at ``speed=10``)
 run at any speed, the robot resting in lab time (``sim://``'s ``gap_s``).
 
 Run:  python bench/learn_trust.py [--jobs 2] [--seeds 10] [--robot-seeds 3] [--only readme,noise-free,robots,cycling]
-                                  [--gain G] [--json out.json]
+                                  [--robots amplifier,drift,...] [--gain G] [--json out.json]
 """
 
 from __future__ import annotations
@@ -185,6 +185,8 @@ def cases(args, tmp: Path) -> list[Case]:
                             f"{url}&mocap_noise_cm=0&seed={seed}&plant={path}", plant_file=str(path)))  # fmt: skip
     if "robots" in args.only:
         for name, (changing, options) in SHIPPED.items():
+            if args.robots and name not in args.robots.split(","):
+                continue
             robot = str(ROBOTS / f"{name}.toml")
             for traj in ("S", "M"):
                 for seed in range(args.robot_seeds):
@@ -324,6 +326,7 @@ def main() -> None:
     ap.add_argument("--seeds", type=int, default=10)
     ap.add_argument("--robot-seeds", type=int, default=3)
     ap.add_argument("--only", default=",".join(FAMILIES))
+    ap.add_argument("--robots", default=None, help="the robots family's shipped robots (default: all of them)")
     ap.add_argument("--json", type=Path, default=None)
     ap.add_argument("--gain", type=float, default=None, help="model-update's learning gain (default: learn's)")
     args = ap.parse_args()

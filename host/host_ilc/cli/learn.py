@@ -70,8 +70,8 @@ def register(sub) -> None:
         type=common.positive_float,
         default=None,
         metavar="G",
-        help="learning gain (default 0.7 for norm-optimal; the default law, model-update, takes 0.85: the share of "
-        "the way to its plan each trial moves)",
+        help="learning gain (default 0.7, for norm-optimal and for the default law, model-update, the share of the "
+        "way to its plan each trial moves)",
     )
     lrn.add_argument(
         "--q-cutoff", type=common.positive_float, default=None, metavar="HZ", help="Q-filter cutoff, Hz (default 1)"

@@ -83,14 +83,15 @@ WARM_ITERATIONS = 2
 WARM_POLISH_STEPS = 0
 #: The learning gain: each trial's table moves this share of the way to the plan (step 6).  Below 1 because the
 #: model's response to a change is off where the robot is not the model (a hysteretic robot's plans promise 17.2 %
-#: on M and play 18-19 % with 1); not far below it because a robot that changes is followed with a lag of about
-#: 1/γ trials (bench/learn_trust.py: the cycling robot's summed error over its lag bound, 1.26× with 0.7, 1.16×
-#: with 0.85).
-GAIN = 0.85
-#: Plant runs of best_input's p-norm refinement per update (its full solve uses 120, a few seconds on M): the
-#: linearised minimax steps alone stop above the floor where many knots are held at Vmax (a fourth creep element
-#: on M: 26.7 % against 25.7 %); a few runs each update, going on from the last table, bring the plan down to it.
-REFINE_EVALUATIONS = 12
+#: on M and play 18-19 % with 1, and a softening robot's plan, made on a robot that has moved on, overshoots);
+#: not far below it because a robot that changes is followed with a lag of about 1/γ trials.  docs/learn.md says
+#: what 0.75 and 0.85 did.
+GAIN = 0.7
+#: Plant runs of best_input's p-norm refinement per update: none (its full solve uses 120, a few seconds on M).
+#: The linearised minimax steps alone stop above the floor where many knots are held at Vmax (a fourth creep
+#: element on M, one seed in three: 26.75 % against 25.7 %); 12 runs an update bring that plan down to 25.74 %,
+#: but also change the plans on S, where with this gain the cycling robot then jumps past its bound (docs/learn.md).
+REFINE_EVALUATIONS = 0
 #: Exact plays of best_input's integer descent per update where the code step limits the floor (S): the
 #: descent goes on from the last table at the next update.
 INTEGER_EVALUATIONS = 100
