@@ -578,7 +578,7 @@ def test_emulate_command_prints_a_port_that_host_commands_use(tmp_path):
             "--config",
             str(ROBOT),
             "--duration",
-            "20",
+            "600",  # ended by terminate() below: three host commands in turn take 20 s and more on a loaded machine
             "--log",
             str(tmp_path / "emu.log"),
         ],  # fmt: skip
