@@ -560,27 +560,35 @@ def beam_round(plant, pb: Playback, y_d, codes, width=BEAM_WIDTH) -> np.ndarray:
     # a beam: (largest error so far, codes, plant state at its last knot)
     beams = [(0.0, np.zeros(0, dtype=np.int64), plant.rest())]
     for i in range(codes.size):
-        scored, seen = [], set()
-        for worst, c, state in beams:
-            for v in sorted({math.floor(codes[i]), math.ceil(codes[i])}):
-                if not 0 <= v <= top:
-                    continue
-                cand = np.append(c, np.int64(v))
-                key = cand.tobytes()
-                if key in seen:
-                    continue
-                seen.add(key)
-                if i == 0:
-                    x, after = 0.0, state  # knot 0: the robot at rest
-                else:  # the slots from knot i-1 to knot i: the firmware's interpolation of the two codes
-                    a, d = int(cand[-2]), int(v) - int(cand[-2])
-                    slots = a + np.sign(d) * ((abs(d) * ramp + steps // 2) // steps)
-                    after = plant.advance(np.minimum(slots * pb.kv_per_code, v_cap), state)
-                    x = float(after[0][3])
-                scored.append((max(worst, abs(float(y_d[i]) - x)), cand, after))
+        scored = []
+        for j, cand in _extensions([c for _w, c, _s in beams], codes[i], top):
+            worst, _c, state = beams[j]
+            if i == 0:
+                x, after = 0.0, state  # knot 0: the robot at rest
+            else:  # the slots from knot i-1 to knot i: the firmware's interpolation of the two codes
+                a, d = int(cand[-2]), int(cand[-1]) - int(cand[-2])
+                slots = a + np.sign(d) * ((abs(d) * ramp + steps // 2) // steps)
+                after = plant.advance(np.minimum(slots * pb.kv_per_code, v_cap), state)
+                x = float(after[0][3])
+            scored.append((max(worst, abs(float(y_d[i]) - x)), cand, after))
         scored.sort(key=lambda z: z[0])
         beams = scored[:width]
     return beams[0][1]
+
+
+def _extensions(partials: list[np.ndarray], code: float, top: int):
+    """Each partial table of a beam extended by the code's floor and ceiling within ``[0, top]``, each distinct
+    table once: ``(index of its partial, table)``, in the beam's order."""
+    seen = set()
+    for j, c in enumerate(partials):
+        for v in sorted({math.floor(code), math.ceil(code)}):
+            if not 0 <= v <= top:
+                continue
+            cand = np.append(c, np.int64(v))
+            key = cand.tobytes()
+            if key not in seen:
+                seen.add(key)
+                yield j, cand
 
 
 def _beam_round_whole(plant, pb: Playback, y_d, codes, width=BEAM_WIDTH) -> np.ndarray:
@@ -588,18 +596,10 @@ def _beam_round_whole(plant, pb: Playback, y_d, codes, width=BEAM_WIDTH) -> np.n
     top = pb.top_code
     beams = [np.zeros(0, dtype=np.int64)]
     for i in range(codes.size):
-        scored, seen = [], set()
-        for c in beams:
-            for v in sorted({math.floor(codes[i]), math.ceil(codes[i])}):
-                if not 0 <= v <= top:
-                    continue
-                cand = np.append(c, np.int64(v))
-                key = cand.tobytes()
-                if key in seen:
-                    continue
-                seen.add(key)
-                x = pb.at_knots(pb.play(plant, cand).x)[: i + 1]
-                scored.append((float(np.max(np.abs(y_d[: i + 1] - x))), cand))
+        scored = []
+        for _j, cand in _extensions(beams, codes[i], top):
+            x = pb.at_knots(pb.play(plant, cand).x)[: i + 1]
+            scored.append((float(np.max(np.abs(y_d[: i + 1] - x))), cand))
         scored.sort(key=lambda z: z[0])
         beams = [c for _s, c in scored[:width]]
     return beams[0]
