@@ -91,6 +91,20 @@ def noise(seed: int, trial: int, stream: int, sigma: float, shape, index: int | 
     return sigma * draws(seed, trial, stream, index).standard_normal(shape)
 
 
+def _revised(t_host, x, true, after_host, true_at):
+    """Frames ``x`` (as filmed) and ``true`` (without the noise) at host times ``t_host``, those after
+    ``after_host`` moved to ``true_at(host times)`` with the noise they had: new arrays (the old ones where none
+    is later)."""
+    later = t_host > after_host
+    if not later.any():
+        return x, true
+    new = np.asarray(true_at(t_host[later]), dtype=float)
+    x, true = x.copy(), true.copy()
+    x[later] += new - true[later]
+    true[later] = new
+    return x, true
+
+
 @dataclass
 class SimConfig:
     """Settings of the simulated device (units in the names).
@@ -269,25 +283,12 @@ class MocapStream:
         """The robot's true displacement changed after host time ``after_host`` (a trial ended early): the
         latest frames after it show ``true_at(host times)`` (cm), with the noise they had."""
         with self._lock:
-            later = self._t - self.offset_s > after_host
-            if later.any():
-                new = np.asarray(true_at(self._t[later] - self.offset_s), dtype=float)
-                x = self._x.copy()
-                x[later] += new - self._true[later]
-                true = self._true.copy()
-                true[later] = new
-                self._x, self._true = x, true
+            self._x, self._true = _revised(self._t - self.offset_s, self._x, self._true, after_host, true_at)
             if self.record is not None:
                 knot0, per_host = self._record_clock
                 rec = self.record
-                t_host = knot0 + rec["t"] * per_host
-                later = t_host > after_host
-                if later.any():
-                    new = np.asarray(true_at(t_host[later]), dtype=float)
-                    x, true = rec["x"].copy(), rec["true"].copy()
-                    x[later] += new - true[later]
-                    true[later] = new
-                    self.record = {"t": rec["t"], "x": x, "true": true}
+                x, true = _revised(knot0 + rec["t"] * per_host, rec["x"], rec["true"], after_host, true_at)
+                self.record = {"t": rec["t"], "x": x, "true": true}
 
     def pose_frames(self, now_host: float) -> tuple[np.ndarray, np.ndarray, dict[str, np.ndarray]] | None:
         """(frame numbers, mocap times s, pose arrays as given to :meth:`publish`) of the latest trial's frames
