@@ -24,7 +24,8 @@ def write_bytes(path: str | Path, data: bytes) -> None:
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
     try:
-        os.fchmod(fd, 0o666 & ~_umask())  # mkstemp makes 0600; a run should be as readable as any file
+        if hasattr(os, "fchmod"):  # POSIX (Windows has no modes to widen)
+            os.fchmod(fd, 0o666 & ~_umask())  # mkstemp makes 0600; a run should be as readable as any file
         with os.fdopen(fd, "wb") as handle:
             handle.write(data)
             handle.flush()

@@ -100,11 +100,11 @@ def _clock_ppm(text: str) -> float:
 
 
 def cmd_emulate(args) -> int:
-    import select
     import time
 
     from host_ilc.device.emulator import Emulator, check_identity
     from host_ilc.firmware.robotconfig import RobotConfig
+    from host_ilc.portable import read_line
 
     config = RobotConfig.from_toml(args.config)
     if args.elf is not None and not args.elf.is_file():
@@ -131,18 +131,18 @@ def cmd_emulate(args) -> int:
         interactive = sys.stdin is not None and sys.stdin.isatty()
         try:
             while emu.running and (deadline is None or time.monotonic() < deadline):
-                if interactive and select.select([sys.stdin], [], [], 0.2)[0]:
-                    line = sys.stdin.readline()
-                    if not line:
-                        interactive = False
-                        continue
-                    cmd = line.strip()
-                    if cmd in ("reset", "hang", "spin", "quit"):
-                        emu.command(cmd)
-                    elif cmd:
-                        print("commands: reset, hang, spin, quit", file=sys.stderr, flush=True)
-                else:
+                if not interactive:
                     time.sleep(0.2)
+                    continue
+                line = read_line(sys.stdin, 0.2)  # None: nothing typed in 0.2 s
+                if line == "":
+                    interactive = False
+                    continue
+                cmd = (line or "").strip()
+                if cmd in ("reset", "hang", "spin", "quit"):
+                    emu.command(cmd)
+                elif cmd:
+                    print("commands: reset, hang, spin, quit", file=sys.stderr, flush=True)
         except KeyboardInterrupt:
             pass
         summary = emu.stop()

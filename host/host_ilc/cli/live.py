@@ -67,14 +67,15 @@ def abortable_ask(hub, ask=input):
 
 def _read_line(stdin, hub) -> str:
     """The next line on ``stdin`` ("" at its end), polled so that the live view's Abort (``hub``, may be None)
-    ends the wait as Ctrl-C does."""
-    import select
+    ends the wait as Ctrl-C does (:func:`host_ilc.portable.read_line`: a Windows console too)."""
+    from host_ilc.portable import read_line
 
     while True:
         if hub is not None:
             hub.check_abort()
-        if select.select([stdin], [], [], 0.2)[0]:
-            return stdin.readline()
+        line = read_line(stdin, 0.2)
+        if line is not None:
+            return line
 
 
 def hand(source, link, hub, settings: dict | None = None, stdin=None):

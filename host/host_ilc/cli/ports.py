@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 
 from host_ilc.cli.common import EPILOG
 
@@ -16,13 +17,22 @@ CLONE_CHIPS = {
     (0x10C4, 0xEA60): "CP210x",
 }
 
-CHECKLIST = """\
+CHECKLIST_POSIX = """\
   - the USB cable: plugged in at both ends, and one that carries data (some cables only charge);
   - the board powers up (its ON LED is lit);
   - the port appears when you plug it in: ls /dev/ttyACM* /dev/ttyUSB* (a genuine UNO is /dev/ttyACM0, a
     CH340 clone /dev/ttyUSB0; 'sudo dmesg | tail' shows what the kernel saw);
   - you may open it: the ports belong to the group dialout ('groups' lists yours; add yourself with
     'sudo usermod -aG dialout $USER', then log out and back in)."""
+CHECKLIST_WINDOWS = """\
+  - the USB cable: plugged in at both ends, and one that carries data (some cables only charge);
+  - the board powers up (its ON LED is lit);
+  - the port appears when you plug it in: Device Manager, Ports (COM & LPT): "Arduino Uno (COM3)" for a
+    genuine UNO, "USB-SERIAL CH340 (COMn)" for a clone (a CH340 clone may need its driver from the chip's maker);
+  - no other program has it open (the Arduino IDE's serial monitor, another host-ilc): Windows gives a
+    COM port to one program at a time."""
+#: What to check when no port shows up, on this platform.
+CHECKLIST = CHECKLIST_WINDOWS if os.name == "nt" else CHECKLIST_POSIX
 
 WITHOUT_A_BOARD = """\
 without a board: --port 'sim://?config=robot.toml&speed=10' is the simulated device and robot, --port

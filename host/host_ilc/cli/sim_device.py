@@ -78,6 +78,9 @@ def register(sub) -> None:
 
 
 def cmd_sim_device(args) -> int:
+    from host_ilc.portable import require_pty
+
+    require_pty("host-ilc sim-device (the simulated device on a serial port of its own)")  # before any option
     from host_ilc.device.simdevice.protocol_sim import parse_url
     from host_ilc.device.simdevice.pty import PtyServer
     from host_ilc.device.simdevice.transport import SimTransport

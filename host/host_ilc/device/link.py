@@ -135,9 +135,15 @@ NO_BOARD = (
     "to work without a board, use sim://?config=robot.toml (the simulated device) or emu://?config=robot.toml "
     "(the generated firmware, emulated)"
 )
+#: Where an UNO's port is found, on this platform.
+PORT_NAMES = (
+    "an UNO is a COM port, COM3 or above; Device Manager lists it under Ports (COM & LPT)"
+    if os.name == "nt"
+    else "an UNO is usually /dev/ttyACM0, a clone with a CH340 chip /dev/ttyUSB0"
+)
 NO_SUCH_PORT = (
     "there is no such port. Is the UNO plugged in (its power LED lit)? 'host-ilc ports' lists this machine's serial "
-    "ports (an UNO is usually /dev/ttyACM0, a clone with a CH340 chip /dev/ttyUSB0); " + NO_BOARD + "."
+    f"ports ({PORT_NAMES}); " + NO_BOARD + "."
 )
 NOT_ALLOWED = (
     "permission denied. On Linux the serial ports belong to the group dialout ('ls -l {port}' shows it): check "
@@ -150,8 +156,11 @@ BUSY = (
 )
 NOT_SERIAL = "{what}. 'host-ilc ports' lists this machine's serial ports; " + NO_BOARD + "."
 GENERIC = (
-    "Check that the UNO is plugged in, the port name ('host-ilc ports', or ls /dev/ttyACM* /dev/ttyUSB*), that no "
-    "other program (serial monitor, pio) holds it, and that you may use it (group dialout)."
+    "Check that the UNO is plugged in, the port name ('host-ilc ports', or Device Manager's Ports (COM & LPT)), and "
+    "that no other program (serial monitor, pio) holds it."
+    if os.name == "nt"
+    else "Check that the UNO is plugged in, the port name ('host-ilc ports', or ls /dev/ttyACM* /dev/ttyUSB*), that "
+    "no other program (serial monitor, pio) holds it, and that you may use it (group dialout)."
 )
 
 
@@ -182,6 +191,21 @@ def _path_problem(path: str, code: int | None, detail: str = "") -> str | None:
     return None
 
 
+def _windows_problem(url: str, detail: str) -> PortError | None:
+    """What pyserial's words on Windows mean: its ``SerialException`` carries the Windows error in its text (no
+    errno), e.g. ``could not open port 'COM3': PermissionError(13, 'Access is denied.', None, 5)``."""
+    if "Access is denied" in detail:  # Windows gives a COM port to one program at a time: another has it open
+        from host_ilc.device.portuse import ADVICE
+
+        return PortInUse(
+            f"the serial port {url!r} is in use by another program (Windows says 'Access is denied' and not which "
+            f"one): {ADVICE}."
+        )
+    if "cannot find the file specified" in detail:
+        return PortError(f"cannot open serial port {url!r}: {NO_SUCH_PORT}")
+    return None
+
+
 def port_error(url: str, exc: BaseException) -> PortError:
     """The :class:`PortError` for ``url`` that ``exc`` kept from opening, naming the actual problem.
 
@@ -197,6 +221,9 @@ def port_error(url: str, exc: BaseException) -> PortError:
         return PortInUse(in_use(url, holders(url)))  # pyserial's exclusive=True: another process holds the port
     if scheme:  # host-ilc's own URLs say what is wrong with them; other pyserial URLs in pyserial's words
         return PortError(f"cannot open {url!r}: {detail.removeprefix(url + ': ')}")
+    windows = _windows_problem(url, detail)
+    if windows is not None:
+        return windows
     problem = _path_problem(url, getattr(exc, "errno", None), detail)
     if problem is not None:
         return PortError(f"cannot open serial port {url!r}: {problem}")

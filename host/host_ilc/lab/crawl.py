@@ -25,7 +25,6 @@ from __future__ import annotations
 
 import contextlib
 import json
-import os
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -37,7 +36,7 @@ from host_ilc.device.link import DeviceTimeout, LinkError
 from host_ilc.errors import HostILCError
 from host_ilc.lab.crawl_start import StartError, heading_offset_deg, put_back
 from host_ilc.lab.paths import FloorPath
-from host_ilc.lab.rundir import lock_dir, read_csv
+from host_ilc.lab.rundir import lock_dir, read_csv, unlock_dir
 from host_ilc.lab.trial import TrialClock, abort_quietly, arm_ahead
 from host_ilc.learning.stepping import FOLLOW_SLACK, FOLLOW_TIE, Step, StepModel, choose, update_offsets
 from host_ilc.measurement.pose import Pose
@@ -203,7 +202,7 @@ class CrawlDir:
         try:
             yield self
         finally:
-            os.close(fd)
+            unlock_dir(self.path, fd)
 
     @property
     def meta(self) -> dict:

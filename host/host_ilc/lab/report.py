@@ -83,7 +83,7 @@ class RunReport:
 
         path = self.run.path / "summary.json"
         try:
-            return json.loads(path.read_text())
+            return json.loads(path.read_text(encoding="utf-8"))
         except (OSError, ValueError):
             return {}
 

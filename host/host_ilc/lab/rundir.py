@@ -32,7 +32,6 @@ and goes on with the next one.
 from __future__ import annotations
 
 import csv
-import fcntl
 import json
 import math
 import os
@@ -44,6 +43,7 @@ import numpy as np
 
 from host_ilc.atomic import write_csv, write_text
 from host_ilc.errors import HostILCError
+from host_ilc.portable import lock_file, unlock_file
 
 FORMAT = "host-ilc-run/2"
 #: Formats :meth:`RunDir.open` reads (a host-ilc 0.2 run, ``/1``, numbers its trials by playback: report reads it).
@@ -68,19 +68,22 @@ def clock_free(value):
 
 
 def lock_dir(path: Path, command: str, error: type[Exception]) -> int:
-    """Take ``path/.lock`` (an exclusive ``flock``, which the kernel frees when the process dies, so a killed
-    run never leaves a stale lock) and return its descriptor; close it to release the lock.
+    """Take ``path/.lock`` (exclusive, :func:`host_ilc.portable.lock_file`: the operating system frees it when
+    the process dies, so a killed run never leaves a stale lock) and return its descriptor; release it with
+    :func:`unlock_dir`.
 
     Raises ``error``, naming the directory and the ``command`` that uses it (``learn``, ``crawl``), when
     another process holds the lock.
     """
-    fd = os.open(Path(path) / ".lock", os.O_CREAT | os.O_RDWR, 0o644)
-    try:
-        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-    except BlockingIOError:
-        os.close(fd)
-        raise error(f"{path} is in use by another host-ilc {command}; wait for it or stop it") from None
+    fd = lock_file(Path(path) / ".lock")
+    if fd is None:
+        raise error(f"{path} is in use by another host-ilc {command}; wait for it or stop it")
     return fd
+
+
+def unlock_dir(path: Path, fd: int, remove: bool = False) -> None:
+    """Release the lock :func:`lock_dir` took; ``remove`` also deletes the ``.lock`` file (after a clean finish)."""
+    unlock_file(fd, Path(path) / ".lock", remove=remove)
 
 
 class RunDirError(HostILCError, ValueError):
@@ -212,13 +215,7 @@ class RunDir:
     def unlock(self, remove: bool = False) -> None:
         """Release the lock; ``remove`` also deletes the ``.lock`` file (after a clean finish)."""
         if self._lock_fd is not None:
-            if remove:
-                # removed while still held, so no other process can have taken it meanwhile
-                try:
-                    os.unlink(self.path / ".lock")
-                except FileNotFoundError:
-                    pass
-            os.close(self._lock_fd)
+            unlock_dir(self.path, self._lock_fd, remove=remove)
             self._lock_fd = None
 
     def note_resume(self, port: str, mocap: str, command: list[str] | None) -> None:

@@ -35,6 +35,7 @@ from pathlib import Path
 from host_ilc.device.cache import cache_dir as build_cache
 from host_ilc.errors import HostILCError
 from host_ilc.firmware.robotconfig import RobotConfig
+from host_ilc.portable import require_pty
 
 F_CPU = 16_000_000
 CYCLES_PER_US = F_CPU // 1_000_000
@@ -338,6 +339,7 @@ class Emulator:
         problem = speed_problem(speed, unthrottled=True) or clock_ppm_problem(clock_ppm)
         if problem:  # before the harness sees it: one line, not its usage text
             raise EmulatorError(f"the emulator's {problem}")
+        require_pty("the emulator (emu://, host-ilc emulate: simavr's UART on a pseudo-terminal)", EmulatorError)
         missing = missing_tools()
         if missing:
             raise EmulatorError(

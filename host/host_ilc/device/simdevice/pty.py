@@ -21,15 +21,20 @@ from __future__ import annotations
 import os
 import select
 import socket
-import termios
 import time
-import tty
 from pathlib import Path
 
 import numpy as np
 
 from host_ilc.atomic import write_csv
 from host_ilc.device.simdevice.transport import SimTransport
+from host_ilc.portable import require_pty
+
+try:
+    import termios
+    import tty
+except ImportError:  # Windows: PtyServer refuses in one line; write_take and the rest of this module still work
+    termios = tty = None
 
 #: Frames of the robot at rest recorded before the sync pulse in a CSV take (at least), s.
 PRE_ROLL_S = 0.25
@@ -46,6 +51,7 @@ class PtyServer:
         natnet: tuple[str, int] | None = None,
         pose_udp: tuple[str, int] | None = None,
     ):
+        require_pty("host-ilc sim-device (the simulated device on a serial port of its own)")
         self.transport = transport
         self.natnet = None
         if natnet is not None:
