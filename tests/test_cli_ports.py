@@ -91,3 +91,17 @@ def test_ports_but_no_uno_gives_the_checklist(monkeypatch, capsys):
     monkeypatch.setattr(list_ports, "comports", lambda *args, **kwargs: [fake_port("/dev/ttyS0")])
     code, out, _ = run(capsys, "ports")
     assert code == 0 and "none of these looks like an UNO" in out and "dialout" in out
+
+
+def test_com_ports_are_listed_and_marked_as_on_windows(monkeypatch, capsys):
+    """What pyserial's list_ports_windows gives on the lab's Windows PC: COM ports, the same USB IDs."""
+    found = [fake_port("COM1"), fake_port("COM3", 0x2341, 0x0043, "75833353035351E0A1A1", "Arduino Uno"),
+             fake_port("COM4", 0x1A86, 0x7523, product="USB-SERIAL CH340")]  # fmt: skip
+    monkeypatch.setattr(list_ports, "comports", lambda *args, **kwargs: list(found))
+    code, out, _ = run(capsys, "ports", "--json")
+    assert code == 0
+    entries = {e["device"]: e for e in json.loads(out)}
+    assert set(entries) == {"COM1", "COM3", "COM4"}
+    assert entries["COM3"]["likely_uno"] and entries["COM3"]["note"] == "likely an UNO (Arduino)"
+    assert entries["COM4"]["possible_clone"] and entries["COM4"]["note"] == "possibly an UNO clone (CH340)"
+    assert not entries["COM1"]["likely_uno"] and entries["COM1"]["note"] is None
