@@ -313,7 +313,10 @@ def test_the_real_proc_names_a_process_that_locks_or_opens_a_file(tmp_path):
         assert lockers(str(path)) == {first.pid}
         assert openers(str(path)) == {first.pid}
         (found,) = holders(str(path))
-        assert found.pid == first.pid and found.command.startswith("python -c import fcntl, sys f = open(")
+        # the interpreter as it was started (python, python3, python3.11: however pytest was launched)
+        assert found.pid == first.pid and found.command.startswith(
+            f"{Path(sys.executable).name} -c import fcntl, sys f = open("
+        )
     with holding(HOLD_FILE, str(path)) as first:
         assert lockers(str(path)) == set() and [h.pid for h in holders(str(path))] == [first.pid]
     assert holders(str(path)) == []

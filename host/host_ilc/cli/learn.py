@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import sys
+import urllib.parse
 from pathlib import Path
 
 from host_ilc.cli import argtypes, common
@@ -240,7 +241,11 @@ def cmd_learn(args) -> int:
     plan.noise_cm = noise
     if not args.resume:
         check_floor(plan, args.force, say_early)
-    source = open_source(settings.mocap, args.port)
+    # a simulated device that streams its own camera (sim://?natnet=) serves it only once its port is open
+    serves_camera = urllib.parse.urlsplit(args.port).scheme == "sim" and "natnet" in urllib.parse.parse_qs(
+        urllib.parse.urlsplit(args.port).query
+    )
+    source = None if serves_camera else open_source(settings.mocap, args.port)
     say = (
         (lambda line: print(line, file=sys.stderr, flush=True)) if args.json else (lambda line: print(line, flush=True))
     )
@@ -252,6 +257,8 @@ def cmd_learn(args) -> int:
 
     with live_view(args, say) as hub, Link.open(args.port, baud=args.baud or config.baud) as link:
         link.check_config(config)
+        if source is None:
+            source = open_source(settings.mocap, args.port)
         if args.resume:
             prog = replay(plan, run)
             run.note_resume(absolute_port(args.port), source.name, sys.argv[1:])

@@ -78,6 +78,8 @@ def register(sub) -> None:
 
 
 def cmd_sim_device(args) -> int:
+    import dataclasses
+
     from host_ilc.portable import require_pty
 
     require_pty("host-ilc sim-device (the simulated device on a serial port of its own)")  # before any option
@@ -93,6 +95,8 @@ def cmd_sim_device(args) -> int:
             raise HostILCError("give the robot once: --robot or robot= in --options, not both")
         options += ("&" if options else "") + "robot=" + urllib.parse.quote(args.robot, safe=":/")
     config, link = parse_url("sim://?" + options)
+    # a port of its own: the host in another process tells none of its waits, so the robot rests on the clock
+    config = dataclasses.replace(config, lab_time=False)
     udp = None
     if args.mocap_udp:
         host, _, port = args.mocap_udp.rpartition(":")

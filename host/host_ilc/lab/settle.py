@@ -76,8 +76,8 @@ def wait_for_rest(
     show: Callable[[float, float | None], None] | None = None,
 ) -> dict:
     """Wait until the robot is at rest near zero, as :func:`latest` (``() -> (time s, x cm)`` of the newest
-    frame, or None) films it: the mean over ``window_s`` within ``tol_cm`` of zero and its two halves within
-    ``tol_cm / 2`` of each other; at most ``timeout_s`` (of ``clock``).  ``show(waited_s, x)`` is called
+    frame, or None; the time on the source's own clock, which need not be ``clock``'s) films it: the mean
+    over ``window_s`` within ``tol_cm`` of zero and its two halves within ``tol_cm / 2`` of each other; at most ``timeout_s`` (of ``clock``).  ``show(waited_s, x)`` is called
     while it waits.  Returns ``{"settled": bool, "waited_s", "x_cm"}`` (``x_cm`` the last window's mean, None
     without frames)."""
     start = clock()
@@ -86,10 +86,12 @@ def wait_for_rest(
     while True:
         now = clock()
         got = latest()
-        if got is not None and math.isfinite(got[1]) and (not frames or got[0] > frames[-1][0]):
+        fresh = got is not None and math.isfinite(got[1]) and (not frames or got[0] > frames[-1][0])
+        if fresh:  # the window on the source's own clock (its frames'), judged only on a new frame: a stream that
+            # stops never settles on what it last showed
             frames.append((float(got[0]), float(got[1])))
-        frames = [f for f in frames if f[0] >= now - window_s]
-        if len(frames) >= 4 and frames[-1][0] - frames[0][0] >= 0.5 * window_s:
+            frames = [f for f in frames if f[0] >= frames[-1][0] - window_s]
+        if fresh and len(frames) >= 4 and frames[-1][0] - frames[0][0] >= 0.5 * window_s:
             t = np.array([f[0] for f in frames])
             x = np.array([f[1] for f in frames])
             mid = 0.5 * (t[0] + t[-1])

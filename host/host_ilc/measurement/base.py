@@ -27,6 +27,33 @@ from host_ilc.errors import HostILCError
 MAX_GAP_S = 0.25
 
 
+#: ``zero=1`` subtracts the robot's rest just before knot 0: the mean of the usable frames over this window, s of
+#: source time, which ends :data:`ZERO_GUARD_S` before knot 0.  A mean, so that the camera's noise in one frame
+#: does not shift the whole trial (12 frames at 120 Hz: the noise / 3.5).
+ZERO_WINDOW_S = 0.1
+#: How long before knot 0 the zero's window ends, s: longer than the error of knot 0's time in the source's clock
+#: (a frame with a sync input; a clock sync and a stream's latency, a few ms, without), so that a table whose knot 0
+#: is a step never puts its first motion into the zero.
+ZERO_GUARD_S = 0.01
+
+
+def rest_zero(t: np.ndarray, x: np.ndarray, t0: float) -> float | None:
+    """The displacement (cm) the robot rested at just before knot 0 (source time ``t0``, s): the mean of the usable
+    frames in ``[t0 - ZERO_GUARD_S - ZERO_WINDOW_S, t0 - ZERO_GUARD_S]``; where no frame falls there (a recording
+    that starts at the sync), the value interpolated at ``t0``; None when the usable frames do not reach ``t0``."""
+    t = np.asarray(t, dtype=float)
+    x = np.asarray(x, dtype=float)
+    ok = np.isfinite(t) & np.isfinite(x)
+    t, x = t[ok], x[ok]
+    if not t.size or not (t[0] <= t0 <= t[-1]):
+        return None
+    end = t0 - ZERO_GUARD_S
+    window = (t <= end) & (t >= end - ZERO_WINDOW_S)
+    if window.any():
+        return float(np.mean(x[window]))
+    return float(np.interp(t0, t, x))
+
+
 class MeasurementError(HostILCError, ValueError):
     """A trial's measurement is missing, malformed, or does not cover the trial."""
 

@@ -28,7 +28,14 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from host_ilc.measurement.base import Measurement, MeasurementError, MeasurementSettingError, TrialTiming
+from host_ilc.measurement.base import (
+    ZERO_WINDOW_S,
+    Measurement,
+    MeasurementError,
+    MeasurementSettingError,
+    TrialTiming,
+    rest_zero,
+)
 from host_ilc.measurement.natnet_expr import DEA_MARKERS, DEFAULT_X, ExprError, NatNetX, Point
 from host_ilc.measurement.pose import POSE_WAIT_S, Pose
 from host_ilc.robot.units import CM_PER_M
@@ -914,6 +921,11 @@ class NatNetReceiver:
         with self._cond:
             return list(self._frames)
 
+    def newest(self) -> Received | None:
+        """The newest frame received, or None before any."""
+        with self._cond:
+            return self._frames[-1] if self._frames else None
+
     def offset_s(self, frames=None) -> float | None:
         """The NatNet clock minus the host's ``time.monotonic()``, s: the largest lead over the frames received
         within :data:`OFFSET_WINDOW_S` of the newest, plus ``latency_ms`` (the network's, which no frame carries).
@@ -1139,9 +1151,34 @@ class NatNetSource:
         self.options = NatNetOptions.parse(spec)
         self.receiver = receiver if receiver is not None else NatNetReceiver(self.options)
         self._armed_host = time.monotonic()
+        #: The raw value the robot rested at when this source first looked (``zero=1``; 0 with ``zero=0``): what
+        #: :meth:`latest` measures the robot's rest between trials from.
+        self._rest_ref: float | None = None if self.options.zero else 0.0
 
     def close(self) -> None:
         self.receiver.close()
+
+    def latest(self, link=None) -> tuple[float, float] | None:
+        """``(NatNet time s, displacement cm)`` of the newest frame, for the settle wait before a trial
+        (:func:`host_ilc.lab.settle.wait_for_rest`): with ``zero=1``, from the robot's rest when this source first
+        looked (the mean of the frames over :data:`~host_ilc.measurement.base.ZERO_WINDOW_S` then, before its
+        first trial: the robot rests there before it has played anything); None without a frame or where the
+        frame does not show the expression's points."""
+        if self._rest_ref is None:
+            frames = self.receiver.snapshot()
+            if not frames:
+                return None
+            newest = frames[-1].frame.timestamp
+            seen = [v for f in frames if f.frame.timestamp >= newest - ZERO_WINDOW_S
+                    and math.isfinite(v := self.value(f.frame))]  # fmt: skip
+            if not seen:
+                return None
+            self._rest_ref = float(np.mean(seen))
+        rec = self.receiver.newest()
+        if rec is None:
+            return None
+        x = self.value(rec.frame)
+        return (float(rec.frame.timestamp), x - self._rest_ref) if math.isfinite(x) else None
 
     def value(self, frame: Frame) -> float:
         """The displacement's raw value in one frame, cm (NaN where the markers or the body are not seen)."""
@@ -1204,13 +1241,15 @@ class NatNetSource:
         if not ok.any():
             raise MeasurementError(r.diagnose(since, self._missing(frames)))
         if o.zero:
-            t0 = float(timing.knot_host[0]) + offset
-            if not (t[ok][0] <= t0 <= t[ok][-1]):
+            zero = rest_zero(t, x, float(timing.knot_host[0]) + offset)
+            if zero is None:
                 raise MeasurementError(
                     f"--mocap {o.spec!r}: no usable frames around knot 0 of trial {timing.trial} to take the "
                     "displacement there (zero=1): keep the markers in view before the trial starts"
                 )
-            x = x - float(np.interp(t0, t[ok], x[ok]))
+            if self._rest_ref is None:
+                self._rest_ref = zero
+            x = x - zero
         first, last = frames[0].frame.frame_number, frames[-1].frame.frame_number
         return Measurement(
             t,

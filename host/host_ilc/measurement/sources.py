@@ -34,6 +34,7 @@ from host_ilc.measurement.base import (
     TrialTiming,
     align,
     frames_on_trial_time,
+    rest_zero,
 )
 from host_ilc.measurement.emulated import EmulatedRobotSource
 from host_ilc.measurement.pose import PoseSource, SimPoseSource
@@ -369,16 +370,16 @@ def _known_units() -> list[str]:
 
 
 def _value_at(t: np.ndarray, x: np.ndarray, t0: float | None, path: Path) -> float:
-    """The displacement at source time ``t0``, interpolated between the usable frames around it (for zero=1)."""
+    """The robot's rest just before source time ``t0`` (knot 0) for zero=1 (:func:`~host_ilc.measurement.base.rest_zero`)."""
     if t0 is None:
         raise MeasurementError(f"{path}: zero=1 with clock=unix needs the trial's timing (read it through collect)")
-    ok = np.isfinite(t) & np.isfinite(x)
-    if not ok.any() or not (t[ok][0] <= t0 <= t[ok][-1]):
+    zero = rest_zero(t, x, t0)
+    if zero is None:
         raise MeasurementError(
             f"{path}: zero=1: no usable frames around knot 0 (t = {t0:.3f} s) to take the displacement there; "
             "start the recording before the trial and keep the markers in view"
         )
-    return float(np.interp(t0, t[ok], x[ok]))
+    return zero
 
 
 def _rising_edge(t: np.ndarray, level: np.ndarray, threshold: float | None, where: str) -> float:

@@ -144,6 +144,11 @@ class SimConfig:
     #: clock sync): the robot rests this long before a trial, plus the host's deliberate waits (``--rest``, the
     #: settle wait), whatever the machine's load (see the module's docstring)
     gap_s: float = 1.0
+    #: Whether the robot rests in lab time (the host in this process tells its waits: ``sim://``, ``emu://``); False
+    #: for a device served on a port of its own (``host-ilc sim-device``), whose host says nothing of its waits:
+    #: the robot then rests as long as the host really took between two trials, as a real robot does (a run is
+    #: then as reproducible as the host's timing)
+    lab_time: bool = True
     #: The planar robot (host_ilc.robot.planar): its geometry and imperfections, and where it starts.
     planar: PlanarParams = field(default_factory=PlanarParams)
     start_pose: tuple[float, float, float] = (0.0, 0.0, 0.0)  # x cm, y cm, heading rad
@@ -435,15 +440,17 @@ class SimDevice:
         s); the host's clock ``now`` while a trial is armed or playing, or before the robot's first trial (it has
         rested for ever then)."""
         rec = self._robot
-        if self.trial is not None or rec.free_host == -math.inf:
+        if self.trial is not None or rec.free_host == -math.inf or not self.config.lab_time:
             return now
         return rec.free_host + (self.config.gap_s + self.lab_rest_s) / self.config.rate
 
-    def _lab_rest_s(self, record: RobotRecord) -> float:
-        """Device seconds the robot of ``record`` rests before a trial armed now, in lab time (inf: it never
-        played)."""
+    def _lab_rest_s(self, record: RobotRecord, start: float) -> float:
+        """Device seconds the robot of ``record`` rests before a trial whose knot 0 is at host time ``start``, in lab
+        time (inf: it never played); without lab time (:attr:`SimConfig.lab_time`), on the host's clock."""
         if record.free_host == -math.inf:
             return math.inf
+        if not self.config.lab_time:
+            return self._rest_s(record, start)
         return self.config.gap_s + self.lab_rest_s
 
     # ------------------------------------------------------------ life cycle
@@ -810,7 +817,7 @@ class SimDevice:
         volts = np.concatenate([codes, np.zeros(post.size, dtype=int)]) * c.kv_per_code
         before = self._robot
         before = RobotRecord(before.state, before.free_host)
-        rest_s = self._lab_rest_s(before)  # lab time: not the host's clock (see the module's docstring)
+        rest_s = self._lab_rest_s(before, start)  # lab time: not the host's clock (see the module's docstring)
         self.lab_rest_s = 0.0
         n = self.trials_prepared
         self.trials_prepared += 1

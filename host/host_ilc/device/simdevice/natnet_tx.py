@@ -238,6 +238,7 @@ class NatNetSender:
         hold: bool = True,
         clock=time.monotonic,
         radius_cm: float = REST_RADIUS_CM,
+        rest_clock=None,
     ) -> None:
         if tuple(version) not in TX_VERSIONS:
             raise ValueError(f"NatNet {version} is not a layout this sender writes ({TX_VERSIONS})")
@@ -251,6 +252,9 @@ class NatNetSender:
         self.up = up
         self.hold = hold
         self.clock = clock
+        #: The host time at which the camera films the robot resting between trials (the simulated device's lab
+        #: time: ``SimTransport.lab_time``); None: :attr:`clock`'s.
+        self.rest_clock = rest_clock
         self.radius_cm = float(radius_cm)
         self.sent = 0
         self.send_errors = 0
@@ -322,11 +326,24 @@ class NatNetSender:
             if self.hold and between:
                 if self._last_t < now_m - STALE_S:
                     self._last_t = now_m - self.period  # start the camera's grid again (nothing for a while)
+                rest = None
                 while self._last_t + self.period <= now_m:
                     self._last_t += self.period
-                    self._send(self._last_t, self._state if self._state is not None else 0.0, now_m)
+                    rest = self._resting(now) if rest is None else rest
+                    self._send(self._last_t, rest, now_m)
                     sent += 1
             return sent
+
+    def _resting(self, now: float):
+        """The robot as the camera films it between trials: where the latest trial left its body and feet, and the
+        DEA's displacement as it relaxes (the stream's rest frames, ``MocapStream.latest_x``, at the simulated
+        lab's time)."""
+        got = self.mocap.latest_x(self.rest_clock() if self.rest_clock is not None else now)
+        state = self._state if self._state is not None else 0.0
+        if got is None:
+            return state
+        stroke = float(got[1])
+        return (*state[:4], stroke) if isinstance(state, tuple) else stroke
 
     def _due(self, now: float) -> tuple[list, int]:
         """(mocap time, state) of the stream's frames up to host time ``now`` not sent yet; and how many of the

@@ -63,6 +63,7 @@ class PtyServer:
                 rate_hz=transport.config.mocap_rate_hz,
                 clock=transport.clock,
                 radius_cm=transport.config.planar.radius_cm,
+                rest_clock=transport.lab_time,
             )
         # the slave end stays open here (the master sees no hang-up when a client closes) and unlocked: each
         # client opens the path anew and locks its own open file (Link.open's exclusive=True), so the first
@@ -86,7 +87,7 @@ class PtyServer:
         end = None if duration is None else time.monotonic() + duration
         try:
             while end is None or time.monotonic() < end:
-                ready, _, _ = select.select([self.master], [], [], 0.002)
+                ready, _, _ = select.select([self.master], [], [], self.transport.host_wait_s(0.002))
                 if ready:
                     try:
                         data = os.read(self.master, 4096)

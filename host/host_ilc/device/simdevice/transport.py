@@ -127,6 +127,7 @@ class SimTransport:
                     rate_hz=self.config.mocap_rate_hz,
                     clock=clock,
                     radius_cm=self.config.planar.radius_cm,
+                    rest_clock=self.lab_time,
                 )
             except BaseException:
                 self.close()
@@ -162,6 +163,19 @@ class SimTransport:
                 if deadline is not None:
                     wait = min(wait, deadline - now)
                 self._cond.wait(max(wait, 1e-4))
+
+    def host_wait_s(self, limit_s: float, poll_s: float = 0.0002) -> float:
+        """How long a server of this device on a port (:class:`~host_ilc.device.simdevice.pty.PtyServer`) may wait
+        for the host before it must pass on the device's next byte, s (at most ``limit_s``): until that byte is
+        due, ``poll_s`` while a request is still on its way to the device (its reply comes soon after), else
+        ``limit_s``.  So a reply is not held back by the server's own polling (which would skew the clock sync's
+        round trips: the reply later than the request by half the poll on average)."""
+        with self._cond:
+            now = self.clock()
+            due = self.to_host.next_time()
+            if due is not None:
+                return min(max(due - now, 0.0), limit_s)
+            return min(poll_s, limit_s) if self.to_device.queue else limit_s
 
     def host_in_waiting(self) -> int:
         with self._cond:
