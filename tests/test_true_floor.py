@@ -246,7 +246,8 @@ def test_first_trial_auto_probes_only_for_model_update_on_a_preset(tmp_path, cap
     assert first_trial(None, "model-update", None) == "probe"
     assert first_trial("auto", "model-update", "paper-table1") == "probe"
     assert first_trial(None, "model-update", "identified.toml") == "optimum"
-    assert first_trial(None, "norm-optimal", None) == "optimum"
+    assert first_trial(None, "norm-optimal", None) == "zero"  # no first input of its own: 0 V, as the paper starts
+    assert first_trial(None, "adaptive", None) == "optimum"
     assert first_trial("optimum", "model-update", None) == "optimum"
     ref, _y_d = _reference_csv(tmp_path)
     args = ["learn", "--port", f"sim://?config={ROBOT}&speed=40", "--config", str(ROBOT), "--trajectory", str(ref),

@@ -252,11 +252,12 @@ def add_first_trial_option(parser) -> None:
     """``learn --first-trial``: how ITN 0's table is chosen (:func:`host_ilc.lab.learn.first_trial_for`)."""
     parser.add_argument(
         "--first-trial",
-        choices=("auto", "probe", "optimum"),
+        choices=("auto", "probe", "optimum", "zero"),
         default=None,
         help="how ITN 0's table is chosen. probe: a 20 s probe trial (a sweep around 3 kV, then 6 s at 0 V; feet "
         "off) identifies the robot first (saved in RUN_DIR/probe) and ITN 0 plays the best table on it; optimum: "
-        "the best table on --plant. "
-        "auto (default): probe for the model-update law on a preset plant (not your robot's), optimum for a "
-        "plant file (identify's identified.toml) or another law",
+        "the best table on --plant (the predicted floor's); zero: 0 V at every knot, as the paper starts (not for "
+        "model-update and adaptive, which start from their plant's best table). "
+        "auto (default): probe for the model-update law on a preset plant (not your robot's), optimum for it on a "
+        "plant file (identify's identified.toml) and for adaptive, zero for the other laws",
     )

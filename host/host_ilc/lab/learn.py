@@ -35,7 +35,7 @@ from host_ilc.lab.rundir import RunDir, RunDirError, trial_dir_name
 from host_ilc.lab.settle import DEFAULT_TIMEOUT_S, DEFAULT_TOL_CM, not_at_rest, preroll_offset, rest, wait_for_rest
 from host_ilc.lab.trial import TrialClock, TrialResult, run_trial
 from host_ilc.learning.best_input import BestInput
-from host_ilc.learning.laws import make_law
+from host_ilc.learning.laws import OWN_FIRST_INPUT, make_law
 from host_ilc.learning.metrics import denoised_maer, maer, noise_figures, noise_sigma
 from host_ilc.protocol.spec import SPEC_HASH
 from host_ilc.robot import gait as gaits
@@ -43,7 +43,7 @@ from host_ilc.robot.params import DEAParams
 from host_ilc.robot.plant import measured_velocity
 from host_ilc.robot.playback import Playback
 from host_ilc.robot.trajectory import load as load_trajectory
-from host_ilc.robot.voltage import virtual_to_voltage
+from host_ilc.robot.voltage import virtual_to_voltage, voltage_to_virtual
 
 
 class LearnError(HostILCError, ValueError):
@@ -52,7 +52,7 @@ class LearnError(HostILCError, ValueError):
 
 #: How ITN 0's table is chosen: ``optimum``, the best table on the plant file; ``probe``, a probe trial (a
 #: :data:`PROBE_S` s sweep, feet off) first, the model-update law fitted to it, ITN 0 the best table on the fit.
-FIRST_TRIALS = ("optimum", "probe")
+FIRST_TRIALS = ("optimum", "probe", "zero")
 #: The probe: identify's estimation sweep (0.2 → 1 Hz over PROBE_S around 3.0 kV, ±0.36 kV; scaled down where
 #: the robot's Vmax or 90 % of the plant's pull-in voltage is below its 3.36 kV peak), its last PROBE_REST_S at
 #: 0 V: the sweep shows the dynamics near the voltages a trial plays, the rest the return (the friction at 0 V
@@ -106,6 +106,11 @@ class LearnSettings:
             raise LearnError(
                 f"--first-trial probe identifies the robot for the model-update law; law {self.law} does not use a "
                 "plant: drop --first-trial, or use --law model-update"
+            )
+        if self.first_trial == "zero" and self.law in OWN_FIRST_INPUT:
+            raise LearnError(
+                f"--first-trial zero plays 0 V at ITN 0 for the laws that have no first input of their own; law "
+                f"{self.law} starts from the best table on its plant: drop --first-trial, or give optimum"
             )
 
 
@@ -198,8 +203,21 @@ class Plan:
         return min(self.params.v_max, self.config.vmax_code * self.config.kv_per_code)
 
     def initial_input(self) -> np.ndarray:
+        """ITN 0's input in the law's domain: the law's own (:data:`OWN_FIRST_INPUT`), else what ``first_trial``
+        names: ``optimum``, the best table on the plan's plant (:attr:`floor`, the floor's table); ``zero``, 0 V."""
         init = getattr(self.law, "initial_input", None)
-        return init(self.y_d) if init is not None else np.zeros_like(self.y_d)
+        if init is not None:
+            return init(self.y_d)
+        if self.settings.first_trial == "optimum":
+            volts = np.asarray(self.floor.volts, dtype=float)
+            domain = self.settings.domain
+            if domain == "v2":
+                return volts**2
+            if domain == "v":
+                return volts
+            x, xdot = self.initial_state()  # the u domain: eq. 16's virtual input that plays it from rest
+            return voltage_to_virtual(volts, x, xdot, self.params)
+        return np.zeros_like(self.y_d)
 
     def initial_state(self) -> tuple[np.ndarray, np.ndarray]:
         """What eq. 16 takes as "last trial's measurement" before the first: rest, or the reference for a feedforward."""
@@ -275,6 +293,10 @@ def reopen(path) -> Resumed:
         raise RunDirError(
             f"{run.path}/run.json: its settings cannot be read by this host-ilc ({exc}); start a new run"
         ) from None
+    if settings.first_trial == "optimum" and settings.law not in OWN_FIRST_INPUT:
+        first = next((t for t in run.trials() if t.iteration == 0), None)
+        if first is not None and not np.any(first.u):  # made before ITN 0 played the optimum: it played 0 V
+            settings.first_trial = "zero"
     try:
         config = RobotConfig.from_toml(run.path / "robot.toml")
         params = DEAParams.from_toml(run.path / "plant.toml")
@@ -343,12 +365,15 @@ def replay(plan: Plan, run: RunDir) -> Progress:
 
 def first_trial_for(given: str | None, law: str, plant: str | None) -> str:
     """``--first-trial``: ``auto`` (or None) is probe for model-update on a preset plant (the nominal one, not
-    the robot's), optimum for a plant file or another law; probe and optimum are kept."""
+    the robot's), optimum for it on a plant file and for the adaptive law (:data:`OWN_FIRST_INPUT`), zero (0 V,
+    as the paper starts) for the other laws; a given probe, optimum or zero is kept."""
     from host_ilc.robot.params import PRESETS
 
     if given not in (None, "auto"):
         return given
-    return "probe" if law == "model-update" and (plant or "default") in PRESETS else "optimum"
+    if law == "model-update":
+        return "probe" if (plant or "default") in PRESETS else "optimum"
+    return "optimum" if law in OWN_FIRST_INPUT else "zero"
 
 
 def probe_signal(dt: float, v_max: float, params: DEAParams):

@@ -44,10 +44,14 @@ DEFAULT_GAINS = {
     "model-update": MODEL_UPDATE_GAIN,
 }
 LAWS = dict.fromkeys(LAW_NAMES)  # kept for the CLI's choices
+#: The laws that choose ITN 0's input themselves (``initial_input``: the best table on their plant); the others
+#: play what ``learn --first-trial`` names (optimum: the best table on --plant; zero: 0 V, the paper's start).
+OWN_FIRST_INPUT = frozenset({"model-update", "adaptive"})
 
 __all__ = [
     "LAWS",
     "LAW_NAMES",
+    "OWN_FIRST_INPUT",
     "AdaptiveNormOptimalLaw",
     "D2Law",
     "GradientLaw",
