@@ -52,15 +52,19 @@ def live_view(args, say):
         server.close()
 
 
-def abortable_ask(hub, ask=input):
-    """``ask`` (the operator's Enter before a trial, ``--prompt``) that the live view's Abort also ends: it
-    polls stdin and the hub's abort flag instead of blocking on ``input()``."""
-    if hub is None:
-        return ask
+def abortable_ask(hub, stdin=None, stderr=None):
+    """``ask`` (the operator's Enter before a trial, ``--prompt``): the question on stderr (stdout is ``--json``'s
+    alone), the answer a line of stdin, polled so that the live view's Abort (``hub``, may be None) ends the
+    wait as Ctrl-C does. A stdin that closes while it waits ends the run as Ctrl-C would (it can be resumed)."""
 
     def prompt(text: str) -> str:
-        print(text, end="", flush=True)
-        return _read_line(sys.stdin, hub)
+        out = stderr or sys.stderr
+        print(text, end="", file=out, flush=True)
+        line = _read_line(stdin or sys.stdin, hub)
+        if line == "":
+            print(file=out, flush=True)
+            raise KeyboardInterrupt("stdin closed while waiting for Enter")
+        return line
 
     return prompt
 

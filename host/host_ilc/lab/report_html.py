@@ -68,9 +68,12 @@ def run_data(path) -> dict:
     last_ok = ok[-1] if ok else None
     feet = [[int(k), int(m)] for k, m in gait.get("events", [])]
     for tr in trials:
+        # its attempt from 1, as trial.json, summary.csv and the live view number it (the directory's suffix is 0
+        # for the attempt that succeeded, whatever came before it)
+        attempt = int(tr.meta.get("attempt") or tr.attempt or 1)
         row = {
             "itn": tr.iteration,
-            "attempt": tr.attempt,
+            "attempt": attempt,
             "dir": tr.name,
             "status": tr.meta.get("status"),
             "maer": tr.maer,
@@ -86,7 +89,7 @@ def run_data(path) -> dict:
         knots = read_csv(d / "input.csv")["t_s"]
         item = {
             "itn": tr.iteration,
-            "attempt": tr.attempt,
+            "attempt": attempt - 1,  # as the live view's trials: the attempts before it (the page shows it + 1)
             "status": tr.meta.get("status"),
             "label": f"{tr.meta.get('role')} {tr.meta.get('signal')}" if kind == "identify" else None,
             "note": "(best)" if tr is best else "(last)" if tr is last_ok else "",

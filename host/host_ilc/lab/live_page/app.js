@@ -490,7 +490,7 @@
     if (trials.length) {
       select.hidden = false;
       trials.forEach(function (t, i) {
-        var o = el("option", "ITN " + t.itn + (t.attempt ? " attempt " + t.attempt : "") + (t.status !== "ok" ? " (failed)" : "") + (t.note ? " " + t.note : ""));
+        var o = el("option", "ITN " + t.itn + (t.attempt ? " attempt " + (t.attempt + 1) : "") + (t.status !== "ok" ? " (failed)" : "") + (t.note ? " " + t.note : ""));
         o.value = String(i);
         select.appendChild(o);
       });
