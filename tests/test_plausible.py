@@ -119,3 +119,75 @@ def test_a_refused_measurement_ends_learn_with_exit_status_1():
 
     assert stopped_badly(IMPLAUSIBLE_STOP)  # not a clean finish: the run needs --resume once the source is fixed
     assert not stopped_badly("ITN 9 done (10 trials)")
+
+
+# ---------------------------------------------------------------- a robot that does not move is not a wrong axis
+NOISE = 0.002
+
+
+def test_a_measurement_within_the_noise_of_rest_is_a_still_robot_not_a_wrong_sign():
+    from host_ilc.lab.plausible import did_not_move
+
+    noise = np.random.default_rng(3).normal(0.0, NOISE, PREDICTED.size)
+    scale = float(np.dot(noise, PREDICTED) / np.dot(PREDICTED, PREDICTED))
+    assert not SCALE_BAND[0] <= scale <= SCALE_BAND[1]  # the scale check alone would refuse it
+    assert implausible(noise, DT, PREDICTED, noise_cm=NOISE) is None
+    assert did_not_move(noise, PREDICTED, NOISE).startswith("the robot did not move")
+    assert did_not_move(np.zeros_like(PREDICTED), PREDICTED, 0.0) is not None  # a noise-free camera: exactly still
+    # it moved, the other way: that is judged, and named as the sign
+    assert did_not_move(-PREDICTED, PREDICTED, NOISE) is None
+    assert "moves the other way" in implausible(-PREDICTED + noise, DT, PREDICTED, noise_cm=NOISE)
+    assert did_not_move(noise, np.zeros_like(PREDICTED), NOISE) is None  # nothing predicted: nothing to miss
+
+
+def test_accept_measurement_learns_from_what_the_check_refuses(tmp_path):
+    config = RobotConfig.from_toml(ROBOT)
+    params = DEAParams.preset("default")
+    settings = LearnSettings(trajectory="S", trials=2, law="model-update", gain=None, q_cutoff_hz=None,
+                             first_trial="optimum", accept_measurement=True)  # fmt: skip
+    plan = Plan.build(settings, config, params)
+    run = RunDir.create(tmp_path / "run", run_meta(plan, "sim://", "sim", None), ROBOT.read_text(),
+                        plan.params.to_toml(), plan.t, plan.y_d, {"gait.toml": plan.gait.to_toml()})  # fmt: skip
+    lines = []
+    with Link.open(f"sim://?config={ROBOT}&speed=40") as link:
+        out = learn(link, Scaled(10.0), plan, run, say=lines.append)
+    assert [r["status"] for r in out["trials"]] == ["ok", "ok"]
+    assert any("accepted (--accept-measurement), although" in line and "a unit error" in line for line in lines)
+
+
+def _robot_plant(tmp_path, breakaway_kv: float) -> Path:
+    """The default plant whose friction holds the robot until ``breakaway_kv`` (the model's: 1.8 kV)."""
+    params = DEAParams.preset("default")
+    path = tmp_path / "sticky.toml"
+    path.write_text(replace(params, zeta=params.beta * breakaway_kv**2, name="sticky").to_toml())
+    return path
+
+
+def _learn_cli(tmp_path, plant: Path, trials: int):
+    import subprocess
+    import sys
+
+    port = f"sim://?config={ROBOT}&speed=40&mocap_noise_cm={NOISE}&plant={plant}"
+    return subprocess.run(
+        [sys.executable, "-m", "host_ilc", "learn", "--port", port, "--config", str(ROBOT), "--trajectory", "S",
+         "--law", "norm-optimal", "--trials", str(trials), "--run-dir", str(tmp_path / "run"), "--json"],
+        capture_output=True, text=True, timeout=600,
+    )  # fmt: skip
+
+
+def test_norm_optimal_learns_past_itn_1_on_a_robot_that_breaks_loose_above_the_model(tmp_path):
+    out = _learn_cli(tmp_path, _robot_plant(tmp_path, 2.3), 4)
+    assert out.returncode == 0, out.stderr
+    summary = json.loads(out.stdout)
+    trials = summary["trials"]
+    assert [t["status"] for t in trials] == ["ok"] * 4, out.stderr
+    assert "ITN 1: the robot did not move" in out.stderr  # said, kept, learned from
+    assert trials[-1]["true_maer"] < 0.5 * trials[1]["true_maer"]  # and it moved afterwards
+
+
+def test_a_robot_that_never_moves_stops_the_run_when_it_repeats(tmp_path):
+    out = _learn_cli(tmp_path, _robot_plant(tmp_path, 10.0), 6)  # beyond any voltage: the high voltage is off
+    assert out.returncode == 1, out.stderr
+    summary = json.loads(out.stdout)
+    assert summary["stop"].startswith("the robot did not move in 2 trials in a row")
+    assert [t["itn"] for t in summary["trials"]] == [0, 1, 2]  # ITN 0 plays 0 V (nothing predicted), 1 and 2 still

@@ -47,7 +47,8 @@ LEARN_DEFAULT_LAW = "model-update"
 
 def stopped_badly(stop: str) -> bool:
     """Whether ``learn`` stopped for a failure (exit status 1), not at its target or trial count."""
-    refused = ("the port is gone", "the measurement source's options", "the measurement is not the DEA's")
+    refused = ("the port is gone", "the measurement source's options", "the measurement is not the DEA's",
+               "the robot did not move")  # fmt: skip
     return stop.startswith(refused) or "failed in a row" in stop
 
 

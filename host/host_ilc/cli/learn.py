@@ -119,6 +119,13 @@ def register(sub) -> None:
     common.add_rest_options(lrn)
     lrn.add_argument("--prompt", action="store_true", help="ask the operator before each trial ('reset the robot')")
     lrn.add_argument(
+        "--accept-measurement",
+        action="store_true",
+        help="learn from a measurement the plausibility check refuses as not the DEA's displacement (a sign, a "
+        "scale or a point that looks wrong; see the refusal): only when you know it is the DEA's after all, e.g. "
+        "with --resume after a refusal (default: refuse it and stop)",
+    )
+    lrn.add_argument(
         "--max-failures",
         type=common.positive_int,
         default=None,
@@ -233,6 +240,8 @@ def cmd_learn(args) -> int:
             setattr(settings, attr, getattr(args, key))
     if args.prompt:
         settings.prompt = True
+    if args.accept_measurement:
+        settings.accept_measurement = True
     if settings.prompt and not sys.stdin.isatty():
         raise HostILCError("--prompt asks the operator before each trial and needs a terminal on stdin")
     # a missing, mistyped or taken port is named before the floor is predicted (seconds) and the measurement source

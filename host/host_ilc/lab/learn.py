@@ -28,7 +28,7 @@ import numpy as np
 from host_ilc._version import __version__
 from host_ilc.errors import HostILCError
 from host_ilc.firmware.robotconfig import FEET_CAPACITY, RobotConfig
-from host_ilc.lab.plausible import implausible
+from host_ilc.lab.plausible import STILL_STOP, did_not_move, implausible
 from host_ilc.lab.quantise import quantise
 from host_ilc.lab.reach import predict_floor
 from host_ilc.lab.rundir import RunDir, RunDirError, trial_dir_name
@@ -78,6 +78,7 @@ class LearnSettings:
     target_maer: float | None = None
     rest_s: float = 0.0
     prompt: bool = False
+    accept_measurement: bool = False  # learn from a measurement the plausibility check refuses (the user says so)
     max_failures: int = 3
     lead_s: float = 0.05
     sync_pings: int = 4
@@ -318,6 +319,7 @@ class Progress:
     iteration: int = 0  # the next ITN to play (the paper's iteration number; ITN 0 plays the initial input)
     attempt: int = 0  # failed attempts at that ITN so far
     failures_in_row: int = 0
+    still_in_row: int = 0  # ok trials in a row in which the robot did not move (plausible.did_not_move)
     rows: list[dict] = field(default_factory=list)
     itn_at_target: int | None = None  # the first ITN below the target MAER
 
@@ -360,6 +362,7 @@ def replay(plan: Plan, run: RunDir) -> Progress:
             _check_target(plan, prog, saved.maer, saved.iteration)
         _note_best(plan, prog)
     prog.failures_in_row = 0  # a resumed run gets its full allowance of failures again
+    prog.still_in_row = 0
     return prog
 
 
@@ -410,6 +413,8 @@ def play_probe(link, source, plan: Plan, run: RunDir, clock, say, on_playing=Non
         settle_first(link, source, s, say)
         res = run_trial(link, 0, codes, [], source, clock, s.lead_s, s.sync_pings, on_playing=on_playing)
         refuse_implausible(res, plan, codes)  # a fit of a measurement that is not the DEA's is no robot's
+        if (still := still_reason(res, plan, codes)) is not None:
+            res.notes.append(still)  # the fit learns that the robot needs more than the model says
         refuse_off_rest(res, s)  # the fit starts the model at rest
         for note in res.notes:
             say(f"probe trial: {note}")
@@ -863,6 +868,11 @@ def _trials(link, source, plan: Plan, run: RunDir, prog: Progress, say, status, 
             on_phase=None if watch is None else watch.phase,
         )
         refuse_implausible(res, plan, lut[1])  # nothing is learned from it, and learning stops: fix the source
+        still = still_reason(res, plan, lut[1])  # kept and learned from; learning stops when it repeats
+        if still is not None:
+            res.notes.append(f"{still} ({STILL_STOP} such trials in a row stop the run)")
+        if res.status == "ok":
+            prog.still_in_row = prog.still_in_row + 1 if still is not None else 0
         refuse_off_rest(res, s)  # nothing is learned from a refused trial; the same input plays again
         for note in res.notes:  # what went wrong and was recovered, e.g. ARM armed again with a longer lead
             say(f"ITN {prog.iteration}: {note}")
@@ -919,6 +929,11 @@ def _trials(link, source, plan: Plan, run: RunDir, prog: Progress, say, status, 
                 f"the measurement source's options do not fit the export: {res.reason}. Fix them and continue "
                 "with --resume --mocap '...'"
             )
+        elif prog.still_in_row >= STILL_STOP:
+            stop = (
+                f"the robot did not move in {prog.still_in_row} trials in a row (see above): check the high voltage, "
+                "the amplifier and its enable, and that the source measures the DEA; then continue with --resume"
+            )
         elif prog.failures_in_row >= s.max_failures:
             stop = (
                 f"{prog.failures_in_row} trials failed in a row; last: {res.reason}. Fix the cause, then continue "
@@ -974,21 +989,42 @@ def settle_first(link, source, s: LearnSettings, say, show=None) -> None:
 #: Why learning stops at a refused measurement (the refusal's reason is on the line before).
 IMPLAUSIBLE_STOP = (
     "the measurement is not the DEA's displacement (see the refusal above); fix the source's options and continue "
-    "with --resume --mocap '...'"
+    "with --resume --mocap '...', or, if it is the DEA's after all, --resume --accept-measurement"
 )
+
+
+def trial_noise_cm(plan: Plan, res: TrialResult) -> float | None:
+    """The camera's σ for a trial, cm: the run's known noise (a simulation's), else estimated from its frames."""
+    if plan.noise_cm is not None:
+        return plan.noise_cm
+    samples = res.frames[1] if res.frames is not None and len(res.frames[1]) >= 5 else res.y
+    return None if samples is None else noise_sigma(samples)
 
 
 def refuse_implausible(res: TrialResult, plan: Plan, codes: np.ndarray) -> None:
     """Mark a trial whose measurement cannot be the DEA's displacement (:func:`host_ilc.lab.plausible.implausible`:
-    not finite, not zeroed, beyond the trajectories' limit, or off the model's prediction by more than 5×)
-    failed and implausible, with the reason."""
+    not finite, not zeroed, beyond the trajectories' limit, or a motion off the model's prediction by more than
+    5×) failed and implausible, with the reason; with ``--accept-measurement``, keep it and note why."""
     if res.status != "ok" or res.y is None:
         return
     pre = None
     if res.measurement is not None and res.timing is not None:
         pre = preroll_offset(res.measurement, res.timing, res.alignment or "")
-    if (why := implausible(res.y, plan.dt, plan.predicted(codes), pre)) is not None:
-        res.status, res.reason, res.implausible = "failed", why, True
+    why = implausible(res.y, plan.dt, plan.predicted(codes), pre, noise_cm=trial_noise_cm(plan, res))
+    if why is None:
+        return
+    if plan.settings.accept_measurement and np.all(np.isfinite(res.y)):  # a number it can learn from, at least
+        res.notes.append(f"accepted (--accept-measurement), although {why}")
+        return
+    res.status, res.reason, res.implausible = "failed", why, True
+
+
+def still_reason(res: TrialResult, plan: Plan, codes: np.ndarray) -> str | None:
+    """Why an ok trial shows a robot that did not move where the model predicts motion
+    (:func:`host_ilc.lab.plausible.did_not_move`), or None."""
+    if res.status != "ok" or res.y is None:
+        return None
+    return did_not_move(res.y, plan.predicted(codes), trial_noise_cm(plan, res))
 
 
 def refuse_off_rest(res: TrialResult, s: LearnSettings) -> None:

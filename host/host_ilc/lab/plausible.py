@@ -16,8 +16,15 @@ why a trial's measurement cannot be the DEA's displacement, naming the likely ca
    in structure (hysteresis, drift, carried creep) stays well inside it, a unit error (10×, 2.54×) or a
    marker that sees a fifth of the stroke does not.
 
-Pure: arrays in, a reason out.  ``learn`` refuses the trial (nothing is learned from it) and stops, since
-replaying the same table cannot fix a setting; ``--resume`` continues once it is fixed.
+A sign or scale is judged only on a measurement that moves: one that stays within the camera's noise of rest
+while the model predicts motion (:func:`did_not_move`) is a robot that did not move (the high voltage off, the
+amplifier unplugged, a dead zone or friction above the model's, the wrong body measured), not a wrong axis.
+Such a trial is kept and learned from (a law raises the voltage from it); ``learn`` says so, and stops when it
+repeats (:data:`STILL_STOP`).
+
+Pure: arrays in, a reason out.  ``learn`` refuses an implausible trial (nothing is learned from it) and stops,
+since replaying the same table cannot fix a setting; ``--resume`` continues once it is fixed, or with
+``--accept-measurement`` learns from what the source gives.
 """
 
 from __future__ import annotations
@@ -36,8 +43,40 @@ MIN_PREDICTED_CM = 0.02
 #: (Inches for cm, 2.54×, lie inside the band: this check cannot tell them from a stiffer robot.)
 UNIT_FACTORS = (10.0, 0.1, 100.0, 0.01, 1000.0, 0.001)
 
+#: A measurement within this many of the camera's σ of rest at every knot shows no motion (the largest of 500
+#: knots' noise is about 3.4 σ; 5 σ is passed by chance once in some 3000 trials).
+STILL_SIGMAS = 5.0
+#: ... and within this, cm, whatever the noise (a noise-free or unknown camera): a micrometre, far below a stroke.
+STILL_FLOOR_CM = 1e-4
+#: Trials in a row that show no motion before ``learn`` stops: one may be a law's first small step, two are not.
+STILL_STOP = 2
+
 FIX_SCALE = "scale= (e.g. scale=0.1 for mm; Motive's Length Units set it in an export)"
 FIX_POINT = "the points measured (natnet: x=, default the DEA's rim markers 5 and 6; csv: x=)"
+
+
+def did_not_move(y: np.ndarray, predicted: np.ndarray | None, noise_cm: float | None) -> str | None:
+    """Why the trial shows a robot that did not move where the model predicts it would, or None.
+
+    ``y`` and ``predicted`` in cm at the knots; ``noise_cm`` the camera's σ (cm; None or 0: unknown or none).
+    Still: every ``|y|`` within :data:`STILL_SIGMAS` σ (plus :data:`STILL_FLOOR_CM`) of rest while the prediction
+    moves by at least :data:`MIN_PREDICTED_CM`."""
+    if predicted is None:
+        return None
+    y = np.asarray(y, dtype=float)
+    p = np.asarray(predicted, dtype=float)
+    if p.shape != y.shape or not np.all(np.isfinite(p)) or np.ptp(p) < MIN_PREDICTED_CM or not np.all(np.isfinite(y)):
+        return None
+    sigma = noise_cm if noise_cm is not None and math.isfinite(noise_cm) and noise_cm > 0 else 0.0
+    bound = STILL_SIGMAS * sigma + STILL_FLOOR_CM
+    if float(np.max(np.abs(y))) > bound:
+        return None
+    return (
+        f"the robot did not move: the measurement stays within {bound:.4f} cm of rest (the camera's noise, "
+        f"σ {sigma:.4f} cm) where the model predicts {np.ptp(p):.4f} cm for the table played. The high voltage off, "
+        "the amplifier unplugged or not enabled, a dead zone or friction above the model's, or the wrong body "
+        "measured; the trial is kept (a law raises the voltage from it)"
+    )
 
 
 def implausible(
@@ -46,11 +85,13 @@ def implausible(
     predicted: np.ndarray | None = None,
     preroll_cm: float | None = None,
     limit_cm: float = LIMIT_CM,
+    noise_cm: float | None = None,
 ) -> str | None:
     """Why ``y`` (cm at the knots, ``dt`` s apart) cannot be the DEA's displacement, or None.
 
     ``predicted`` is the model's displacement (cm) for the table played, at the same knots; ``preroll_cm`` the
-    mean displacement filmed before knot 0 (None: no frames there)."""
+    mean displacement filmed before knot 0 (None: no frames there); ``noise_cm`` the camera's σ (cm), below which
+    a measurement is a robot that did not move (:func:`did_not_move`), never a wrong sign or scale."""
     y = np.asarray(y, dtype=float)
     bad = np.flatnonzero(~np.isfinite(y))
     if bad.size:
@@ -76,6 +117,8 @@ def implausible(
     p = np.asarray(predicted, dtype=float)
     if p.shape != y.shape or not np.all(np.isfinite(p)) or np.ptp(p) < MIN_PREDICTED_CM:
         return None
+    if did_not_move(y, p, noise_cm) is not None:
+        return None  # no motion to judge a sign or a scale by
     scale = float(np.dot(y, p) / np.dot(p, p))
     lo, hi = SCALE_BAND
     if lo <= scale <= hi:
@@ -100,4 +143,4 @@ def implausible(
     return head + f"check the units ({FIX_SCALE}) and {FIX_POINT}"
 
 
-__all__ = ["LIMIT_CM", "MIN_PREDICTED_CM", "SCALE_BAND", "implausible"]
+__all__ = ["LIMIT_CM", "MIN_PREDICTED_CM", "SCALE_BAND", "STILL_STOP", "did_not_move", "implausible"]
