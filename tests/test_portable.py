@@ -191,3 +191,20 @@ def test_learn_report_plan_and_crawl_run_without_the_posix_modules(tmp_path):
     runs = json.loads(out.stdout)["runs"]
     assert [r["run"] for r in runs] == [1] and runs[0]["reached_end"]
     _windows_safe(tmp_path)
+
+
+def test_on_windows_a_com_port_is_taken_as_given_and_its_errors_read(monkeypatch):
+    """The ``os.name`` branches of the port checks, run here with ``os.name`` set to Windows' for the call (no
+    path is made meanwhile: pathlib would refuse a WindowsPath here)."""
+    from host_ilc.device import link as link_module
+
+    monkeypatch.setattr(os, "name", "nt")
+    try:
+        link_module.check_port("COM3")  # no /dev stat, no /proc: pyserial's open says what is wrong
+        link_module.check_not_in_use("COM3")
+        missing = link_module.port_error("COM3", FileNotFoundError(2, "No such file"))
+        denied = link_module.port_error("COM3", PermissionError(13, "Permission denied"))
+    finally:
+        monkeypatch.undo()
+    assert "there is no such port" in str(missing)
+    assert "permission denied" in str(denied)
