@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import re
+
 import numpy as np
 import pytest
 
@@ -34,6 +36,8 @@ def test_not_at_rest_names_the_offset_the_tolerance_and_the_fix():
     assert not_at_rest(0.5, 0.0) is None  # the check is off
     why = not_at_rest(-0.0312, 0.003)
     assert "-0.0312 cm" in why and "0.003 cm" in why and "--rest" in why and "--settle-tol" in why
+    assert "after a rest" not in why  # unknown: not said
+    assert "the robot did not start at rest after a rest of 2.0 s:" in not_at_rest(-0.0312, 0.003, 2.04)
 
 
 class Creeping:
@@ -101,7 +105,13 @@ def test_learn_refuses_a_trial_that_starts_off_rest_and_learns_with_the_check_of
     assert main([*base, "--run-dir", str(tmp_path / "checked")]) != 0
     out = capsys.readouterr().out
     assert "did not settle within 1 s" in out
-    assert "the robot did not start at rest: before knot 0 it was at +0.0" in out and "--settle-tol" in out
+    assert (
+        re.search(
+            r"the robot did not start at rest after a rest of \d+\.\d s: in the 0\.5 s before knot 0 it was at \+0\.0",
+            out,
+        )
+        and "--settle-tol" in out
+    )
     summary = json.loads((tmp_path / "checked" / "summary.json").read_text())
     assert [r["status"] for r in summary["trials"]] == ["ok", "failed"]
     assert summary["trials"][1]["itn"] == 1  # ITN 1 is played again on --resume: nothing was learned from it

@@ -415,7 +415,7 @@ def play_probe(link, source, plan: Plan, run: RunDir, clock, say, on_playing=Non
         refuse_implausible(res, plan, codes)  # a fit of a measurement that is not the DEA's is no robot's
         if (still := still_reason(res, plan, codes)) is not None:
             res.notes.append(still)  # the fit learns that the robot needs more than the model says
-        refuse_off_rest(res, s)  # the fit starts the model at rest
+        refuse_off_rest(res, s, clock.rested_s)  # the fit starts the model at rest
         for note in res.notes:
             say(f"probe trial: {note}")
         if res.status == "ok" and res.y is not None:
@@ -873,7 +873,7 @@ def _trials(link, source, plan: Plan, run: RunDir, prog: Progress, say, status, 
             res.notes.append(f"{still} ({STILL_STOP} such trials in a row stop the run)")
         if res.status == "ok":
             prog.still_in_row = prog.still_in_row + 1 if still is not None else 0
-        refuse_off_rest(res, s)  # nothing is learned from a refused trial; the same input plays again
+        refuse_off_rest(res, s, clock.rested_s)  # nothing is learned from a refused trial; the same input plays again
         for note in res.notes:  # what went wrong and was recovered, e.g. ARM armed again with a longer lead
             say(f"ITN {prog.iteration}: {note}")
         score = true_score = extra = None
@@ -1027,12 +1027,12 @@ def still_reason(res: TrialResult, plan: Plan, codes: np.ndarray) -> str | None:
     return did_not_move(res.y, plan.predicted(codes), trial_noise_cm(plan, res))
 
 
-def refuse_off_rest(res: TrialResult, s: LearnSettings) -> None:
+def refuse_off_rest(res: TrialResult, s: LearnSettings, rested_s: float | None = None) -> None:
     """Mark a trial that did not start at rest (its pre-roll frames off zero by more than ``--settle-tol``)
     failed, with the reason."""
     if res.status == "ok" and res.measurement is not None and res.timing is not None:
         offset = preroll_offset(res.measurement, res.timing, res.alignment or "")
-        if (why := not_at_rest(offset, s.settle_tol_cm)) is not None:
+        if (why := not_at_rest(offset, s.settle_tol_cm, rested_s)) is not None:
             res.status, res.reason = "failed", why
 
 

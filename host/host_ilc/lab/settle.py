@@ -53,13 +53,16 @@ def preroll_offset(meas: Measurement, timing: TrialTiming, method: str, window_s
     return float(np.mean(x[before])) if np.any(before) else None
 
 
-def not_at_rest(offset_cm: float | None, tol_cm: float) -> str | None:
+def not_at_rest(offset_cm: float | None, tol_cm: float, rested_s: float | None = None) -> str | None:
     """Why a trial whose pre-roll sat at ``offset_cm`` did not start at rest, or None when it did (or the
-    check is off: ``tol_cm`` 0, or no pre-roll)."""
+    check is off: ``tol_cm`` 0, or no pre-roll); ``rested_s``, the rest it had since the trial before (s, host;
+    None: unknown), is said with it."""
     if offset_cm is None or not tol_cm > 0 or abs(offset_cm) <= tol_cm:
         return None
+    rest = "" if rested_s is None or not math.isfinite(rested_s) else f" after a rest of {rested_s:.1f} s"
     return (
-        f"the robot did not start at rest: before knot 0 it was at {offset_cm:+.4f} cm, beyond the tolerance "
+        f"the robot did not start at rest{rest}: in the {WINDOW_S:g} s before knot 0 it was at {offset_cm:+.4f} cm "
+        f"from its zero (with zero=1 its rest just before knot 0: it was still moving), beyond the tolerance "
         f"{tol_cm:g} cm (creep carried from the last trial, or the zero moved). Nothing is learned from this "
         "trial: rest longer (--rest S), re-zero the measurement, or widen --settle-tol"
     )

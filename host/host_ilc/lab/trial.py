@@ -140,6 +140,10 @@ class TrialClock:
         self.sync = ClockSync(max_drift_ppm=1e9, window_s=120.0)
         self.resets_seen = 0
         self.last_ping_s: float | None = None  # host time of the latest reply
+        #: Host time the latest trial played through this clock ended (its last knot, or where the device ended
+        #: it), and the rest the robot had before the trial just played (s, host; None for a session's first)
+        self.last_end_host: float | None = None
+        self.rested_s: float | None = None
 
     def ping(self, link) -> None:
         s = link.ping()
@@ -249,6 +253,8 @@ def run_trial(
         duration_host = float(knot_host[-1] - knot_host[0])
         started = link.wait_event("TRIAL_STARTED", timeout=lead_s + 2.0, beat=lambda: clock.ping(link))
         result.events.append(_event_dict(started))
+        clock.rested_s = None if clock.last_end_host is None else float(knot_host[0] - clock.last_end_host)
+        clock.last_end_host = float(knot_host[-1])  # until TRIAL_DONE says otherwise
         if on_phase is not None:
             on_phase("playing")
         deadline = knot_host[-1] + 2.0
@@ -271,6 +277,8 @@ def run_trial(
         result.events += [_event_dict(f) for f in link.events] + [_event_dict(done)]
         link.events.clear()
         result.done = dict(done.fields)
+        if done["reason"] != DoneReason.COMPLETE:
+            clock.last_end_host = time.monotonic()  # ended early: the robot rests from about now
         if done["reason"] == DoneReason.COMPLETE:
             for _ in range(end_pings):
                 clock.ping(link)
