@@ -67,4 +67,4 @@ def test_learn_over_natnet_with_the_default_gait_measures_the_simulated_displace
         ref = ref - ref[0]  # zero=1: from knot 0 on
         assert np.ptp(ref) > 0.02  # the DEA moved
         slope = np.max(np.abs(np.diff(xf) / np.diff(tf)))  # cm/s: the offset's error, at most a transit, times this
-        assert y == pytest.approx(ref, abs=2e-3 * np.ptp(ref) + slope * transit.max() + 1e-5)
+        assert y == pytest.approx(ref, abs=2e-3 * np.ptp(ref) + slope * transit.max() + 1e-5), k

@@ -5,6 +5,7 @@ tests/test_live_browser.py."""
 from __future__ import annotations
 
 import http.client
+import io
 import json
 import os
 import signal
@@ -455,7 +456,19 @@ def test_the_prompt_before_a_trial_is_ended_by_abort_too(monkeypatch):
     from host_ilc.cli.live import abortable_ask
 
     hub = LiveHub()
-    assert abortable_ask(None) is input
+    # without the live view: the question on stderr (stdout is --json's), the answer a line of stdin; a stdin that
+    # closes ends the run as Ctrl-C does
+    r0, w0 = os.pipe()
+    with os.fdopen(r0) as stdin0, os.fdopen(w0, "w") as feed0:
+        err = io.StringIO()
+        ask = abortable_ask(None, stdin=stdin0, stderr=err)
+        feed0.write("\n")
+        feed0.flush()
+        assert ask("ITN 0: reset the robot, then press Enter ") == "\n"
+        assert err.getvalue() == "ITN 0: reset the robot, then press Enter "
+        feed0.close()
+        with pytest.raises(KeyboardInterrupt):
+            ask("ITN 1: reset the robot, then press Enter ")
     read, write = os.pipe()
     with os.fdopen(read) as stdin, os.fdopen(write, "w") as feed_in:
         monkeypatch.setattr(sys, "stdin", stdin)

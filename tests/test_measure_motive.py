@@ -216,13 +216,20 @@ def test_distance_between_markers_reproduces_the_displacement(tmp_path, take):
     assert m.x == pytest.approx(U[0] * (L0 / 10 + take.x), abs=1e-6)
 
 
-def test_zero_subtracts_the_displacement_at_the_sync_edge_not_at_the_first_frame(tmp_path, take):
+def test_zero_subtracts_the_rest_just_before_the_sync_edge_not_the_first_frame(tmp_path, take):
+    from host_ilc.measurement.base import ZERO_GUARD_S, ZERO_WINDOW_S
+
     creeping = SimpleNamespace(**{**vars(take), "x": take.x + 0.04 * take.t})  # not at rest before knot 0
     path = export_pair(tmp_path, creeping)
     m = src(tmp_path, "x=distance(robot:EA1,robot:EA3)&zero=1&sync=Sync").read(path)
     edge = take.sync_t - take.step / 2
-    assert m.x == pytest.approx(creeping.x - np.interp(edge, take.t, creeping.x), abs=1e-6)
-    assert align(m, take.timing)[0][0] == pytest.approx(0.0, abs=1e-9)
+    # the mean of the frames over the window that ends the guard before the edge (written out here)
+    window = (take.t <= edge - ZERO_GUARD_S) & (take.t >= edge - ZERO_GUARD_S - ZERO_WINDOW_S)
+    assert window.sum() >= 5 and take.t[0] < edge - ZERO_GUARD_S - ZERO_WINDOW_S  # not the first frame's
+    rest = float(np.mean(creeping.x[window]))
+    assert m.x == pytest.approx(creeping.x - rest, abs=1e-6)
+    # knot 0 then reads how far the creeping robot moved since that rest (at 0.04 cm/s)
+    assert align(m, take.timing)[0][0] == pytest.approx(np.interp(edge, take.t, creeping.x) - rest, abs=1e-9)
 
 
 def test_marker_constraints_beside_the_markers_are_told_apart_by_type(tmp_path, take):

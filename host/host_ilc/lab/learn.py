@@ -86,7 +86,14 @@ class LearnSettings:
     gait: str = "default"
     settle_tol_cm: float = DEFAULT_TOL_CM  # the robot at rest within this of zero before a trial (0: no check)
     settle_timeout_s: float = DEFAULT_TIMEOUT_S  # the longest wait for it, with a live source
-    first_trial: str = "optimum"  # "probe": a probe trial identifies the robot before ITN 0 (model-update)
+    #: ITN 0's table: "probe" (a probe trial identifies the robot first: model-update), "optimum" (the best table
+    #: on the plant), "zero" (0 V); "auto": optimum for the laws with a first input of their own
+    #: (OWN_FIRST_INPUT), else zero (``learn``'s CLI also probes for model-update on a preset: first_trial_for)
+    first_trial: str = "auto"
+
+    def __post_init__(self) -> None:
+        if self.first_trial == "auto":
+            self.first_trial = "optimum" if self.law in OWN_FIRST_INPUT else "zero"
 
     def check(self) -> None:
         if self.trials < 1:

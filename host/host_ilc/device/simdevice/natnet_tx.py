@@ -262,6 +262,7 @@ class NatNetSender:
         self._number = 0
         self._last_t = -math.inf
         self._state = None  # the latest pose sent: (x, y, heading, feet or None, stroke) or a 1D displacement
+        self._rest = None  # the latest frame of the robot at rest between trials (as _state)
         self._lock = threading.Lock()
         self._thread: threading.Thread | None = None
         self._stop = threading.Event()
@@ -340,10 +341,11 @@ class NatNetSender:
         lab's time)."""
         got = self.mocap.latest_x(self.rest_clock() if self.rest_clock is not None else now)
         state = self._state if self._state is not None else 0.0
-        if got is None:
-            return state
+        if got is None:  # a trial just armed, its first frame not due yet: the robot as last filmed at rest
+            return self._rest if self._rest is not None else state
         stroke = float(got[1])
-        return (*state[:4], stroke) if isinstance(state, tuple) else stroke
+        self._rest = (*state[:4], stroke) if isinstance(state, tuple) else stroke
+        return self._rest
 
     def _due(self, now: float) -> tuple[list, int]:
         """(mocap time, state) of the stream's frames up to host time ``now`` not sent yet; and how many of the
