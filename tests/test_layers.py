@@ -18,7 +18,7 @@ import pytest
 ROOT = Path(__file__).resolve().parents[1]
 PACKAGE = ROOT / "host" / "host_ilc"
 
-BASE = {"errors", "atomic", "outpath", "textfile", "_version", "cache"}
+BASE = {"errors", "atomic", "outpath", "textfile", "_version", "cache", "portable"}
 #: room -> the rooms its modules may import (itself included).
 ALLOWED = {
     "base": {"base"},

@@ -7,8 +7,9 @@ The package is laid out by concern, and data flows one way through it::
 
 Rooms, lowest first (a room imports only the rooms before it; ``tests/test_layers.py`` keeps it so):
 
-- :mod:`host_ilc.errors`, :mod:`host_ilc.atomic`, :mod:`host_ilc.outpath`, :mod:`host_ilc.textfile`, :mod:`host_ilc.cache`: the base
-  (domain exceptions, atomic file writes, output paths checked at start, reading the user's text files, where host-side builds are cached);
+- :mod:`host_ilc.errors`, :mod:`host_ilc.atomic`, :mod:`host_ilc.outpath`, :mod:`host_ilc.textfile`, :mod:`host_ilc.cache`,
+  :mod:`host_ilc.portable`: the base (domain exceptions, atomic file writes, output paths checked at start, reading the
+  user's text files, where host-side builds are cached, what differs between Linux and Windows);
 - :mod:`host_ilc.protocol`: the trial protocol, defined once (rendered into the firmware's C);
 - :mod:`host_ilc.robot`: units, plant parameters, the DEA model, the voltage-driven plant, trajectories;
 - :mod:`host_ilc.learning`: the learning laws and what serves them (lifted forms, analysis, filters, ...);

@@ -248,6 +248,17 @@ def shorten(text: str, width: int) -> str:
     return text if len(text) <= width else "…" + text[-(width - 1) :]
 
 
+def add_accept_measurement_option(parser) -> None:
+    """``learn --accept-measurement``: learn from what the plausibility check refuses (:mod:`host_ilc.lab.plausible`)."""
+    parser.add_argument(
+        "--accept-measurement",
+        action="store_true",
+        help="learn from a measurement the plausibility check refuses as not the DEA's displacement (a sign, a "
+        "scale or a point that looks wrong; see the refusal): only when you know it is the DEA's after all, e.g. "
+        "with --resume after a refusal (default: refuse it and stop)",
+    )
+
+
 def add_first_trial_option(parser) -> None:
     """``learn --first-trial``: how ITN 0's table is chosen (:func:`host_ilc.lab.learn.first_trial_for`)."""
     parser.add_argument(

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import argparse
 import sys
-import urllib.parse
 from pathlib import Path
 
 from host_ilc.cli import argtypes, common
@@ -118,13 +117,7 @@ def register(sub) -> None:
     )
     common.add_rest_options(lrn)
     lrn.add_argument("--prompt", action="store_true", help="ask the operator before each trial ('reset the robot')")
-    lrn.add_argument(
-        "--accept-measurement",
-        action="store_true",
-        help="learn from a measurement the plausibility check refuses as not the DEA's displacement (a sign, a "
-        "scale or a point that looks wrong; see the refusal): only when you know it is the DEA's after all, e.g. "
-        "with --resume after a refusal (default: refuse it and stop)",
-    )
+    common.add_accept_measurement_option(lrn)
     lrn.add_argument(
         "--max-failures",
         type=common.positive_int,
@@ -188,7 +181,7 @@ def cmd_learn(args) -> int:
     from host_ilc.firmware.robotconfig import RobotConfig
     from host_ilc.lab.learn import LearnSettings, Plan, first_trial_for, learn, reopen, replay, run_meta
     from host_ilc.lab.rundir import RunDir
-    from host_ilc.measurement.sources import open_source
+    from host_ilc.measurement.sources import open_source, serves_its_camera
     from host_ilc.robot import gait as gaits
     from host_ilc.robot.params import DEAParams
 
@@ -238,10 +231,8 @@ def cmd_learn(args) -> int:
                       ("settle_timeout", "settle_timeout_s")):  # fmt: skip
         if getattr(args, key) is not None:
             setattr(settings, attr, getattr(args, key))
-    if args.prompt:
-        settings.prompt = True
-    if args.accept_measurement:
-        settings.accept_measurement = True
+    settings.prompt = settings.prompt or args.prompt
+    settings.accept_measurement = settings.accept_measurement or args.accept_measurement
     if settings.prompt and not sys.stdin.isatty():
         raise HostILCError("--prompt asks the operator before each trial and needs a terminal on stdin")
     # a missing, mistyped or taken port is named before the floor is predicted (seconds) and the measurement source
@@ -250,11 +241,7 @@ def cmd_learn(args) -> int:
     plan.noise_cm = noise
     if not args.resume:
         check_floor(plan, args.force, say_early)
-    # a simulated device that streams its own camera (sim://?natnet=) serves it only once its port is open
-    serves_camera = urllib.parse.urlsplit(args.port).scheme == "sim" and "natnet" in urllib.parse.parse_qs(
-        urllib.parse.urlsplit(args.port).query
-    )
-    source = None if serves_camera else open_source(settings.mocap, args.port)
+    source = None if serves_its_camera(args.port) else open_source(settings.mocap, args.port)  # else: after the port
     say = (
         (lambda line: print(line, file=sys.stderr, flush=True)) if args.json else (lambda line: print(line, flush=True))
     )
@@ -266,8 +253,7 @@ def cmd_learn(args) -> int:
 
     with live_view(args, say) as hub, Link.open(args.port, baud=args.baud or config.baud) as link:
         link.check_config(config)
-        if source is None:
-            source = open_source(settings.mocap, args.port)
+        source = source or open_source(settings.mocap, args.port)
         if args.resume:
             prog = replay(plan, run)
             run.note_resume(absolute_port(args.port), source.name, sys.argv[1:])

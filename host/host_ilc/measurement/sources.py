@@ -418,6 +418,13 @@ def _opt_float(opts: dict, key: str, default, spec: str):
     return value
 
 
+def serves_its_camera(port: str) -> bool:
+    """Whether the port is a simulated device that streams its own camera (``sim://?natnet=``): a source can reach
+    that stream only once the port is open, so it is opened after it."""
+    url = urllib.parse.urlsplit(port)
+    return url.scheme == "sim" and "natnet" in urllib.parse.parse_qs(url.query)
+
+
 def open_source(spec: str, port: str, **emu_options) -> MeasurementSource:
     """The source for a ``--mocap`` spec; ``auto`` picks ``sim`` for sim:// and ``emu`` for emu:// ports."""
     if spec == "auto":
