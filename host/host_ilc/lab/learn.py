@@ -419,9 +419,9 @@ def play_probe(link, source, plan: Plan, run: RunDir, clock, say, on_playing=Non
     for attempt in range(1, s.max_failures + 1):
         settle_first(link, source, s, say)
         res = run_trial(link, 0, codes, [], source, clock, s.lead_s, s.sync_pings, on_playing=on_playing)
-        refuse_implausible(res, plan, codes)  # a fit of a measurement that is not the DEA's is no robot's
-        if (still := still_reason(res, plan, codes)) is not None:
-            res.notes.append(still)  # the fit learns that the robot needs more than the model says
+        # a fit of a measurement that is not the DEA's is no robot's; of a still robot, that it needs more
+        if (still := refuse_implausible(res, plan, codes)) is not None:
+            res.notes.append(still)
         refuse_off_rest(res, s, clock.rested_s)  # the fit starts the model at rest
         for note in res.notes:
             say(f"probe trial: {note}")
@@ -478,8 +478,15 @@ def noise_estimate(plan: Plan, res) -> dict:
     """A successful trial's noise, estimated from its own frames (:func:`~host_ilc.learning.metrics.noise_sigma`;
     the knots where there are no frames), and its MAER with the noise filtered out
     (:func:`~host_ilc.learning.metrics.denoised_maer`)."""
-    samples = res.frames[1] if res.frames is not None and len(res.frames[1]) >= 5 else res.y
-    return {"noise_sigma_cm": noise_sigma(samples), "denoised_maer": denoised_maer(plan.y_d, res.y, plan.dt)}
+    return {
+        "noise_sigma_cm": noise_sigma(_noise_samples(res)),
+        "denoised_maer": denoised_maer(plan.y_d, res.y, plan.dt),
+    }
+
+
+def _noise_samples(res) -> np.ndarray:
+    """What a trial's noise is estimated from: its frames (at least 5), else its knots."""
+    return res.frames[1] if res.frames is not None and len(res.frames[1]) >= 5 else res.y
 
 
 def _account(prog: Progress, status, score, reason, clamp, true_score=None, extra=None) -> dict:
@@ -874,8 +881,9 @@ def _trials(link, source, plan: Plan, run: RunDir, prog: Progress, say, status, 
             watch=watch,
             on_phase=None if watch is None else watch.phase,
         )
-        refuse_implausible(res, plan, lut[1])  # nothing is learned from it, and learning stops: fix the source
-        still = still_reason(res, plan, lut[1])  # kept and learned from; learning stops when it repeats
+        # refused: nothing is learned from it, and learning stops (fix the source); still: kept and learned from,
+        # and learning stops when it repeats
+        still = refuse_implausible(res, plan, lut[1])
         if still is not None:
             res.notes.append(f"{still} ({STILL_STOP} such trials in a row stop the run)")
         if res.status == "ok":
@@ -1000,38 +1008,28 @@ IMPLAUSIBLE_STOP = (
 )
 
 
-def trial_noise_cm(plan: Plan, res: TrialResult) -> float | None:
-    """The camera's σ for a trial, cm: the run's known noise (a simulation's), else estimated from its frames."""
-    if plan.noise_cm is not None:
-        return plan.noise_cm
-    samples = res.frames[1] if res.frames is not None and len(res.frames[1]) >= 5 else res.y
-    return None if samples is None else noise_sigma(samples)
-
-
-def refuse_implausible(res: TrialResult, plan: Plan, codes: np.ndarray) -> None:
+def refuse_implausible(res: TrialResult, plan: Plan, codes: np.ndarray) -> str | None:
     """Mark a trial whose measurement cannot be the DEA's displacement (:func:`host_ilc.lab.plausible.implausible`:
     not finite, not zeroed, beyond the trajectories' limit, or a motion off the model's prediction by more than
-    5×) failed and implausible, with the reason; with ``--accept-measurement``, keep it and note why."""
+    5×) failed and implausible, with the reason; with ``--accept-measurement``, keep it and note why.
+
+    Returns why a trial it keeps shows a robot that did not move where the model predicts motion
+    (:func:`host_ilc.lab.plausible.did_not_move`), or None: the prediction and the noise are worked out once."""
     if res.status != "ok" or res.y is None:
-        return
+        return None
     pre = None
     if res.measurement is not None and res.timing is not None:
         pre = preroll_offset(res.measurement, res.timing, res.alignment or "")
-    why = implausible(res.y, plan.dt, plan.predicted(codes), pre, noise_cm=trial_noise_cm(plan, res))
+    predicted = plan.predicted(codes)
+    noise = plan.noise_cm if plan.noise_cm is not None else noise_sigma(_noise_samples(res))  # known, else seen
+    why = implausible(res.y, plan.dt, predicted, pre, noise_cm=noise)
     if why is None:
-        return
+        return did_not_move(res.y, predicted, noise)
     if plan.settings.accept_measurement and np.all(np.isfinite(res.y)):  # a number it can learn from, at least
         res.notes.append(f"accepted (--accept-measurement), although {why}")
-        return
+        return did_not_move(res.y, predicted, noise)
     res.status, res.reason, res.implausible = "failed", why, True
-
-
-def still_reason(res: TrialResult, plan: Plan, codes: np.ndarray) -> str | None:
-    """Why an ok trial shows a robot that did not move where the model predicts motion
-    (:func:`host_ilc.lab.plausible.did_not_move`), or None."""
-    if res.status != "ok" or res.y is None:
-        return None
-    return did_not_move(res.y, plan.predicted(codes), trial_noise_cm(plan, res))
+    return None
 
 
 def refuse_off_rest(res: TrialResult, s: LearnSettings, rested_s: float | None = None) -> None:
